@@ -1,0 +1,310 @@
+"""The ego's decision (Eq. DM_3): a chance-constrained choice of a randomized open-loop rule.
+
+    maximize_Gamma  value(Gamma)   s.t.  safety(Gamma) >= 1 - epsilon,   gamma_tau in the simplex.
+
+Both functions are multilinear in (gamma_0..gamma_{N-1}): value(Gamma) = sum_s F[s] prod_tau
+gamma_tau(s_tau), with F the value of pure sequence s (likewise safety with G). So the solver
+
+1. tabulates F and G once (:func:`chmpc.predict.sequence_tables`);
+2. takes the best feasible pure sequence: a lower bound on the optimum;
+3. solves the LP over arbitrary distributions on sequences, in closed form (an optimum mixes at
+   most two sequences): an upper bound, since product distributions are a subset of all;
+   when the LP optimum is itself a product rule (one sequence, or two differing in one step)
+   it is returned as certified optimal;
+4. otherwise improves feasible starts by exact block-coordinate ascent (with the other gammas fixed the
+   problem in gamma_tau is an LP with one constraint, solved in closed form on pairs of actions)
+   and polishes with SLSQP on exact gradients of the multilinear forms.
+
+Where nothing is feasible (max_s G[s] < 1 - epsilon, which is also the largest safety any Gamma
+reaches), the result maximizes safety (and then value) and says feasible=False.
+:func:`decide_paper` is the paper's own method: SLSQP with finite-difference derivatives from a
+uniform start, each evaluation a forward prediction (Props. 1 and 2).
+"""
+
+from __future__ import annotations
+
+import string
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from chmpc.game import FloatArray
+from chmpc.levelk import LevelKModels
+from chmpc.predict import Prediction, predict, sequence_tables
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """feasibility_tol: slack allowed on safety >= 1 - epsilon (floating point only);
+    pure_starts: how many of the best feasible pure sequences start a local search;
+    polish: run SLSQP on exact gradients after the coordinate ascent."""
+
+    feasibility_tol: float = 1e-9
+    pure_starts: int = 3
+    polish: bool = True
+    max_sweeps: int = 100
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.feasibility_tol < 1e-3:
+            raise ValueError(f"feasibility_tol must be in [0, 1e-3), got {self.feasibility_tol}")
+        if self.pure_starts < 1:
+            raise ValueError(f"pure_starts must be >= 1, got {self.pure_starts}")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The solution of DM_3 at one state.
+
+    gamma: (N, |U^1|) rows in the simplex; value and safety: of gamma (Props. 1 and 2);
+    upper_bound: the LP bound over all distributions on sequences (None when infeasible);
+    lower_bound: the best feasible pure sequence's value (None when infeasible);
+    feasible: safety >= 1 - epsilon (to feasibility_tol); action: the most likely action of gamma_0.
+    """
+
+    gamma: FloatArray
+    value: float
+    safety: float
+    upper_bound: float | None
+    lower_bound: float | None
+    feasible: bool
+    action: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "action", int(np.argmax(self.gamma[0])))
+
+    @property
+    def gap(self) -> float | None:
+        """upper_bound - value: how far from optimal the value can be at most."""
+        return None if self.upper_bound is None else self.upper_bound - self.value
+
+    def to_dict(self) -> dict:
+        return {"gamma": self.gamma.tolist(), "value": self.value, "safety": self.safety,
+                "upper_bound": self.upper_bound, "lower_bound": self.lower_bound,
+                "feasible": self.feasible, "action": self.action}
+
+
+# -- the multilinear forms ---------------------------------------------------------------
+def multilinear(table: FloatArray, gamma: FloatArray) -> float:
+    """sum_s table[s] prod_tau gamma[tau, s_tau]."""
+    out = table
+    for g in gamma[::-1]:
+        out = out @ g
+    return float(out)
+
+
+def multilinear_grad(table: FloatArray, gamma: FloatArray) -> FloatArray:
+    """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|)."""
+    n = table.ndim
+    letters = string.ascii_letters[:n]
+    grad = np.empty_like(gamma)
+    for tau in range(n):
+        others = [letters[j] for j in range(n) if j != tau]
+        spec = f"{letters}," + ",".join(others) + f"->{letters[tau]}"
+        grad[tau] = np.einsum(spec, table, *[gamma[j] for j in range(n) if j != tau])
+    return grad
+
+
+def pure_gamma(seq: tuple[int, ...] | np.ndarray, n_actions: int) -> FloatArray:
+    """The degenerate rule that plays sequence ``seq`` with probability 1."""
+    g = np.zeros((len(seq), n_actions))
+    g[np.arange(len(seq)), np.asarray(seq)] = 1.0
+    return g
+
+
+# -- the LPs -----------------------------------------------------------------------------
+def best_on_simplex(a: FloatArray, b: FloatArray, level: float) -> FloatArray | None:
+    """Exact argmax_p a.p s.t. b.p >= level over the simplex; None if no p is feasible.
+
+    With one constraint besides the simplex an optimum has at most two support points: a
+    feasible vertex i, or a mix of a feasible i and an infeasible j of higher value with the
+    constraint tight. A point dominated in (a, b) by another on its side of the constraint is
+    never needed, so pairs are formed among the Pareto-maximal points only.
+    """
+    ok = b >= level
+    if not ok.any():
+        return None
+    feas = np.flatnonzero(ok)
+    i0 = int(feas[np.argmax(a[feas])])
+    p = np.zeros(len(a))
+    p[i0] = 1.0
+    better = np.flatnonzero(~ok & (a > a[i0]))
+    if len(better) == 0:
+        return p
+    right, left = _pareto_maximal(feas, a, b), _pareto_maximal(better, a, b)
+    theta = (level - b[left][None, :]) / (b[right][:, None] - b[left][None, :])  # weight on right
+    val = theta * a[right][:, None] + (1.0 - theta) * a[left][None, :]
+    r, c = np.unravel_index(int(np.argmax(val)), val.shape)
+    if val[r, c] <= a[i0]:
+        return p
+    p[i0] = 0.0
+    p[right[r]] += theta[r, c]
+    p[left[c]] += 1.0 - theta[r, c]
+    return p
+
+
+def _pareto_maximal(idx: np.ndarray, a: FloatArray, b: FloatArray) -> np.ndarray:
+    """The indices in ``idx`` not dominated in (a, b) by another index in ``idx``."""
+    order = idx[np.lexsort((-b[idx], -a[idx]))]  # a descending, then b descending
+    bs = b[order]
+    prev_best = np.concatenate(([-np.inf], np.maximum.accumulate(bs)[:-1]))
+    return order[bs > prev_best]
+
+
+def lp_bound(values: FloatArray, safety: FloatArray, level: float) -> tuple[float, FloatArray] | None:
+    """max_p p.values s.t. p.safety >= level over all distributions p on sequences; None if infeasible."""
+    p = best_on_simplex(values, safety, level)
+    return None if p is None else (float(p @ values), p)
+
+
+# -- local search ------------------------------------------------------------------------
+def _coordinate_ascent(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
+                       sweeps: int) -> FloatArray:
+    """Exact block-coordinate ascent from a feasible gamma; each block is an LP in gamma_tau."""
+    gamma = gamma.copy()
+    current = multilinear(f, gamma)
+    for _ in range(sweeps):
+        before = current
+        for tau in range(gamma.shape[0]):
+            a = multilinear_grad(f, gamma)[tau]
+            b = multilinear_grad(g, gamma)[tau]
+            cand = best_on_simplex(a, b, level)
+            if cand is not None and a @ cand > a @ gamma[tau] + 1e-13:
+                gamma[tau] = cand
+        current = multilinear(f, gamma)
+        if current <= before + 1e-13:
+            break
+    return gamma
+
+
+def _project(gamma: FloatArray) -> FloatArray:
+    gamma = np.clip(gamma, 0.0, None)
+    return gamma / gamma.sum(axis=1, keepdims=True)
+
+
+def _slsqp(f: FloatArray, g: FloatArray, gamma0: FloatArray, level: float) -> FloatArray:
+    """Local solution of DM_3 by SLSQP on the exact gradients of the multilinear forms."""
+    n, a = gamma0.shape
+    eq_jac = np.kron(np.eye(n), np.ones((1, a)))
+    cons = [
+        {"type": "eq", "fun": lambda z: z.reshape(n, a).sum(axis=1) - 1.0, "jac": lambda z: eq_jac},
+        {"type": "ineq", "fun": lambda z: multilinear(g, z.reshape(n, a)) - level,
+         "jac": lambda z: multilinear_grad(g, z.reshape(n, a)).ravel()},
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = minimize(lambda z: -multilinear(f, z.reshape(n, a)), gamma0.ravel(),
+                       jac=lambda z: -multilinear_grad(f, z.reshape(n, a)).ravel(),
+                       bounds=[(0.0, 1.0)] * (n * a), constraints=cons, method="SLSQP",
+                       options={"maxiter": 200, "ftol": 1e-12})
+    return _project(res.x.reshape(n, a))
+
+
+def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
+                 options: SolverOptions = SolverOptions()) -> Decision:
+    """DM_3 on precomputed tables F (values) and G (safety) of all pure sequences."""
+    a = f.shape[0]
+    fv, gv = f.ravel(), g.ravel()
+    level = 1.0 - epsilon
+    tol = options.feasibility_tol
+    feasible = gv >= level - tol
+    if not feasible.any():
+        return _most_safe(f, g, options)
+    order = np.flatnonzero(feasible)[np.argsort(-fv[feasible], kind="stable")]
+    lower = float(fv[order[0]])
+    lp = lp_bound(fv, gv, level - tol)
+    upper = lower if lp is None else max(lp[0], lower)
+    starts = [pure_gamma(np.unravel_index(i, f.shape), a) for i in order[: options.pure_starts]]
+    exact = _exact_product(lp, f.shape) if upper > lower else starts[0]
+    if exact is not None:  # the bound is attained: nothing to search
+        return Decision(gamma=exact, value=multilinear(f, exact), safety=multilinear(g, exact),
+                        upper_bound=upper, lower_bound=lower, feasible=True)
+    candidates = [starts[0]]
+    for s in starts:
+        candidates.append(_coordinate_ascent(f, g, s, level - tol, options.max_sweeps))
+    if options.polish:
+        polish_from = [max(candidates, key=lambda c: multilinear(f, c)), np.full((f.ndim, a), 1.0 / a)]
+        if lp is not None:
+            polish_from.append(_marginals(lp[1], f.shape))
+        candidates += [_slsqp(f, g, c, level) for c in polish_from]
+    best = _best_feasible(f, g, candidates, level - tol)
+    return Decision(gamma=best, value=multilinear(f, best), safety=multilinear(g, best),
+                    upper_bound=upper, lower_bound=lower, feasible=True)
+
+
+def _exact_product(lp: tuple[float, FloatArray] | None, shape: tuple[int, ...]) -> FloatArray | None:
+    """The LP optimum as a product rule, when its support is two sequences differing in one step."""
+    if lp is None:
+        return None
+    support = np.flatnonzero(lp[1] > 0.0)
+    if len(support) != 2:
+        return None
+    s0, s1 = (np.array(np.unravel_index(i, shape)) for i in support)
+    differ = np.flatnonzero(s0 != s1)
+    if len(differ) != 1:
+        return None
+    gamma = pure_gamma(s0, shape[0])
+    tau = int(differ[0])
+    gamma[tau] = 0.0
+    gamma[tau, s0[tau]] = lp[1][support[0]]
+    gamma[tau, s1[tau]] = lp[1][support[1]]
+    return gamma
+
+
+def _best_feasible(f: FloatArray, g: FloatArray, candidates: list[FloatArray], level: float) -> FloatArray:
+    ok = [c for c in candidates if multilinear(g, c) >= level]
+    return max(ok, key=lambda c: multilinear(f, c))  # ok holds the best pure sequence at least
+
+
+def _marginals(p: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    """The per-step marginals of a distribution p over sequences."""
+    p = np.clip(p, 0.0, None).reshape(shape)
+    n = len(shape)
+    return _project(np.stack([p.sum(axis=tuple(j for j in range(n) if j != tau)) for tau in range(n)]))
+
+
+def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision:
+    """Nothing is feasible: the safest rule (max_s G[s] is the best any Gamma reaches), best value among those."""
+    g_max = float(g.max())
+    inner = solve_tables(f, g, 1.0 - g_max, options)
+    return Decision(gamma=inner.gamma, value=inner.value, safety=inner.safety,
+                    upper_bound=None, lower_bound=None, feasible=False)
+
+
+def decide(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
+           options: SolverOptions = SolverOptions()) -> Decision:
+    """Solve DM_3 at ``state`` with belief ``belief`` over K at time t."""
+    tables = sequence_tables(models, state, belief, t)
+    return solve_tables(tables.value, tables.safety, models.spec.epsilon, options)
+
+
+def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
+                 maxiter: int = 100) -> Decision:
+    """The paper's method: SLSQP, finite-difference derivatives, uniform start, Props. 1-2 per evaluation.
+
+    Returned for comparison; bounds are not computed (None).
+    """
+    n, a = models.spec.horizon, models.graph.n_actions[0]
+    level = 1.0 - models.spec.epsilon
+
+    last: dict[bytes, Prediction] = {}
+
+    def pred(z: FloatArray) -> Prediction:
+        # value and safety come from one forward pass: evaluate once per point
+        key = z.tobytes()
+        if key not in last:
+            last.clear()
+            last[key] = predict(models, state, belief, _project(z.reshape(n, a)), t)
+        return last[key]
+
+    cons = [{"type": "eq", "fun": lambda z: z.reshape(n, a).sum(axis=1) - 1.0},
+            {"type": "ineq", "fun": lambda z: pred(z).safety - level}]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = minimize(lambda z: -pred(z).value, np.full(n * a, 1.0 / a), bounds=[(0.0, 1.0)] * (n * a),
+                       constraints=cons, method="SLSQP", options={"maxiter": maxiter})
+    gamma = _project(res.x.reshape(n, a))
+    out = predict(models, state, belief, gamma, t)
+    return Decision(gamma=gamma, value=out.value, safety=out.safety, upper_bound=None, lower_bound=None,
+                    feasible=out.safety >= level - SolverOptions().feasibility_tol)

@@ -1,0 +1,283 @@
+"""The shared machinery of the three driving games: state layout, motion, safety, level 0.
+
+A state row is (x1, y1, v1, x2, y2, v2): each car's position [m] in the world frame and its
+speed [m/s] along its own road's heading (car 1 is the ego, car 2 the human). Each scenario
+supplies the paper's reward R^i (as a function of the next position), the pairwise safe set
+(the part of Omega about both cars) and the ego's road constraint (the rest of Omega).
+
+Safety of a step (Eq. AV_chance asks it at every sampling instant tau = 1..N) is checked, by
+default, *between* the samples too, at the instants of :class:`CheckPoints`, along the exact
+double-integrator path of both cars; see :meth:`DrivingGame.step_is_safe`.
+
+The level-k models' reward replaces the hard constraint by a penalty (Section IV-A):
+
+    R^i_model(x, u^1, u^2) = R^i(x') - C * 1[the step x -> x' is unsafe for player i]
+                             - P * 1[player i's acceleration is masked at x],
+
+where x' = T(x, u^1, u^2), "unsafe for the ego" uses the whole safe set and "unsafe for the
+human" only its pairwise part (the road constraint of Eq. safety_merge binds the ego alone),
+and P is large enough that a masked action's softmax probability is exactly 0.
+
+Level 0 (Section V, following Li et al. 2018 and Tian et al. 2018): a level-0 car maximizes
+sum_{tau<N} lambda^tau R^i_model over its own open-loop sequences, the other car frozen at
+its current position (a stationary obstacle, speed 0), re-planned at every state; it plays
+the first action of the best sequence, deterministically (ties: :class:`Level0Config`).
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.driving.config import Level0Config, RewardConfig, SafetyConfig
+from chmpc.driving.vehicle import (ActionSet, action_sequences, displacement,
+                                   effective_acceleration, feasible, toggle_lane)
+from chmpc.game import BoolArray, FloatArray, Game, IntArray
+
+#: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
+_LEVEL0_BLOCK = 1_000_000
+#: Tolerance of comparisons of lateral offsets with the lane width (5.4 - 1.8 > 3.6 in floats).
+GEOMETRY_TOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class CheckPoints:
+    """The instants of a step at which the safe set is evaluated.
+
+    ``tau[k]`` is a fraction of the step; ``new1[k]`` / ``new2[k]`` say whether car 1 / car 2
+    is taken in its new lane (after a lane change) at that point. For "between_samples" with
+    n sub-steps and lane change at c in [0, 1] the instants are tau = j / n (j = 1..n) and c:
+    before c a car is in its old lane, after c in its new lane, and at c itself every
+    combination of old and new lanes is checked (the car straddles the lane marking). The
+    start of the step (tau = 0, old lanes) is not re-checked: it is the previous step's end.
+    "sample_instants" is the paper's check: tau = 1 only, in the new lanes.
+    """
+
+    tau: FloatArray
+    new1: BoolArray
+    new2: BoolArray
+
+    @classmethod
+    def from_config(cls, safety: SafetyConfig) -> CheckPoints:
+        if safety.check == "sample_instants":
+            return cls(np.array([1.0]), np.array([True]), np.array([True]))
+        n = safety.substeps
+        c = safety.lane_change_at
+        points: list[tuple[float, bool, bool]] = []
+        for tau in sorted({j / n for j in range(1, n + 1)} | {c}):
+            if tau < c:
+                points.append((tau, False, False))
+            elif tau > c:
+                points.append((tau, True, True))
+            else:
+                combos = [(False, False), (False, True), (True, False), (True, True)]
+                points += [(tau, a, b) for a, b in combos if tau > 0.0 or (a or b)]
+        arr = np.array(points, dtype=object)
+        return cls(arr[:, 0].astype(np.float64), arr[:, 1].astype(np.bool_), arr[:, 2].astype(np.bool_))
+
+    @property
+    def n(self) -> int:
+        return len(self.tau)
+
+
+@dataclass(frozen=True)
+class CarModel:
+    """One car: its action set U^i, speed bounds, road heading and (highway) lane centres."""
+
+    actions: ActionSet
+    v_min: float
+    v_max: float
+    heading: tuple[float, float]
+    lanes: tuple[float, float] | None = None  # (right y, left y) when it may change lanes
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """One step of one car: the effective acceleration, the mask, start and end lanes."""
+
+    a: FloatArray
+    available: BoolArray
+    y_new: FloatArray
+
+    @staticmethod
+    def of(car: CarModel, y: FloatArray, v: FloatArray, u: IntArray) -> Motion:
+        a_req = car.actions.accel_array[u]
+        avail = feasible(v, a_req, car.v_min, car.v_max)
+        a = effective_acceleration(v, a_req, car.v_min, car.v_max)
+        if car.lanes is None:
+            y_new = y
+        else:
+            change = car.actions.change_array[u]
+            y_new = toggle_lane(y, change, car.lanes[0], car.lanes[1])
+        return Motion(a, avail, y_new)
+
+
+def car_points(car: CarModel, x: FloatArray, y: FloatArray, v: FloatArray, m: Motion,
+               checks: CheckPoints, new: BoolArray) -> tuple[FloatArray, FloatArray]:
+    """Positions at the check instants, shape x.shape + (K,).
+
+    s(tau) = s + h (v tau + a tau^2 / 2), with y taken in the old or new lane per ``new``.
+    """
+    d = displacement(v[..., None], m.a[..., None], checks.tau)
+    hx, hy = car.heading
+    xs = x[..., None] + hx * d
+    ys = np.where(new, m.y_new[..., None], y[..., None]) + hy * d
+    return xs, ys
+
+
+class DrivingGame(Game):
+    """Base class of the driving scenarios (see the module docstring for the maths)."""
+
+    time_invariant_safety = True
+
+    def __init__(self, ego: CarModel, human: CarModel, safety: SafetyConfig,
+                 reward: RewardConfig, level0: Level0Config, horizon: int, discount: float) -> None:
+        self.cars = (ego, human)
+        self.safety = safety
+        self.checks = CheckPoints.from_config(safety)
+        self.collision_penalty = float(reward.collision_penalty)
+        self.mask_penalty = float(reward.mask_penalty)
+        self.level0 = level0
+        self.horizon = int(horizon)
+        self.discount = float(discount)
+        self._sequences = {p: action_sequences(c.actions.n, self.horizon) for p, c in zip((1, 2), self.cars)}
+
+    # -- the paper's ingredients, per scenario ------------------------------------------
+    @abstractmethod
+    def progress(self, player: int, x: FloatArray, y: FloatArray) -> FloatArray:
+        """The paper's reward R^i at position (x, y) of car i."""
+
+    @abstractmethod
+    def pair_safe(self, x1: FloatArray, y1: FloatArray, x2: FloatArray, y2: FloatArray) -> BoolArray:
+        """The pairwise part of the safe set Omega at the given positions."""
+
+    def road_safe(self, x1: FloatArray, y1: FloatArray) -> BoolArray:
+        """The ego's road constraint (the rest of Omega); none by default."""
+        return np.ones(np.broadcast(x1, y1).shape, dtype=np.bool_)
+
+    # -- Game interface ---------------------------------------------------------------
+    @property
+    def n_actions(self) -> tuple[int, int]:
+        return (self.cars[0].actions.n, self.cars[1].actions.n)
+
+    @property
+    def state_dim(self) -> int:
+        return 6
+
+    def step(self, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
+        """T(x, u^1, u^2): both cars' double-integrator step (Section V), lane changes applied."""
+        states = np.asarray(states, dtype=np.float64)
+        out = np.empty_like(states)
+        for i, (car, u) in enumerate(zip(self.cars, (u1, u2))):
+            x, y, v = states[:, 3 * i], states[:, 3 * i + 1], states[:, 3 * i + 2]
+            m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64))
+            d = displacement(v, m.a, 1.0)
+            out[:, 3 * i] = x + car.heading[0] * d
+            out[:, 3 * i + 1] = m.y_new + car.heading[1] * d
+            out[:, 3 * i + 2] = v + m.a
+        return out
+
+    def is_safe(self, states: FloatArray, t: int) -> BoolArray:
+        """Membership in the paper's Omega at a sampling instant (time-invariant)."""
+        s = np.asarray(states, dtype=np.float64)
+        return self.pair_safe(s[:, 0], s[:, 1], s[:, 3], s[:, 4]) & self.road_safe(s[:, 0], s[:, 1])
+
+    def step_is_safe(self, states: FloatArray, u1: IntArray, u2: IntArray, t: int) -> BoolArray:
+        """Whether Omega holds at every check instant of the step (see CheckPoints)."""
+        pair_ok, road_ok, _, _ = self._step_parts(states, u1, u2)
+        return pair_ok & road_ok
+
+    def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
+        """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties."""
+        s = np.asarray(states, dtype=np.float64)
+        pair_ok, road_ok, m1, m2 = self._step_parts(s, u1, u2)
+        nxt = self.step(s, u1, u2)
+        i = 3 * (player - 1)
+        ok = pair_ok & road_ok if player == 1 else pair_ok
+        avail = m1.available if player == 1 else m2.available
+        return (self.progress(player, nxt[:, i], nxt[:, i + 1])
+                - self.collision_penalty * (~ok) - self.mask_penalty * (~avail))
+
+    def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
+        """pi^{i,0}: one-hot on the first action of the best plan against the frozen other."""
+        s = np.asarray(states, dtype=np.float64)
+        seqs = self._sequences[player]
+        n_u = self.cars[player - 1].actions.n
+        out = np.zeros((len(s), n_u))
+        block = max(1, _LEVEL0_BLOCK // (len(seqs) * self.checks.n))
+        for start in range(0, len(s), block):
+            rows = s[start: start + block]
+            best = self._level0_best(player, rows)
+            out[start + np.arange(len(rows)), seqs[best, 0]] = 1.0
+        return out
+
+    # -- helpers ----------------------------------------------------------------------
+    def _step_parts(self, states: FloatArray, u1: IntArray, u2: IntArray
+                    ) -> tuple[BoolArray, BoolArray, Motion, Motion]:
+        s = np.asarray(states, dtype=np.float64)
+        ego, human = self.cars
+        m1 = Motion.of(ego, s[:, 1], s[:, 2], np.asarray(u1, dtype=np.int64))
+        m2 = Motion.of(human, s[:, 4], s[:, 5], np.asarray(u2, dtype=np.int64))
+        x1, y1 = car_points(ego, s[:, 0], s[:, 1], s[:, 2], m1, self.checks, self.checks.new1)
+        x2, y2 = car_points(human, s[:, 3], s[:, 4], s[:, 5], m2, self.checks, self.checks.new2)
+        pair_ok = self.pair_safe(x1, y1, x2, y2).all(axis=-1)
+        road_ok = self.road_safe(x1, y1).all(axis=-1)
+        return pair_ok, road_ok, m1, m2
+
+    def _level0_best(self, player: int, s: FloatArray) -> IntArray:
+        """Index of level-0's chosen sequence for each state row, vectorized over all |U|^N."""
+        car = self.cars[player - 1]
+        seqs = self._sequences[player]  # (S, N)
+        i, o = 3 * (player - 1), 3 * (2 - player)
+        m, n_seq = len(s), len(seqs)
+        x = np.repeat(s[:, i, None], n_seq, axis=1)
+        y = np.repeat(s[:, i + 1, None], n_seq, axis=1)
+        v = np.repeat(s[:, i + 2, None], n_seq, axis=1)
+        xo = s[:, o, None, None]  # the frozen other, broadcast over (S, K)
+        yo = s[:, o + 1, None, None]
+        new = self.checks.new1 if player == 1 else self.checks.new2
+        total = np.zeros((m, n_seq))
+        for tau in range(self.horizon):
+            u = np.broadcast_to(seqs[:, tau], (m, n_seq))
+            mo = Motion.of(car, y, v, u)
+            xs, ys = car_points(car, x, y, v, mo, self.checks, new)
+            if player == 1:
+                ok = self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)
+            else:
+                ok = self.pair_safe(xo, yo, xs, ys)
+            ok = ok.all(axis=-1)
+            d = displacement(v, mo.a, 1.0)
+            x = x + car.heading[0] * d
+            y = mo.y_new + car.heading[1] * d
+            v = v + mo.a
+            r = (self.progress(player, x, y) - self.collision_penalty * (~ok)
+                 - self.mask_penalty * (~mo.available))
+            total += self.discount**tau * r
+        return self._break_ties(player, total)
+
+    def _break_ties(self, player: int, total: FloatArray) -> IntArray:
+        best = total.max(axis=1, keepdims=True)
+        tol = self.level0.tie_tolerance * np.maximum(1.0, np.abs(best))
+        near = total >= best - tol
+        if self.level0.tie_rule == "first":
+            return np.argmax(near, axis=1)
+        effort = self.cars[player - 1].actions.effort[self._sequences[player]].sum(axis=1)
+        key = np.where(near, effort[None, :], np.inf)
+        return np.argmin(key, axis=1)  # argmin returns the first of equal minima
+
+
+def trajectory_safety(game: DrivingGame, states: FloatArray, ego_actions, env_actions  # noqa: ANN001
+                      ) -> tuple[bool, bool]:
+    """(every step taken passed game.step_is_safe, every sampled state is in Omega).
+
+    ``states`` has one more row than there are actions (the last state has no action).
+    """
+    s = np.asarray(states, dtype=np.float64).reshape(-1, game.state_dim)
+    u1 = np.asarray(ego_actions, dtype=np.int64).reshape(-1)
+    u2 = np.asarray(env_actions, dtype=np.int64).reshape(-1)
+    n = min(len(u1), len(u2), len(s) - 1)
+    steps_ok = bool(game.step_is_safe(s[:n], u1[:n], u2[:n], 0).all()) if n else True
+    samples_ok = bool(game.is_safe(s[1:], 0).all()) if len(s) > 1 else True
+    return steps_ok, samples_ok

@@ -1,0 +1,162 @@
+"""Level-k behaviour models of both players (Section IV-A, Eq. levelk_policy).
+
+    pi^{i,k}(x, u) = softmax_u( Q^{i,k}(x, u) / temperature ),
+
+    Q^{i,k}(x, u) = max_{u^i_1..u^i_{N-1}} E[ sum_{tau=0}^{N-1} lambda^tau R^i(x_tau, u^1_tau, u^2_tau)
+                                            | x_0 = x, u^i_0 = u, the other player ~ pi^{-i,k-1} ],
+
+with the max over player i's own open-loop continuation taken outside the expectation, as the
+paper writes it, and no safety constraint inside the models. Level 0 is the game's own.
+
+How it is computed: for a fixed own action sequence a_0..a_{m-1} (m steps to go) the expected
+reward-to-go satisfies the backward recursion
+
+    W_m(x, a_0 a_1..a_{m-1}) = sum_o pi^{-i,k-1}(x, o) [ R^i(x, a_0, o) + lambda W_{m-1}(T(x, a_0, o), a_1..a_{m-1}) ],
+
+so W_m(x, .) is a vector over |U^i|^m sequences, shared by every start state whose tree
+passes through x. Q^{i,k}(x, u) = max over the continuation of W_N(x, u ...). Both W_m (m < N)
+and the policies are memoized per state id, across decisions and time steps, and computed in
+batches; branches the other player takes with probability exactly zero are skipped (exact).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chmpc.game import FloatArray, Game, GameSpec, IntArray
+from chmpc.graph import GameGraph, _GrowingRows
+
+#: Largest number of floats one batch of the W recursion may hold at once.
+_CHUNK_FLOATS = 4_000_000
+
+
+def softmax(q: FloatArray, temperature: float) -> FloatArray:
+    """Row-wise softmax of q / temperature, stable (the row maximum is subtracted first)."""
+    z = (q - q.max(axis=1, keepdims=True)) / temperature
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+class _MemoRows:
+    """Per-id memo of fixed-width float rows, aligned with a graph's id space."""
+
+    def __init__(self, width: int) -> None:
+        self.rows = _GrowingRows((width,), np.float64)
+        self.known = _GrowingRows((), np.bool_)
+
+    def grow_to(self, n: int) -> None:
+        if self.rows.n < n:
+            extra = n - self.rows.n
+            self.rows.extend(np.zeros((extra, self.rows.view.shape[1])))
+            self.known.extend(np.zeros(extra, dtype=np.bool_))
+
+    def missing(self, ids: IntArray) -> IntArray:
+        self.grow_to(int(ids.max()) + 1 if len(ids) else 0)
+        return np.unique(ids[~self.known.view[ids]])
+
+    def store(self, ids: IntArray, values: FloatArray) -> None:
+        self.grow_to(int(ids.max()) + 1)
+        self.rows.view[ids] = values
+        self.known.view[ids] = True
+
+
+class LevelKModels:
+    """Memoized level-k policies pi^{i,k} and Q-functions Q^{i,k} of a game.
+
+    ``policy(player, k, states)`` evaluates pi^{player,k} at state rows; ``policy_ids`` does the
+    same on the ids of ``self.graph``. Everything computed is kept for later calls.
+    """
+
+    def __init__(self, game: Game, spec: GameSpec, graph: GameGraph | None = None) -> None:
+        self.game = game
+        self.spec = spec
+        self.graph = graph if graph is not None else GameGraph(game)
+        self._policy: dict[tuple[int, int], _MemoRows] = {}
+        self._q: dict[tuple[int, int], _MemoRows] = {}
+        self._w: dict[tuple[int, int, int], _MemoRows] = {}
+
+    # -- public, on state rows ---------------------------------------------------------
+    def policy(self, player: int, k: int, states: FloatArray) -> FloatArray:
+        """pi^{player,k}(x, .) for each row of ``states``, shape (M, |U^player|)."""
+        return self.policy_ids(player, k, self.graph.intern(states))
+
+    def q_values(self, player: int, k: int, states: FloatArray) -> FloatArray:
+        """Q^{player,k}(x, .) for k >= 1, shape (M, |U^player|)."""
+        return self.q_ids(player, k, self.graph.intern(states))
+
+    # -- on ids ------------------------------------------------------------------------
+    def policy_ids(self, player: int, k: int, ids: IntArray) -> FloatArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        _check_player_level(player, k)
+        if k == 0:
+            return self.graph.level0(player, ids)
+        self._ensure(player, k, ids)
+        return self._policy[(player, k)].rows.view[ids]
+
+    def q_ids(self, player: int, k: int, ids: IntArray) -> FloatArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        _check_player_level(player, k)
+        if k == 0:
+            raise ValueError("level 0 is given by the game and has no Q-function")
+        self._ensure(player, k, ids)
+        return self._q[(player, k)].rows.view[ids]
+
+    def _ensure(self, player: int, k: int, ids: IntArray) -> None:
+        a_own = self.graph.n_actions[player - 1]
+        pol = self._policy.setdefault((player, k), _MemoRows(a_own))
+        todo = pol.missing(ids)
+        if len(todo) == 0:
+            return
+        w_full = self._w_compute(player, k, self.spec.horizon, todo)
+        q = w_full.reshape(len(todo), a_own, -1).max(axis=2)
+        self._q.setdefault((player, k), _MemoRows(a_own)).store(todo, q)
+        pol.store(todo, softmax(q, self.spec.temperature))
+
+    # -- the W recursion ---------------------------------------------------------------
+    def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        """W_m of player ``player`` against pi^{-player,k-1}, memoized (m < N)."""
+        width = self.graph.n_actions[player - 1] ** m
+        memo = self._w.setdefault((player, k, m), _MemoRows(width))
+        todo = memo.missing(ids)
+        if len(todo):
+            memo.store(todo, self._w_compute(player, k, m, todo))
+        return memo.rows.view[ids]
+
+    def _w_compute(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        """W_m(x, .) for the given ids, shape (len(ids), |U^player|^m), in batches."""
+        a1, a2 = self.graph.n_actions
+        a_own, a_oth = (a1, a2) if player == 1 else (a2, a1)
+        per_state = a_own * a_oth * a_own ** (m - 1)
+        chunk = max(1, _CHUNK_FLOATS // per_state)
+        out = np.empty((len(ids), a_own**m))
+        for start in range(0, len(ids), chunk):
+            sl = slice(start, start + chunk)
+            out[sl] = self._w_block(player, k, m, ids[sl])
+        return out
+
+    def _w_block(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        graph = self.graph
+        other = 3 - player
+        pi_o = self.policy_ids(other, k - 1, ids)  # (n, A_oth)
+        nxt = graph.successors(ids)
+        rew = graph.rewards(player, ids)
+        if player == 2:  # index as [state, own action, other's action]
+            nxt = nxt.transpose(0, 2, 1)
+            rew = rew.transpose(0, 2, 1)
+        n, a_own, a_oth = nxt.shape
+        if m == 1:
+            return np.einsum("no,nao->na", pi_o, rew)
+        taken = np.broadcast_to(pi_o[:, None, :] > 0.0, nxt.shape)
+        w_next = np.zeros((n, a_own, a_oth, a_own ** (m - 1)))
+        succ = nxt[taken]
+        w_next[taken] = self._w_memo(player, k, m - 1, succ)
+        lam = self.spec.discount
+        w = np.einsum("no,naor->nar", pi_o, rew[..., None] + lam * w_next)
+        return w.reshape(n, a_own**m)
+
+
+def _check_player_level(player: int, k: int) -> None:
+    if player not in (1, 2):
+        raise ValueError(f"player must be 1 or 2, got {player!r}")
+    if k < 0:
+        raise ValueError(f"level must be >= 0, got {k!r}")
