@@ -38,10 +38,23 @@ class CHAgent:
     """The paper's cognitive-hierarchy ego: a belief over K and a chance-constrained decision."""
 
     def __init__(self, models: LevelKModels, options: AgentOptions = AgentOptions(),
-                 belief: FloatArray | None = None) -> None:
+                 belief: FloatArray | None = None, levels: tuple[int, ...] | None = None,
+                 learn: bool = True) -> None:
+        """``levels``: the candidate levels K the agent reasons over (the spec's by default);
+        ``belief``: its prior over them (the spec's prior by default, uniform for other levels);
+        ``learn=False`` keeps the belief fixed (an agent that assumes it knows the level)."""
         self.models = models
         self.options = options
-        self._initial_belief = prior_belief(models) if belief is None else np.asarray(belief, float)
+        self.levels = models.spec.levels if levels is None else tuple(int(k) for k in levels)
+        self.learn = learn
+        if belief is not None:
+            self._initial_belief = np.asarray(belief, dtype=np.float64)
+        elif self.levels == models.spec.levels:
+            self._initial_belief = prior_belief(models)
+        else:
+            self._initial_belief = np.full(len(self.levels), 1.0 / len(self.levels))
+        if self._initial_belief.shape != (len(self.levels),):
+            raise ValueError(f"belief must have {len(self.levels)} entries, got {self._initial_belief.shape}")
         self.belief = self._initial_belief.copy()
         self.state: FloatArray | None = None
         self.t = 0
@@ -58,7 +71,8 @@ class CHAgent:
         """Solve DM_3 at the current state and belief."""
         if self.state is None:
             raise RuntimeError("call reset(state) before decide()")
-        self.last_decision = decide(self.models, self.state, self.belief, self.t, self.options.solver)
+        self.last_decision = decide(self.models, self.state, self.belief, self.t, self.options.solver,
+                                    self.levels)
         return self.last_decision
 
     def act(self, rng: np.random.Generator | None = None) -> int:
@@ -75,8 +89,9 @@ class CHAgent:
         """Take in x_{t+1} after applying ``ego_action`` at x_t: Bayesian update, advance t."""
         if self.state is None:
             raise RuntimeError("call reset(state) before observe()")
-        self.belief = update_belief(self.models, self.belief, self.state, ego_action, next_state,
-                                    self.options.likelihood_floor)
+        if self.learn:
+            self.belief = update_belief(self.models, self.belief, self.state, ego_action, next_state,
+                                        self.options.likelihood_floor, self.levels)
         self.state = np.asarray(next_state, dtype=np.float64).ravel()
         self.t += 1
         self.last_decision = None

@@ -28,8 +28,10 @@ def prior_belief(models: LevelKModels) -> FloatArray:
 
 
 def level_likelihoods(models: LevelKModels, state: FloatArray, ego_action: int,
-                      next_state: FloatArray) -> FloatArray:
-    """P(x' | x, u^1, sigma = k) for each k in K: the pi^{2,k}-mass of the matching u^2."""
+                      next_state: FloatArray, levels: tuple[int, ...] | None = None) -> FloatArray:
+    """P(x' | x, u^1, sigma = k) for each k in ``levels`` (the spec's K by default):
+    the pi^{2,k}-mass of the u^2 with T(x, u^1, u^2) = x'."""
+    levels = models.spec.levels if levels is None else levels
     graph = models.graph
     x, x_next = graph.intern(np.stack([np.ravel(state), np.ravel(next_state)]))
     a1 = graph.n_actions[0]
@@ -41,13 +43,15 @@ def level_likelihoods(models: LevelKModels, state: FloatArray, ego_action: int,
             f"no environment action takes state {graph.rows(np.array([x]))[0].tolist()} to "
             f"{graph.rows(np.array([x_next]))[0].tolist()} under ego action {int(ego_action)}")
     ids = np.array([x])
-    return np.array([models.policy_ids(2, k, ids)[0][matches].sum() for k in models.spec.levels])
+    return np.array([models.policy_ids(2, k, ids)[0][matches].sum() for k in levels])
 
 
 def update_belief(models: LevelKModels, belief: FloatArray, state: FloatArray, ego_action: int,
-                  next_state: FloatArray, likelihood_floor: float | None = None) -> FloatArray:
+                  next_state: FloatArray, likelihood_floor: float | None = None,
+                  levels: tuple[int, ...] | None = None) -> FloatArray:
     """One step of Eq. Bayesian: the posterior over K after observing x -> x' under u^1."""
-    lik = level_likelihoods(models, state, ego_action, next_state)
+    levels = models.spec.levels if levels is None else levels
+    lik = level_likelihoods(models, state, ego_action, next_state, levels)
     if likelihood_floor is not None:
         if not likelihood_floor > 0.0:
             raise ConfigError("likelihood_floor", f"must be > 0, got {likelihood_floor!r}")
@@ -57,7 +61,7 @@ def update_belief(models: LevelKModels, belief: FloatArray, state: FloatArray, e
     if not total > 0.0:
         raise ImpossibleObservationError(
             f"the observed transition under ego action {int(ego_action)} has probability zero "
-            f"under every level in K = {list(models.spec.levels)} with positive belief; "
+            f"under every level in K = {list(levels)} with positive belief; "
             "pass likelihood_floor to keep going")
     return post / total
 

@@ -333,8 +333,11 @@ def summary_lines(report: TabularReport, game_path: Path, max_rows: int = 10) ->
     """The human-readable summary of ``chmpc tabular``."""
     game, spec = report.game, report.spec
     a1, a2 = game.n_actions
-    history = ("none" if report.history is None else
-               f"{report.history.t} transitions, now at state {report.state}")
+    if report.history is None:
+        history = "none"
+    else:
+        n = report.history.t
+        history = f"{n} transition{'' if n == 1 else 's'}, now at state {report.state}"
     lines = [f"game         {game_path}",
              f"  states {game.n_states}, ego actions {a1}, environment actions {a2}",
              f"  horizon {spec.horizon}, discount {spec.discount:g}, epsilon {spec.epsilon:g}, "

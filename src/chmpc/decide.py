@@ -273,14 +273,14 @@ def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision
 
 
 def decide(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
-           options: SolverOptions = SolverOptions()) -> Decision:
-    """Solve DM_3 at ``state`` with belief ``belief`` over K at time t."""
-    tables = sequence_tables(models, state, belief, t)
+           options: SolverOptions = SolverOptions(), levels: tuple[int, ...] | None = None) -> Decision:
+    """Solve DM_3 at ``state`` at time t with ``belief`` over ``levels`` (the spec's K by default)."""
+    tables = sequence_tables(models, state, belief, t, levels)
     return solve_tables(tables.value, tables.safety, models.spec.epsilon, options)
 
 
 def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
-                 maxiter: int = 100) -> Decision:
+                 maxiter: int = 100, levels: tuple[int, ...] | None = None) -> Decision:
     """The paper's method: SLSQP, finite-difference derivatives, uniform start, Props. 1-2 per evaluation.
 
     Returned for comparison; bounds are not computed (None).
@@ -295,7 +295,7 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
         key = z.tobytes()
         if key not in last:
             last.clear()
-            last[key] = predict(models, state, belief, _project(z.reshape(n, a)), t)
+            last[key] = predict(models, state, belief, _project(z.reshape(n, a)), t, levels)
         return last[key]
 
     cons = [{"type": "eq", "fun": lambda z: z.reshape(n, a).sum(axis=1) - 1.0},
@@ -305,6 +305,6 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
         res = minimize(lambda z: -pred(z).value, np.full(n * a, 1.0 / a), bounds=[(0.0, 1.0)] * (n * a),
                        constraints=cons, method="SLSQP", options={"maxiter": maxiter})
     gamma = _project(res.x.reshape(n, a))
-    out = predict(models, state, belief, gamma, t)
+    out = predict(models, state, belief, gamma, t, levels)
     return Decision(gamma=gamma, value=out.value, safety=out.safety, upper_bound=None, lower_bound=None,
                     feasible=out.safety >= level - SolverOptions().feasibility_tol)

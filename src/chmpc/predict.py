@@ -56,24 +56,30 @@ class _Entries:
     lev: IntArray
     alive: np.ndarray
     p: FloatArray
+    levels: tuple[int, ...]
 
 
-def _initial(models: LevelKModels, state: FloatArray, belief: FloatArray) -> _Entries:
+def _initial(models: LevelKModels, state: FloatArray, belief: FloatArray,
+             levels: tuple[int, ...] | None) -> _Entries:
     """pi_{0|t}: the observed state with the belief over K (levels of zero belief dropped)."""
+    levels = models.spec.levels if levels is None else tuple(int(k) for k in levels)
     b = np.asarray(belief, dtype=np.float64).ravel()
-    if b.shape != (len(models.spec.levels),):
-        raise ValueError(f"belief must have {len(models.spec.levels)} entries, got {b.shape}")
+    if b.shape != (len(levels),):
+        raise ValueError(f"belief must have {len(levels)} entries (levels {list(levels)}), got {b.shape}")
     x = models.graph.intern(np.asarray(state, dtype=np.float64).reshape(1, -1))[0]
     lev = np.flatnonzero(b > 0.0)
     n = len(lev)
     return _Entries(np.zeros(n, np.int64), np.full(n, x, np.int64), lev.astype(np.int64),
-                    np.ones(n, np.bool_), b[lev])
+                    np.ones(n, np.bool_), b[lev], levels)
 
 
 def _environment_policy(models: LevelKModels, e: _Entries) -> FloatArray:
     """pi^{2,sigma}(x, .) for each entry, by its own level."""
+    levels = e.levels
+    if len(levels) == 1:
+        return models.policy_ids(2, levels[0], e.sid)
     out = np.empty((len(e.sid), models.graph.n_actions[1]))
-    for j, k in enumerate(models.spec.levels):
+    for j, k in enumerate(levels):
         sel = e.lev == j
         if sel.any():
             out[sel] = models.policy_ids(2, k, e.sid[sel])
@@ -85,15 +91,16 @@ def _one_step(models: LevelKModels, e: _Entries, t: int) -> tuple[FloatArray, Fl
     """Per entry and ego action: expected reward, safe-survival mass; and the raw branches."""
     graph = models.graph
     pi2 = _environment_policy(models, e)                     # (n, A2)
-    rew = np.einsum("nb,nab->na", pi2, graph.rewards(1, e.sid))
+    rew = np.matmul(graph.rewards(1, e.sid), pi2[:, :, None])[:, :, 0]
     safe = graph.step_safe(e.sid, t)                         # (n, A1, A2)
-    survive = np.einsum("nb,nab->na", pi2, safe) * e.alive[:, None]
+    survive = np.matmul(safe, pi2[:, :, None])[:, :, 0] * e.alive[:, None]
     return rew, survive, pi2, graph.successors(e.sid), safe
 
 
 def _merge(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p: FloatArray,
-           n_levels: int, n_states: int) -> _Entries:
+           levels: tuple[int, ...], n_states: int) -> _Entries:
     """Sum the mass of entries that share (prefix, state, level, alive); drop zero mass."""
+    n_levels = len(levels)
     keep = p > 0.0
     prefix, sid, lev, alive, p = prefix[keep], sid[keep], lev[keep], alive[keep], p[keep]
     key = ((prefix * n_states + sid) * n_levels + lev) * 2 + alive
@@ -103,7 +110,7 @@ def _merge(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p:
     rest = uniq // 2
     lev_u = rest % n_levels
     rest //= n_levels
-    return _Entries(rest // n_states, rest % n_states, lev_u, alive_u, mass)
+    return _Entries(rest // n_states, rest % n_states, lev_u, alive_u, mass, levels)
 
 
 def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, nxt: IntArray, safe: np.ndarray,
@@ -120,7 +127,7 @@ def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, nxt: IntArray, s
     return _merge(np.broadcast_to(prefix, shape).ravel(), nxt.ravel(),
                   np.broadcast_to(e.lev[:, None, None], shape).ravel(),
                   (e.alive[:, None, None] & safe).ravel(), np.broadcast_to(w, shape).ravel(),
-                  len(models.spec.levels), models.graph.n_states)
+                  e.levels, models.graph.n_states)
 
 
 def _sum_by_prefix(prefix: IntArray, rows: FloatArray, n_prefix: int) -> FloatArray:
@@ -131,13 +138,16 @@ def _sum_by_prefix(prefix: IntArray, rows: FloatArray, n_prefix: int) -> FloatAr
 
 
 def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: FloatArray,
-            t: int = 0) -> Prediction:
-    """value(Gamma) and safety(Gamma) for one randomized rule ``gamma`` of shape (N, |U^1|)."""
+            t: int = 0, levels: tuple[int, ...] | None = None) -> Prediction:
+    """value(Gamma) and safety(Gamma) for one randomized rule ``gamma`` of shape (N, |U^1|).
+
+    ``belief`` is over ``levels`` (the spec's K by default).
+    """
     gamma = np.asarray(gamma, dtype=np.float64)
     n_h = models.spec.horizon
     if gamma.shape != (n_h, models.graph.n_actions[0]):
         raise ValueError(f"gamma must have shape {(n_h, models.graph.n_actions[0])}, got {gamma.shape}")
-    e = _initial(models, state, belief)
+    e = _initial(models, state, belief, levels)
     lam = models.spec.discount
     value = 0.0
     for tau in range(n_h):
@@ -150,11 +160,11 @@ def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: 
 
 
 def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
-                    t: int = 0) -> SequenceTables:
+                    t: int = 0, levels: tuple[int, ...] | None = None) -> SequenceTables:
     """value and safety of every pure ego sequence (the multilinear forms' coefficients)."""
     n_h = models.spec.horizon
     a1 = models.graph.n_actions[0]
-    e = _initial(models, state, belief)
+    e = _initial(models, state, belief, levels)
     lam = models.spec.discount
     value = np.zeros((a1,) * n_h)
     for tau in range(n_h):

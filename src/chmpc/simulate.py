@@ -65,6 +65,6 @@ def run_episode(game: Game, agent: CHAgent, human: EnvironmentPlayer, x0: FloatA
         decisions.append(StepDecision(gamma=tuple(tuple(r) for r in d.gamma.tolist()), value=d.value,
                                       safety=d.safety, upper_bound=d.upper_bound, feasible=d.feasible))
     true_level = getattr(human, "level", None)
-    return Trace(levels=agent.models.spec.levels, true_level=true_level, seed=seed,
+    return Trace(levels=agent.levels, true_level=true_level, seed=seed,
                  states=tuple(states), ego_actions=tuple(ego), env_actions=tuple(env),
                  beliefs=tuple(beliefs), decisions=tuple(decisions), decision_times=tuple(times))

@@ -60,10 +60,14 @@ class CheckPoints:
     new2: BoolArray
 
     @classmethod
-    def from_config(cls, safety: SafetyConfig) -> CheckPoints:
+    def from_config(cls, safety: SafetyConfig, lane_changes: bool = True) -> CheckPoints:
+        """The check instants; without lane changes only tau = j / n (j = 1..n) are needed."""
         if safety.check == "sample_instants":
             return cls(np.array([1.0]), np.array([True]), np.array([True]))
         n = safety.substeps
+        if not lane_changes:
+            tau = np.arange(1, n + 1, dtype=np.float64) / n
+            return cls(tau, np.ones(n, dtype=np.bool_), np.ones(n, dtype=np.bool_))
         c = safety.lane_change_at
         points: list[tuple[float, bool, bool]] = []
         for tau in sorted({j / n for j in range(1, n + 1)} | {c}):
@@ -136,7 +140,8 @@ class DrivingGame(Game):
                  reward: RewardConfig, level0: Level0Config, horizon: int, discount: float) -> None:
         self.cars = (ego, human)
         self.safety = safety
-        self.checks = CheckPoints.from_config(safety)
+        changes = any(c.lanes is not None and any(c.actions.lane_change) for c in self.cars)
+        self.checks = CheckPoints.from_config(safety, lane_changes=changes)
         self.collision_penalty = float(reward.collision_penalty)
         self.mask_penalty = float(reward.mask_penalty)
         self.level0 = level0

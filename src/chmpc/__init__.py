@@ -1,0 +1,29 @@
+"""chmpc: cognitive-hierarchy models, Bayesian level inference and chance-constrained
+receding-horizon control for two-player dynamic games.
+
+The public API, re-exported. Equation labels refer to Li, Li, Girard and Kolmanovsky,
+"Decision making in dynamic and interactive environments based on cognitive hierarchy
+theory, Bayesian inference, and predictive control".
+"""
+
+from chmpc.agent import AgentOptions, CHAgent
+from chmpc.belief import belief_after, level_likelihoods, prior_belief, update_belief
+from chmpc.decide import Decision, SolverOptions, decide, decide_paper, solve_tables
+from chmpc.errors import ChmpcError, ConfigError, ImpossibleObservationError
+from chmpc.game import Game, GameSpec
+from chmpc.levelk import LevelKModels, softmax
+from chmpc.predict import Prediction, SequenceTables, predict, sequence_tables
+from chmpc.simulate import LevelKHuman, run_episode
+from chmpc.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
+from chmpc.trace import StepDecision, Trace
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AgentOptions", "CHAgent", "ChmpcError", "ConfigError", "Decision", "Game", "GameSpec",
+    "ImpossibleObservationError", "LevelKHuman", "LevelKModels", "Prediction", "SequenceTables",
+    "SolverOptions", "StepDecision", "TabularGame", "Trace", "belief_after", "decide",
+    "decide_paper", "level_likelihoods", "load_tabular", "predict", "prior_belief",
+    "run_episode", "save_tabular", "sequence_tables", "softmax", "solve_tables",
+    "tabular_from_arrays", "update_belief",
+]
