@@ -95,6 +95,12 @@ def make_tables(rng: np.random.Generator, s: int, a1: int, a2: int, *, integer_r
             "pi2_level0": random_policy_table(rng, s, a2, sparse)}
 
 
+def sizes(lo: int, hi: int) -> st.SearchStrategy[int]:
+    """An integer in lo..hi, biased towards hi (hypothesis favours small draws, so we draw the
+    distance from hi). Failing examples therefore shrink towards the largest size."""
+    return st.integers(0, hi - lo).map(lambda d: hi - d)
+
+
 @st.composite
 def specs(draw, max_horizon: int = 3, levels=None) -> GameSpec:
     if levels is None:
@@ -108,7 +114,7 @@ def specs(draw, max_horizon: int = 3, levels=None) -> GameSpec:
     else:
         prior = random_distribution(rng, len(levels), zeros=prior_kind == "zeros")
     return GameSpec(
-        horizon=draw(st.integers(1, max_horizon)),
+        horizon=draw(sizes(1, max_horizon)),
         discount=draw(st.one_of(st.just(1.0), st.floats(0.05, 1.0))),
         epsilon=draw(st.one_of(st.sampled_from([0.0, 1.0]), st.floats(0.0, 1.0))),
         levels=tuple(levels),
@@ -120,9 +126,9 @@ def specs(draw, max_horizon: int = 3, levels=None) -> GameSpec:
 @st.composite
 def cases(draw, max_states: int = 6, max_a1: int = 3, max_a2: int = 3, max_horizon: int = 3,
           levels=None) -> Case:
-    s = draw(st.integers(1, max_states))
-    a1 = draw(st.integers(1, max_a1))
-    a2 = draw(st.integers(1, max_a2))
+    s = draw(sizes(1, max_states))
+    a1 = draw(sizes(1, max_a1))
+    a2 = draw(sizes(1, max_a2))
     seed = draw(st.integers(0, 2**32 - 1))
     tables = make_tables(np.random.default_rng(seed), s, a1, a2,
                          integer_rewards=draw(st.booleans()), sparse=draw(st.booleans()),

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 
+from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import belief_after
 from chmpc.cli import dumps, json_safe, main
 from chmpc.decide import decide
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.agent import AgentOptions, CHAgent
 from chmpc.tabular import TabularGame, load_tabular, save_tabular
 
 S, A1, A2 = 7, 2, 3
@@ -210,11 +210,12 @@ def test_episode_is_deterministic_per_seed(game_file: Path, write_json) -> None:
     trace = run_episode(game, CHAgent(models, AgentOptions()), LevelKHuman(models, 2), rows[-1], 6,
                         np.random.default_rng(11), t0=2, belief0=belief, seed=11)
     expected = json.loads(json.dumps(trace.to_dict()))
-    expected.pop("decision_times")
-    assert _without_times(first)["episode"]["ego_actions"] == expected["ego_actions"]
-    assert _without_times(first)["episode"]["env_actions"] == expected["env_actions"]
-    assert _without_times(first)["episode"]["states"] == expected["states"]
+    for key in ("states", "ego_actions", "env_actions", "levels", "true_level", "seed"):
+        assert episode[key] == expected[key], key
     np.testing.assert_allclose(episode["beliefs"], expected["beliefs"], rtol=1e-12, atol=1e-15)
+    for got, want in zip(episode["decisions"], expected["decisions"]):
+        np.testing.assert_allclose(got["gamma"], want["gamma"], atol=1e-9)
+        assert got["value"] == pytest.approx(want["value"], abs=1e-9)
 
 
 def test_episode_true_level_outside_k(game_file: Path) -> None:
@@ -319,6 +320,10 @@ def test_unreadable_game_file(tmp_path: Path) -> None:
     junk = tmp_path / "junk.npz"
     junk.write_text("not a zip file")
     assert_input_error(invoke("tabular", junk, "--json"), str(junk))
+    npy = tmp_path / "array.npz"
+    with npy.open("wb") as f:
+        np.save(f, np.zeros(3))
+    assert_input_error(invoke("tabular", npy), str(npy))
 
 
 # -- bad histories and options -------------------------------------------------------------

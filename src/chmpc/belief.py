@@ -62,7 +62,7 @@ def update_belief(models: LevelKModels, belief: FloatArray, state: FloatArray, e
         raise ImpossibleObservationError(
             f"the observed transition under ego action {int(ego_action)} has probability zero "
             f"under every level in K = {list(levels)} with positive belief; "
-            "pass likelihood_floor to keep going")
+            "use a likelihood floor (robust mode) to keep going")
     return post / total
 
 

@@ -32,7 +32,7 @@ import numpy as np
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import prior_belief, update_belief
 from chmpc.decide import Decision, decide
-from chmpc.errors import ChmpcError, ConfigError, ImpossibleObservationError
+from chmpc.errors import ChmpcError, ConfigError
 from chmpc.game import FloatArray, GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.simulate import LevelKHuman, run_episode

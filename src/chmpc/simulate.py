@@ -12,7 +12,6 @@ from typing import Protocol
 
 import numpy as np
 
-from chmpc.agent import CHAgent
 from chmpc.game import FloatArray, Game
 from chmpc.levelk import LevelKModels
 from chmpc.trace import StepDecision, Trace
@@ -38,7 +37,19 @@ class LevelKHuman:
         return int(rng.choice(len(p), p=p / p.sum()))
 
 
-def run_episode(game: Game, agent: CHAgent, human: EnvironmentPlayer, x0: FloatArray, steps: int,
+class EgoAgent(Protocol):
+    """Player 1 in the loop (:class:`chmpc.agent.CHAgent` and the baselines)."""
+
+    levels: tuple[int, ...]
+    belief: FloatArray
+
+    def reset(self, state: FloatArray, t: int = 0, belief: FloatArray | None = None) -> None: ...
+    def decide(self) -> object: ...
+    def act(self, rng: np.random.Generator | None = None) -> int: ...
+    def observe(self, ego_action: int, next_state: FloatArray) -> None: ...
+
+
+def run_episode(game: Game, agent: EgoAgent, human: EnvironmentPlayer, x0: FloatArray, steps: int,
                 rng: np.random.Generator, t0: int = 0, belief0: FloatArray | None = None,
                 done: Callable[[FloatArray], bool] | None = None, seed: int | None = None) -> Trace:
     """Run up to ``steps`` steps from x0 (stopping early once ``done(state)``) and record them."""
@@ -62,8 +73,7 @@ def run_episode(game: Game, agent: CHAgent, human: EnvironmentPlayer, x0: FloatA
         env.append(u2)
         states.append(tuple(x.tolist()))
         beliefs.append(tuple(agent.belief.tolist()))
-        decisions.append(StepDecision(gamma=tuple(tuple(r) for r in d.gamma.tolist()), value=d.value,
-                                      safety=d.safety, upper_bound=d.upper_bound, feasible=d.feasible))
+        decisions.append(StepDecision.of(d))
     true_level = getattr(human, "level", None)
     return Trace(levels=agent.levels, true_level=true_level, seed=seed,
                  states=tuple(states), ego_actions=tuple(ego), env_actions=tuple(env),

@@ -127,11 +127,13 @@ class TabularGame(Game):
 
 def load_tabular(path: str | Path) -> tuple[TabularGame, GameSpec]:
     """Read and validate a game file; every problem is a ConfigError naming the field."""
+    if not Path(path).is_file():
+        raise ConfigError(str(path), "no such file")
+    if not zipfile.is_zipfile(path):
+        raise ConfigError(str(path), "not a readable .npz file (not a zip archive of arrays)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise ConfigError(str(path), "no such file") from None
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise ConfigError(str(path), f"not a readable .npz file ({exc})") from None
     return tabular_from_arrays(arrays)

@@ -6,16 +6,36 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class StepDecision:
     """The DM_3 solution applied at one step (see :class:`chmpc.decide.Decision`)."""
 
     gamma: tuple[tuple[float, ...], ...]
-    value: float
-    safety: float
+    value: float | None
+    safety: float | None
     upper_bound: float | None
-    feasible: bool
+    feasible: bool | None
+
+    @classmethod
+    def of(cls, decision: object) -> StepDecision:
+        """The recorded fields of a decision (a Decision, or a baseline's plan)."""
+        d = decision
+        return cls(gamma=tuple(tuple(float(v) for v in r) for r in np.asarray(d.gamma).tolist()),
+                   value=_opt(d.value, float), safety=_opt(d.safety, float),
+                   upper_bound=_opt(d.upper_bound, float), feasible=_opt(d.feasible, bool))
+
+    @classmethod
+    def from_dict(cls, s: dict) -> StepDecision:
+        return cls(gamma=tuple(tuple(float(v) for v in r) for r in s["gamma"]),
+                   value=_opt(s["value"], float), safety=_opt(s["safety"], float),
+                   upper_bound=_opt(s["upper_bound"], float), feasible=_opt(s["feasible"], bool))
+
+
+def _opt(value: object, kind: type) -> object:
+    return None if value is None else kind(value)
 
 
 @dataclass(frozen=True)
@@ -66,10 +86,7 @@ class Trace:
     @classmethod
     def from_dict(cls, d: dict) -> Trace:
         tup = lambda rows: tuple(tuple(float(v) for v in r) for r in rows)  # noqa: E731
-        decisions = tuple(StepDecision(gamma=tup(s["gamma"]), value=float(s["value"]),
-                                       safety=float(s["safety"]),
-                                       upper_bound=None if s["upper_bound"] is None else float(s["upper_bound"]),
-                                       feasible=bool(s["feasible"])) for s in d["decisions"])
+        decisions = tuple(StepDecision.from_dict(s) for s in d["decisions"])
         return cls(levels=tuple(int(k) for k in d["levels"]),
                    true_level=None if d["true_level"] is None else int(d["true_level"]),
                    seed=None if d["seed"] is None else int(d["seed"]),

@@ -1,0 +1,267 @@
+"""The decision DM_3: multilinear forms, LP bound, pure-sequence bound and the solver."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from chmpc.decide import (Decision, SolverOptions, best_on_simplex, decide, decide_paper, lp_bound,
+                          multilinear, multilinear_grad, pure_gamma, solve_tables)
+from chmpc.game import GameSpec
+from chmpc.levelk import LevelKModels
+from chmpc.predict import predict, sequence_tables
+from chmpc.tabular import TabularGame
+from oracles import (LevelKOracle, best_feasible_pure, enumerate_prediction, lp_on_simplex,
+                     lp_upper_bound, multilinear_enum, safe_set_step)
+from strategies import beliefs, cases, fast, gammas, make_tables, models_of, scenarios, tables_fg
+
+TOL = 1e-9  # the solver's feasibility slack (SolverOptions.feasibility_tol)
+
+
+def _random_gamma(rng, n, a):
+    g = rng.random((n, a)) ** 3
+    return g / g.sum(axis=1, keepdims=True)
+
+
+# -- the multilinear forms -------------------------------------------------------------------
+@fast(60)
+@given(tables_fg(), st.integers(0, 2**32 - 1))
+def test_multilinear_and_gradient(fg, seed):
+    f, _ = fg
+    n, a = f.ndim, f.shape[0]
+    rng = np.random.default_rng(seed)
+    g = _random_gamma(rng, n, a)
+    assert multilinear(f, g) == pytest.approx(multilinear_enum(f, g), rel=1e-12, abs=1e-12)
+    grad = multilinear_grad(f, g)
+    assert grad.shape == (n, a)
+    for tau in range(n):
+        for u in range(a):
+            # exact: the form is linear in gamma_tau, so the partial is the value at e_u
+            e = g.copy()
+            e[tau] = np.eye(a)[u]
+            assert grad[tau, u] == pytest.approx(multilinear_enum(f, e), rel=1e-10, abs=1e-10)
+            # central finite difference (exact up to rounding for a linear function)
+            h = 1e-6
+            up, dn = g.copy(), g.copy()
+            up[tau, u] += h
+            dn[tau, u] -= h
+            fd = (multilinear(f, up) - multilinear(f, dn)) / (2 * h)
+            assert grad[tau, u] == pytest.approx(fd, rel=1e-6, abs=1e-6)
+    # Euler's identity for a form of degree 1 in each block: <grad_tau, gamma_tau> = value
+    for tau in range(n):
+        assert grad[tau] @ g[tau] == pytest.approx(multilinear(f, g), rel=1e-10, abs=1e-10)
+
+
+@fast(60)
+@given(st.integers(1, 6), st.integers(0, 2**32 - 1), st.floats(-0.2, 1.2))
+def test_best_on_simplex_equals_linprog(n, seed, level):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-3, 3, n)
+    b = rng.random(n) if rng.random() < 0.7 else rng.integers(0, 3, n) / 2.0
+    got = best_on_simplex(a, b, level)
+    ref = lp_on_simplex(a, b, level)
+    if ref is None:
+        assert got is None
+        return
+    assert got is not None
+    assert np.all(got >= -1e-15) and got.sum() == pytest.approx(1.0, abs=1e-12)
+    assert b @ got >= level - 1e-12
+    assert a @ got == pytest.approx(ref, abs=1e-8)
+
+
+@fast(60)
+@given(tables_fg(), st.floats(0.0, 1.0))
+def test_lp_bound_equals_linprog(fg, level):
+    f, g = fg
+    got = lp_bound(f.ravel(), g.ravel(), level)
+    ref = lp_upper_bound(f, g, level)
+    if ref is None:
+        assert got is None
+        return
+    value, p = got
+    assert value == pytest.approx(ref, abs=1e-8)
+    assert np.all(p >= -1e-12) and p.sum() == pytest.approx(1.0, abs=1e-9)
+    assert p @ g.ravel() >= level - 1e-9
+
+
+# -- the solver on tables --------------------------------------------------------------------
+def _check_decision(d: Decision, f, g, epsilon: float) -> None:
+    """Everything DM_3 promises, checked against brute force and our own linprog."""
+    level = 1.0 - epsilon
+    n, a = f.ndim, f.shape[0]
+    assert d.gamma.shape == (n, a)
+    assert np.all(d.gamma >= 0.0)
+    np.testing.assert_allclose(d.gamma.sum(axis=1), 1.0, atol=1e-9)
+    assert d.value == pytest.approx(multilinear_enum(f, d.gamma), abs=1e-9, rel=1e-9)
+    assert d.safety == pytest.approx(multilinear_enum(g, d.gamma), abs=1e-9)
+    assert d.action == int(np.argmax(d.gamma[0]))
+    lower = best_feasible_pure(f, g, level - TOL)
+    if lower is None:
+        # nothing feasible: the safest rule, and it says so
+        assert d.feasible is False
+        assert d.upper_bound is None and d.lower_bound is None and d.gap is None
+        assert d.safety == pytest.approx(float(g.max()), abs=1e-9)
+        assert d.value >= best_feasible_pure(f, g, float(g.max()) - TOL) - 1e-9
+        return
+    assert d.feasible is True
+    assert d.safety >= level - TOL
+    upper = lp_upper_bound(f, g, level - TOL)
+    assert upper is not None
+    assert lower - 1e-9 <= d.value <= upper + 1e-7
+    assert d.lower_bound == pytest.approx(lower, abs=1e-12)
+    assert d.upper_bound == pytest.approx(upper, abs=1e-7)
+    assert d.gap == pytest.approx(d.upper_bound - d.value, abs=1e-12)
+    assert d.gap >= -1e-7
+
+
+@fast(120)
+@given(tables_fg(), st.one_of(st.sampled_from([0.0, 1.0]), st.floats(0.0, 1.0)))
+def test_solve_tables_between_bounds(fg, epsilon):
+    f, g = fg
+    _check_decision(solve_tables(f, g, epsilon), f, g, epsilon)
+
+
+@fast(60)
+@given(tables_fg(max_n=1), st.floats(0.0, 1.0))
+def test_single_step_is_exactly_the_lp(fg, epsilon):
+    """N = 1: product distributions are all distributions, so the optimum is the LP bound."""
+    f, g = fg
+    d = solve_tables(f, g, epsilon)
+    _check_decision(d, f, g, epsilon)
+    if d.feasible:
+        assert d.value == pytest.approx(lp_upper_bound(f, g, 1.0 - epsilon - TOL), abs=1e-7)
+
+
+@fast(60)
+@given(tables_fg())
+def test_unconstrained_optimum_is_the_best_pure_sequence(fg):
+    """epsilon = 1: the max of a multilinear form over a product of simplices is at a vertex."""
+    f, g = fg
+    d = solve_tables(f, g, 1.0)
+    assert d.feasible
+    assert d.value == pytest.approx(float(f.max()), abs=1e-9)
+    assert d.upper_bound == pytest.approx(float(f.max()), abs=1e-7)
+
+
+def test_infeasible_returns_the_safest_rule():
+    f = np.array([[5.0, 1.0], [2.0, 0.0]])
+    g = np.array([[0.1, 0.6], [0.6, 0.3]])
+    d = solve_tables(f, g, 0.2)   # needs safety >= 0.8; the best any Gamma reaches is 0.6
+    assert d.feasible is False and d.upper_bound is None and d.lower_bound is None
+    assert d.safety == pytest.approx(0.6, abs=1e-9)
+    assert d.value == pytest.approx(2.0, abs=1e-9)   # the better of the two safest sequences
+    np.testing.assert_allclose(d.gamma, [[0.0, 1.0], [1.0, 0.0]], atol=1e-9)
+    assert set(d.to_dict()) == {"gamma", "value", "safety", "upper_bound", "lower_bound", "feasible",
+                                "action"}
+
+
+def test_randomization_beats_every_pure_sequence():
+    """N = 1, safety is 1 for action 0 (value 0) and 0 for action 1 (value 1), epsilon = 0.3:
+    no pure action is both feasible and good; the optimum mixes 0.7/0.3 for value 0.3."""
+    d = solve_tables(np.array([0.0, 1.0]), np.array([1.0, 0.0]), 0.3)
+    assert d.feasible
+    assert d.value == pytest.approx(0.3, abs=1e-9)
+    np.testing.assert_allclose(d.gamma, [[0.7, 0.3]], atol=1e-9)
+    assert d.lower_bound == pytest.approx(0.0) and d.upper_bound == pytest.approx(0.3, abs=1e-9)
+
+
+def test_solver_options_are_validated():
+    for bad in ({"feasibility_tol": -1.0}, {"feasibility_tol": 0.1}, {"pure_starts": 0}):
+        with pytest.raises(ValueError):
+            SolverOptions(**bad)
+
+
+# -- the solver on games ---------------------------------------------------------------------
+def _enumerated_tables(case, x, b):
+    """F and G of every pure sequence by trajectory enumeration with the oracle's policies."""
+    oracle = LevelKOracle.from_game(case.game, case.spec)
+    pi2 = {k: oracle.policy_table(2, k) for k in case.spec.levels}
+    shape = (case.A1,) * case.spec.horizon
+    f, g = np.zeros(shape), np.zeros(shape)
+    for s in itertools.product(range(case.A1), repeat=case.spec.horizon):
+        f[s], g[s] = enumerate_prediction(case.game.next_state, case.game.reward1,
+                                          safe_set_step(case.game.safe), pi2, case.spec.levels, b,
+                                          pure_gamma(s, case.A1), case.spec.discount, x)
+    return f, g
+
+
+@fast(50)
+@given(scenarios())
+def test_decide_on_games_against_brute_force(sc):
+    case, x, b, _ = sc
+    models = models_of(case)
+    d = decide(models, case.game.row(x), b)
+    f, g = _enumerated_tables(case, x, b)
+    _check_decision(d, f, g, case.spec.epsilon)
+    # and the reported numbers are the prediction of the returned Gamma
+    out = predict(models, case.game.row(x), b, d.gamma)
+    assert d.value == pytest.approx(out.value, abs=1e-9, rel=1e-9)
+    assert d.safety == pytest.approx(out.safety, abs=1e-9)
+
+
+@fast(30)
+@given(scenarios(), st.integers(0, 4))
+def test_decide_is_solve_tables_on_sequence_tables(sc, t):
+    case, x, b, _ = sc
+    models = models_of(case)
+    d = decide(models, case.game.row(x), b, t)
+    tab = sequence_tables(models, case.game.row(x), b, t)
+    ref = solve_tables(tab.value, tab.safety, case.spec.epsilon)
+    np.testing.assert_allclose(d.gamma, ref.gamma, atol=1e-12)
+    assert d.value == pytest.approx(ref.value, abs=1e-12) and d.feasible == ref.feasible
+
+
+def _paper_cases():
+    """A handful of small games on which the paper's SLSQP from a uniform start succeeds."""
+    out = []
+    for seed, (s, a1, a2, n, eps) in enumerate([(4, 2, 2, 2, 0.3), (5, 3, 2, 2, 0.2), (3, 2, 3, 3, 0.5),
+                                                (6, 3, 3, 2, 0.4), (4, 2, 2, 3, 1.0), (5, 2, 2, 1, 0.1)]):
+        rng = np.random.default_rng(100 + seed)
+        game = TabularGame(**make_tables(rng, s, a1, a2, integer_rewards=False, sparse=False,
+                                         safe_kind="random"))
+        spec = GameSpec(horizon=n, discount=0.9, epsilon=eps, levels=(1, 2), prior=(0.5, 0.5))
+        out.append((game, spec, int(rng.integers(s))))
+    return out
+
+
+@pytest.mark.parametrize("game, spec, x", _paper_cases())
+def test_decide_at_least_as_good_as_the_papers_method(game, spec, x):
+    models = LevelKModels(game, spec)
+    b = np.array(spec.prior)
+    ours = decide(models, game.row(x), b)
+    paper = decide_paper(models, game.row(x), b)
+    assert np.all(paper.gamma >= 0) and np.allclose(paper.gamma.sum(axis=1), 1.0)
+    if paper.feasible:
+        assert ours.feasible
+        assert ours.value >= paper.value - 1e-6
+    if ours.feasible:
+        assert ours.safety >= 1.0 - spec.epsilon - TOL
+        assert ours.value <= ours.upper_bound + 1e-9
+
+
+@fast(20)
+@given(cases(), st.data())
+def test_decision_respects_the_chance_constraint_on_the_fast_prediction(case, data):
+    """Whatever the belief, a feasible decision's Gamma meets safety >= 1 - epsilon under predict,
+    and an infeasible one reaches the largest safety of any pure sequence."""
+    models = models_of(case)
+    x = data.draw(st.integers(0, case.S - 1))
+    b = data.draw(beliefs(len(case.spec.levels)))
+    d = decide(models, case.game.row(x), b)
+    out = predict(models, case.game.row(x), b, d.gamma)
+    tab = sequence_tables(models, case.game.row(x), b)
+    if d.feasible:
+        assert out.safety >= 1.0 - case.spec.epsilon - TOL
+    else:
+        assert float(tab.safety.max()) < 1.0 - case.spec.epsilon - TOL
+        assert out.safety == pytest.approx(float(tab.safety.max()), abs=1e-9)
+    # no rule in a random sample does better than the decision while meeting the constraint
+    for _ in range(5):
+        g = data.draw(gammas(case.spec.horizon, case.A1))
+        o = predict(models, case.game.row(x), b, g)
+        if d.feasible and o.safety >= 1.0 - case.spec.epsilon:
+            assert o.value <= d.upper_bound + 1e-9
