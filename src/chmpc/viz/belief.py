@@ -57,7 +57,7 @@ def draw_belief(ax: Axes, trace: Trace, threshold: float = THRESHOLD) -> Axes:
     ax.grid(True, color="#eeeeee", linewidth=0.6, zorder=0)
     for side in ("top", "right"):
         ax.spines[side].set_visible(False)
-    ax.legend(fontsize=8, frameon=False, loc="center right")
+    ax.legend(fontsize=8, frameon=False, loc="best")
     return ax
 
 

@@ -259,25 +259,31 @@ def road_view(road: Road, positions: np.ndarray, margin: float = 6.0,
               max_span: float = MAX_SPAN) -> tuple[tuple[float, float], tuple[float, float]]:
     """(xlim, ylim) showing the given car positions (an (n, 2) array of x, y) and their road.
 
-    A highway view spans the cars (plus the merge section on a merging road), clipped to the
-    road's extent and to at most ``max_span`` metres around the cars' centre; an intersection
-    view is a square around the crossing reaching the farthest car (at most ``approach``).
+    A highway view spans the cars with a margin (and the merge section on a merging road),
+    clipped to the road's extent but never cutting off a car; wider than ``max_span`` metres
+    it is narrowed to ``max_span`` around the cars' middle. An intersection view is a square
+    around the crossing reaching the farthest car (at most ``approach``, unless a car is past it).
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    if not len(pos):
+        raise ValueError("road_view needs at least one car position")
     reach = 0.5 * CAR_LENGTH + margin
+    tight = 0.5 * CAR_LENGTH + 1.0
     if isinstance(road, Intersection):
         cx, cy = road.centre
-        far = float(np.max(np.abs(pos - [cx, cy]))) if len(pos) else 0.0
-        half = min(max(far + reach, 2 * road.road_half_width + 8.0), road.approach)
+        far = float(np.max(np.abs(pos - [cx, cy])))
+        half = max(min(max(far + reach, 2 * road.road_half_width + 8.0), road.approach), far + tight)
         return (cx - half, cx + half), (cy - half, cy + half)
     hw = _highway(road)
-    lo, hi = float(pos[:, 0].min()) - reach, float(pos[:, 0].max()) + reach
+    first, last = float(pos[:, 0].min()), float(pos[:, 0].max())
+    lo, hi = first - reach, last + reach
     if isinstance(road, MergingRoad):
         lo, hi = min(lo, road.section.x_start - margin), max(hi, road.section.x_end + margin)
+    lo = min(max(lo, hw.x_min - 2.0), first - tight)
+    hi = max(min(hi, hw.x_max + 2.0), last + tight)
     if hi - lo > max_span:
-        mid = 0.5 * (float(pos[:, 0].min()) + float(pos[:, 0].max()))
+        mid = 0.5 * (first + last)
         lo, hi = mid - 0.5 * max_span, mid + 0.5 * max_span
-    lo, hi = max(lo, hw.x_min - 2.0), min(hi, hw.x_max + 2.0)
     pad = 1.8
     return (lo, hi), (-pad, 2 * hw.lane_width + pad)
 
@@ -328,37 +334,51 @@ def draw_snapshot(ax: Axes, trace: Trace, road: Road, step: int, label: str | No
                 bbox=dict(boxstyle="round,pad=0.25", facecolor="white", edgecolor="#999999", linewidth=0.5))
 
 
-def _label_offset(road: Road, pose: np.ndarray) -> tuple[float, float, str, str]:
-    """Where a car's step label goes: beside the car, on the side away from the road's middle."""
+def _label_spot(road: Road, pose: np.ndarray) -> tuple[float, float, str, str]:
+    """Where a car's step label goes: just off the road, beside the car (readable on white)."""
     x, y, h = pose
-    gap = 0.5 * CAR_WIDTH + 0.6
+    gap = 0.5
     if isinstance(road, Intersection):
-        if abs(math.cos(h)) >= abs(math.sin(h)):      # east-west car: label on its south side
-            return x, y - gap, "center", "top"
-        return x + gap, y, "left", "center"          # north-south car: label on its east side
+        cx, cy = road.centre
+        hw = road.road_half_width
+        if abs(math.cos(h)) >= abs(math.sin(h)):      # east-west car: below the road's south edge
+            return x, cy - hw - gap, "center", "top"
+        return cx + hw + gap, y, "left", "center"    # north-south car: right of the east edge
     w = _highway(road).lane_width
     if y < w:
-        return x, y - gap, "center", "top"
-    return x, y + gap, "center", "bottom"
+        return x, -gap, "center", "top"
+    return x, 2 * w + gap, "center", "bottom"
 
 
 def draw_overlay(ax: Axes, trace: Trace, road: Road, steps: Sequence[int] | None = None,
                  min_alpha: float = 0.25) -> Axes:
-    """All the given steps in one axes, earlier steps more transparent, each car labelled ``t=k``."""
+    """All the given steps in one axes, earlier steps more transparent, each car labelled ``t=k``.
+
+    A car that has not moved between shown steps (within half a car length) gets one label
+    for all of them, ``t=2,3``, instead of overprinted ones.
+    """
     steps = _check_steps(trace, steps)
     draw_road(ax, road)
     n = len(steps)
+    groups: dict[str, list[tuple[list[int], np.ndarray, float]]] = {"ego": [], "human": []}
     for i, k in enumerate(steps):
         alpha = 1.0 if n == 1 else min_alpha + (1.0 - min_alpha) * i / (n - 1)
         p = poses(trace, road, k)
         for who, pose in (("ego", p[0]), ("human", p[1])):
             add_car(ax, pose, who, k, alpha=alpha)
-            tx, ty, ha, va = _label_offset(road, pose)
-            ax.text(tx, ty, f"t={k}", ha=ha, va=va, fontsize=6.5, alpha=max(alpha, 0.6),
-                    color=EGO_COLOR if who == "ego" else HUMAN_COLOR, zorder=_Z_TEXT)
+            g = groups[who]
+            if g and float(np.hypot(*(pose[:2] - g[-1][1][:2]))) < 0.5 * CAR_LENGTH:
+                g[-1] = (g[-1][0] + [k], pose, alpha)
+            else:
+                g.append(([k], pose, alpha))
+    for who, g in groups.items():
+        for ks, pose, alpha in g:
+            tx, ty, ha, va = _label_spot(road, pose)
+            ax.text(tx, ty, "t=" + ",".join(str(k) for k in ks), ha=ha, va=va, fontsize=6.5,
+                    alpha=max(alpha, 0.6), color=EGO_COLOR if who == "ego" else HUMAN_COLOR, zorder=_Z_TEXT)
     xlim, ylim = road_view(road, _snapshot_positions(trace, steps))
     if not isinstance(road, Intersection):
-        ylim = (ylim[0] - 1.5, ylim[1] + 1.5)   # room for the labels beside the road
+        ylim = (ylim[0] - 1.2, ylim[1] + 1.2)   # room for the labels beside the road
     _setup_axes(ax, road, xlim, ylim)
     return ax
 
@@ -388,11 +408,10 @@ def draw_panels(traces: Sequence[Trace], road: Road, steps: Sequence[int] | None
         titles = [f"({letters[j]}) " + (f"level-{tr.true_level} human" if tr.true_level is not None else "human")
                   for j, tr in enumerate(traces)]
 
+    shown = np.concatenate([_snapshot_positions(tr, ss) for tr, ss in zip(traces, step_sets)])
+    common = road_view(road, shown)        # one window for all panels: one scale, motion visible
     if kind == "intersection":
-        views = [road_view(road, _snapshot_positions(tr, ss)) for tr, ss in zip(traces, step_sets)]
-        half = max(v[0][1] - v[0][0] for v in views) / 2
-        cx, cy = road.centre  # type: ignore[union-attr]
-        xlim, ylim = (cx - half, cx + half), (cy - half, cy + half)
+        xlim, ylim = common
         size = column_width or 2.6
         fig = _new_figure(size * n_snap + 0.3, size * n_tr + 0.7 + (0.25 if titles else 0.0))
         grid = fig.subplots(n_tr, n_snap, squeeze=False, sharex=True, sharey=True)
@@ -408,14 +427,11 @@ def draw_panels(traces: Sequence[Trace], road: Road, steps: Sequence[int] | None
             if titles:
                 grid[j][0].set_title(titles[j], loc="left", fontsize=8.5)
     else:
-        shown = np.concatenate([_snapshot_positions(tr, ss) for tr, ss in zip(traces, step_sets)])
-        common = road_view(road, shown)        # one window for all panels: one scale, motion visible
-        views = [common] * n_tr
+        # A window wider than MAX_SPAN is replaced by one per panel, following its cars.
         per_step = common[0][1] - common[0][0] >= MAX_SPAN - 1e-9
         width = column_width or (7.5 if n_tr == 1 else 5.0)
-        xspan = max(v[0][1] - v[0][0] for v in views)
-        yspan = views[0][1][1] - views[0][1][0]
-        panel_h = width * yspan / xspan + (0.32 if per_step else 0.12)
+        (x0, x1), (y0, y1) = common
+        panel_h = width * (y1 - y0) / (x1 - x0) + (0.32 if per_step else 0.12)
         fig = _new_figure(width * n_tr + 0.6 * n_tr, panel_h * n_snap + 0.75 + (0.2 if titles else 0.0))
         grid = fig.subplots(n_snap, n_tr, squeeze=False)
         for j, (tr, ss) in enumerate(zip(traces, step_sets)):
@@ -424,7 +440,7 @@ def draw_panels(traces: Sequence[Trace], road: Road, steps: Sequence[int] | None
                 if i >= len(ss):
                     ax.set_visible(False)
                     continue
-                xlim, ylim = views[j]
+                xlim, ylim = common
                 if per_step:
                     xlim, ylim = road_view(road, _snapshot_positions(tr, [ss[i]]))
                 lab = f"t = {ss[i]}" if n_tr == 1 else f"({letters[j]}-{i + 1})\nt = {ss[i]}"
@@ -462,7 +478,7 @@ def draw_scene(trace: Trace, road: Road, steps: Sequence[int] | None = None, ax:
         fig = _new_figure(5.0, 5.4)
     else:
         width = 8.0
-        fig = _new_figure(width, width * (ylim[1] - ylim[0] + 3.0) / (xlim[1] - xlim[0]) + 1.0)
+        fig = _new_figure(width, width * (ylim[1] - ylim[0] + 2.4) / (xlim[1] - xlim[0]) + 0.75)
     ax = fig.add_subplot()
     draw_overlay(ax, trace, road, steps)
     fig.legend(handles=_legend_handles(trace), loc="outside upper center", ncol=2, fontsize=8, frameon=False)

@@ -1,0 +1,60 @@
+"""Pictures of a driving episode: paper-like snapshots, the belief over levels, an animated GIF.
+
+Inputs are a :class:`chmpc.trace.Trace` (state rows (x1, y1, v1, x2, y2, v2)) and the road
+geometry of :mod:`chmpc.driving.road` (Intersection, Highway or MergingRoad). Everything is
+headless: figures are :class:`matplotlib.figure.Figure` objects with an Agg canvas, no pyplot.
+
+- :func:`draw_scene` -- snapshots of one episode (panels, or overlaid in one axes);
+- :func:`figure_for` -- the paper's comparison figure: columns (a), (b), ... of several traces;
+- :func:`plot_belief` -- belief in each level against the time step;
+- :func:`save_gif` -- an animated GIF, interpolated along the double-integrator path;
+- :func:`save_case` -- all three pictures of one case written to a directory.
+
+The math modules never import this package; it imports only chmpc.trace and chmpc.driving.road.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from chmpc.trace import Trace
+from chmpc.viz.animate import animate, interpolate_poses, save_gif
+from chmpc.viz.belief import first_confident_step, plot_belief
+from chmpc.viz.scene import (Road, car_patches, default_steps, draw_overlay, draw_panels, draw_road,
+                             draw_scene, road_kind)
+
+__all__ = ["Road", "animate", "car_patches", "default_steps", "draw_overlay", "draw_panels",
+           "draw_road", "draw_scene", "figure_for", "first_confident_step", "interpolate_poses",
+           "plot_belief", "road_kind", "save_case", "save_gif"]
+
+
+def figure_for(traces: Trace | Sequence[Trace], road: Road, steps: Sequence[int] | None = None,
+               titles: Sequence[str] | None = None) -> Figure:
+    """The paper-style figure of a scenario: one trace, or several side by side.
+
+    With several traces (say against a level-1 and a level-2 human) the snapshots are
+    labelled (a-1), (a-2), ..., (b-1), ... plus their step, like the paper's Figs. 1-3.
+    """
+    if isinstance(traces, Trace):
+        traces = [traces]
+    return draw_panels(list(traces), road, steps, titles=titles)
+
+
+def save_case(trace: Trace, road: Road, out_dir: str | Path, stem: str, *,
+              steps: Sequence[int] | None = None, gif: bool = True, dpi: int = 150,
+              gif_dpi: int = 80, fps: float | None = None) -> dict[str, Path]:
+    """Write ``<stem>-scene.png``, ``<stem>-belief.png`` and ``<stem>.gif`` into ``out_dir``.
+
+    Returns {"scene": path, "belief": path, "gif": path} (no "gif" when ``gif`` is False).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"scene": out / f"{stem}-scene.png", "belief": out / f"{stem}-belief.png"}
+    draw_scene(trace, road, steps).savefig(paths["scene"], dpi=dpi)
+    plot_belief(trace).savefig(paths["belief"], dpi=dpi)
+    if gif:
+        paths["gif"] = save_gif(trace, road, out / f"{stem}.gif", fps=fps, dpi=gif_dpi)
+    return paths
