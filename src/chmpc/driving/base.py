@@ -131,6 +131,78 @@ def car_points(car: CarModel, x: FloatArray, y: FloatArray, v: FloatArray, m: Mo
     return xs, ys
 
 
+@dataclass(frozen=True, eq=False)
+class PlanTables:
+    """A car's open-loop plans over N steps from every lattice speed, for level-0 planning.
+
+    Against a frozen other, a plan's path relative to its start depends only on the start
+    speed (and, for lane parities, on nothing else), so it is tabulated once per game. Plans
+    share prefixes: step tau of sequence u_0..u_{N-1} depends on u_0..u_tau only, so step tau
+    is stored per prefix node (|U|^(tau+1) of them) and ``node_of_sequence[tau]`` maps each
+    of the |U|^N sequences (lexicographic, u_0 most significant) to its node.
+
+    disp_points[tau]: (n_speeds, nodes, K) displacement along the heading, from the plan's
+    start, at the check instants of step tau; disp_end[tau]: (n_speeds, nodes) at its end;
+    available[tau]: (n_speeds, nodes) whether the node's acceleration is unmasked;
+    parity_points[tau] / parity_end[tau]: the number of lane changes so far, mod 2, at the
+    check instants / end of step tau; effort: (S,) total effort of each sequence.
+    """
+
+    speeds: FloatArray
+    disp_points: tuple[FloatArray, ...]
+    disp_end: tuple[FloatArray, ...]
+    available: tuple[BoolArray, ...]
+    parity_points: tuple[IntArray, ...]
+    parity_end: tuple[IntArray, ...]
+    node_of_sequence: tuple[IntArray, ...]
+    first_action: IntArray
+    effort: FloatArray
+
+    @property
+    def n_sequences(self) -> int:
+        return len(self.effort)
+
+    @property
+    def width(self) -> int:
+        """Floats per state in the largest block (the last step's points)."""
+        return int(self.disp_points[-1].shape[1] * self.disp_points[-1].shape[2])
+
+    @classmethod
+    def build(cls, car: CarModel, horizon: int, checks: CheckPoints, player: int) -> PlanTables:
+        n = car.actions.n
+        seqs = action_sequences(n, horizon)
+        new_all = checks.new1 if player == 1 else checks.new2
+        pts = sorted(set(zip(checks.tau.tolist(), new_all.tolist())))  # own-car check points
+        tau_k = np.array([p[0] for p in pts])
+        new_k = np.array([p[1] for p in pts], dtype=np.bool_)
+        speeds = np.arange(car.v_min, car.v_max + 1, dtype=np.float64)
+        acc, chg = car.actions.accel_array, car.actions.change_array.astype(np.int64)
+        d = np.zeros((len(speeds), 1))  # displacement so far, per node
+        v = speeds[:, None].copy()
+        parity = np.zeros(1, dtype=np.int64)
+        disp_p, disp_e, avail, par_p, par_e, nodes = [], [], [], [], [], []
+        for tau in range(horizon):
+            # children: node j of depth tau-1 -> nodes j * n + u
+            d = np.repeat(d, n, axis=1)
+            v = np.repeat(v, n, axis=1)
+            parity = np.repeat(parity, n)
+            u = np.tile(np.arange(n), d.shape[1] // n)
+            a = effective_acceleration(v, acc[u][None, :], car.v_min, car.v_max)
+            avail.append(feasible(v, acc[u][None, :], car.v_min, car.v_max))
+            disp_p.append(d[..., None] + displacement(v[..., None], a[..., None], tau_k))
+            new_par = parity ^ chg[u]
+            par_p.append(np.where(new_k[None, :], new_par[:, None], parity[:, None]))
+            d = d + displacement(v, a, 1.0)
+            v = v + a
+            parity = new_par
+            disp_e.append(d.copy())
+            par_e.append(parity.copy())
+            nodes.append(np.arange(len(seqs)) // n ** (horizon - 1 - tau))
+        effort = car.actions.effort[seqs].sum(axis=1)
+        return cls(speeds, tuple(disp_p), tuple(disp_e), tuple(avail), tuple(par_p), tuple(par_e),
+                   tuple(nodes), np.ascontiguousarray(seqs[:, 0]), effort)
+
+
 class DrivingGame(Game):
     """Base class of the driving scenarios (see the module docstring for the maths)."""
 
@@ -147,7 +219,7 @@ class DrivingGame(Game):
         self.level0 = level0
         self.horizon = int(horizon)
         self.discount = float(discount)
-        self._sequences = {p: action_sequences(c.actions.n, self.horizon) for p, c in zip((1, 2), self.cars)}
+        self._plans = {p: PlanTables.build(c, self.horizon, self.checks, p) for p, c in zip((1, 2), self.cars)}
 
     # -- the paper's ingredients, per scenario ------------------------------------------
     @abstractmethod
@@ -206,16 +278,19 @@ class DrivingGame(Game):
                 - self.collision_penalty * (~ok) - self.mask_penalty * (~avail))
 
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
-        """pi^{i,0}: one-hot on the first action of the best plan against the frozen other."""
-        s = np.asarray(states, dtype=np.float64)
-        seqs = self._sequences[player]
-        n_u = self.cars[player - 1].actions.n
-        out = np.zeros((len(s), n_u))
-        block = max(1, _LEVEL0_BLOCK // (len(seqs) * self.checks.n))
+        """pi^{i,0}: one-hot on the first action of the best plan against the frozen other.
+
+        Vectorized over the batch and over all |U^i|^N own sequences (see :class:`PlanTables`);
+        states must have integer speeds within the car's bounds (every reachable state does).
+        """
+        s = np.asarray(states, dtype=np.float64).reshape(-1, 6)
+        tables = self._plans[player]
+        out = np.zeros((len(s), self.cars[player - 1].actions.n))
+        block = max(1, _LEVEL0_BLOCK // tables.width)
         for start in range(0, len(s), block):
             rows = s[start: start + block]
-            best = self._level0_best(player, rows)
-            out[start + np.arange(len(rows)), seqs[best, 0]] = 1.0
+            best = self._break_ties(player, self._level0_values(player, rows))
+            out[start + np.arange(len(rows)), tables.first_action[best]] = 1.0
         return out
 
     # -- helpers ----------------------------------------------------------------------
@@ -231,36 +306,42 @@ class DrivingGame(Game):
         road_ok = self.road_safe(x1, y1).all(axis=-1)
         return pair_ok, road_ok, m1, m2
 
-    def _level0_best(self, player: int, s: FloatArray) -> IntArray:
-        """Index of level-0's chosen sequence for each state row, vectorized over all |U|^N."""
+    def _level0_values(self, player: int, s: FloatArray) -> FloatArray:
+        """sum_tau lambda^tau R^i_model of every own sequence, other frozen: shape (M, |U^i|^N)."""
         car = self.cars[player - 1]
-        seqs = self._sequences[player]  # (S, N)
+        tab = self._plans[player]
         i, o = 3 * (player - 1), 3 * (2 - player)
-        m, n_seq = len(s), len(seqs)
-        x = np.repeat(s[:, i, None], n_seq, axis=1)
-        y = np.repeat(s[:, i + 1, None], n_seq, axis=1)
-        v = np.repeat(s[:, i + 2, None], n_seq, axis=1)
-        xo = s[:, o, None, None]  # the frozen other, broadcast over (S, K)
+        x0, y0, v0 = s[:, i], s[:, i + 1], s[:, i + 2]
+        vidx = np.rint(v0 - car.v_min).astype(np.int64)
+        if np.any(vidx < 0) or np.any(vidx >= len(tab.speeds)) or np.any(tab.speeds[vidx] != v0):
+            raise ValueError(f"level-0 needs integer speeds in [{car.v_min}, {car.v_max}]")
+        xo = s[:, o, None, None]  # the frozen other, broadcast over (nodes, points)
         yo = s[:, o + 1, None, None]
-        new = self.checks.new1 if player == 1 else self.checks.new2
-        total = np.zeros((m, n_seq))
+        hx, hy = car.heading
+        lane0 = None
+        if car.lanes is not None:
+            lane0 = (np.abs(y0 - car.lanes[1]) < np.abs(y0 - car.lanes[0])).astype(np.int64)
+            lane_y = np.asarray(car.lanes, dtype=np.float64)
+        total = np.zeros((len(s), tab.n_sequences))
         for tau in range(self.horizon):
-            u = np.broadcast_to(seqs[:, tau], (m, n_seq))
-            mo = Motion.of(car, y, v, u)
-            xs, ys = car_points(car, x, y, v, mo, self.checks, new)
+            dp = tab.disp_points[tau][vidx]  # (M, nodes, K)
+            de = tab.disp_end[tau][vidx]  # (M, nodes)
+            xs = x0[:, None, None] + hx * dp
+            xe = x0[:, None] + hx * de
+            if lane0 is None:
+                ys = y0[:, None, None] + hy * dp
+                ye = y0[:, None] + hy * de
+            else:
+                ys = lane_y[lane0[:, None, None] ^ tab.parity_points[tau][None]]
+                ye = lane_y[lane0[:, None] ^ tab.parity_end[tau][None]]
             if player == 1:
                 ok = self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)
             else:
                 ok = self.pair_safe(xo, yo, xs, ys)
-            ok = ok.all(axis=-1)
-            d = displacement(v, mo.a, 1.0)
-            x = x + car.heading[0] * d
-            y = mo.y_new + car.heading[1] * d
-            v = v + mo.a
-            r = (self.progress(player, x, y) - self.collision_penalty * (~ok)
-                 - self.mask_penalty * (~mo.available))
-            total += self.discount**tau * r
-        return self._break_ties(player, total)
+            r = (self.progress(player, xe, ye) - self.collision_penalty * ~ok.all(axis=-1)
+                 - self.mask_penalty * ~tab.available[tau][vidx])
+            total += self.discount**tau * r[:, tab.node_of_sequence[tau]]
+        return total
 
     def _break_ties(self, player: int, total: FloatArray) -> IntArray:
         best = total.max(axis=1, keepdims=True)
@@ -268,8 +349,7 @@ class DrivingGame(Game):
         near = total >= best - tol
         if self.level0.tie_rule == "first":
             return np.argmax(near, axis=1)
-        effort = self.cars[player - 1].actions.effort[self._sequences[player]].sum(axis=1)
-        key = np.where(near, effort[None, :], np.inf)
+        key = np.where(near, self._plans[player].effort[None, :], np.inf)
         return np.argmin(key, axis=1)  # argmin returns the first of equal minima
 
 

@@ -93,12 +93,14 @@ class MergingGame(HighwayGame):
         return x + 10.0 * y
 
     def road_safe(self, x1: FloatArray, y1: FloatArray) -> BoolArray:
-        """The second bracket of Eq. safety_merge, on the ego's position."""
+        """The second bracket of Eq. safety_merge, on the ego's position.
+
+        (x <= x_start and right lane) or (x_start < x <= x_end) or (x > x_end and left lane);
+        y is always a lane centre, so "left lane" is y above the centre marking.
+        """
         sec = self.road.section
-        before = (x1 <= sec.x_start) & self.in_lane(y1, "right")
-        inside = (x1 > sec.x_start) & (x1 <= sec.x_end)
-        after = (x1 > sec.x_end) & self.in_lane(y1, "left")
-        return before | inside | after
+        left = y1 > self.highway.lane_width
+        return np.where(x1 <= sec.x_start, ~left, (x1 <= sec.x_end) | left)
 
 
 @dataclass(frozen=True)
