@@ -220,9 +220,59 @@ def lp_upper_bound(f: np.ndarray, g: np.ndarray, level: float) -> float | None:
 def lp_on_simplex(a: np.ndarray, b: np.ndarray, level: float) -> float | None:
     """max a.p s.t. b.p >= level, p in the simplex, by scipy linprog (None if infeasible)."""
     n = len(a)
+    if float(np.max(b)) < level:   # exact: the largest b.p over the simplex is max(b)
+        return None
     res = linprog(c=-np.asarray(a, float), A_ub=-np.asarray(b, float)[None, :], b_ub=[-level],
-                  A_eq=np.ones((1, n)), b_eq=[1.0], bounds=[(0, 1)] * n, method="highs")
+                  A_eq=np.ones((1, n)), b_eq=[1.0], bounds=[(0, 1)] * n, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
     if res.status == 2:
         return None
     assert res.status == 0, res.message
     return float(-res.fun)
+
+
+def lp_on_simplex_by_pairs(a: np.ndarray, b: np.ndarray, level: float) -> float | None:
+    """max a.p s.t. b.p >= level over the simplex by enumeration: an optimal vertex of this LP
+    (one equality, one inequality) has at most two non-zero entries, so try every feasible vertex
+    and every pair mixed to make the constraint tight."""
+    best = None
+    n = len(a)
+    for i in range(n):
+        if b[i] >= level:
+            best = a[i] if best is None else max(best, a[i])
+    for i in range(n):
+        for j in range(n):
+            if b[i] >= level > b[j]:
+                th = (level - b[j]) / (b[i] - b[j])          # weight on i
+                v = th * a[i] + (1 - th) * a[j]
+                best = v if best is None else max(best, v)
+    return None if best is None else float(best)
+
+
+def best_one_step_mix(f: np.ndarray, g: np.ndarray, level: float) -> float | None:
+    """The best product rule that is pure at every step but one: for each pure sequence s and
+    step tau, the best gamma_tau with the other steps fixed at s (an LP on one simplex, by
+    linprog). Every such rule is feasible for DM_3, so this is a lower bound on its optimum."""
+    best = None
+    for s in itertools.product(*(range(d) for d in f.shape)):
+        for tau in range(f.ndim):
+            idx = [s[:tau] + (u,) + s[tau + 1:] for u in range(f.shape[tau])]
+            v = lp_on_simplex_by_pairs(np.array([f[i] for i in idx]), np.array([g[i] for i in idx]), level)
+            if v is not None and (best is None or v > best):
+                best = v
+    return best
+
+
+def grid_optimum_2x2(f: np.ndarray, g: np.ndarray, level: float, m: int = 401) -> float | None:
+    """max of the bilinear value over a grid of (gamma_0, gamma_1) for N = 2, |U^1| = 2, subject to
+    the bilinear safety >= level (every grid point checked is feasible, so this is a lower bound
+    on the optimum of DM_3, within O(1/m) of it)."""
+    p = np.linspace(0.0, 1.0, m)
+    x, y = np.meshgrid(p, p, indexing="ij")
+    w = [x, 1 - x], [y, 1 - y]
+
+    def form(t):
+        return sum(t[i, j] * w[0][i] * w[1][j] for i in range(2) for j in range(2))
+
+    ok = form(g) >= level
+    return float(form(f)[ok].max()) if ok.any() else None

@@ -177,10 +177,10 @@ def scenarios(draw, **kwargs):
 
 
 @st.composite
-def tables_fg(draw, max_a: int = 4, max_n: int = 3):
+def tables_fg(draw, max_a: int = 4, max_n: int = 3, min_n: int = 1):
     """Random multilinear tables F (values) and G (safety in [0, 1]) of shape (A,)*N."""
     a = draw(st.integers(1, max_a))
-    n = draw(st.integers(1, max_n))
+    n = draw(st.integers(min_n, max_n))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     shape = (a,) * n
     f = rng.uniform(-5, 5, shape)

@@ -17,7 +17,7 @@ from oracles import LevelKOracle, bayes_direct
 from strategies import beliefs, cases, dense_of, fast, library_pi2, models_of
 
 
-@fast(100)
+@fast(150)
 @given(cases(), st.data())
 def test_update_matches_direct_and_augmented_state(case, data):
     """b' from update_belief == the direct formula (oracle policies) == Eq. Bayesian on X x K

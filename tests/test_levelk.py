@@ -16,7 +16,7 @@ from oracles import LevelKOracle
 from strategies import cases, fast, models_of
 
 
-@fast(60)
+@fast(120)
 @given(cases(levels=[0, 1, 2, 3]))
 def test_q_and_policy_match_the_enumeration_oracle(case):
     """Q^{i,k} and pi^{i,k}, k = 1..3, both players, equal the recursive plain enumeration."""

@@ -26,7 +26,7 @@ from strategies import (beliefs, cases, dense_of, fast, gammas, library_pi2, mak
                         scenarios)
 
 
-@fast(80)
+@fast(200)
 @given(scenarios(), st.integers(0, 5))
 def test_fast_equals_dense(sc, t):
     """predict == the literal Prop. 1 / Prop. 2 / Eq. state_prediction matrices, to 1e-10."""
@@ -39,7 +39,7 @@ def test_fast_equals_dense(sc, t):
     assert -1e-12 <= out.safety <= 1.0 + 1e-12
 
 
-@fast(60)
+@fast(120)
 @given(scenarios())
 def test_fast_equals_trajectory_enumeration(sc):
     """predict == enumeration of all trajectories, with the oracle's own level-k policies."""
@@ -63,7 +63,7 @@ MC_SAMPLES = 20_000
 MC_DELTA = 1e-9
 
 
-@fast(30)
+@fast(60)
 @given(scenarios(), st.integers(0, 2**32 - 1))
 def test_fast_and_dense_agree_with_monte_carlo(sc, seed):
     case, x, b, g = sc
@@ -114,7 +114,7 @@ def test_monte_carlo_tight_on_a_fixed_game():
     assert abs(wrong.safety - ok.mean()) > 5 * ok.std(ddof=1) / np.sqrt(n)
 
 
-@fast(60)
+@fast(100)
 @given(scenarios(), st.integers(0, 3))
 def test_sequence_tables_contract_to_predict(sc, t):
     """The multilinear form of the pure-sequence tables equals predict(Gamma) for any Gamma, and
@@ -199,6 +199,10 @@ def test_time_varying_safe_sets(sc, data):
     for t in data.draw(st.permutations([0, 1, 2, 3])):
         out = predict(models, case.game.row(x), b, g, t)
         assert out.safety == pytest.approx(dense_safety(model, x, b, g, t), abs=1e-10)
+        _, safety = enumerate_prediction(case.game.next_state, case.game.reward1,
+                                         safe_set_step(lambda tt: safe_by_t[tt]), pi2, case.spec.levels,
+                                         b, g, case.spec.discount, x, t)
+        assert out.safety == pytest.approx(safety, abs=1e-10)
         assert out.value == pytest.approx(dense_value(model, x, b, g), abs=1e-10, rel=1e-10)
         tables = sequence_tables(models, case.game.row(x), b, t)
         assert multilinear(tables.safety, g) == pytest.approx(out.safety, abs=1e-10)
@@ -254,3 +258,21 @@ def test_bad_gamma_or_belief_shape_raise():
         predict(models, game.row(0), np.array([1.0]), np.full((2, 2), 0.5))
     with pytest.raises(ValueError):
         sequence_tables(models, game.row(0), np.array([0.2, 0.3, 0.5]))
+
+
+@fast(40)
+@given(scenarios(), st.lists(st.sampled_from([0, 1, 2, 3]), min_size=1, max_size=4, unique=True),
+       st.data())
+def test_levels_override(sc, levels, data):
+    """predict/sequence_tables over another set of levels than the spec's K (belief over those)."""
+    case, x, _, g = sc
+    b = data.draw(beliefs(len(levels)))
+    models = models_of(case)
+    pi2 = {k: models.policy(2, k, case.game.all_states()) for k in levels}
+    model = dense_of(case, pi2)
+    model = type(model)(**{**model.__dict__, "levels": tuple(levels)})
+    out = predict(models, case.game.row(x), b, g, 0, tuple(levels))
+    assert out.value == pytest.approx(dense_value(model, x, b, g), abs=1e-10, rel=1e-10)
+    assert out.safety == pytest.approx(dense_safety(model, x, b, g), abs=1e-10)
+    tables = sequence_tables(models, case.game.row(x), b, 0, tuple(levels))
+    assert multilinear(tables.value, g) == pytest.approx(out.value, abs=1e-10, rel=1e-10)

@@ -38,8 +38,9 @@ class _GrowingRows:
 class GameGraph:
     """Interned states of ``game`` and their cached one-step data.
 
-    ``expand(ids)`` must be called before ``successors``/``rewards``/``level0`` of those ids;
-    the public helpers below do it for you.
+    Each kind of data (successors, rewards of either player, level-0 policy of either player,
+    safety at a time) is computed the first time it is asked for at an id, and only then:
+    the states at the leaves of a tree need their rewards but not their successors.
     """
 
     def __init__(self, game: Game) -> None:
@@ -49,7 +50,10 @@ class GameGraph:
         self._dim = int(game.state_dim)
         self._index: dict[bytes, int] = {}
         self._rows = _GrowingRows((self._dim,), np.float64)
-        self._expanded = _GrowingRows((), np.bool_)
+        self._has_next = _GrowingRows((), np.bool_)
+        self._has_r1 = _GrowingRows((), np.bool_)
+        self._has_r2 = _GrowingRows((), np.bool_)
+        self._has_pi0 = {1: _GrowingRows((), np.bool_), 2: _GrowingRows((), np.bool_)}
         self._next = _GrowingRows((a1, a2), np.int64)
         self._r1 = _GrowingRows((a1, a2), np.float64)
         self._r2 = _GrowingRows((a1, a2), np.float64)
@@ -84,7 +88,8 @@ class GameGraph:
         if new_rows:
             fresh = uniq[np.asarray(new_rows)].view(np.float64).reshape(-1, self._dim)
             self._rows.extend(fresh)
-            self._expanded.extend(np.zeros(len(new_rows), dtype=np.bool_))
+            for flags in (self._has_next, self._has_r1, self._has_r2, *self._has_pi0.values()):
+                flags.extend(np.zeros(len(new_rows), dtype=np.bool_))
             # keep per-id arrays aligned with the id space (filled by expand)
             a1, a2 = self.n_actions
             self._next.extend(np.full((len(new_rows), a1, a2), -1, dtype=np.int64))
@@ -94,52 +99,56 @@ class GameGraph:
             self._pi0[2].extend(np.zeros((len(new_rows), a2)))
         return uniq_ids[inverse.ravel()]
 
-    # -- one-step data -----------------------------------------------------------------
-    def expand(self, ids: IntArray) -> None:
-        """Compute T, R^1, R^2 and pi^{i,0} for the ids not yet expanded."""
-        ids = np.asarray(ids, dtype=np.int64)
-        fresh = ~self._expanded.view[ids]
-        if not fresh.any():
-            return
-        todo = np.unique(ids[fresh])
+    # -- one-step data, each computed lazily for the ids that need it ---------------------
+    def _todo(self, done: _GrowingRows, ids: IntArray) -> IntArray:
+        """The distinct ids among ``ids`` whose entry in ``done`` is still False."""
+        fresh = ~done.view[ids]
+        return np.unique(ids[fresh]) if fresh.any() else ids[:0]
+
+    def _all_pairs(self, todo: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
+        """Each state row of ``todo`` repeated for every (u1, u2), with those actions."""
         a1, a2 = self.n_actions
         m = len(todo)
         rows = np.repeat(self._rows.view[todo], a1 * a2, axis=0)
-        u1 = np.tile(np.repeat(np.arange(a1), a2), m)
-        u2 = np.tile(np.arange(a2), m * a1)
-        game = self.game
-        nxt_rows = np.asarray(game.step(rows, u1, u2), dtype=np.float64)
-        r1 = np.asarray(game.reward(1, rows, u1, u2), dtype=np.float64).reshape(m, a1, a2)
-        r2 = np.asarray(game.reward(2, rows, u1, u2), dtype=np.float64).reshape(m, a1, a2)
-        base = self._rows.view[todo]
-        p1 = np.asarray(game.level0_policy(1, base), dtype=np.float64).reshape(m, a1)
-        p2 = np.asarray(game.level0_policy(2, base), dtype=np.float64).reshape(m, a2)
-        nxt = self.intern(nxt_rows).reshape(m, a1, a2)  # may grow the arrays: index after
-        self._next.view[todo] = nxt
-        self._r1.view[todo] = r1
-        self._r2.view[todo] = r2
-        self._pi0[1].view[todo] = p1
-        self._pi0[2].view[todo] = p2
-        self._expanded.view[todo] = True
+        return rows, np.tile(np.repeat(np.arange(a1), a2), m), np.tile(np.arange(a2), m * a1)
 
     def successors(self, ids: IntArray) -> IntArray:
         """T as ids, shape (M, |U^1|, |U^2|)."""
-        self.expand(ids)
+        ids = np.asarray(ids, dtype=np.int64)
+        todo = self._todo(self._has_next, ids)
+        if len(todo):
+            rows, u1, u2 = self._all_pairs(todo)
+            nxt_rows = np.asarray(self.game.step(rows, u1, u2), dtype=np.float64)
+            nxt = self.intern(nxt_rows).reshape(len(todo), *self.n_actions)  # may grow the arrays
+            self._next.view[todo] = nxt
+            self._has_next.view[todo] = True
         return self._next.view[ids]
 
     def rewards(self, player: int, ids: IntArray) -> FloatArray:
         """R^player(x, u1, u2), shape (M, |U^1|, |U^2|)."""
-        self.expand(ids)
-        return (self._r1 if player == 1 else self._r2).view[ids]
+        ids = np.asarray(ids, dtype=np.int64)
+        store, done = (self._r1, self._has_r1) if player == 1 else (self._r2, self._has_r2)
+        todo = self._todo(done, ids)
+        if len(todo):
+            rows, u1, u2 = self._all_pairs(todo)
+            r = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
+            store.view[todo] = r.reshape(len(todo), *self.n_actions)
+            done.view[todo] = True
+        return store.view[ids]
 
     def level0(self, player: int, ids: IntArray) -> FloatArray:
         """pi^{player,0}(x, .), shape (M, |U^player|)."""
-        self.expand(ids)
-        return self._pi0[player].view[ids]
+        ids = np.asarray(ids, dtype=np.int64)
+        store, done = self._pi0[player], self._has_pi0[player]
+        todo = self._todo(done, ids)
+        if len(todo):
+            p = np.asarray(self.game.level0_policy(player, self._rows.view[todo]), dtype=np.float64)
+            store.view[todo] = p.reshape(len(todo), -1)
+            done.view[todo] = True
+        return store.view[ids]
 
     def step_safe(self, ids: IntArray, t: int) -> BoolArray:
         """Whether each step (x, u1, u2) taken at time t stays safe, shape (M, |U^1|, |U^2|)."""
-        self.expand(ids)
         key = -1 if self.game.time_invariant_safety else int(t)
         a1, a2 = self.n_actions
         store = self._safe.get(key)

@@ -1,89 +1,35 @@
-"""The ``chmpc`` command line.
+"""``chmpc tabular GAME.npz``: a finite game's level-k policies, level belief and decision.
 
-``chmpc`` is a click group; each subcommand parses its arguments, calls the library and prints.
-Bad input (a malformed file, an inconsistent history, an out-of-range option) is reported as
-one line ``error: <field>: <problem>`` on stderr with exit code 2 and nothing on stdout; bad
-option syntax is left to click's own usage errors (also exit code 2).
-
-Subcommands:
-
-``chmpc tabular GAME.npz``
-    The level-k policies of a tabular game (:mod:`chmpc.tabular`), the belief over the
-    environment's level after an observed history, the decision (DM_3) at the current state
-    and, optionally, a closed-loop episode against a level-k environment player.
-
-New subcommands are added with ``@main.command(...)`` and report bad input by raising
-:class:`InputError` (or a :class:`chmpc.errors.ChmpcError` inside :func:`user_errors`).
+The level-k policies of a tabular game (:mod:`chmpc.tabular`), the belief over the
+environment's level after an observed history, the decision (DM_3) at the current state
+and, optionally, a closed-loop episode against a level-k environment player.
 """
 
 from __future__ import annotations
 
 import json
-import math
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import click
 import numpy as np
 
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import prior_belief, update_belief
+from chmpc.cli.common import InputError, dumps, format_table, main, user_errors
 from chmpc.decide import Decision, decide
-from chmpc.errors import ChmpcError, ConfigError
+from chmpc.errors import ConfigError
 from chmpc.game import FloatArray, GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.simulate import LevelKHuman, run_episode
 from chmpc.tabular import TabularGame, load_tabular
 from chmpc.trace import Trace
 
-#: Exit code of every input error (the same as click's usage errors).
-INPUT_ERROR_EXIT = 2
 #: The keys of a decision in the JSON output of ``chmpc tabular``.
 DECISION_KEYS = ("gamma", "value", "safety", "upper_bound", "feasible", "action")
 #: The keys of a history file.
 HISTORY_KEYS = ("states", "ego_actions")
-
-
-# -- errors --------------------------------------------------------------------------------
-class InputError(click.ClickException):
-    """Bad input: printed as the single line ``error: <field>: <problem>``, exit code 2."""
-
-    exit_code = INPUT_ERROR_EXIT
-
-    def __init__(self, field: str, problem: str) -> None:
-        super().__init__(f"{field}: {problem}")
-        self.field = field
-        self.problem = problem
-
-    def show(self, file: IO[Any] | None = None) -> None:
-        message = " ".join(self.format_message().split())  # always one line
-        click.echo(f"error: {message}", err=True, file=file)
-
-
-@contextmanager
-def user_errors(field: str) -> Iterator[None]:
-    """Turn the library's input errors raised inside the block into :class:`InputError`.
-
-    A :class:`ConfigError` keeps its own field; any other :class:`ChmpcError` (an impossible
-    observation, say) is reported under ``field``.
-    """
-    try:
-        yield
-    except ConfigError as exc:
-        raise InputError(exc.field, exc.problem) from None
-    except ChmpcError as exc:
-        raise InputError(field, str(exc)) from None
-
-
-# -- the command group ---------------------------------------------------------------------
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="chmpc")
-def main() -> None:
-    """Interaction-aware decisions: level-k models, Bayesian level inference and the
-    chance-constrained receding-horizon decision (DM_3)."""
 
 
 # -- history files -------------------------------------------------------------------------
@@ -260,34 +206,6 @@ def run_tabular_episode(models: LevelKModels, game: TabularGame, state: int, t: 
                        t0=t, belief0=belief, seed=seed)
 
 
-# -- output --------------------------------------------------------------------------------
-def json_safe(value: Any) -> Any:
-    """``value`` with numpy scalars made Python ones, tuples made lists, NaN and inf made None."""
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return json_safe(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def dumps(obj: Any) -> str:
-    """Strict JSON (never NaN or Infinity) of ``obj``."""
-    return json.dumps(json_safe(obj), allow_nan=False)
-
-
-def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: int = 2) -> list[str]:
-    """Right-aligned columns under ``header``, as lines."""
-    widths = [max(len(cell) for cell in column) for column in zip(header, *rows)]
-    pad = " " * indent
-    return [pad + "  ".join(cell.rjust(w) for cell, w in zip(line, widths)) for line in (header, *rows)]
-
-
 def _num(x: float | None, digits: int = 4) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -409,7 +327,3 @@ def _check_episode_options(ctx: click.Context, episode: bool, true_level: int | 
         if given:
             option = "--" + given[0].replace("_", "-")
             raise click.UsageError(f"{option} only applies with --episode", ctx)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()

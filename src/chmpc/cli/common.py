@@ -1,0 +1,91 @@
+"""Shared pieces of the ``chmpc`` command line: the command group, input errors, JSON output.
+
+Bad input (a malformed file, an inconsistent history, an out-of-range option) is reported as
+one line ``error: <field>: <problem>`` on stderr with exit code 2 and nothing on stdout; bad
+option syntax is left to click's own usage errors (also exit code 2). Subcommands live in
+sibling modules and report bad input by raising :class:`InputError` (or a
+:class:`chmpc.errors.ChmpcError` inside :func:`user_errors`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import IO, Any
+
+import click
+import numpy as np
+
+from chmpc.errors import ChmpcError, ConfigError
+
+#: Exit code of every input error (the same as click's usage errors).
+INPUT_ERROR_EXIT = 2
+
+
+# -- errors --------------------------------------------------------------------------------
+class InputError(click.ClickException):
+    """Bad input: printed as the single line ``error: <field>: <problem>``, exit code 2."""
+
+    exit_code = INPUT_ERROR_EXIT
+
+    def __init__(self, field: str, problem: str) -> None:
+        super().__init__(f"{field}: {problem}")
+        self.field = field
+        self.problem = problem
+
+    def show(self, file: IO[Any] | None = None) -> None:
+        message = " ".join(self.format_message().split())  # always one line
+        click.echo(f"error: {message}", err=True, file=file)
+
+
+@contextmanager
+def user_errors(field: str) -> Iterator[None]:
+    """Turn the library's input errors raised inside the block into :class:`InputError`.
+
+    A :class:`ConfigError` keeps its own field; any other :class:`ChmpcError` (an impossible
+    observation, say) is reported under ``field``.
+    """
+    try:
+        yield
+    except ConfigError as exc:
+        raise InputError(exc.field, exc.problem) from None
+    except ChmpcError as exc:
+        raise InputError(field, str(exc)) from None
+
+
+# -- the command group ---------------------------------------------------------------------
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="chmpc")
+def main() -> None:
+    """Interaction-aware decisions: level-k models, Bayesian level inference and the
+    chance-constrained receding-horizon decision (DM_3)."""
+
+
+# -- output --------------------------------------------------------------------------------
+def json_safe(value: Any) -> Any:
+    """``value`` with numpy scalars made Python ones, tuples made lists, NaN and inf made None."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def dumps(obj: Any) -> str:
+    """Strict JSON (never NaN or Infinity) of ``obj``."""
+    return json.dumps(json_safe(obj), allow_nan=False)
+
+
+def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: int = 2) -> list[str]:
+    """Right-aligned columns under ``header``, as lines."""
+    widths = [max(len(cell) for cell in column) for column in zip(header, *rows)]
+    pad = " " * indent
+    return [pad + "  ".join(cell.rjust(w) for cell, w in zip(line, widths)) for line in (header, *rows)]

@@ -1,0 +1,74 @@
+"""``chmpc reproduce`` and ``chmpc run``: the paper's traffic scenarios (Section V) to files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+from tqdm import tqdm
+
+from chmpc.cli.common import InputError, main, user_errors
+from chmpc.driving import load_scenario
+from chmpc.driving.paper import EXPECTED, describe
+from chmpc.reproduce import (HUMAN_LEVELS, SCENARIO_NAMES, CaseResult, reproduce, run_case,
+                             summary_markdown, write_case)
+
+
+def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> None:
+    mark = "holds" if result.holds else "DOES NOT HOLD"
+    ident = "never" if result.identified_at is None else f"step {result.identified_at}"
+    tqdm.write(f"{result.scenario:>12} vs level-{result.human_level}: {describe(result.scenario, result.outcome)}"
+               f" [paper: {EXPECTED[(result.scenario, result.human_level)]}: {mark}];"
+               f" belief > 0.9 at {ident}; median decision {result.median_decision_ms:.1f} ms")
+    for kind, path in (files or {}).items():
+        tqdm.write(f"{'':>14}{kind}: {path}")
+
+
+@main.command("reproduce")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("reproduce-out"), show_default=True, help="Directory for all files.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the humans' random actions.")
+def reproduce_command(out_dir: Path, seed: int) -> None:
+    """Reproduce Section V: three scenarios x level-1 / level-2 humans.
+
+    Writes, per case, a trace (JSON), a figure like the paper's, a belief plot and a GIF,
+    and summary.md with the six outcomes.
+    """
+    with tqdm(total=len(SCENARIO_NAMES) * len(HUMAN_LEVELS), desc="reproduce", unit="case") as bar:
+        def done(result: CaseResult) -> None:
+            _print_case(result)
+            bar.update(1)
+
+        results = reproduce(out_dir, seed=seed, on_case=done)
+    click.echo(summary_markdown(results))
+    click.echo(f"files in {out_dir}/ (summary.md, <scenario>-level<k>.json / -scene.png / -belief.png / .gif)")
+    if not all(r.holds for r in results):
+        click.echo("note: not every outcome matched the paper's (see the table)", err=True)
+
+
+@main.command("run")
+@click.argument("scenario", type=click.Choice(SCENARIO_NAMES))
+@click.option("--human-level", type=click.IntRange(min=0), required=True, metavar="K",
+              help="The human's true level (any k >= 0; the ego's K comes from the config).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="A scenario TOML file (default: the packaged one).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("run-out"), show_default=True)
+def run_command(scenario: str, human_level: int, seed: int, config_file: Path | None, out_dir: Path) -> None:
+    """Run one scenario against a level-K human and write its trace, figures and GIF."""
+    with user_errors("config"):
+        sc = load_scenario(config_file if config_file is not None else scenario)
+    if sc.name != scenario:
+        raise InputError("config", f"{config_file} is a {sc.name!r} scenario, not {scenario!r}")
+    with tqdm(total=1, desc=f"{scenario} vs level-{human_level}", unit="case") as bar:
+        result = run_case(sc, human_level, seed)
+        files = write_case(result, sc.road, out_dir)
+        bar.update(1)
+    if (scenario, human_level) in EXPECTED:
+        _print_case(result, files)
+    else:
+        click.echo(f"{scenario} vs level-{human_level}: {describe(scenario, result.outcome)}")
+        for kind, path in files.items():
+            click.echo(f"  {kind}: {path}")
