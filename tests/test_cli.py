@@ -16,7 +16,8 @@ from click.testing import CliRunner, Result
 
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import belief_after
-from chmpc.cli import dumps, json_safe, main
+from chmpc.cli import main
+from chmpc.cli.common import dumps, json_safe
 from chmpc.decide import decide
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
