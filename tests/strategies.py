@@ -39,15 +39,15 @@ class Case:
     spec: GameSpec
 
     @property
-    def S(self) -> int:  # noqa: N802
+    def S(self) -> int:
         return int(self.game.next_state.shape[0])
 
     @property
-    def A1(self) -> int:  # noqa: N802
+    def A1(self) -> int:
         return int(self.game.next_state.shape[1])
 
     @property
-    def A2(self) -> int:  # noqa: N802
+    def A2(self) -> int:
         return int(self.game.next_state.shape[2])
 
     def arrays(self) -> dict[str, np.ndarray]:

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from oracles import LevelKOracle, bayes_direct
+from strategies import beliefs, cases, dense_of, fast, library_pi2, models_of
 
 from chmpc.belief import belief_after, level_likelihoods, prior_belief, update_belief
 from chmpc.dense import dense_bayes
@@ -13,8 +15,6 @@ from chmpc.errors import ConfigError, ImpossibleObservationError
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.tabular import TabularGame
-from oracles import LevelKOracle, bayes_direct
-from strategies import beliefs, cases, dense_of, fast, library_pi2, models_of
 
 
 @fast(150)

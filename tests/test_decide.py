@@ -6,20 +6,47 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles import (
+    LevelKOracle,
+    best_feasible_pure,
+    best_one_step_mix,
+    enumerate_prediction,
+    grid_optimum_2x2,
+    lp_on_simplex,
+    lp_on_simplex_by_pairs,
+    lp_upper_bound,
+    multilinear_enum,
+    safe_set_step,
+)
+from strategies import (
+    beliefs,
+    cases,
+    fast,
+    gammas,
+    make_tables,
+    models_of,
+    scenarios,
+    tables_fg,
+)
 
-from chmpc.decide import (Decision, SolverOptions, best_on_simplex, decide, decide_paper, lp_bound,
-                          multilinear, multilinear_grad, pure_gamma, solve_tables)
+from chmpc.decide import (
+    Decision,
+    SolverOptions,
+    best_on_simplex,
+    decide,
+    decide_paper,
+    lp_bound,
+    multilinear,
+    multilinear_grad,
+    pure_gamma,
+    solve_tables,
+)
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.predict import predict, sequence_tables
 from chmpc.tabular import TabularGame
-from hypothesis import settings
-
-from oracles import (LevelKOracle, best_feasible_pure, best_one_step_mix, enumerate_prediction,
-                     grid_optimum_2x2, lp_on_simplex, lp_on_simplex_by_pairs, lp_upper_bound, multilinear_enum, safe_set_step)
-from strategies import beliefs, cases, fast, gammas, make_tables, models_of, scenarios, tables_fg
 
 TOL = 1e-9  # the solver's feasibility slack (SolverOptions.feasibility_tol)
 
@@ -33,7 +60,7 @@ def _random_gamma(rng, n, a):
 @fast(60)
 @given(tables_fg(min_n=2), st.integers(0, 2**32 - 1))
 def test_multilinear_and_gradient(fg, seed):
-    """N >= 2 here; N = 1 is test_BUG_multilinear_grad_horizon_one below."""
+    """N >= 2 here; N = 1 is test_multilinear_grad_horizon_one below."""
     f, _ = fg
     n, a = f.ndim, f.shape[0]
     rng = np.random.default_rng(seed)
@@ -59,11 +86,8 @@ def test_multilinear_and_gradient(fg, seed):
         assert grad[tau] @ g[tau] == pytest.approx(multilinear(f, g), rel=1e-10, abs=1e-10)
 
 
-# KNOWN BUG (decide.py, multilinear_grad): for a 1-d table (N = 1) the einsum subscripts are
-# "a,->a" (a trailing comma with no operand after it) and numpy raises ValueError. Fix: build
-# the subscripts as ",".join([letters, *others]) + "->" + letters[tau].
-@pytest.mark.xfail(strict=True, reason="BUG: multilinear_grad fails for N = 1 (einsum subscripts)")
-def test_BUG_multilinear_grad_horizon_one():
+# Regression: for a 1-d table (N = 1) the einsum subscripts once read "a,->a" and numpy raised.
+def test_multilinear_grad_horizon_one():
     table = np.array([0.0, 1.0, 2.0])
     gamma = np.array([[0.2, 0.3, 0.5]])
     np.testing.assert_allclose(multilinear_grad(table, gamma), [table])
@@ -178,25 +202,20 @@ def test_two_by_two_is_globally_optimal(seed, kind, epsilon):
         assert d.feasible and d.value >= grid - 1e-9
 
 
-# KNOWN BUG (decide.py, solve_tables): the local search starts only from the best
-# `pure_starts` feasible pure sequences, a uniform rule and the LP marginals, so it can miss a
-# much better product rule that mixes ONE step between a feasible and an infeasible pure sequence.
-# In the instance below the solver returns the pure (0, 0, 1) with value 1.216 while
-# gamma = [(0, 1), (0, 1), (0.762, 0.238)] is feasible (safety 0.619) with value 2.20 (the paper's
-# SLSQP-from-uniform also stops at 1.216, so this is not a regression against the paper, but the
-# result is far from the optimum). Suggested fix: add as candidates (and as coordinate-ascent
-# starts) the best one-step mixes: for each step tau, view F and G with axis tau last as
-# (A^(N-1), A) rows and run best_on_simplex on every row; that is A^(N-1) * N tiny LPs.
-BUG_F = np.array([[[1.19460908, 1.21585992], [-4.47507262, -4.32426968]],
+# Regression: a product rule that mixes ONE step between a feasible and an infeasible pure
+# sequence can be far better than every pure sequence and than the local searches from them.
+# Here the pure optimum (0, 0, 1) is worth 1.216, while gamma = [(0, 1), (0, 1), (0.762, 0.238)]
+# is feasible (safety 0.619) and worth 2.20; the solver must find it (the paper's
+# SLSQP-from-uniform stops at 1.216).
+MIX_F = np.array([[[1.19460908, 1.21585992], [-4.47507262, -4.32426968]],
                   [[-1.97811691, -0.52179003], [4.29205516, -4.48027283]]])
-BUG_G = np.array([[[0.75, 0.75], [0.75, 0.75]], [[0.25, 0.25], [0.5, 1.0]]])
-BUG_EPS = 0.3808779113966473
+MIX_G = np.array([[[0.75, 0.75], [0.75, 0.75]], [[0.25, 0.25], [0.5, 1.0]]])
+MIX_EPS = 0.3808779113966473
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: solve_tables misses a better one-step-mix product rule")
-def test_BUG_solver_misses_a_one_step_mix():
-    d = solve_tables(BUG_F, BUG_G, BUG_EPS)
-    mix = best_one_step_mix(BUG_F, BUG_G, 1.0 - BUG_EPS)
+def test_solver_finds_a_one_step_mix():
+    d = solve_tables(MIX_F, MIX_G, MIX_EPS)
+    mix = best_one_step_mix(MIX_F, MIX_G, 1.0 - MIX_EPS)
     assert mix == pytest.approx(2.2021, abs=1e-3)
     assert d.value >= mix - 1e-9, f"solver {d.value} < one-step mix {mix}"
 
@@ -204,8 +223,7 @@ def test_BUG_solver_misses_a_one_step_mix():
 @settings(fast(150), derandomize=True)
 @given(tables_fg(min_n=2, max_a=3), st.floats(0.0, 1.0))
 def test_solver_at_least_the_best_one_step_mix(fg, epsilon):
-    """Rules pure at all steps but one are feasible product rules: the solver must do as well.
-    (Derandomized so that it is deterministic while test_BUG_solver_misses_a_one_step_mix is open.)"""
+    """Rules pure at all steps but one are feasible product rules: the solver must do as well."""
     f, g = fg
     d = solve_tables(f, g, epsilon)
     mix = best_one_step_mix(f, g, 1.0 - epsilon)

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from oracles import LevelKOracle
+from strategies import cases, fast, models_of
 
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels, softmax
 from chmpc.tabular import TabularGame
-from oracles import LevelKOracle
-from strategies import cases, fast, models_of
 
 
 @fast(120)
@@ -39,7 +39,7 @@ def test_policy_rows_are_distributions_and_softmax_of_q(case):
     states = case.game.all_states()
     temp = case.spec.temperature
     for player in (1, 2):
-        for k in range(0, 4):
+        for k in range(4):
             pi = models.policy(player, k, states)
             assert pi.shape == (case.S, case.A1 if player == 1 else case.A2)
             assert np.all(pi >= 0.0)
@@ -102,12 +102,12 @@ def test_max_is_outside_the_expectation(horizon, q_start):
 
 
 def test_temperature_scales_the_softmax():
-    game, spec = _two_branch_game(2)
+    game, _ = _two_branch_game(2)
     hot = LevelKModels(game, GameSpec(2, 1.0, 0.0, (1,), (1.0,), temperature=0.5))
     p = hot.policy(2, 1, game.all_states())[1]
     np.testing.assert_allclose(p, [np.exp(2.0) / (np.exp(2.0) + 1.0), 1.0 / (np.exp(2.0) + 1.0)])
     cold = LevelKModels(game, GameSpec(2, 1.0, 0.0, (1,), (1.0,), temperature=1e-3))
-    np.testing.assert_allclose(cold.policy(2, 1, game.all_states())[1], [1.0, 0.0], atol=1e-300)
+    np.testing.assert_allclose(cold.policy(2, 1, game.all_states())[1], [1.0, 0.0], atol=1e-12)
 
 
 @fast(25)

@@ -13,6 +13,24 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from oracles import (
+    LevelKOracle,
+    enumerate_prediction,
+    hoeffding_halfwidth,
+    monte_carlo_prediction,
+    safe_set_step,
+)
+from strategies import (
+    beliefs,
+    cases,
+    dense_of,
+    fast,
+    gammas,
+    library_pi2,
+    make_tables,
+    models_of,
+    scenarios,
+)
 
 from chmpc.decide import multilinear, pure_gamma
 from chmpc.dense import dense_safety, dense_value, dense_value_next_state
@@ -20,10 +38,6 @@ from chmpc.game import Game, GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.predict import predict, sequence_tables
 from chmpc.tabular import TabularGame
-from oracles import (LevelKOracle, enumerate_prediction, hoeffding_halfwidth, monte_carlo_prediction,
-                     safe_set_step)
-from strategies import (beliefs, cases, dense_of, fast, gammas, library_pi2, make_tables, models_of,
-                        scenarios)
 
 
 @fast(200)

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import given
-from hypothesis import strategies as st
+from oracles import LevelKOracle, enumerate_prediction, safe_set_step
+from strategies import Case, cases, fast, make_tables
 
 from chmpc.agent import CHAgent
 from chmpc.belief import update_belief
@@ -19,9 +20,13 @@ from chmpc.game import Game, GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.predict import predict, sequence_tables
 from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.tabular import REQUIRED, TabularGame, load_tabular, save_tabular, tabular_from_arrays
-from oracles import LevelKOracle, enumerate_prediction, safe_set_step
-from strategies import Case, cases, fast, make_tables
+from chmpc.tabular import (
+    REQUIRED,
+    TabularGame,
+    load_tabular,
+    save_tabular,
+    tabular_from_arrays,
+)
 
 
 def _base_arrays() -> dict[str, np.ndarray]:
@@ -121,7 +126,8 @@ def test_the_game_owns_read_only_copies():
         game.reward1[0, 0, 0] = 1.0
 
 
-SPEC_OK = dict(horizon=2, discount=0.9, epsilon=0.1, levels=(1, 2), prior=(0.5, 0.5), temperature=1.0)
+SPEC_OK = {"horizon": 2, "discount": 0.9, "epsilon": 0.1, "levels": (1, 2), "prior": (0.5, 0.5),
+           "temperature": 1.0}
 BAD_SPECS = [
     ("horizon", 0), ("horizon", -3), ("horizon", 1.5), ("horizon", True),
     ("discount", 0.0), ("discount", 1.01), ("discount", float("nan")),
@@ -143,24 +149,16 @@ def test_bad_spec_raises_config_error_naming_the_field(field, value):
     assert err.value.field == field
 
 
-# KNOWN BUG (game.py, GameSpec.__post_init__, first line: levels = tuple(int(k) ...)): a
-# non-integer level is silently truncated (1.5 -> 1) instead of rejected. Suggested fix: check
-# float(k).is_integer() (or isinstance int/np.integer) per entry before converting, and raise
-# ConfigError("levels", "must be integers, got [...]").
-@pytest.mark.xfail(strict=True, reason="BUG: GameSpec truncates non-integer levels")
-def test_BUG_non_integer_level_is_rejected():
+# Regression: a non-integer level was once truncated (1.5 -> 1) instead of rejected.
+def test_non_integer_level_is_rejected():
     with pytest.raises(ConfigError) as err:
         GameSpec(**{**SPEC_OK, "levels": (1.5, 2)})
     assert err.value.field == "levels"
 
 
-# KNOWN BUG (game.py, GameSpec.__post_init__, the discount/epsilon/temperature checks): a
-# non-number (None, "0.9") reaches math.isfinite and raises TypeError instead of a ConfigError
-# naming the field. Suggested fix: in _check-ing these fields, first test
-# isinstance(value, (int, float, np.floating, np.integer)) and not bool, else ConfigError(field, ...).
-@pytest.mark.xfail(strict=True, reason="BUG: GameSpec raises TypeError, not ConfigError, on non-numbers")
+# Regression: a non-number setting once raised TypeError instead of naming the field.
 @pytest.mark.parametrize("field", ["discount", "epsilon", "temperature"])
-def test_BUG_non_numeric_setting_names_the_field(field):
+def test_non_numeric_setting_names_the_field(field):
     with pytest.raises(ConfigError) as err:
         GameSpec(**{**SPEC_OK, field: None})
     assert err.value.field == field
@@ -269,7 +267,7 @@ def _lane_rows() -> np.ndarray:
 
 
 def _lane_index(row) -> int:
-    p, q = (int(round(2 * v)) for v in np.ravel(row))
+    p, q = (round(2 * float(v)) for v in np.ravel(row))
     return 4 * p + q
 
 

@@ -101,7 +101,7 @@ def multilinear_grad(table: FloatArray, gamma: FloatArray) -> FloatArray:
     grad = np.empty_like(gamma)
     for tau in range(n):
         others = [letters[j] for j in range(n) if j != tau]
-        spec = f"{letters}," + ",".join(others) + f"->{letters[tau]}"
+        spec = ",".join([letters, *others]) + f"->{letters[tau]}"
         grad[tau] = np.einsum(spec, table, *[gamma[j] for j in range(n) if j != tau])
     return grad
 
@@ -204,23 +204,29 @@ def _slsqp(f: FloatArray, g: FloatArray, gamma0: FloatArray, level: float) -> Fl
 def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
                  options: SolverOptions = SolverOptions()) -> Decision:
     """DM_3 on precomputed tables F (values) and G (safety) of all pure sequences."""
+    if not float(g.max()) >= 1.0 - epsilon - options.feasibility_tol:
+        return _most_safe(f, g, options)
+    return _solve_at_level(f, g, 1.0 - epsilon, options)
+
+
+def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
+    """max value s.t. safety >= level - feasibility_tol, for a level some pure sequence reaches."""
     a = f.shape[0]
     fv, gv = f.ravel(), g.ravel()
-    level = 1.0 - epsilon
     tol = options.feasibility_tol
     feasible = gv >= level - tol
-    if not feasible.any():
-        return _most_safe(f, g, options)
     order = np.flatnonzero(feasible)[np.argsort(-fv[feasible], kind="stable")]
     lower = float(fv[order[0]])
     lp = lp_bound(fv, gv, level - tol)
     upper = lower if lp is None else max(lp[0], lower)
     starts = [pure_gamma(np.unravel_index(i, f.shape), a) for i in order[: options.pure_starts]]
     exact = _exact_product(lp, f.shape) if upper > lower else starts[0]
-    if exact is not None:  # the bound is attained: nothing to search
+    if exact is not None and multilinear(g, exact) >= level - tol:  # the bound is attained
         return Decision(gamma=exact, value=multilinear(f, exact), safety=multilinear(g, exact),
                         upper_bound=upper, lower_bound=lower, feasible=True)
-    candidates = [starts[0]]
+    mixes = [m for m in _one_step_mixes(f, g, level - tol) if multilinear(g, m) >= level - tol]
+    starts += mixes
+    candidates = [starts[0], *mixes]
     for s in starts:
         candidates.append(_coordinate_ascent(f, g, s, level - tol, options.max_sweeps))
     if options.polish:
@@ -252,6 +258,55 @@ def _exact_product(lp: tuple[float, FloatArray] | None, shape: tuple[int, ...]) 
     return gamma
 
 
+def _one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> list[FloatArray]:
+    """For each step tau, the best rule that mixes gamma_tau only, the other steps pure.
+
+    With the other steps fixed to a pure sequence, value and safety are linear in gamma_tau:
+    each such slice is an LP on the simplex, solved exactly (a vertex or a two-point mix).
+    """
+    n, a = f.ndim, f.shape[0]
+    out = []
+    for tau in range(n):
+        fa = np.moveaxis(f, tau, -1).reshape(-1, a)
+        ga = np.moveaxis(g, tau, -1).reshape(-1, a)
+        value, weights = _rowwise_simplex_lp(fa, ga, level)
+        r = int(np.argmax(value))
+        if not np.isfinite(value[r]):
+            continue
+        rest = np.unravel_index(r, (a,) * (n - 1))
+        gamma = pure_gamma((*rest[:tau], 0, *rest[tau:]), a)
+        gamma[tau] = weights[r]
+        out.append(gamma)
+    return out
+
+
+def _rowwise_simplex_lp(a: FloatArray, b: FloatArray, level: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`best_on_simplex` for every row of (R, A) arrays at once: (values (R,), weights (R, A));
+    value -inf where a row has no feasible point."""
+    rows, n = a.shape
+    ok = b >= level
+    pure = np.where(ok, a, -np.inf)
+    best_pure = pure.argmax(axis=1)
+    value = pure[np.arange(rows), best_pure]
+    # pairs: i feasible, j infeasible with a_j > a_i, mixed so that b is exactly level
+    bi, bj = b[:, :, None], b[:, None, :]
+    pair_ok = ok[:, :, None] & ~ok[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        theta = (level - bj) / (bi - bj)
+        mix = np.where(pair_ok, theta * a[:, :, None] + (1.0 - theta) * a[:, None, :], -np.inf)
+    flat = mix.reshape(rows, -1).argmax(axis=1)
+    mix_value = mix.reshape(rows, -1)[np.arange(rows), flat]
+    weights = np.zeros((rows, n))
+    weights[np.arange(rows), best_pure] = 1.0
+    use_mix = mix_value > value
+    i, j = np.divmod(flat, n)
+    r = np.flatnonzero(use_mix)
+    weights[r] = 0.0
+    weights[r, i[r]] = theta[r, i[r], j[r]]
+    weights[r, j[r]] += 1.0 - theta[r, i[r], j[r]]
+    return np.maximum(value, mix_value), weights
+
+
 def _best_feasible(f: FloatArray, g: FloatArray, candidates: list[FloatArray], level: float) -> FloatArray:
     ok = [c for c in candidates if multilinear(g, c) >= level]
     return max(ok, key=lambda c: multilinear(f, c))  # ok holds the best pure sequence at least
@@ -266,8 +321,9 @@ def _marginals(p: FloatArray, shape: tuple[int, ...]) -> FloatArray:
 
 def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision:
     """Nothing is feasible: the safest rule (max_s G[s] is the best any Gamma reaches), best value among those."""
-    g_max = float(g.max())
-    inner = solve_tables(f, g, 1.0 - g_max, options)
+    exact = SolverOptions(feasibility_tol=0.0, pure_starts=options.pure_starts, polish=options.polish,
+                          max_sweeps=options.max_sweeps)
+    inner = _solve_at_level(f, g, float(g.max()), exact)
     return Decision(gamma=inner.gamma, value=inner.value, safety=inner.safety,
                     upper_bound=None, lower_bound=None, feasible=False)
 

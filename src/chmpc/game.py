@@ -91,11 +91,17 @@ class GameSpec:
     temperature: float = 1.0
 
     def __post_init__(self) -> None:
+        _check(all(_is_int(k) for k in self.levels), "levels",
+               f"must be integers, got {list(self.levels)!r}")
         object.__setattr__(self, "levels", tuple(int(k) for k in self.levels))
+        _check(all(_is_real(p) for p in self.prior), "prior", f"must be numbers, got {list(self.prior)!r}")
         object.__setattr__(self, "prior", tuple(float(p) for p in self.prior))
-        _check(isinstance(self.horizon, (int, np.integer)) and not isinstance(self.horizon, bool),
-               "horizon", f"must be an integer, got {self.horizon!r}")
+        _check(_is_int(self.horizon), "horizon", f"must be an integer, got {self.horizon!r}")
         object.__setattr__(self, "horizon", int(self.horizon))
+        for name in ("discount", "epsilon", "temperature"):
+            value = getattr(self, name)
+            _check(_is_real(value), name, f"must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
         _check(self.horizon >= 1, "horizon", f"must be >= 1, got {self.horizon}")
         _check(math.isfinite(self.discount) and 0.0 < self.discount <= 1.0,
                "discount", f"must lie in (0, 1], got {self.discount}")
@@ -114,6 +120,14 @@ class GameSpec:
     @property
     def max_level(self) -> int:
         return max(self.levels)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
 def _check(ok: bool, field: str, problem: str) -> None:

@@ -59,7 +59,44 @@ class GameGraph:
         self._r2 = _GrowingRows((a1, a2), np.float64)
         self._pi0 = {1: _GrowingRows((a1,), np.float64), 2: _GrowingRows((a2,), np.float64)}
         self._safe: dict[int, _GrowingRows] = {}  # by time t (or -1 when time-invariant)
-        self._safe_filled: dict[int, int] = {}
+
+    # -- persistence -------------------------------------------------------------------
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Everything computed so far, as named arrays (see :meth:`restore`)."""
+        out = {"rows": self._rows.view, "next": self._next.view, "r1": self._r1.view,
+               "r2": self._r2.view, "has_next": self._has_next.view, "has_r1": self._has_r1.view,
+               "has_r2": self._has_r2.view}
+        for p in (1, 2):
+            out[f"pi0_{p}"] = self._pi0[p].view
+            out[f"has_pi0_{p}"] = self._has_pi0[p].view
+        for key, store in self._safe.items():
+            out[f"safe_{key}"] = store.view
+        return {k: v.copy() for k, v in out.items()}
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Load what :meth:`state_arrays` saved into this (empty) graph of the same game."""
+        if self.n_states:
+            raise ValueError("restore needs an empty graph")
+        rows = np.ascontiguousarray(arrays["rows"], dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != self._dim:
+            raise ValueError(f"saved states have shape {rows.shape}, the game's rows have {self._dim} numbers")
+        if arrays["next"].shape[1:] != self.n_actions:
+            raise ValueError("saved tables are for another number of actions")
+        keys = rows.view(np.dtype((np.void, 8 * self._dim))).ravel()
+        self._index = {key: i for i, key in enumerate(keys.tolist())}
+        if len(self._index) != len(rows):
+            raise ValueError("saved states repeat a row")
+        self._append_rows(rows)
+        for name, store in (("next", self._next), ("r1", self._r1), ("r2", self._r2),
+                            ("has_next", self._has_next), ("has_r1", self._has_r1), ("has_r2", self._has_r2)):
+            store.view[:] = arrays[name]
+        for p in (1, 2):
+            self._pi0[p].view[:] = arrays[f"pi0_{p}"]
+            self._has_pi0[p].view[:] = arrays[f"has_pi0_{p}"]
+        for name, value in arrays.items():
+            if name.startswith("safe_"):
+                store = self._safe[int(name[5:])] = _GrowingRows(self.n_actions, np.int8)
+                store.extend(value)
 
     # -- interning ---------------------------------------------------------------------
     @property
@@ -86,18 +123,21 @@ class GameGraph:
                 new_rows.append(j)
             uniq_ids[j] = got
         if new_rows:
-            fresh = uniq[np.asarray(new_rows)].view(np.float64).reshape(-1, self._dim)
-            self._rows.extend(fresh)
-            for flags in (self._has_next, self._has_r1, self._has_r2, *self._has_pi0.values()):
-                flags.extend(np.zeros(len(new_rows), dtype=np.bool_))
-            # keep per-id arrays aligned with the id space (filled by expand)
-            a1, a2 = self.n_actions
-            self._next.extend(np.full((len(new_rows), a1, a2), -1, dtype=np.int64))
-            self._r1.extend(np.zeros((len(new_rows), a1, a2)))
-            self._r2.extend(np.zeros((len(new_rows), a1, a2)))
-            self._pi0[1].extend(np.zeros((len(new_rows), a1)))
-            self._pi0[2].extend(np.zeros((len(new_rows), a2)))
+            self._append_rows(uniq[np.asarray(new_rows)].view(np.float64).reshape(-1, self._dim))
         return uniq_ids[inverse.ravel()]
+
+    def _append_rows(self, rows: FloatArray) -> None:
+        """Store new state rows (ids in order) with empty per-id data, filled when asked for."""
+        n = len(rows)
+        a1, a2 = self.n_actions
+        self._rows.extend(rows)
+        for flags in (self._has_next, self._has_r1, self._has_r2, *self._has_pi0.values()):
+            flags.extend(np.zeros(n, dtype=np.bool_))
+        self._next.extend(np.full((n, a1, a2), -1, dtype=np.int64))
+        self._r1.extend(np.zeros((n, a1, a2)))
+        self._r2.extend(np.zeros((n, a1, a2)))
+        self._pi0[1].extend(np.zeros((n, a1)))
+        self._pi0[2].extend(np.zeros((n, a2)))
 
     # -- one-step data, each computed lazily for the ids that need it ---------------------
     def _todo(self, done: _GrowingRows, ids: IntArray) -> IntArray:

@@ -75,6 +75,30 @@ class LevelKModels:
         self._q: dict[tuple[int, int], _MemoRows] = {}
         self._w: dict[tuple[int, int, int], _MemoRows] = {}
 
+    # -- persistence -------------------------------------------------------------------
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The graph's and the memos' arrays, named for :meth:`restore`."""
+        out = {f"graph/{k}": v for k, v in self.graph.state_arrays().items()}
+        for prefix, memo in (("policy", self._policy), ("q", self._q), ("w", self._w)):
+            for key, rows in memo.items():
+                name = f"{prefix}/{'_'.join(map(str, key))}"
+                out[f"{name}/rows"] = rows.rows.view.copy()
+                out[f"{name}/known"] = rows.known.view.copy()
+        return out
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Load :meth:`state_arrays` output into these (empty) models of the same game and spec."""
+        self.graph.restore({k[len("graph/"):]: v for k, v in arrays.items() if k.startswith("graph/")})
+        memos = {"policy": self._policy, "q": self._q, "w": self._w}
+        for name, value in arrays.items():
+            prefix, *rest = name.split("/")
+            if prefix not in memos or rest[-1] != "rows":
+                continue
+            key = tuple(int(v) for v in rest[0].split("_"))
+            memo = memos[prefix].setdefault(key, _MemoRows(value.shape[1]))
+            memo.rows.extend(value)
+            memo.known.extend(arrays[f"{prefix}/{rest[0]}/known"])
+
     # -- public, on state rows ---------------------------------------------------------
     def policy(self, player: int, k: int, states: FloatArray) -> FloatArray:
         """pi^{player,k}(x, .) for each row of ``states``, shape (M, |U^player|)."""

@@ -1,0 +1,90 @@
+"""``chmpc run`` and ``chmpc reproduce``: the files they write and their input errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner, Result
+
+from chmpc.cli import main
+from chmpc.driving import config_path
+from chmpc.reproduce import HUMAN_LEVELS, SCENARIO_NAMES
+from chmpc.trace import Trace
+
+
+def invoke(*args: object) -> Result:
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def assert_input_error(result: Result, field: str) -> str:
+    """Exit code 2, one line ``error: <field>: ...`` on stderr, nothing on stdout."""
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    assert result.stdout == ""
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"error: {field}: "), lines[0]
+    return lines[0]
+
+
+def with_line(name: str, after: str | None, line: str, path: Path) -> Path:
+    """The packaged TOML of ``name`` with ``line`` inserted after the line ``after``
+    (at the top when None), written to ``path``."""
+    lines = config_path(name).read_text().splitlines()
+    at = 0 if after is None else lines.index(after) + 1
+    path.write_text("\n".join([*lines[:at], line, *lines[at:]]) + "\n")
+    return path
+
+
+# -- chmpc run -----------------------------------------------------------------------------
+def test_run_writes_trace_pictures_and_gif(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    result = invoke("run", "intersection", "--human-level", 1, "--out", out)
+    assert result.exit_code == 0, result.stderr
+    trace = Trace.load(out / "intersection-level1.json")
+    assert trace.true_level == 1 and trace.seed == 0 and trace.n_steps > 0
+    assert Trace.from_json(trace.to_json()) == trace
+    for name in ("intersection-level1-scene.png", "intersection-level1-belief.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "intersection-level1.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    assert "ego crossed first" in result.stdout
+
+
+def test_run_rejects_a_config_of_another_scenario(tmp_path: Path) -> None:
+    other = tmp_path / "overtaking.toml"
+    other.write_text(config_path("overtaking").read_text())
+    line = assert_input_error(invoke("run", "merging", "--human-level", 1, "--config", other, "--out", tmp_path / "o"), "config")
+    assert "overtaking" in line and "merging" in line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("after, line, key", [
+    ("[solver]", "horizn = 3", "solver.horizn"),
+    (None, "colour = \"blue\"", "colour"),
+])
+def test_run_names_an_unknown_key(tmp_path: Path, after: str | None, line: str, key: str) -> None:
+    path = with_line("merging", after, line, tmp_path / "typo.toml")
+    message = assert_input_error(invoke("run", "merging", "--human-level", 1, "--config", path, "--out", tmp_path / "o"), key)
+    assert "unknown key" in message
+
+
+def test_run_reports_a_missing_config_file(tmp_path: Path) -> None:
+    assert_input_error(invoke("run", "merging", "--human-level", 1, "--config", tmp_path / "none.toml"), "config")
+
+
+# -- chmpc reproduce -----------------------------------------------------------------------
+def test_reproduce_writes_every_case_and_a_summary_of_six_holding_rows(tmp_path: Path) -> None:
+    out = tmp_path / "repro"
+    result = invoke("reproduce", "--out", out)
+    assert result.exit_code == 0, result.stderr
+    rows = [line for line in (out / "summary.md").read_text().splitlines()[2:] if line.startswith("|")]
+    assert len(rows) == len(SCENARIO_NAMES) * len(HUMAN_LEVELS) == 6
+    cells = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    assert [(c[0], c[1]) for c in cells] == [(n, f"level-{k}") for n in SCENARIO_NAMES for k in HUMAN_LEVELS]
+    assert all(c[4] == "yes" for c in cells), rows
+    for name in SCENARIO_NAMES:
+        assert (out / f"{name}-figure.png").stat().st_size > 0
+        for k in HUMAN_LEVELS:
+            assert Trace.load(out / f"{name}-level{k}.json").true_level == k
+    assert "note:" not in result.stderr
