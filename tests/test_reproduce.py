@@ -54,7 +54,8 @@ def test_run_writes_trace_pictures_and_gif(tmp_path: Path) -> None:
 def test_run_rejects_a_config_of_another_scenario(tmp_path: Path) -> None:
     other = tmp_path / "overtaking.toml"
     other.write_text(config_path("overtaking").read_text())
-    line = assert_input_error(invoke("run", "merging", "--human-level", 1, "--config", other, "--out", tmp_path / "o"), "config")
+    result = invoke("run", "merging", "--human-level", 1, "--config", other, "--out", tmp_path / "o")
+    line = assert_input_error(result, "config")
     assert "overtaking" in line and "merging" in line
     assert not (tmp_path / "o").exists()
 
@@ -65,12 +66,13 @@ def test_run_rejects_a_config_of_another_scenario(tmp_path: Path) -> None:
 ])
 def test_run_names_an_unknown_key(tmp_path: Path, after: str | None, line: str, key: str) -> None:
     path = with_line("merging", after, line, tmp_path / "typo.toml")
-    message = assert_input_error(invoke("run", "merging", "--human-level", 1, "--config", path, "--out", tmp_path / "o"), key)
-    assert "unknown key" in message
+    result = invoke("run", "merging", "--human-level", 1, "--config", path, "--out", tmp_path / "o")
+    assert "unknown key" in assert_input_error(result, key)
 
 
 def test_run_reports_a_missing_config_file(tmp_path: Path) -> None:
-    assert_input_error(invoke("run", "merging", "--human-level", 1, "--config", tmp_path / "none.toml"), "config")
+    result = invoke("run", "merging", "--human-level", 1, "--config", tmp_path / "none.toml")
+    assert_input_error(result, "config")
 
 
 # -- chmpc reproduce -----------------------------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -71,7 +72,7 @@ def test_default_grid_is_valid_and_holds_the_default(name: str) -> None:
     (lambda: MergingGrid(offsets=(0.0, 0.0)), "offsets"),
     (lambda: MergingGrid(ego_speeds=(True,)), "ego_speeds"),
 ])
-def test_bad_grids_are_rejected(grid, field: str) -> None:  # noqa: ANN001
+def test_bad_grids_are_rejected(grid: Callable[[], StartGrid], field: str) -> None:
     with pytest.raises(ConfigError) as err:
         grid()
     assert err.value.field == field
@@ -99,7 +100,7 @@ def test_start_overrides() -> None:
 
 # -- runs ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
-def test_small_grid_runs_and_the_default_start_holds(small_results, name: str) -> None:  # noqa: ANN001
+def test_small_grid_runs_and_the_default_start_holds(small_results: dict[str, GridResult], name: str) -> None:
     result = small_results[name]
     assert result.shared_models and result.levels == (1, 2)
     assert len(result.runs) == runs_total([SMALL[name]])
@@ -114,13 +115,13 @@ def test_small_grid_runs_and_the_default_start_holds(small_results, name: str) -
     assert (checks["merge_inside"] is None) is (name != "merging")
 
 
-def test_runs_are_determined_by_the_seed(small_results) -> None:  # noqa: ANN001
+def test_runs_are_determined_by_the_seed(small_results: dict[str, GridResult]) -> None:
     again = run_grid(SMALL["intersection"], seed=0, levels=(2,))
     first = small_results["intersection"].for_level(2)
     assert [r.outcome for r in again.runs] == [r.outcome for r in first]
 
 
-def test_markdown_rows_and_failures(small_results) -> None:  # noqa: ANN001
+def test_markdown_rows_and_failures(small_results: dict[str, GridResult]) -> None:
     text = fractions_markdown(list(small_results.values()))
     rows = [line for line in text.splitlines() if line.startswith("| ") and "---" not in line]
     assert rows[0].startswith("| scenario | human | starts | paper's outcome")
@@ -132,14 +133,14 @@ def test_markdown_rows_and_failures(small_results) -> None:  # noqa: ANN001
     assert by_key[("intersection", "level-1")][4] == "-"  # the overtaking comparison only
     assert by_key[("overtaking", "level-2")][4] == "2/2"
     assert by_key[("merging", "level-1")][6] == "4/4"  # merged inside the section
-    for name in SMALL:
-        assert f"- {name} ({len(SMALL[name])} starts): " in text
+    for name, grid in SMALL.items():
+        assert f"- {name} ({len(grid)} starts): " in text
     failing = [r for r in small_results["merging"].runs if not r.all_hold]
     assert failing  # the two merging starts next to the default fail a check (seed 0)
     assert text.count("\n- merging vs level-") == len(failing)
 
 
-def test_markdown_without_failures(small_results) -> None:  # noqa: ANN001
+def test_markdown_without_failures(small_results: dict[str, GridResult]) -> None:
     text = fractions_markdown([small_results["intersection"]])
     assert "Every check held from every start." in text
     assert "| intersection | level-2 | 2 | 2/2 | - | 2/2 | - | 2/2 |" in text
@@ -147,7 +148,8 @@ def test_markdown_without_failures(small_results) -> None:  # noqa: ANN001
 
 # -- the command ---------------------------------------------------------------------------
 def test_command_writes_the_report(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    tiny: dict[str, StartGrid] = {"intersection": dataclasses.replace(SMALL["intersection"], distances=(25.0,))}
+    tiny: dict[str, StartGrid] = {
+        "intersection": dataclasses.replace(SMALL["intersection"], distances=(25.0,))}
     monkeypatch.setattr("chmpc.cli.robustness.default_grid", tiny.__getitem__)
     out = tmp_path / "robustness.md"
     result = invoke("robustness", "--scenario", "intersection", "--out", out)

@@ -220,15 +220,16 @@ def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverO
     lp = lp_bound(fv, gv, level - tol)
     upper = lower if lp is None else max(lp[0], lower)
     starts = [pure_gamma(np.unravel_index(i, f.shape), a) for i in order[: options.pure_starts]]
-    exact = _exact_product(lp, f.shape) if upper > lower else starts[0]
+    # candidates aim at the constraint itself; the tolerance only decides acceptance
+    exact = _exact_product(lp_bound(fv, gv, level), f.shape) if upper > lower else starts[0]
     if exact is not None and multilinear(g, exact) >= level - tol:  # the bound is attained
         return Decision(gamma=exact, value=multilinear(f, exact), safety=multilinear(g, exact),
                         upper_bound=upper, lower_bound=lower, feasible=True)
-    mixes = [m for m in _one_step_mixes(f, g, level - tol) if multilinear(g, m) >= level - tol]
+    mixes = [m for m in _one_step_mixes(f, g, level) if multilinear(g, m) >= level - tol]
     starts += mixes
     candidates = [starts[0], *mixes]
     for s in starts:
-        candidates.append(_coordinate_ascent(f, g, s, level - tol, options.max_sweeps))
+        candidates.append(_coordinate_ascent(f, g, s, level, options.max_sweeps))
     if options.polish:
         polish_from = [max(candidates, key=lambda c: multilinear(f, c)), np.full((f.ndim, a), 1.0 / a)]
         if lp is not None:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from chmpc.driving import Scenario, load_scenario
-from chmpc.driving.paper import describe, outcome_holds, overtake_quicker
+from chmpc.driving.paper import describe, overtake_quicker
 from chmpc.errors import ConfigError
 from chmpc.levelk import LevelKModels
 from chmpc.reproduce import HUMAN_LEVELS, SCENARIO_NAMES, run_case
@@ -378,8 +378,8 @@ def _steps(runs: Sequence[StartRun]) -> tuple[str, str]:
 def fractions_markdown(results: Sequence[GridResult]) -> str:
     """The fraction of starts where each check holds, per scenario and human level, as
     markdown: the grids, the table, and every start where some check failed."""
-    lines = ["Grids of starts (seed of the human's actions: "
-             f"{', '.join(sorted({str(r.seed) for r in results})) or '-'}):", ""]
+    seeds = ", ".join(sorted({str(r.seed) for r in results})) or "-"
+    lines = [f"Grids of starts (seed of the human's actions: {seeds}):", ""]
     lines += [f"- {r.scenario} ({len(r.grid)} starts): {r.grid.axes()}" for r in results]
     lines += ["", "| scenario | human | starts | " + " | ".join(CHECKS.values())
               + " | median step of belief > 0.9 | latest | all checks |",
