@@ -26,7 +26,7 @@ state), riskier actions pay more, action 0 is nearly safe, and epsilon is drawn 
 Usage (from the repository root)::
 
     python bench/bench_core.py --quick            # ~1-2 minutes, the table in the README
-    python bench/bench_core.py --out bench.md     # the full grid, ~10 minutes on 2 cores
+    python bench/bench_core.py --out bench.md     # the full grid, ~5 minutes on 2 cores (< 10)
     python bench/bench_core.py --profile          # cProfile of decide at N=3, |U|=5
 """
 
@@ -657,21 +657,19 @@ def profile_decide(seed: int, sizes: list[int], n_games: int, n_states: int) -> 
         n_calls += 5
     st = pstats.Stats(prof)
     total = max(st.total_tt, 1e-12)
-    phases = {"sequence_tables (F, G tables)": "sequence_tables", "lp_bound (closed-form LP)": "lp_bound",
-              "_exact_product": "_exact_product", "_coordinate_ascent": "_coordinate_ascent",
-              "_slsqp (polish, exact gradients)": "_slsqp", "_best_feasible": "_best_feasible",
-              "multilinear": "multilinear", "multilinear_grad": "multilinear_grad",
-              "scipy minimize (all)": "minimize", "slsqp compiled core": "_slsqplib.slsqp"}
-    out += ["", f"cProfile over {n_calls} calls (cumulative time; phases nest, so shares overlap):",
-            "", "| phase | calls | time s | share |", "|---|---|---|---|"]
-    for label, fname in phases.items():
-        cc = ct = 0.0
-        for (file, _line, fn), (_cc, nc, _tt, cum, _callers) in st.stats.items():
-            if (fn == fname and ("chmpc" in file or "scipy" in file)) or (
-                    "." in fname and fname in fn):  # a compiled builtin
-                cc += nc
-                ct += cum
-        out.append(f"| {label} | {int(cc)} | {ct:.3f} | {100 * ct / total:.0f}% |")
+    rows = []
+    for (file, line, fn), (_cc, nc, _tt, cum, _callers) in st.stats.items():
+        norm = file.replace(os.sep, "/")
+        if "/chmpc/" in norm and fn not in ("decide", "<lambda>", "<listcomp>", "<genexpr>"):
+            rows.append((cum, nc, f"chmpc.{norm.rsplit('/chmpc/', 1)[1][:-3].replace('/', '.')}.{fn}"))
+        elif (fn == "minimize" and "scipy" in norm) or "_slsqplib.slsqp" in fn:
+            rows.append((cum, nc, "scipy.optimize.minimize (all)" if fn == "minimize"
+                         else "SLSQP compiled core (_slsqplib.slsqp)"))
+    rows.sort(reverse=True)
+    out += ["", f"cProfile over {n_calls} calls: functions by cumulative time (they nest, so shares "
+            "overlap; share of the total profiled time):", "", "| function | calls | cumulative s | share |",
+            "|---|---|---|---|"]
+    out += [f"| {name} | {nc} | {cum:.3f} | {100 * cum / total:.0f}% |" for cum, nc, name in rows[:16]]
     # the polish runs: iterations and iteration-limit hits (one untimed pass)
     runs: list[tuple[int, int, float]] = []
     orig = DECIDE_MOD.minimize
@@ -731,7 +729,7 @@ def main(argv: list[str] | None = None) -> int:
     env = environment()
     print(f"Environment: {env}\n", flush=True)
     if opts.profile:
-        text = profile_decide(opts.seed, [1000, 10_000] if not opts.quick else [1000], 2, 4)
+        text = profile_decide(opts.seed, [100, 1000, 10_000] if not opts.quick else [1000], 2, 4)
         print(text)
         if opts.out:
             with open(opts.out, "w") as fh:

@@ -11,9 +11,10 @@ gamma_tau(s_tau), with F the value of pure sequence s (likewise safety with G). 
    most two sequences): an upper bound, since product distributions are a subset of all;
    when the LP optimum is itself a product rule (one sequence, or two differing in one step)
    it is returned as certified optimal;
-4. otherwise improves feasible starts by exact block-coordinate ascent (with the other gammas fixed the
-   problem in gamma_tau is an LP with one constraint, solved in closed form on pairs of actions)
-   and polishes with SLSQP on exact gradients of the multilinear forms.
+4. otherwise takes the best rules that mix one step only (each an exact LP in that step), improves
+   them and the best pure sequences by exact block-coordinate ascent (with the other gammas
+   fixed, the problem in gamma_tau is an LP with one constraint, solved in closed form), and
+   polishes the best with SLSQP on exact gradients of the multilinear forms.
 
 Where nothing is feasible (max_s G[s] < 1 - epsilon, which is also the largest safety any Gamma
 reaches), the result maximizes safety (and then value) and says feasible=False.
@@ -230,11 +231,8 @@ def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverO
     candidates = [starts[0], *mixes]
     for s in starts:
         candidates.append(_coordinate_ascent(f, g, s, level, options.max_sweeps))
-    if options.polish:
-        polish_from = [max(candidates, key=lambda c: multilinear(f, c)), np.full((f.ndim, a), 1.0 / a)]
-        if lp is not None:
-            polish_from.append(_marginals(lp[1], f.shape))
-        candidates += [_slsqp(f, g, c, level) for c in polish_from]
+    if options.polish:  # from the best point found so far
+        candidates.append(_slsqp(f, g, _best_feasible(f, g, candidates, level - tol), level))
     best = _best_feasible(f, g, candidates, level - tol)
     return Decision(gamma=best, value=multilinear(f, best), safety=multilinear(g, best),
                     upper_bound=upper, lower_bound=lower, feasible=True)
@@ -311,13 +309,6 @@ def _rowwise_simplex_lp(a: FloatArray, b: FloatArray, level: float) -> tuple[Flo
 def _best_feasible(f: FloatArray, g: FloatArray, candidates: list[FloatArray], level: float) -> FloatArray:
     ok = [c for c in candidates if multilinear(g, c) >= level]
     return max(ok, key=lambda c: multilinear(f, c))  # ok holds the best pure sequence at least
-
-
-def _marginals(p: FloatArray, shape: tuple[int, ...]) -> FloatArray:
-    """The per-step marginals of a distribution p over sequences."""
-    p = np.clip(p, 0.0, None).reshape(shape)
-    n = len(shape)
-    return _project(np.stack([p.sum(axis=tuple(j for j in range(n) if j != tau)) for tau in range(n)]))
 
 
 def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision:

@@ -76,10 +76,13 @@ class LevelKModels:
         self._w: dict[tuple[int, int, int], _MemoRows] = {}
 
     # -- persistence -------------------------------------------------------------------
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """The graph's and the memos' arrays, named for :meth:`restore`."""
+    def state_arrays(self, with_recursion: bool = True) -> dict[str, np.ndarray]:
+        """The graph's and the memos' arrays, named for :meth:`restore`; without the W
+        recursion's memo when ``with_recursion`` is False (the policies do not need it, only
+        new evaluations do, and it is most of the size)."""
         out = {f"graph/{k}": v for k, v in self.graph.state_arrays().items()}
-        for prefix, memo in (("policy", self._policy), ("q", self._q), ("w", self._w)):
+        memos = [("policy", self._policy), ("q", self._q)] + ([("w", self._w)] if with_recursion else [])
+        for prefix, memo in memos:
             for key, rows in memo.items():
                 name = f"{prefix}/{'_'.join(map(str, key))}"
                 out[f"{name}/rows"] = rows.rows.view.copy()

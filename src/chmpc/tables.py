@@ -66,6 +66,11 @@ def tabulate(models: LevelKModels, starts: FloatArray, depth: int,
     ids = reachable(models, models.graph.rows(visited), models.spec.horizon - 1)
     for k in models.spec.levels:
         models.policy_ids(2, k, ids)
+    graph = models.graph  # and what the ego's own prediction reads at those states
+    graph.successors(ids)
+    graph.rewards(1, ids)
+    if graph.game.time_invariant_safety:
+        graph.step_safe(ids, 0)
     return TableBuild(roots=len(ids), states=models.graph.n_states, seconds=time.perf_counter() - t0)
 
 
@@ -81,7 +86,7 @@ def save_tables(models: LevelKModels, path: str | Path, key: str) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **{"key": np.array(key)}, **models.state_arrays())
+    np.savez(tmp, **{"key": np.array(key)}, **models.state_arrays(with_recursion=False))
     tmp.replace(path)  # never a half-written table
     return path
 
