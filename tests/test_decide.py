@@ -254,7 +254,7 @@ def test_randomization_beats_every_pure_sequence():
 
 
 def test_solver_options_are_validated():
-    for bad in ({"feasibility_tol": -1.0}, {"feasibility_tol": 0.1}, {"pure_starts": 0}):
+    for bad in ({"feasibility_tol": -1.0}, {"feasibility_tol": 0.1}, {"max_sweeps": -1}):
         with pytest.raises(ValueError):
             SolverOptions(**bad)
 

@@ -24,8 +24,8 @@ uniform start, each evaluation a forward prediction (Props. 1 and 2).
 
 from __future__ import annotations
 
-import string
 import warnings
+from functools import lru_cache
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,19 +39,18 @@ from chmpc.predict import Prediction, predict, sequence_tables
 @dataclass(frozen=True)
 class SolverOptions:
     """feasibility_tol: slack allowed on safety >= 1 - epsilon (floating point only);
-    pure_starts: how many of the best feasible pure sequences start a local search;
-    polish: run SLSQP on exact gradients after the coordinate ascent."""
+    polish: run SLSQP on exact gradients after the coordinate ascent;
+    max_sweeps: bound on the coordinate-ascent sweeps."""
 
     feasibility_tol: float = 1e-9
-    pure_starts: int = 3
     polish: bool = True
     max_sweeps: int = 100
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.feasibility_tol < 1e-3:
             raise ValueError(f"feasibility_tol must be in [0, 1e-3), got {self.feasibility_tol}")
-        if self.pure_starts < 1:
-            raise ValueError(f"pure_starts must be >= 1, got {self.pure_starts}")
+        if self.max_sweeps < 0:
+            raise ValueError(f"max_sweeps must be >= 0, got {self.max_sweeps}")
 
 
 @dataclass(frozen=True)
@@ -97,14 +96,16 @@ def multilinear(table: FloatArray, gamma: FloatArray) -> float:
 
 def multilinear_grad(table: FloatArray, gamma: FloatArray) -> FloatArray:
     """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|)."""
-    n = table.ndim
-    letters = string.ascii_letters[:n]
-    grad = np.empty_like(gamma)
-    for tau in range(n):
-        others = [letters[j] for j in range(n) if j != tau]
-        spec = ",".join([letters, *others]) + f"->{letters[tau]}"
-        grad[tau] = np.einsum(spec, table, *[gamma[j] for j in range(n) if j != tau])
-    return grad
+    return np.stack([multilinear_partial(table, gamma, tau) for tau in range(table.ndim)])
+
+
+def multilinear_partial(table: FloatArray, gamma: FloatArray, tau: int) -> FloatArray:
+    """d/d gamma[tau, .] of :func:`multilinear`: the table contracted with every other gamma."""
+    others = np.ones(1)
+    for j in range(table.ndim):
+        if j != tau:
+            others = np.kron(others, gamma[j])
+    return np.moveaxis(table, tau, 0).reshape(table.shape[0], -1) @ others
 
 
 def pure_gamma(seq: tuple[int, ...] | np.ndarray, n_actions: int) -> FloatArray:
@@ -168,11 +169,11 @@ def _coordinate_ascent(f: FloatArray, g: FloatArray, gamma: FloatArray, level: f
     for _ in range(sweeps):
         before = current
         for tau in range(gamma.shape[0]):
-            a = multilinear_grad(f, gamma)[tau]
-            b = multilinear_grad(g, gamma)[tau]
-            cand = best_on_simplex(a, b, level)
-            if cand is not None and a @ cand > a @ gamma[tau] + 1e-13:
-                gamma[tau] = cand
+            a = multilinear_partial(f, gamma, tau)
+            b = multilinear_partial(g, gamma, tau)
+            value, weights = _rowwise_simplex_lp(a[None, :], b[None, :], level)
+            if value[0] > a @ gamma[tau] + 1e-13:
+                gamma[tau] = weights[0]
         current = multilinear(f, gamma)
         if current <= before + 1e-13:
             break
@@ -215,27 +216,44 @@ def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverO
     a = f.shape[0]
     fv, gv = f.ravel(), g.ravel()
     tol = options.feasibility_tol
-    feasible = gv >= level - tol
-    order = np.flatnonzero(feasible)[np.argsort(-fv[feasible], kind="stable")]
-    lower = float(fv[order[0]])
+    feasible = np.flatnonzero(gv >= level - tol)
+    first_best = int(feasible[np.argmax(fv[feasible])])  # ties: the first sequence
+    lower = float(fv[first_best])
     lp = lp_bound(fv, gv, level - tol)
     upper = lower if lp is None else max(lp[0], lower)
-    starts = [pure_gamma(np.unravel_index(i, f.shape), a) for i in order[: options.pure_starts]]
     # candidates aim at the constraint itself; the tolerance only decides acceptance
-    exact = _exact_product(lp_bound(fv, gv, level), f.shape) if upper > lower else starts[0]
-    if exact is not None and multilinear(g, exact) >= level - tol:  # the bound is attained
-        return Decision(gamma=exact, value=multilinear(f, exact), safety=multilinear(g, exact),
-                        upper_bound=upper, lower_bound=lower, feasible=True)
-    mixes = [m for m in _one_step_mixes(f, g, level) if multilinear(g, m) >= level - tol]
-    starts += mixes
-    candidates = [starts[0], *mixes]
-    for s in starts:
-        candidates.append(_coordinate_ascent(f, g, s, level, options.max_sweeps))
-    if options.polish:  # from the best point found so far
-        candidates.append(_slsqp(f, g, _best_feasible(f, g, candidates, level - tol), level))
-    best = _best_feasible(f, g, candidates, level - tol)
+    best = pure_gamma(np.unravel_index(first_best, f.shape), a)
+    if upper > lower:
+        best = _improve(f, g, best, lp_bound(fv, gv, level), level, upper, tol, options)
     return Decision(gamma=best, value=multilinear(f, best), safety=multilinear(g, best),
                     upper_bound=upper, lower_bound=lower, feasible=True)
+
+
+def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, FloatArray] | None,
+             level: float, upper: float, tol: float, options: SolverOptions) -> FloatArray:
+    """From the best pure sequence towards the bound, stopping as soon as the bound is attained:
+    the LP optimum when it is a product rule, else the best one-step mix, then coordinate
+    ascent from it, then SLSQP from there. Each stage keeps the best feasible rule so far."""
+    def ok(c: FloatArray) -> bool:
+        return multilinear(g, c) >= level - tol
+
+    def attained(c: FloatArray) -> bool:
+        return multilinear(f, c) >= upper - 1e-12 * (1.0 + abs(upper))
+
+    exact = _exact_product(lp, f.shape)
+    if exact is not None and ok(exact):
+        return exact
+    best = max([best, *(m for m in _one_step_mixes(f, g, level) if ok(m))], key=lambda c: multilinear(f, c))
+    stages = [lambda c: _coordinate_ascent(f, g, c, level, options.max_sweeps)]
+    if options.polish:
+        stages.append(lambda c: _slsqp(f, g, c, level))
+    for stage in stages:
+        if attained(best):
+            break
+        cand = stage(best)
+        if ok(cand) and multilinear(f, cand) > multilinear(f, best):
+            best = cand
+    return best
 
 
 def _exact_product(lp: tuple[float, FloatArray] | None, shape: tuple[int, ...]) -> FloatArray | None:
@@ -306,14 +324,9 @@ def _rowwise_simplex_lp(a: FloatArray, b: FloatArray, level: float) -> tuple[Flo
     return np.maximum(value, mix_value), weights
 
 
-def _best_feasible(f: FloatArray, g: FloatArray, candidates: list[FloatArray], level: float) -> FloatArray:
-    ok = [c for c in candidates if multilinear(g, c) >= level]
-    return max(ok, key=lambda c: multilinear(f, c))  # ok holds the best pure sequence at least
-
-
 def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision:
     """Nothing is feasible: the safest rule (max_s G[s] is the best any Gamma reaches), best value among those."""
-    exact = SolverOptions(feasibility_tol=0.0, pure_starts=options.pure_starts, polish=options.polish,
+    exact = SolverOptions(feasibility_tol=0.0, polish=options.polish,
                           max_sweeps=options.max_sweeps)
     inner = _solve_at_level(f, g, float(g.max()), exact)
     return Decision(gamma=inner.gamma, value=inner.value, safety=inner.safety,
@@ -336,15 +349,14 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
     n, a = models.spec.horizon, models.graph.n_actions[0]
     level = 1.0 - models.spec.epsilon
 
-    last: dict[bytes, Prediction] = {}
+    @lru_cache(maxsize=4 * (n * a + 1))
+    def pred_at(key: bytes) -> Prediction:
+        z = np.frombuffer(key, dtype=np.float64)
+        return predict(models, state, belief, _project(z.reshape(n, a)), t, levels)
 
     def pred(z: FloatArray) -> Prediction:
-        # value and safety come from one forward pass: evaluate once per point
-        key = z.tobytes()
-        if key not in last:
-            last.clear()
-            last[key] = predict(models, state, belief, _project(z.reshape(n, a)), t, levels)
-        return last[key]
+        # value and safety share one forward pass per point (SLSQP differentiates both there)
+        return pred_at(np.ascontiguousarray(z, dtype=np.float64).tobytes())
 
     cons = [{"type": "eq", "fun": lambda z: z.reshape(n, a).sum(axis=1) - 1.0},
             {"type": "ineq", "fun": lambda z: pred(z).safety - level}]

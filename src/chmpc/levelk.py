@@ -51,8 +51,11 @@ class _MemoRows:
             self.known.extend(np.zeros(extra, dtype=np.bool_))
 
     def missing(self, ids: IntArray) -> IntArray:
-        self.grow_to(int(ids.max()) + 1 if len(ids) else 0)
-        return np.unique(ids[~self.known.view[ids]])
+        if len(ids) == 0:
+            return ids
+        self.grow_to(int(ids.max()) + 1)
+        unknown = ~self.known.view[ids]
+        return np.unique(ids[unknown]) if unknown.any() else ids[:0]
 
     def store(self, ids: IntArray, values: FloatArray) -> None:
         self.grow_to(int(ids.max()) + 1)
@@ -130,7 +133,9 @@ class LevelKModels:
 
     def _ensure(self, player: int, k: int, ids: IntArray) -> None:
         a_own = self.graph.n_actions[player - 1]
-        pol = self._policy.setdefault((player, k), _MemoRows(a_own))
+        pol = self._policy.get((player, k))
+        if pol is None:
+            pol = self._policy[(player, k)] = _MemoRows(a_own)
         todo = pol.missing(ids)
         if len(todo) == 0:
             return
@@ -142,8 +147,9 @@ class LevelKModels:
     # -- the W recursion ---------------------------------------------------------------
     def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
         """W_m of player ``player`` against pi^{-player,k-1}, memoized (m < N)."""
-        width = self.graph.n_actions[player - 1] ** m
-        memo = self._w.setdefault((player, k, m), _MemoRows(width))
+        memo = self._w.get((player, k, m))
+        if memo is None:
+            memo = self._w[(player, k, m)] = _MemoRows(self.graph.n_actions[player - 1] ** m)
         todo = memo.missing(ids)
         if len(todo):
             memo.store(todo, self._w_compute(player, k, m, todo))

@@ -79,43 +79,49 @@ def _environment_policy(models: LevelKModels, e: _Entries) -> FloatArray:
     if len(levels) == 1:
         return models.policy_ids(2, levels[0], e.sid)
     out = np.empty((len(e.sid), models.graph.n_actions[1]))
+    bounds = np.searchsorted(e.lev, np.arange(len(levels) + 1))  # entries are sorted by level
     for j, k in enumerate(levels):
-        sel = e.lev == j
-        if sel.any():
-            out[sel] = models.policy_ids(2, k, e.sid[sel])
+        lo, hi = bounds[j], bounds[j + 1]
+        if hi > lo:
+            out[lo:hi] = models.policy_ids(2, k, e.sid[lo:hi])
     return out
 
 
-def _one_step(models: LevelKModels, e: _Entries, t: int) -> tuple[FloatArray, FloatArray, FloatArray,
-                                                                  IntArray, np.ndarray]:
-    """Per entry and ego action: expected reward, safe-survival mass; and the raw branches."""
+def _one_step(models: LevelKModels, e: _Entries, t: int,
+              last: bool) -> tuple[FloatArray, FloatArray | None, FloatArray, np.ndarray]:
+    """Per entry and ego action: the expected reward and (on the last step) the safe-survival
+    mass; with the environment's policy and the safety of every branch."""
     graph = models.graph
     pi2 = _environment_policy(models, e)                     # (n, A2)
-    rew = np.matmul(graph.rewards(1, e.sid), pi2[:, :, None])[:, :, 0]
+    rew = np.einsum("nab,nb->na", graph.rewards(1, e.sid), pi2)
     safe = graph.step_safe(e.sid, t)                         # (n, A1, A2)
-    survive = np.matmul(safe, pi2[:, :, None])[:, :, 0] * e.alive[:, None]
-    return rew, survive, pi2, graph.successors(e.sid), safe
+    survive = None
+    if last:
+        survive = np.einsum("nab,nb->na", safe.astype(np.float64), pi2) * e.alive[:, None]
+    return rew, survive, pi2, safe
 
 
 def _merge(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p: FloatArray,
            levels: tuple[int, ...], n_states: int) -> _Entries:
     """Sum the mass of entries that share (prefix, state, level, alive); drop zero mass."""
-    n_levels = len(levels)
     keep = p > 0.0
     prefix, sid, lev, alive, p = prefix[keep], sid[keep], lev[keep], alive[keep], p[keep]
-    key = ((prefix * n_states + sid) * n_levels + lev) * 2 + alive
+    n_prefix = int(prefix.max()) + 1 if len(prefix) else 1
+    # level most significant, so the merged entries come sorted by level
+    key = ((lev * n_prefix + prefix) * n_states + sid) * 2 + alive
     uniq, inv = np.unique(key, return_inverse=True)
     mass = np.bincount(inv.ravel(), weights=p, minlength=len(uniq))
     alive_u = (uniq % 2).astype(np.bool_)
     rest = uniq // 2
-    lev_u = rest % n_levels
-    rest //= n_levels
-    return _Entries(rest // n_states, rest % n_states, lev_u, alive_u, mass, levels)
+    sid_u = rest % n_states
+    rest //= n_states
+    return _Entries(rest % n_prefix, sid_u, rest // n_prefix, alive_u, mass, levels)
 
 
-def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, nxt: IntArray, safe: np.ndarray,
+def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, safe: np.ndarray,
             ego_weight: FloatArray | None) -> _Entries:
     """The next distribution: every (u^1, u^2) branch; prefixes extended unless ego_weight given."""
+    nxt = models.graph.successors(e.sid)
     n, a1, a2 = nxt.shape
     w = pi2[:, None, :] * e.p[:, None, None]
     if ego_weight is None:
@@ -151,11 +157,11 @@ def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: 
     lam = models.spec.discount
     value = 0.0
     for tau in range(n_h):
-        rew, survive, pi2, nxt, safe = _one_step(models, e, t + tau)
+        rew, survive, pi2, safe = _one_step(models, e, t + tau, last=tau == n_h - 1)
         value += lam**tau * float(e.p @ (rew @ gamma[tau]))
-        if tau == n_h - 1:
+        if survive is not None:
             return Prediction(value=value, safety=float(e.p @ (survive @ gamma[tau])))
-        e = _branch(models, e, pi2, nxt, safe, gamma[tau])
+        e = _branch(models, e, pi2, safe, gamma[tau])
     raise AssertionError("unreachable")
 
 
@@ -168,13 +174,13 @@ def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
     lam = models.spec.discount
     value = np.zeros((a1,) * n_h)
     for tau in range(n_h):
-        rew, survive, pi2, nxt, safe = _one_step(models, e, t + tau)
+        rew, survive, pi2, safe = _one_step(models, e, t + tau, last=tau == n_h - 1)
         n_prefix = a1**tau
         # reward at step tau, indexed by the prefix of length tau + 1
         step_value = _sum_by_prefix(e.prefix, e.p[:, None] * rew, n_prefix)
         value += lam**tau * step_value.reshape((a1,) * (tau + 1) + (1,) * (n_h - tau - 1))
-        if tau == n_h - 1:
+        if survive is not None:
             safety = _sum_by_prefix(e.prefix, e.p[:, None] * survive, n_prefix)
             return SequenceTables(value=value, safety=safety.reshape((a1,) * n_h))
-        e = _branch(models, e, pi2, nxt, safe, None)
+        e = _branch(models, e, pi2, safe, None)
     raise AssertionError("unreachable")

@@ -1,0 +1,69 @@
+"""``chmpc eval``: an evaluation campaign, every ego against every human, to a directory."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import click
+
+from chmpc.cli.common import main, user_errors
+from chmpc.eval.backends import BACKENDS
+from chmpc.eval.campaign import DEFAULT_BATCH_SIZE, CampaignResult, CampaignSpec, run_campaign
+
+DEFAULT_OUT = Path("eval-out")
+
+
+def build_spec(scenario: str, egos: str, humans: str, episodes: int, workers: int | None, backend: str,
+               out: Path | None, seed: int, batch_size: int) -> CampaignSpec:
+    """The campaign the options describe (bad values raise ConfigError naming the option)."""
+    from chmpc.eval.egos import parse_egos
+    from chmpc.eval.humans import parse_humans
+
+    return CampaignSpec(scenario=scenario, egos=parse_egos(egos), humans=parse_humans(humans),
+                        episodes=episodes, seed=seed, workers=workers or os.cpu_count() or 1,
+                        backend=backend, out=out if out is not None else DEFAULT_OUT / scenario,
+                        batch_size=batch_size)
+
+
+def report(result: CampaignResult, seconds: float) -> None:
+    """The summary table, what ran how fast, and the files written."""
+    click.echo(result.summary.markdown())
+    rate = f", {result.ran / seconds:.1f} episodes/s" if result.ran and seconds > 0 else ""
+    click.echo(f"{result.ran} episodes run in {seconds:.1f} s{rate} ({result.spec.backend}, "
+               f"{result.spec.workers} workers); {result.resumed} already in {result.files['episodes']}")
+    for kind, path in result.files.items():
+        click.echo(f"  {kind}: {path}")
+
+
+@main.command("eval")
+@click.argument("scenario")
+@click.option("--egos", required=True, metavar="LIST",
+              help="Comma-separated ego controllers, e.g. ch,oracle,levelk-2,maximin,level0.")
+@click.option("--humans", required=True, metavar="LIST",
+              help="Comma-separated human drivers, e.g. 0,1,2,3,idm.")
+@click.option("--episodes", type=int, required=True, help="Episodes per (ego, human) cell.")
+@click.option("--workers", type=int, default=None, help="Parallel workers (1: serial; default: the CPU count).")
+@click.option("--backend", type=click.Choice(BACKENDS), default="process", show_default=True,
+              help="A local process pool, or a Ray cluster (pip install 'chmpc[ray]').")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help=f"The campaign directory (default: {DEFAULT_OUT}/SCENARIO); rerun to resume.")
+@click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed.")
+@click.option("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, show_default=True,
+              help="Episodes per task of a worker.")
+def eval_command(scenario: str, egos: str, humans: str, episodes: int, workers: int | None, backend: str,
+                 out: Path | None, seed: int, batch_size: int) -> None:
+    """Run every ego against every human in SCENARIO, EPISODES times each, from seeded starts.
+
+    Writes episodes.csv (one row per episode, appended as they finish), summary.md and
+    summary.json (per cell: rates with Wilson 95% intervals, means and medians with bootstrap
+    intervals), success_vs_collision.png and identification.png. An interrupted campaign
+    rerun with the same arguments runs only the missing episodes.
+    """
+    with user_errors("campaign"):
+        spec = build_spec(scenario, egos, humans, episodes, workers, backend, out, seed, batch_size)
+    began = time.perf_counter()
+    with user_errors("campaign"):
+        result = run_campaign(spec, progress=True)
+    report(result, time.perf_counter() - began)

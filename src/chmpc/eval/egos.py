@@ -1,0 +1,138 @@
+"""The ego controllers of the evaluation campaigns, all on the same engine and models.
+
+Names (:data:`EGO_NAMES`):
+
+- ``ch``: the paper's controller (Section IV): a belief over K updated by Eq. Bayesian and
+  the chance-constrained decision Eq. DM_3 (:class:`CHEgo`);
+- ``oracle``: the same decision with the human's true level known (K = {sigma}, belief fixed
+  on it); undefined for a human outside the model set (:class:`UndefinedEgoError`);
+- ``levelk-1``, ``levelk-2``, ``levelk-3``: a fixed level-k ego that answers a level-(k-1)
+  human only (the level-k rule of Section III-A), whatever the human really is;
+- ``maximin``: the worst-case decision Eq. DM_maximin with the hard constraint held against
+  every human sequence (:class:`chmpc.baselines.MaximinAgent`);
+- ``level0``: the game's level-0 policy pi^{1,0}, the human a stationary obstacle.
+
+Every ego applies the most likely action of its decision (``AgentOptions.act = "argmax"``),
+so an ego draws nothing from the episode's Generator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chmpc.agent import AgentOptions, CHAgent
+from chmpc.baselines import Level0Agent, MaximinAgent, levelk_agent, oracle_agent
+from chmpc.belief import update_belief
+from chmpc.errors import ChmpcError, ConfigError, ImpossibleObservationError
+from chmpc.eval.humans import _parse_names
+from chmpc.game import FloatArray
+from chmpc.levelk import LevelKModels
+from chmpc.simulate import EgoAgent
+
+#: Fixed level-k egos: name -> k.
+LEVELK_EGOS: dict[str, int] = {"levelk-1": 1, "levelk-2": 2, "levelk-3": 3}
+
+EGO_NAMES: tuple[str, ...] = ("ch", "oracle", *LEVELK_EGOS, "maximin", "level0")
+
+
+class UndefinedEgoError(ChmpcError, ValueError):
+    """An ego that is not defined against a human, e.g. the oracle against a human outside
+    the ego's model set (no level of the hierarchy is its true level). A campaign skips the
+    (ego, human) cell; :func:`ego_defined` tells in advance."""
+
+    def __init__(self, ego: str, problem: str) -> None:
+        super().__init__(f"ego {ego!r}: {problem}")
+        self.ego = ego
+        self.problem = problem
+
+
+class CHEgo(CHAgent):
+    """The paper's CH ego, strict Eq. Bayesian updates, with one documented exception.
+
+    When the observed transition has probability zero under every level of K (a human
+    outside the model set can take an action each level-k softmax gives exactly zero, e.g.
+    one its model penalizes by C = 1000 > 745, where exp underflows) the posterior of
+    Eq. Bayesian is 0/0, undefined: the ego then keeps its belief for that step and counts
+    it in ``impossible_observations``. Against a human whose level is in K this never happens
+    (the action taken has positive probability under the true level). A transition no human
+    action produces still raises.
+    """
+
+    def __init__(self, models: LevelKModels, options: AgentOptions = AgentOptions()) -> None:
+        super().__init__(models, options)
+        self.impossible_observations = 0
+
+    def reset(self, state: FloatArray, t: int = 0, belief: FloatArray | None = None) -> None:
+        super().reset(state, t, belief)
+        self.impossible_observations = 0
+
+    def observe(self, ego_action: int, next_state: FloatArray) -> None:
+        """Eq. Bayesian on x_t -> x_{t+1} under u^1_t (belief kept if it is 0/0), advance t."""
+        if self.state is None:
+            raise RuntimeError("call reset(state) before observe()")
+        if self.learn:
+            try:
+                self.belief = update_belief(self.models, self.belief, self.state, ego_action, next_state,
+                                            self.options.likelihood_floor, self.levels)
+            except ImpossibleObservationError:
+                if not self._transition_exists(ego_action, next_state):
+                    raise  # not a 0/0 posterior: the state cannot follow at all
+                self.impossible_observations += 1
+        self.state = np.asarray(next_state, dtype=np.float64).ravel()
+        self.t += 1
+        self.last_decision = None
+
+    def _transition_exists(self, ego_action: int, next_state: FloatArray) -> bool:
+        """Whether some human action takes the current state to ``next_state`` under u^1."""
+        graph = self.models.graph
+        x, x_next = graph.intern(np.stack([np.ravel(self.state), np.ravel(next_state)]))
+        return bool((graph.successors(np.array([x]))[0, int(ego_action)] == x_next).any())
+
+
+def ego_defined(name: str, true_level: int | None) -> bool:
+    """Whether :func:`make_ego` builds ``name`` against a human of ``true_level`` (None:
+    the human is outside the model set): every ego is, except the oracle without a level."""
+    _check_name(name)
+    return not (name == "oracle" and true_level is None)
+
+
+def make_ego(name: str, models: LevelKModels, true_level: int | None) -> EgoAgent:
+    """The named ego (see the module docstring) on ``models``.
+
+    ``true_level``: the human's level in the ego's hierarchy, or None when the human is
+    outside it; only the oracle reads it, and raises :class:`UndefinedEgoError` on None.
+    """
+    _check_name(name)
+    if name == "ch":
+        return CHEgo(models)
+    if name == "oracle":
+        if true_level is None:
+            raise UndefinedEgoError(name, "undefined against a human outside the model set "
+                                          "(no true level in the hierarchy)")
+        if true_level < 0:
+            raise ConfigError("true_level", f"must be >= 0, got {true_level}")
+        return oracle_agent(models, true_level)
+    if name in LEVELK_EGOS:
+        return levelk_agent(models, LEVELK_EGOS[name])
+    if name == "maximin":
+        return MaximinAgent(models)
+    return Level0Agent(models)
+
+
+def ego_learns(agent: object) -> bool:
+    """Whether the ego infers the human's level online (its belief moves): the CH ego only."""
+    return isinstance(agent, CHAgent) and agent.learn
+
+
+def parse_egos(text: str) -> tuple[str, ...]:
+    """Comma-separated ego names, e.g. "ch,oracle,levelk-2", validated (ConfigError naming a bad one)."""
+    return _parse_names(text, EGO_NAMES, "egos", "ego")
+
+
+def _check_name(name: str) -> None:
+    if name not in EGO_NAMES:
+        raise ConfigError("ego", f"unknown ego {name!r}; expected one of {list(EGO_NAMES)}")
+
+
+__all__ = ["CHEgo", "EGO_NAMES", "LEVELK_EGOS", "UndefinedEgoError", "ego_defined", "ego_learns",
+           "make_ego", "parse_egos"]

@@ -1,0 +1,319 @@
+"""A campaign's episodes aggregated per (ego, human) cell, with 95% confidence intervals.
+
+Per cell, over its n episodes:
+
+- **collision rate** and **success rate**: the fraction of episodes, with the Wilson score
+  interval (:func:`wilson_interval`), which stays inside [0, 1] and is sensible at 0 or n;
+- **violation-step rate**: violated steps over all steps of the cell (each episode's
+  ``violation_rate * steps``, pooled), with a bootstrap interval over episodes;
+- **time to complete**: the mean over the episodes that completed the task, bootstrap interval;
+- **cumulative reward**: the mean over all episodes, bootstrap interval;
+- **time to identify**: the median first step with belief > 0.9 in the human's true level,
+  over the episodes where that happened (bootstrap interval), and the fraction identified;
+  only where it is defined (an ego that infers the level, a human whose level is in its K);
+- **decision time**: the median and the 99th percentile over every decision of the cell.
+
+The bootstrap is the percentile bootstrap with :data:`BOOTSTRAP_RESAMPLES` resamples of the
+episodes, seeded from the campaign's root seed and the cell's names (:func:`cell_rng`), with
+the episodes sorted by index first: the same records always give the same summary, in
+whatever order they were finished or read.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable, Collection, Iterable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from chmpc.errors import ConfigError
+
+#: The standard normal quantile of a two-sided 95% interval.
+Z95 = 1.959963984540054
+#: Resamples of every bootstrap interval.
+BOOTSTRAP_RESAMPLES = 2000
+#: The coverage of every interval.
+LEVEL = 0.95
+
+
+class EpisodeLike(Protocol):
+    """The fields of :class:`chmpc.eval.episode.EpisodeRecord` that are aggregated here."""
+
+    ego: str
+    human: str
+    episode: int
+    steps: int
+    collision: bool
+    violation_rate: float
+    success: bool
+    time_to_complete: int | None
+    cumulative_reward: float
+    identify_step: int | None
+    decision_times_ms: tuple[float, ...]
+
+
+# -- intervals -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate and its 95% interval; all three NaN where the estimate is undefined."""
+
+    value: float
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        defined = [math.isfinite(v) for v in (self.value, self.low, self.high)]
+        if any(defined) and not all(defined):
+            raise ConfigError("estimate", f"partly undefined: {self}")
+        if all(defined) and not self.low <= self.value <= self.high:
+            raise ConfigError("estimate", f"value outside its interval: {self}")
+
+    @property
+    def defined(self) -> bool:
+        return math.isfinite(self.value)
+
+    @classmethod
+    def undefined(cls) -> Estimate:
+        return cls(math.nan, math.nan, math.nan)
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion ``successes / n``."""
+    if n < 1 or not 0 <= successes <= n:
+        raise ConfigError("wilson", f"need 0 <= successes <= n and n >= 1, got {successes} of {n}")
+    p = successes / n
+    z2 = z * z
+    denominator = 1.0 + z2 / n
+    centre = (p + z2 / (2 * n)) / denominator
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / denominator
+    low = 0.0 if successes == 0 else max(0.0, min(p, centre - half))  # exact at the ends, no rounding past p
+    high = 1.0 if successes == n else min(1.0, max(p, centre + half))
+    return low, high
+
+
+def rate_estimate(flags: Sequence[bool]) -> Estimate:
+    """The fraction of true flags with its Wilson interval (undefined without flags)."""
+    if not flags:
+        return Estimate.undefined()
+    k = int(sum(bool(f) for f in flags))
+    low, high = wilson_interval(k, len(flags))
+    return Estimate(k / len(flags), low, high)
+
+
+Statistic = Callable[[np.ndarray], np.ndarray]
+
+
+def bootstrap_estimate(values: Sequence[float] | np.ndarray, statistic: Statistic,
+                       rng: np.random.Generator, resamples: int = BOOTSTRAP_RESAMPLES) -> Estimate:
+    """``statistic`` of ``values`` with its percentile-bootstrap interval.
+
+    ``statistic`` maps an array of shape (m, n) to m numbers (row-wise), for example
+    ``lambda a: a.mean(axis=1)``. Undefined without values; a single value has a zero-width
+    interval.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or x.size == 0:
+        return Estimate.undefined()
+    value = float(statistic(x[None, :])[0])
+    stats = statistic(x[rng.integers(0, x.size, size=(resamples, x.size))])
+    tail = 100.0 * (1.0 - LEVEL) / 2.0
+    low, high = np.percentile(stats, [tail, 100.0 - tail])
+    return Estimate(value, min(float(low), value), max(float(high), value))
+
+
+def row_mean(a: np.ndarray) -> np.ndarray:
+    return a.mean(axis=1)
+
+
+def row_median(a: np.ndarray) -> np.ndarray:
+    return np.median(a, axis=1)
+
+
+def pooled_rate_estimate(counts: Sequence[float], totals: Sequence[float],
+                         rng: np.random.Generator, resamples: int = BOOTSTRAP_RESAMPLES) -> Estimate:
+    """sum(counts) / sum(totals) with a bootstrap interval resampling the (count, total) pairs."""
+    c, t = np.asarray(counts, dtype=np.float64), np.asarray(totals, dtype=np.float64)
+    if c.size == 0 or t.sum() <= 0:
+        return Estimate.undefined()
+    value = float(c.sum() / t.sum())
+    idx = rng.integers(0, c.size, size=(resamples, c.size))
+    sums = np.maximum(t[idx].sum(axis=1), 1e-300)
+    tail = 100.0 * (1.0 - LEVEL) / 2.0
+    low, high = np.percentile(c[idx].sum(axis=1) / sums, [tail, 100.0 - tail])
+    return Estimate(value, min(float(low), value), max(float(high), value))
+
+
+def cell_rng(seed: int, ego: str, human: str) -> np.random.Generator:
+    """The bootstrap generator of one cell: from the root seed and the cell's names only."""
+    return np.random.default_rng([seed, zlib.crc32(ego.encode()), zlib.crc32(human.encode())])
+
+
+# -- one cell ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CellSummary:
+    """The metrics of one (ego, human) cell; see the module docstring for their definitions."""
+
+    ego: str
+    human: str
+    n: int
+    collisions: int
+    collision_rate: Estimate
+    violation_step_rate: Estimate
+    successes: int
+    success_rate: Estimate
+    completed: int
+    time_to_complete: Estimate
+    cumulative_reward: Estimate
+    identifiable: bool
+    identified: int
+    identified_fraction: Estimate
+    identify_step: Estimate
+    decisions: int
+    decision_ms_median: float
+    decision_ms_p99: float
+
+    def __post_init__(self) -> None:
+        if self.n < 0 or not 0 <= self.collisions <= self.n or not 0 <= self.successes <= self.n:
+            raise ConfigError("cell", f"inconsistent counts in {self.ego} vs {self.human}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def summarize_cell(ego: str, human: str, records: Sequence[EpisodeLike], seed: int,
+                   identifiable: bool = True) -> CellSummary:
+    """The metrics of one cell from its records (any order).
+
+    ``identifiable``: whether the time to identify is defined in this cell (an ego that
+    infers the level, a human whose level is in its K); if not, it is reported undefined.
+    """
+    recs = sorted(records, key=lambda r: r.episode)
+    rng = cell_rng(seed, ego, human)
+    times = [float(r.time_to_complete) for r in recs if r.time_to_complete is not None]
+    identify = [float(r.identify_step) for r in recs if r.identify_step is not None]
+    decisions = np.asarray([t for r in recs for t in r.decision_times_ms], dtype=np.float64)
+    return CellSummary(
+        ego=ego, human=human, n=len(recs),
+        collisions=sum(r.collision for r in recs),
+        collision_rate=rate_estimate([r.collision for r in recs]),
+        violation_step_rate=pooled_rate_estimate([r.violation_rate * r.steps for r in recs],
+                                                 [r.steps for r in recs], rng),
+        successes=sum(r.success for r in recs),
+        success_rate=rate_estimate([r.success for r in recs]),
+        completed=len(times),
+        time_to_complete=bootstrap_estimate(times, row_mean, rng),
+        cumulative_reward=bootstrap_estimate([r.cumulative_reward for r in recs], row_mean, rng),
+        identifiable=identifiable,
+        identified=len(identify),
+        identified_fraction=(rate_estimate([r.identify_step is not None for r in recs]) if identifiable
+                             else Estimate.undefined()),
+        identify_step=bootstrap_estimate(identify, row_median, rng) if identifiable else Estimate.undefined(),
+        decisions=int(decisions.size),
+        decision_ms_median=float(np.median(decisions)) if decisions.size else math.nan,
+        decision_ms_p99=float(np.percentile(decisions, 99)) if decisions.size else math.nan,
+    )
+
+
+# -- the campaign ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CampaignSummary:
+    """Every cell of a campaign in its order, and the cells not run (undefined egos)."""
+
+    scenario: str
+    seed: int
+    episodes: int
+    cells: tuple[CellSummary, ...]
+    undefined: tuple[tuple[str, str], ...] = ()
+
+    def cell(self, ego: str, human: str) -> CellSummary:
+        for c in self.cells:
+            if (c.ego, c.human) == (ego, human):
+                return c
+        raise KeyError((ego, human))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "seed": self.seed, "episodes": self.episodes,
+                "interval": f"{LEVEL:.0%} (Wilson for rates, percentile bootstrap of "
+                            f"{BOOTSTRAP_RESAMPLES} resamples otherwise)",
+                "cells": [c.to_dict() for c in self.cells],
+                "undefined": [{"ego": e, "human": h} for e, h in self.undefined]}
+
+    def markdown(self) -> str:
+        return summary_markdown(self)
+
+
+def summarize(records: Iterable[EpisodeLike], scenario: str, cells: Sequence[tuple[str, str]],
+              episodes: int, seed: int, undefined: Sequence[tuple[str, str]] = (),
+              identifiable: Collection[tuple[str, str]] | None = None) -> CampaignSummary:
+    """Group ``records`` into ``cells`` (ego, human), in that order; records of other cells are ignored.
+
+    ``undefined``: the cells not run; ``identifiable``: the cells where the time to identify
+    is defined (default: all).
+    """
+    by_cell: dict[tuple[str, str], list[EpisodeLike]] = {tuple(c): [] for c in cells}
+    for r in records:
+        if (r.ego, r.human) in by_cell:
+            by_cell[(r.ego, r.human)].append(r)
+    summaries = tuple(summarize_cell(e, h, rs, seed, identifiable is None or (e, h) in identifiable)
+                      for (e, h), rs in by_cell.items())
+    return CampaignSummary(scenario, seed, episodes, summaries, tuple(tuple(c) for c in undefined))
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` for strict JSON: NaN and inf made None, tuples made lists, numpy scalars Python ones."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+# -- the markdown table --------------------------------------------------------------------
+HEADER = ("ego", "human", "n", "collision % [95% CI]", "violation steps % [95% CI]",
+          "success % [95% CI]", "time to complete [95% CI]", "cumulative reward [95% CI]",
+          "identified %", "identify step, median [95% CI]", "decision ms, median / p99")
+
+
+def fmt_estimate(e: Estimate, scale: float = 1.0, digits: int = 1) -> str:
+    """``value [low, high]`` scaled, or an em dash where undefined."""
+    if not e.defined:
+        return "—"
+    v, lo, hi = (scale * x for x in (e.value, e.low, e.high))
+    return f"{v:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def fmt_number(x: float, digits: int = 1) -> str:
+    return "—" if not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def cell_row(c: CellSummary) -> list[str]:
+    """The table row of one cell."""
+    return [c.ego, c.human, str(c.n), fmt_estimate(c.collision_rate, 100),
+            fmt_estimate(c.violation_step_rate, 100, 2), fmt_estimate(c.success_rate, 100),
+            fmt_estimate(c.time_to_complete), fmt_estimate(c.cumulative_reward, digits=2),
+            fmt_number(100 * c.identified_fraction.value), fmt_estimate(c.identify_step),
+            f"{fmt_number(c.decision_ms_median, 2)} / {fmt_number(c.decision_ms_p99, 2)}"]
+
+
+def summary_markdown(summary: CampaignSummary) -> str:
+    """The campaign's table: one row per (ego, human), with a heading and a legend."""
+    lines = [f"## {summary.scenario}: {summary.episodes} episodes per cell, root seed {summary.seed}", "",
+             "| " + " | ".join(HEADER) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(HEADER) - 2)) + "|"]
+    lines += ["| " + " | ".join(cell_row(c)) + " |" for c in summary.cells]
+    if summary.undefined:
+        skipped = ", ".join(f"{e} vs {h}" for e, h in summary.undefined)
+        lines += ["", f"Not run (the ego is undefined against that human): {skipped}."]
+    lines += ["", "Rates with Wilson 95% intervals; means and medians with percentile-bootstrap 95% "
+              f"intervals ({BOOTSTRAP_RESAMPLES} resamples of the episodes). Time to complete (steps) is "
+              "over the episodes that completed the task; the identify step is the first step with "
+              "belief > 0.9 in the human's true level, over the episodes where that happened "
+              "(— where undefined: an ego that does not infer the level, or a human outside its K). "
+              "Every cell starts from the same episode seeds (common random numbers).", ""]
+    return "\n".join(lines)

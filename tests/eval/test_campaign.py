@@ -1,0 +1,242 @@
+"""Evaluation campaigns: seeds, the spec, resuming, the summary's intervals and table, the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+
+from chmpc.cli import main
+from chmpc.errors import ConfigError
+from chmpc.eval.campaign import (EPISODES_FILE, SPEC_FILE, SUMMARY_JSON, SUMMARY_MD, CampaignResult,
+                                 CampaignSpec, episode_seeds, pending_tasks, run_campaign)
+from chmpc.eval.summary import (Estimate, bootstrap_estimate, cell_rng, row_mean, summarize,
+                                summary_markdown, wilson_interval)
+from chmpc.viz.campaign import IDENTIFICATION_PNG, SUCCESS_PNG, identified_by_step
+
+#: A tiny campaign: the oracle is undefined against the IDM human, so 3 cells of 3 episodes.
+TINY = dict(scenario="intersection", egos=("ch", "oracle"), humans=("1", "idm"), episodes=3, seed=7,
+            batch_size=2)
+DECISION_FIELDS = ("decision_ms_median", "decision_ms_p99")
+
+
+def tiny(out: Path, **changes: Any) -> CampaignSpec:
+    return CampaignSpec(**{**TINY, "out": out, **changes})  # type: ignore[arg-type]
+
+
+def csv_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def outcomes(path: Path) -> list[tuple]:
+    """The CSV rows without the measured decision times, sorted by key."""
+    rows = [{k: v for k, v in row.items() if k != "decision_times_ms"} for row in csv_rows(path)]
+    return sorted((tuple(sorted(r.items())) for r in rows))
+
+
+def table_without_timing(summary_md: str) -> list[str]:
+    """The summary's table rows without the last (decision time) column."""
+    return [line.rsplit("|", 2)[0] for line in summary_md.splitlines() if line.startswith("|")]
+
+
+def cells_without_timing(summary_json: Path) -> list[dict[str, Any]]:
+    cells = json.loads(summary_json.read_text())["cells"]
+    return [{k: v for k, v in c.items() if k not in DECISION_FIELDS} for c in cells]
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory: pytest.TempPathFactory) -> CampaignResult:
+    """The tiny campaign, uninterrupted, in this process."""
+    return run_campaign(tiny(tmp_path_factory.mktemp("serial") / "campaign", workers=1))
+
+
+# -- seeds and the spec --------------------------------------------------------------------
+def test_episode_seeds_are_spawned_from_the_root_and_shared_by_every_cell(tmp_path: Path) -> None:
+    children = np.random.SeedSequence(7).spawn(3)
+    assert episode_seeds(7, 3) == tuple(int(c.generate_state(1)[0]) for c in children)
+    assert episode_seeds(7, 5)[:3] == episode_seeds(7, 3)  # more episodes keep the first seeds
+    assert len(set(episode_seeds(7, 200))) == 200 and episode_seeds(8, 3) != episode_seeds(7, 3)
+    tasks = pending_tasks(tiny(tmp_path), [])
+    by_cell: dict[tuple[str, str], list[int]] = {}
+    for t in tasks:
+        by_cell.setdefault((t.ego, t.human), []).append(t.seed)
+    assert set(by_cell) == {("ch", "1"), ("ch", "idm"), ("oracle", "1")}  # oracle vs idm is undefined
+    assert all(seeds == list(episode_seeds(7, 3)) for seeds in by_cell.values())  # common random numbers
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"scenario": "roundabout"}, "scenario"),
+    ({"egos": ("ch", "levelk-9")}, "egos"),
+    ({"egos": ()}, "egos"),
+    ({"humans": ("1", "1")}, "humans"),
+    ({"humans": ("robot",)}, "humans"),
+    ({"episodes": 0}, "episodes"),
+    ({"episodes": 2.5}, "episodes"),
+    ({"seed": -1}, "seed"),
+    ({"workers": 0}, "workers"),
+    ({"backend": "dask"}, "backend"),
+    ({"batch_size": 0}, "batch_size"),
+    ({"egos": ("oracle",), "humans": ("idm",)}, "egos"),
+])
+def test_bad_specs_are_refused(tmp_path: Path, change: dict[str, Any], field: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        tiny(tmp_path, **change)
+    assert err.value.field == field
+
+
+# -- intervals -----------------------------------------------------------------------------
+@pytest.mark.parametrize("k, n, low, high", [
+    (0, 10, 0.0, 0.27753), (1, 10, 0.01787, 0.40415), (5, 10, 0.23659, 0.76341),
+    (10, 10, 0.72247, 1.0), (50, 100, 0.40383, 0.59617), (3, 1000, 0.00102, 0.00879),
+])
+def test_wilson_interval_matches_known_values(k: int, n: int, low: float, high: float) -> None:
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(low, abs=1e-5) and hi == pytest.approx(high, abs=1e-5)
+
+
+def test_wilson_interval_refuses_impossible_counts() -> None:
+    for k, n in ((1, 0), (-1, 5), (6, 5)):
+        with pytest.raises(ConfigError):
+            wilson_interval(k, n)
+
+
+def test_bootstrap_is_seeded_and_brackets_the_estimate() -> None:
+    x = np.random.default_rng(0).normal(3.0, 1.0, 200)
+    a = bootstrap_estimate(x, row_mean, cell_rng(0, "ch", "1"))
+    assert a == bootstrap_estimate(x, row_mean, cell_rng(0, "ch", "1"))
+    assert a != bootstrap_estimate(x, row_mean, cell_rng(1, "ch", "1"))
+    assert a.low < a.value < a.high and a.value == pytest.approx(x.mean())
+    assert a.high - a.low == pytest.approx(2 * 1.96 / math.sqrt(200), rel=0.2)  # about the normal width
+    assert bootstrap_estimate([4.0], row_mean, cell_rng(0, "a", "b")) == Estimate(4.0, 4.0, 4.0)
+    assert not bootstrap_estimate([], row_mean, cell_rng(0, "a", "b")).defined
+
+
+def test_identified_by_step_is_the_fraction_identified_so_far() -> None:
+    assert identified_by_step([0, 2, None, 2], 3).tolist() == [0.25, 0.25, 0.75, 0.75]
+    assert identified_by_step([None, None], 2).tolist() == [0.0, 0.0, 0.0]
+
+
+# -- a campaign ----------------------------------------------------------------------------
+def test_a_campaign_writes_its_files(serial: CampaignResult) -> None:
+    out = serial.spec.out
+    for name in (SPEC_FILE, EPISODES_FILE, SUMMARY_MD, SUMMARY_JSON, SUCCESS_PNG, IDENTIFICATION_PNG):
+        assert (out / name).stat().st_size > 0, name
+    assert serial.ran == 9 and serial.resumed == 0 and len(csv_rows(out / EPISODES_FILE)) == 9
+    payload = json.loads((out / SUMMARY_JSON).read_text())
+    assert payload["campaign"]["episodes"] == 3 and len(payload["cells"]) == 3
+    assert payload["undefined"] == [{"ego": "oracle", "human": "idm"}]
+
+
+def test_the_markdown_has_a_row_per_cell(serial: CampaignResult) -> None:
+    text = (serial.spec.out / SUMMARY_MD).read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| ego")]
+    assert [r.split("|")[1:4] for r in rows] == [[" ch ", " 1 ", " 3 "], [" ch ", " idm ", " 3 "],
+                                                 [" oracle ", " 1 ", " 3 "]]
+    assert "oracle vs idm" in text and text == summary_markdown(serial.summary)
+    cell = serial.summary.cell("ch", "1")
+    assert cell.n == 3 and cell.decisions == sum(len(r.decision_times_ms) for r in serial.records
+                                                 if (r.ego, r.human) == ("ch", "1"))
+
+
+def test_results_do_not_depend_on_the_worker_count(serial: CampaignResult, tmp_path: Path) -> None:
+    pooled = run_campaign(tiny(tmp_path / "pooled", workers=2), plots=False)
+    assert pooled.ran == 9
+    assert outcomes(pooled.spec.out / EPISODES_FILE) == outcomes(serial.spec.out / EPISODES_FILE)
+    assert cells_without_timing(pooled.spec.out / SUMMARY_JSON) == cells_without_timing(serial.spec.out / SUMMARY_JSON)
+
+
+def test_an_interrupted_campaign_resumes_to_the_same_summary(serial: CampaignResult, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    out.mkdir()
+    shutil.copy(serial.spec.out / SPEC_FILE, out / SPEC_FILE)
+    lines = (serial.spec.out / EPISODES_FILE).read_text().splitlines(keepends=True)
+    kept = 4
+    # the header, 4 finished rows, and half of the 5th: a run killed while writing
+    (out / EPISODES_FILE).write_text("".join(lines[:1 + kept]) + lines[1 + kept][: len(lines[1 + kept]) // 2])
+
+    resumed = run_campaign(tiny(out, workers=2, batch_size=1), plots=False)
+    assert (resumed.resumed, resumed.ran) == (kept, 9 - kept)
+    rows = csv_rows(out / EPISODES_FILE)
+    assert len(rows) == 9 and len({(r["ego"], r["human"], r["episode"]) for r in rows}) == 9
+    assert outcomes(out / EPISODES_FILE) == outcomes(serial.spec.out / EPISODES_FILE)
+    assert table_without_timing((out / SUMMARY_MD).read_text()) == \
+        table_without_timing((serial.spec.out / SUMMARY_MD).read_text())
+    assert cells_without_timing(out / SUMMARY_JSON) == cells_without_timing(serial.spec.out / SUMMARY_JSON)
+
+    again = run_campaign(tiny(out, workers=1), plots=False)  # complete: nothing runs, nothing changes
+    assert (again.resumed, again.ran) == (9, 0)
+    assert again.summary == resumed.summary
+
+
+def test_a_directory_of_another_campaign_is_refused(serial: CampaignResult, tmp_path: Path) -> None:
+    for change in ({"episodes": 4}, {"seed": 8}, {"egos": ("ch",)}, {"humans": ("idm", "1")}):
+        with pytest.raises(ConfigError, match="other arguments") as err:
+            run_campaign(replace(serial.spec, **change), plots=False)
+        assert err.value.field == "out"
+    orphan = tmp_path / "orphan"
+    orphan.mkdir()
+    shutil.copy(serial.spec.out / EPISODES_FILE, orphan / EPISODES_FILE)
+    with pytest.raises(ConfigError, match="without"):
+        run_campaign(tiny(orphan), plots=False)
+
+
+def test_a_corrupt_row_is_refused(serial: CampaignResult, tmp_path: Path) -> None:
+    out = tmp_path / "corrupt"
+    shutil.copytree(serial.spec.out, out)
+    lines = (out / EPISODES_FILE).read_text().splitlines(keepends=True)
+    lines[3] = lines[3].replace(",", ";", 2)
+    (out / EPISODES_FILE).write_text("".join(lines))
+    with pytest.raises(ConfigError, match="line 4"):
+        run_campaign(tiny(out), plots=False)
+
+
+def test_summaries_ignore_the_order_of_records(serial: CampaignResult) -> None:
+    spec = serial.spec
+    shuffled = [serial.records[i] for i in np.random.default_rng(1).permutation(len(serial.records))]
+    assert summarize(shuffled, spec.scenario, spec.cells, spec.episodes, spec.seed,
+                     spec.undefined_cells) == serial.summary
+
+
+# -- the command line ----------------------------------------------------------------------
+def invoke(*args: object) -> Result:
+    return CliRunner().invoke(main, ["eval", *map(str, args)], catch_exceptions=False)
+
+
+@pytest.mark.parametrize("args, field", [
+    (("intersection", "--egos", "ch,robot", "--humans", "1"), "egos"),
+    (("intersection", "--egos", "ch", "--humans", "1,martian"), "humans"),
+    (("intersection", "--egos", "ch", "--humans", "1", "--episodes", "0"), "episodes"),
+    (("roundabout", "--egos", "ch", "--humans", "1"), "scenario"),
+    (("intersection", "--egos", "ch", "--humans", "1", "--workers", "0"), "workers"),
+    (("intersection", "--egos", "ch", "--humans", "1", "--seed", "-3"), "seed"),
+])
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, ...], field: str) -> None:
+    extra = () if "--episodes" in args else ("--episodes", "2")
+    result = invoke(*args, *extra, "--out", tmp_path / "never")
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    assert result.stdout == ""
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {field}: "), result.stderr
+    assert not (tmp_path / "never").exists()
+
+
+def test_cli_runs_and_resumes_a_campaign(tmp_path: Path) -> None:
+    args = ("intersection", "--egos", "ch", "--humans", "2", "--episodes", 2, "--workers", 1,
+            "--out", tmp_path / "cli")
+    first = invoke(*args)
+    assert first.exit_code == 0, first.stderr
+    assert "| ch | 2 | 2 |" in first.stdout and "2 episodes run" in first.stdout
+    assert (tmp_path / "cli" / SUCCESS_PNG).exists()
+    again = invoke(*args)
+    assert again.exit_code == 0 and "0 episodes run" in again.stdout and "2 already in" in again.stdout
+    other = invoke(*args[:-2], "--seed", 5, "--out", tmp_path / "cli")
+    assert other.exit_code == 2 and other.stderr.startswith("error: out: ")
