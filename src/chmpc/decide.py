@@ -103,8 +103,8 @@ def multilinear_partial(table: FloatArray, gamma: FloatArray, tau: int) -> Float
     """d/d gamma[tau, .] of :func:`multilinear`: the table contracted with every other gamma."""
     others = np.ones(1)
     for j in range(table.ndim):
-        if j != tau:
-            others = np.kron(others, gamma[j])
+        if j != tau:  # the outer product of the other gammas, in the table's axis order
+            others = (others[:, None] * gamma[j][None, :]).ravel()
     return np.moveaxis(table, tau, 0).reshape(table.shape[0], -1) @ others
 
 
@@ -244,16 +244,38 @@ def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, Fl
     if exact is not None and ok(exact):
         return exact
     best = max([best, *(m for m in _one_step_mixes(f, g, level) if ok(m))], key=lambda c: multilinear(f, c))
-    stages = [lambda c: _coordinate_ascent(f, g, c, level, options.max_sweeps)]
-    if options.polish:
-        stages.append(lambda c: _slsqp(f, g, c, level))
-    for stage in stages:
-        if attained(best):
-            break
-        cand = stage(best)
-        if ok(cand) and multilinear(f, cand) > multilinear(f, best):
-            best = cand
-    return best
+    if attained(best):
+        return best
+    cand = _coordinate_ascent(f, g, best, level, options.max_sweeps)
+    if ok(cand) and multilinear(f, cand) > multilinear(f, best):
+        best = cand
+    if attained(best) or not options.polish or is_kkt_point(f, g, best, level):
+        return best  # SLSQP seeks a KKT point: from one, it has nothing to add
+    cand = _slsqp(f, g, best, level)
+    return cand if ok(cand) and multilinear(f, cand) > multilinear(f, best) else best
+
+
+def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float = 1e-9) -> bool:
+    """First-order optimality (KKT) of ``gamma`` for max f s.t. g >= level on the simplices.
+
+    With the multilinear forms linear in each gamma_tau, KKT means one multiplier mu >= 0
+    (mu = 0 when the constraint is slack) makes every action in the support of every gamma_tau
+    maximize the partial derivative of f + mu g over U^1.
+    """
+    lo, hi = 0.0, (np.inf if multilinear(g, gamma) <= level + tol else 0.0)
+    for tau in range(gamma.shape[0]):
+        a, b = multilinear_partial(f, gamma, tau), multilinear_partial(g, gamma, tau)
+        for u in np.flatnonzero(gamma[tau] > 1e-12):
+            da, db = a - a[u], b[u] - b  # need da <= mu * db for every action
+            flat = np.abs(db) < 1e-15
+            if np.any(da[flat] > tol):
+                return False
+            up, down = db > 1e-15, db < -1e-15
+            if up.any():
+                lo = max(lo, float(np.max(da[up] / db[up])))
+            if down.any():
+                hi = min(hi, float(np.min(da[down] / db[down])))
+    return lo <= hi + tol
 
 
 def _exact_product(lp: tuple[float, FloatArray] | None, shape: tuple[int, ...]) -> FloatArray | None:
