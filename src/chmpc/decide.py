@@ -249,10 +249,26 @@ def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, Fl
     cand = _coordinate_ascent(f, g, best, level, options.max_sweeps)
     if ok(cand) and multilinear(f, cand) > multilinear(f, best):
         best = cand
-    if attained(best) or not options.polish or is_kkt_point(f, g, best, level):
-        return best  # SLSQP seeks a KKT point: from one, it has nothing to add
-    cand = _slsqp(f, g, best, level)
-    return cand if ok(cand) and multilinear(f, cand) > multilinear(f, best) else best
+    if attained(best) or not options.polish:
+        return best
+    # SLSQP seeks a KKT point: from the best point when it is not one yet, and from the LP
+    # optimum's per-step marginals, which lie towards the better, unsafe sequences the LP mixes
+    # in (the problem is not concave: the best point can be a local optimum only)
+    starts = [] if is_kkt_point(f, g, best, level) else [best]
+    if lp is not None:
+        starts.append(_marginals(lp[1], f.shape))
+    for start in starts:
+        cand = _slsqp(f, g, start, level)
+        if ok(cand) and multilinear(f, cand) > multilinear(f, best):
+            best = cand
+    return best
+
+
+def _marginals(p: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    """The per-step marginals of a distribution p over sequences."""
+    p = np.clip(p, 0.0, None).reshape(shape)
+    n = len(shape)
+    return _project(np.stack([p.sum(axis=tuple(j for j in range(n) if j != tau)) for tau in range(n)]))
 
 
 def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float = 1e-9) -> bool:

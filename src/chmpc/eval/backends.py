@@ -1,30 +1,34 @@
-"""Where a campaign's episodes run: in this process, in a local process pool, or on Ray.
+"""Where a campaign's episodes run: in this process, in local worker processes, or on Ray.
 
-The unit of work is a :class:`Batch`: many episodes (20-50 by default) of one scenario, run
-one after the other by :func:`run_batch` with a model cache made for that batch. Workers hold
-no state between batches and read no globals, so a batch's records depend only on the batch:
-any backend with any worker count gives the same records (in another order).
+The unit of work is a :class:`Batch`: many episodes (25 by default) of one scenario, run one
+after the other by :func:`run_batch`. Each worker keeps one model cache
+(:class:`chmpc.eval.episode.ModelCache`, an exact memo of the level-k models: it saves work
+and changes no record) for its whole life, as a local of the worker, never a global; nothing
+else survives from one batch to the next. A record depends only on its episode's arguments,
+so any backend with any worker count gives the same records (in another order).
 
-- ``workers == 1`` with the ``process`` backend: every batch in this process, one cache for all
+- ``workers == 1`` with the ``process`` backend: every batch in this process, with one cache
   (:func:`serial_batches`);
-- ``process``: a :class:`concurrent.futures.ProcessPoolExecutor` with ``workers`` processes
-  started by ``spawn`` (:func:`process_batches`), so it is safe on every platform and with
-  threads in the parent;
-- ``ray``: remote tasks on a Ray cluster (:func:`ray_batches`); ``ray`` is imported only
-  here. When Ray is not initialized yet, this starts a local instance with ``workers`` CPUs,
-  or connects to the cluster named by ``RAY_ADDRESS`` when that is set, and shuts down what it
-  started. At most ``2 * workers`` batches are in flight; results are collected with
-  ``ray.wait`` as they finish.
+- ``process``: ``workers`` processes started by ``spawn`` (safe on every platform and with
+  threads in the parent) taking batches from one queue (:func:`process_batches`);
+- ``ray``: ``workers`` Ray actors, each with its cache, one batch in flight per actor,
+  collected with ``ray.wait`` as they finish (:func:`ray_batches`). ``ray`` is imported only
+  there. When Ray is not initialized yet this starts a local instance with ``workers`` CPUs,
+  or connects to the cluster named by ``RAY_ADDRESS`` when that is set, and shuts down what
+  it started.
 
-Each backend is a generator of finished batches (lists of records) in completion order.
+Each backend is a generator of finished batches (lists of records) in completion order. A
+batch that raises stops the run: a :class:`ConfigError` is raised again as one, anything else
+as a RuntimeError carrying the worker's traceback.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import queue
+import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -107,36 +111,129 @@ def serial_batches(batches: Sequence[Batch], runner: Runner) -> Iterator[list[An
         yield run_batch(batch, runner, cache)
 
 
-def process_batches(batches: Sequence[Batch], runner: Runner, workers: int) -> Iterator[list[Any]]:
-    """The batches on a spawn-started process pool of ``workers`` processes, as they finish."""
+def worker_loop(runner: Runner, todo: Any, done: Any) -> None:
+    """A pool worker: one cache for its life, batches from ``todo`` until a None, records to ``done``.
+
+    Sends ``(index, records, None)`` per batch, or ``(index, None, failure)`` and stops when a
+    batch raises (see :func:`describe_failure`).
+    """
+    cache = runner.new_cache()
+    while (item := todo.get()) is not None:
+        index, batch = item
+        try:
+            done.put((index, run_batch(batch, runner, cache), None))
+        except Exception as exc:  # reported to the parent, which raises it
+            done.put((index, None, describe_failure(exc)))
+            return
+
+
+def describe_failure(exc: BaseException) -> tuple[str, str, str, str]:
+    """(kind, field, problem, traceback) of a worker's exception, picklable whatever it holds."""
+    text = "".join(traceback.format_exception(exc))
+    if isinstance(exc, ConfigError):
+        return ("config", exc.field, exc.problem, text)
+    return ("other", "", f"{type(exc).__name__}: {exc}", text)
+
+
+def raise_failure(failure: tuple[str, str, str, str]) -> None:
+    """Raise a worker's exception in this process: a ConfigError as one, anything else as a
+    RuntimeError carrying the worker's traceback."""
+    kind, field, problem, text = failure
+    if kind == "config":
+        raise ConfigError(field, problem)
+    raise RuntimeError(f"a worker failed: {problem}\n--- worker traceback ---\n{text}")
+
+
+def process_batches(batches: Sequence[Batch], runner: Runner, workers: int,
+                    poll_seconds: float = 0.5) -> Iterator[list[Any]]:
+    """The batches on ``workers`` spawn-started processes, each with one cache, as they finish.
+
+    The processes take batches from one queue (so a slow batch does not hold up the others) and
+    keep their :class:`ModelCache` from batch to batch; the cache is a local of
+    :func:`worker_loop`, not a global. A worker that dies without reporting (killed, out of
+    memory) stops the run with a RuntimeError; on any exit the workers are terminated.
+    """
     if not batches:
         return
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=context)
+    todo, done = context.Queue(), context.Queue()
+    procs = [context.Process(target=worker_loop, args=(runner, todo, done), daemon=True)
+             for _ in range(min(workers, len(batches)))]
     try:
-        pending: set[Future[list[Any]]] = {pool.submit(run_batch, b, runner) for b in batches}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                yield future.result()
+        for p in procs:
+            p.start()
+        for item in enumerate(batches):
+            todo.put(item)
+        for _ in procs:
+            todo.put(None)
+        for _ in batches:
+            _, records, failure = next_result(done, procs, poll_seconds)
+            if failure is not None:
+                raise_failure(failure)
+            yield records
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        stop_workers(procs, todo)
+
+
+def next_result(done: Any, procs: Sequence[Any], poll_seconds: float) -> tuple[int, Any, Any]:
+    """The next ``(index, records, failure)`` from ``done``; a RuntimeError if a worker died silently."""
+    while True:
+        try:
+            return done.get(timeout=poll_seconds)
+        except queue.Empty:
+            dead = [p for p in procs if p.exitcode not in (None, 0)]
+            if dead:
+                raise RuntimeError(f"a worker process exited with code {dead[0].exitcode}") from None
+
+
+def stop_workers(procs: Sequence[Any], todo: Any) -> None:
+    """Terminate the workers still running and reap them all."""
+    todo.cancel_join_thread()  # never block on batches nobody will take
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join()
+
+
+class BatchWorker:
+    """A Ray actor's state: the runner and the one cache it keeps from batch to batch."""
+
+    def __init__(self, runner: Runner) -> None:
+        self.runner = runner
+        self.cache = runner.new_cache()
+
+    def run(self, batch: Batch) -> tuple[list[Any] | None, tuple[str, str, str, str] | None]:
+        """(records, None), or (None, failure) if the batch raised (see :func:`describe_failure`)."""
+        try:
+            return run_batch(batch, self.runner, self.cache), None
+        except Exception as exc:  # reported to the driver, which raises it
+            return None, describe_failure(exc)
 
 
 def ray_batches(batches: Sequence[Batch], runner: Runner, workers: int) -> Iterator[list[Any]]:
-    """The batches as Ray tasks, at most ``2 * workers`` in flight, collected with ``ray.wait``."""
+    """The batches on ``workers`` Ray actors (one cache each), collected with ``ray.wait``.
+
+    Each actor has one batch in flight; when one finishes, the actor gets the next batch.
+    """
     if not batches:
         return
     ray = import_ray()
     started = start_ray(ray, workers)
     try:
-        remote = ray.remote(num_cpus=1)(run_batch)
-        queue, in_flight = list(reversed(batches)), []
-        while queue or in_flight:
-            while queue and len(in_flight) < 2 * workers:
-                in_flight.append(remote.remote(queue.pop(), runner))
-            ready, in_flight = ray.wait(in_flight, num_returns=1)
-            yield from ray.get(ready)
+        actor = ray.remote(num_cpus=1)(BatchWorker)
+        actors = [actor.remote(runner) for _ in range(min(workers, len(batches)))]
+        queue_ = list(reversed(batches))
+        running = {a.run.remote(queue_.pop()): a for a in actors}
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=1)
+            for ref, (records, failure) in zip(ready, ray.get(ready)):
+                if failure is not None:
+                    raise_failure(failure)
+                free = running.pop(ref)
+                if queue_:
+                    running[free.run.remote(queue_.pop())] = free
+                yield records
     finally:
         if started:
             ray.shutdown()
