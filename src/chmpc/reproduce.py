@@ -19,10 +19,13 @@ from chmpc.driving import Scenario, load_scenario
 from chmpc.driving.paper import EXPECTED, describe, identification_step, outcome_holds, overtake_quicker
 from chmpc.levelk import LevelKModels
 from chmpc.simulate import LevelKHuman, run_episode
+from chmpc.tables import cached_models
 from chmpc.trace import Trace
 
 SCENARIO_NAMES = ("intersection", "overtaking", "merging")
 HUMAN_LEVELS = (1, 2)
+#: Episode length the offline tables cover from the default start (the six cases take 3-6 steps).
+TABLE_DEPTH = 8
 
 
 @dataclass(frozen=True)
@@ -95,14 +98,30 @@ def snapshot_steps(trace: Trace, n: int = 4) -> list[int]:
     return sorted({int(round(v)) for v in np.linspace(0, last, min(n, last + 1))})
 
 
+def scenario_models(scenario: Scenario, cache_dir: Path | None = None,
+                    depth: int = TABLE_DEPTH) -> LevelKModels:
+    """The scenario's level-k models: fresh, or with offline tables from ``cache_dir``
+    (built and saved there first when missing) for episodes of up to ``depth`` steps."""
+    if cache_dir is None:
+        return LevelKModels(scenario.game, scenario.spec)
+    models, _ = cached_models(scenario.game, scenario.spec, scenario.config, cache_dir, scenario.x0,
+                              depth, scenario.done, scenario.name)
+    return models
+
+
 def reproduce(out_dir: Path, scenarios: Sequence[str] = SCENARIO_NAMES,
               levels: Sequence[int] = HUMAN_LEVELS, seed: int = 0,
-              on_case: Callable[[CaseResult], None] | None = None) -> list[CaseResult]:
-    """Run every (scenario, level) case, write its files, and the summary table ``summary.md``."""
+              on_case: Callable[[CaseResult], None] | None = None,
+              cache_dir: Path | None = None) -> list[CaseResult]:
+    """Run every (scenario, level) case, write its files, and the summary table ``summary.md``.
+
+    With ``cache_dir`` the level-k models come from offline tables (see :mod:`chmpc.tables`);
+    the decisions are the same, only faster.
+    """
     results = []
     for name in scenarios:
         scenario = load_scenario(name)
-        models = LevelKModels(scenario.game, scenario.spec)  # shared by both humans: same game
+        models = scenario_models(scenario, cache_dir)  # shared by both humans: same game
         cases = []
         for level in levels:
             result = run_case(scenario, level, seed, models)

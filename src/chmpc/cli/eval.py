@@ -11,18 +11,25 @@ import click
 from chmpc.cli.common import main, user_errors
 from chmpc.eval.backends import BACKENDS
 from chmpc.eval.campaign import DEFAULT_BATCH_SIZE, CampaignResult, CampaignSpec, run_campaign
+from chmpc.eval.egos import parse_egos
+from chmpc.eval.humans import parse_humans
 
 DEFAULT_OUT = Path("eval-out")
+
+
+def default_workers() -> int:
+    """The CPUs this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        return os.cpu_count() or 1
 
 
 def build_spec(scenario: str, egos: str, humans: str, episodes: int, workers: int | None, backend: str,
                out: Path | None, seed: int, batch_size: int) -> CampaignSpec:
     """The campaign the options describe (bad values raise ConfigError naming the option)."""
-    from chmpc.eval.egos import parse_egos
-    from chmpc.eval.humans import parse_humans
-
     return CampaignSpec(scenario=scenario, egos=parse_egos(egos), humans=parse_humans(humans),
-                        episodes=episodes, seed=seed, workers=workers or os.cpu_count() or 1,
+                        episodes=episodes, seed=seed, workers=default_workers() if workers is None else workers,
                         backend=backend, out=out if out is not None else DEFAULT_OUT / scenario,
                         batch_size=batch_size)
 

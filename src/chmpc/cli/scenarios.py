@@ -10,8 +10,16 @@ from tqdm import tqdm
 from chmpc.cli.common import InputError, main, user_errors
 from chmpc.driving import load_scenario
 from chmpc.driving.paper import EXPECTED, describe
-from chmpc.reproduce import (HUMAN_LEVELS, SCENARIO_NAMES, CaseResult, reproduce, run_case,
-                             summary_markdown, write_case)
+from chmpc.reproduce import (
+    HUMAN_LEVELS,
+    SCENARIO_NAMES,
+    CaseResult,
+    reproduce,
+    run_case,
+    summary_markdown,
+    write_case,
+)
+from chmpc.tables import default_cache_dir
 
 
 def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> None:
@@ -29,18 +37,24 @@ def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> Non
               default=Path("reproduce-out"), show_default=True, help="Directory for all files.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the humans' random actions.")
-def reproduce_command(out_dir: Path, seed: int) -> None:
+@click.option("--tables", is_flag=True,
+              help="Use offline tables of the level-k models (built once into --cache-dir, "
+                   "about 40 s; later runs load them): same decisions, milliseconds each.")
+@click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Where the tables live (default: $XDG_CACHE_HOME/chmpc).")
+def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | None) -> None:
     """Reproduce Section V: three scenarios x level-1 / level-2 humans.
 
     Writes, per case, a trace (JSON), a figure like the paper's, a belief plot and a GIF,
     and summary.md with the six outcomes.
     """
+    cache = (cache_dir or default_cache_dir()) if tables else None
     with tqdm(total=len(SCENARIO_NAMES) * len(HUMAN_LEVELS), desc="reproduce", unit="case") as bar:
         def done(result: CaseResult) -> None:
             _print_case(result)
             bar.update(1)
 
-        results = reproduce(out_dir, seed=seed, on_case=done)
+        results = reproduce(out_dir, seed=seed, on_case=done, cache_dir=cache)
     click.echo(summary_markdown(results))
     click.echo(f"files in {out_dir}/ (summary.md, <scenario>-level<k>.json / -scene.png / -belief.png / .gif)")
     if not all(r.holds for r in results):

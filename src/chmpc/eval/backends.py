@@ -27,6 +27,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import queue
+import signal
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -115,8 +116,10 @@ def worker_loop(runner: Runner, todo: Any, done: Any) -> None:
     """A pool worker: one cache for its life, batches from ``todo`` until a None, records to ``done``.
 
     Sends ``(index, records, None)`` per batch, or ``(index, None, failure)`` and stops when a
-    batch raises (see :func:`describe_failure`).
+    batch raises (see :func:`describe_failure`). Ctrl-C is left to the parent, which stops
+    the workers.
     """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     cache = runner.new_cache()
     while (item := todo.get()) is not None:
         index, batch = item
@@ -214,7 +217,8 @@ class BatchWorker:
 def ray_batches(batches: Sequence[Batch], runner: Runner, workers: int) -> Iterator[list[Any]]:
     """The batches on ``workers`` Ray actors (one cache each), collected with ``ray.wait``.
 
-    Each actor has one batch in flight; when one finishes, the actor gets the next batch.
+    Each actor has one batch in flight; when one finishes, the actor gets the next batch. No
+    more actors are made than the cluster has CPUs.
     """
     if not batches:
         return
@@ -222,7 +226,8 @@ def ray_batches(batches: Sequence[Batch], runner: Runner, workers: int) -> Itera
     started = start_ray(ray, workers)
     try:
         actor = ray.remote(num_cpus=1)(BatchWorker)
-        actors = [actor.remote(runner) for _ in range(min(workers, len(batches)))]
+        cpus = int(ray.cluster_resources().get("CPU", workers))  # an actor that cannot be placed would wait forever
+        actors = [actor.remote(runner) for _ in range(max(1, min(workers, len(batches), cpus)))]
         queue_ = list(reversed(batches))
         running = {a.run.remote(queue_.pop()): a for a in actors}
         while running:

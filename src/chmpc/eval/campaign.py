@@ -33,14 +33,20 @@ import os
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 from tqdm import tqdm
 
+from chmpc.driving import load_scenario
 from chmpc.errors import ConfigError
 from chmpc.eval.backends import BACKENDS, Batch, EpisodeTask, Runner, default_runner, run_batches
+from chmpc.eval.egos import ego_learns, make_ego, parse_egos
+from chmpc.eval.episode import pair_defined
+from chmpc.eval.humans import human_true_level, parse_humans
 from chmpc.eval.summary import CampaignSummary, json_ready, summarize
+from chmpc.levelk import LevelKModels
+from chmpc.reproduce import SCENARIO_NAMES
 
 #: The files of a campaign directory.
 SPEC_FILE = "campaign.json"
@@ -92,14 +98,10 @@ class CampaignSpec:
     seed: int = 0
     workers: int = 1
     backend: str = "process"
-    out: Path = Path("eval")
+    out: Path = Path("eval-out")
     batch_size: int = DEFAULT_BATCH_SIZE
 
     def __post_init__(self) -> None:
-        from chmpc.eval.egos import parse_egos
-        from chmpc.eval.humans import parse_humans
-        from chmpc.reproduce import SCENARIO_NAMES
-
         if self.scenario not in SCENARIO_NAMES:
             raise ConfigError("scenario", f"unknown scenario {self.scenario!r}; expected one of {list(SCENARIO_NAMES)}")
         object.__setattr__(self, "egos", _names("egos", self.egos, parse_egos))
@@ -148,19 +150,12 @@ class CampaignSpec:
 
 def cell_defined(ego: str, human: str) -> bool:
     """Whether ``ego`` is defined against ``human`` (else the cell is skipped)."""
-    from chmpc.eval.episode import pair_defined
-
     return pair_defined(ego, human)
 
 
 def identifiable_cells(spec: CampaignSpec) -> tuple[tuple[str, str], ...]:
     """The cells where the time to identify is defined: the ego infers the human's level
     (:func:`chmpc.eval.egos.ego_learns`) and that level is in the scenario's K."""
-    from chmpc.driving import load_scenario
-    from chmpc.eval.egos import ego_learns, make_ego
-    from chmpc.eval.humans import human_true_level
-    from chmpc.levelk import LevelKModels
-
     scenario = load_scenario(spec.scenario)
     models = LevelKModels(scenario.game, scenario.spec)  # lazy: nothing is solved here
     levels = {h: human_true_level(h) for h in spec.humans}
@@ -282,7 +277,7 @@ class EpisodeWriter:
     def close(self) -> None:
         self.file.close()
 
-    def __enter__(self) -> EpisodeWriter:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -291,10 +286,15 @@ class EpisodeWriter:
 
 # -- work ----------------------------------------------------------------------------------
 def pending_tasks(spec: CampaignSpec, done: Iterable[Key]) -> list[EpisodeTask]:
-    """The episodes not yet finished, cell by cell, in episode order."""
+    """The episodes not yet finished, episode by episode, every cell of an episode together.
+
+    Every cell of episode i starts from the same state, so a worker that runs them together
+    reuses the level-k models its cache computed for that start; workers given different
+    episodes explore different starts instead of repeating each other's work.
+    """
     finished = set(done)
     seeds = episode_seeds(spec.seed, spec.episodes)
-    return [EpisodeTask(ego, human, i, seeds[i]) for ego, human in spec.cells for i in range(spec.episodes)
+    return [EpisodeTask(ego, human, i, seeds[i]) for i in range(spec.episodes) for ego, human in spec.cells
             if (ego, human, i) not in finished]
 
 

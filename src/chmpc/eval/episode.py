@@ -59,11 +59,14 @@ class ModelCache:
     """The Scenario and LevelKModels per (scenario, model variant), built on first use.
 
     One per worker process; it holds no global state and may be dropped at any time.
-    ``max_states`` bounds memory: after an episode (:meth:`trim`), models whose game graph
-    holds more states are discarded and rebuilt on the next use (None: never).
+    ``max_states`` bounds memory: after each episode (:meth:`trim`), while the models' game
+    graphs hold more states in all, the largest models are discarded (and rebuilt on next
+    use); None: never. The memo takes about 1.6 kB per state (measured on overtaking, where
+    one new start adds 50-150 thousand states), so the default of 1.5 million states keeps a
+    worker near 2.5 GB.
     """
 
-    def __init__(self, max_states: int | None = 2_000_000) -> None:
+    def __init__(self, max_states: int | None = 1_500_000) -> None:
         if max_states is not None and max_states < 1:
             raise ConfigError("max_states", f"must be >= 1 or None, got {max_states}")
         self.max_states = max_states
@@ -96,11 +99,14 @@ class ModelCache:
         return {key: m.graph.n_states for key, m in self._models.items()}
 
     def trim(self) -> None:
-        """Drop the models whose graphs exceed ``max_states`` (the scenarios are kept)."""
+        """Drop the largest models until all hold at most ``max_states`` states (the
+        scenarios are kept)."""
         if self.max_states is None:
             return
-        for key in [k for k, n in self.states().items() if n > self.max_states]:
-            del self._models[key]
+        sizes = self.states()
+        while sizes and sum(sizes.values()) > self.max_states:
+            largest = max(sizes, key=lambda k: sizes[k])
+            del self._models[largest], sizes[largest]
 
     def clear(self) -> None:
         self._scenarios.clear()
@@ -150,6 +156,7 @@ class EpisodeRecord:
         _require(self.scenario in SCENARIOS, "scenario", f"must be one of {list(SCENARIOS)}, got {self.scenario!r}")
         _require(self.ego in EGO_NAMES, "ego", f"must be one of {list(EGO_NAMES)}, got {self.ego!r}")
         _require(self.human in HUMAN_NAMES, "human", f"must be one of {list(HUMAN_NAMES)}, got {self.human!r}")
+        self._coerce()
         for name in ("episode", "seed", "steps"):
             value = getattr(self, name)
             _require(_is_int(value) and value >= 0, name, f"must be an integer >= 0, got {value!r}")
@@ -169,6 +176,23 @@ class EpisodeRecord:
                  "decision_times_ms", f"must be {self.steps} finite floats >= 0")
         _require(not self.success or (not self.collision and self.time_to_complete is not None),
                  "success", "needs the task done (time_to_complete) and no collision")
+
+    def _coerce(self) -> None:
+        """numpy scalars to Python ones, integers to floats where a float is meant."""
+        for name in ("episode", "seed", "steps", "time_to_complete", "identify_step"):
+            value = getattr(self, name)
+            if isinstance(value, np.integer):
+                object.__setattr__(self, name, int(value))
+        for name in ("collision", "success"):
+            if isinstance(getattr(self, name), np.bool_):
+                object.__setattr__(self, name, bool(getattr(self, name)))
+        for name in ("violation_rate", "cumulative_reward"):
+            value = getattr(self, name)
+            if isinstance(value, (int, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)):
+                object.__setattr__(self, name, float(value))
+        times = self.decision_times_ms
+        if isinstance(times, (tuple, list)) and all(_is_real(v) for v in times):
+            object.__setattr__(self, "decision_times_ms", tuple(float(v) for v in times))
 
     def without_times(self) -> EpisodeRecord:
         """The record with decision times zeroed: what the seed determines."""
@@ -212,6 +236,10 @@ def _require(ok: bool, field: str, problem: str) -> None:
 
 def _is_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
 def _is_missing(value: object) -> bool:
@@ -323,10 +351,7 @@ def simulate_record(scenario_name: str, ego: str, human: str, episode: int, seed
                     cache: ModelCache) -> tuple[EpisodeRecord, Trace]:
     """:func:`run_record` with the episode's trace (for pictures and debugging)."""
     _check_names(scenario_name, ego, human)
-    if not _is_int(episode) or episode < 0:
-        raise ConfigError("episode", f"must be an integer >= 0, got {episode!r}")
-    if not _is_int(seed) or seed < 0:
-        raise ConfigError("seed", f"must be an integer >= 0, got {seed!r}")
+    episode, seed = _index(episode, "episode"), _index(seed, "seed")
     rng = np.random.default_rng(seed)
     scenario, models = cache.get(scenario_name)
     x0 = sample_start(scenario_name, rng, scenario)
@@ -349,6 +374,13 @@ def run_record(scenario_name: str, ego: str, human: str, episode: int, seed: int
 def pair_defined(ego: str, human: str) -> bool:
     """Whether the (ego, human) cell can run (the oracle needs a human of the hierarchy)."""
     return ego_defined(ego, human_true_level(human))
+
+
+def _index(value: object, field: str) -> int:
+    """A non-negative integer (Python or numpy) as a Python int."""
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= 0):
+        raise ConfigError(field, f"must be an integer >= 0, got {value!r}")
+    return int(value)
 
 
 def _check_names(scenario: str, ego: str, human: str) -> None:

@@ -310,10 +310,11 @@ def summary_markdown(summary: CampaignSummary) -> str:
     if summary.undefined:
         skipped = ", ".join(f"{e} vs {h}" for e, h in summary.undefined)
         lines += ["", f"Not run (the ego is undefined against that human): {skipped}."]
-    lines += ["", "Rates with Wilson 95% intervals; means and medians with percentile-bootstrap 95% "
+    legend = ("Rates with Wilson 95% intervals; means and medians with percentile-bootstrap 95% "
               f"intervals ({BOOTSTRAP_RESAMPLES} resamples of the episodes). Time to complete (steps) is "
               "over the episodes that completed the task; the identify step is the first step with "
               "belief > 0.9 in the human's true level, over the episodes where that happened "
               "(— where undefined: an ego that does not infer the level, or a human outside its K). "
-              "Every cell starts from the same episode seeds (common random numbers).", ""]
+              "Every cell starts from the same episode seeds (common random numbers).")
+    lines += ["", legend, ""]
     return "\n".join(lines)

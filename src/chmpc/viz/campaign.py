@@ -1,13 +1,13 @@
 """Pictures of an evaluation campaign (:mod:`chmpc.eval.campaign`).
 
-- :func:`plot_success_vs_collision`: per (ego, human) cell, the success rate against the
-  collision rate with their 95% Wilson intervals as error bars; one colour per ego, one marker
-  per human. Up and to the left is better.
+- :func:`plot_success_vs_collision`: one panel per human; per ego, the success rate against
+  the collision rate with their 95% Wilson intervals as error bars (one colour and marker per
+  ego, dodged sideways a little so equal points stay visible). Up and to the left is better.
 - :func:`plot_identification`: one panel per human; per ego, the fraction of the cell's
   episodes in which the ego's belief in the human's true level had exceeded 0.9 by step t
   (an empirical distribution function of the identify step, over all episodes of the cell, so
-  it ends at the fraction identified). Cells where no episode was identified (a human outside
-  the ego's model set, or an ego without a belief) are listed in the panel instead.
+  it ends at the fraction identified). Only where that is defined (an ego that infers the
+  level, a human whose level is in its K); the other egos are listed in the panel.
 
 Headless like the rest of :mod:`chmpc.viz`: Agg-canvas figures, no pyplot.
 """
@@ -23,12 +23,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from chmpc.eval.summary import CampaignSummary, CellSummary
 
-#: Colours per ego and markers per human, in the campaign's order.
+#: Colours and markers per ego, in the campaign's order.
 EGO_COLORS = ("#264653", "#e76f51", "#2a9d8f", "#e9c46a", "#6a4c93", "#8ab17d", "#d62828", "#457b9d")
-HUMAN_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+EGO_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
 #: File names of the two figures in a campaign directory.
 SUCCESS_PNG = "success_vs_collision.png"
@@ -49,39 +50,57 @@ def _errors(value: float, low: float, high: float) -> list[list[float]]:
     return [[100 * (value - low)], [100 * (high - value)]]
 
 
-def draw_success_vs_collision(ax: Axes, cells: Sequence[CellSummary]) -> Axes:
-    """Success rate against collision rate, per cell, with 95% Wilson error bars (percent)."""
-    egos, humans = _order([c.ego for c in cells]), _order([c.human for c in cells])
+def collision_axis_limit(cells: Sequence[CellSummary]) -> float:
+    """The right end of the collision axis [%]: past every interval, at least 10%, at most 103%."""
+    highs = [100 * c.collision_rate.high for c in cells if c.collision_rate.defined]
+    return min(103.0, max([10.0, *[1.1 * h + 2.0 for h in highs]]))
+
+
+def draw_success_vs_collision(ax: Axes, cells: Sequence[CellSummary], egos: Sequence[str],
+                              x_max: float = 103.0) -> Axes:
+    """One human's panel: per ego, success rate against collision rate [%] with 95% Wilson
+    error bars. Egos are dodged sideways by a small fixed offset so equal points stay visible."""
+    order = _order(egos)
+    dodge = 0.012 * (x_max + 3.0)
     for c in cells:
         col, suc = c.collision_rate, c.success_rate
         if not (col.defined and suc.defined):
             continue
-        ax.errorbar(100 * col.value, 100 * suc.value, xerr=_errors(col.value, col.low, col.high),
-                    yerr=_errors(suc.value, suc.low, suc.high), color=EGO_COLORS[egos[c.ego] % len(EGO_COLORS)],
-                    marker=HUMAN_MARKERS[humans[c.human] % len(HUMAN_MARKERS)], markersize=7, capsize=3,
-                    linewidth=1.0, linestyle="none", alpha=0.9)
-    ax.set_xlim(-3, 103)
+        i = order[c.ego]
+        shift = (i - (len(order) - 1) / 2) * dodge
+        ax.errorbar(100 * col.value + shift, 100 * suc.value, xerr=_errors(col.value, col.low, col.high),
+                    yerr=_errors(suc.value, suc.low, suc.high), color=EGO_COLORS[i % len(EGO_COLORS)],
+                    marker=EGO_MARKERS[i % len(EGO_MARKERS)], markersize=7, capsize=3, linewidth=1.0,
+                    linestyle="none", alpha=0.9, label=f"ego {c.ego}")
+    ax.set_xlim(-3, x_max)
     ax.set_ylim(-3, 103)
     ax.set_xlabel("collision rate [%]")
-    ax.set_ylabel("success rate [%]")
     ax.grid(True, color="#dddddd", linewidth=0.6)
-    handles = [Line2D([], [], color=EGO_COLORS[i % len(EGO_COLORS)], linewidth=3, label=f"ego {e}")
-               for e, i in egos.items()]
-    handles += [Line2D([], [], color="#555555", marker=HUMAN_MARKERS[i % len(HUMAN_MARKERS)], linestyle="none",
-                       label=f"human {h}") for h, i in humans.items()]
-    ax.legend(handles=handles, fontsize=8, loc="center right", framealpha=0.9)
     return ax
 
 
 def plot_success_vs_collision(summary: CampaignSummary) -> Figure:
-    """The figure of :func:`draw_success_vs_collision` for a campaign."""
-    fig = _figure(6.4, 5.0)
-    ax = fig.add_subplot(1, 1, 1)
-    draw_success_vs_collision(ax, summary.cells)
-    ax.set_title(f"{summary.scenario}: success vs collision, {summary.episodes} episodes per cell (95% CI)",
-                 fontsize=10)
-    fig.tight_layout()
+    """Success against collision rate per (ego, human), one panel per human, 95% intervals."""
+    egos, humans = _egos_humans(summary)
+    fig = _figure(3.4 * len(humans) + 1.6, 3.8)
+    axes = [fig.add_subplot(1, len(humans), j + 1) for j in range(len(humans))]
+    x_max = collision_axis_limit(summary.cells)
+    for ax, human in zip(axes, humans):
+        draw_success_vs_collision(ax, [c for c in summary.cells if c.human == human], egos, x_max)
+        ax.set_title(f"human {human}", fontsize=10)
+    axes[0].set_ylabel("success rate [%]")
+    handles = [Line2D([], [], color=EGO_COLORS[i % len(EGO_COLORS)], marker=EGO_MARKERS[i % len(EGO_MARKERS)],
+                      linestyle="none", label=f"ego {e}") for i, e in enumerate(egos)]
+    fig.legend(handles=handles, loc="center right", fontsize=8, frameon=False)
+    fig.suptitle(f"{summary.scenario}: success vs collision, {summary.episodes} episodes per cell "
+                 "(95% Wilson intervals)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1 - 1.3 / fig.get_figwidth(), 1))
     return fig
+
+
+def _egos_humans(summary: CampaignSummary) -> tuple[list[str], list[str]]:
+    pairs = [*((c.ego, c.human) for c in summary.cells), *summary.undefined]
+    return list(dict.fromkeys(e for e, _ in pairs)), list(dict.fromkeys(h for _, h in pairs))
 
 
 def identified_by_step(identify_steps: Sequence[int | None], last_step: int) -> np.ndarray:
@@ -92,42 +111,46 @@ def identified_by_step(identify_steps: Sequence[int | None], last_step: int) -> 
     return np.cumsum(counts) / max(n, 1)
 
 
-def draw_identification(ax: Axes, human: str, egos: Sequence[str], records: Sequence[Any], last_step: int) -> Axes:
-    """One human's panel: per ego, the fraction identified by step t; unidentified egos listed."""
-    colors = _order(egos)
-    never = []
+def draw_identification(ax: Axes, human: str, cells: Sequence[CellSummary], records: Sequence[Any],
+                        last_step: int) -> Axes:
+    """One human's panel: per cell where it is defined, the fraction identified by step t;
+    the egos for which it is undefined are listed."""
     t = np.arange(last_step + 1)
-    for ego in egos:
-        steps = [r.identify_step for r in records if r.ego == ego and r.human == human]
-        if not any(s is not None for s in steps):
-            never.append(ego)
+    shown = 0
+    for i, c in enumerate(cells):
+        if not c.identifiable:
             continue
+        steps = [r.identify_step for r in records if (r.ego, r.human) == (c.ego, human)]
         ax.step(t, 100 * identified_by_step(steps, last_step), where="post", linewidth=1.8,
-                color=EGO_COLORS[colors[ego] % len(EGO_COLORS)], label=f"ego {ego}")
-    if never:
-        ax.text(0.98, 0.04, "never identified:\n" + ", ".join(never), transform=ax.transAxes, ha="right",
+                color=EGO_COLORS[i % len(EGO_COLORS)], label=f"ego {c.ego} (n = {c.n})")
+        shown += 1
+    undefined = [c.ego for c in cells if not c.identifiable]
+    if undefined:
+        ax.text(0.98, 0.04, "undefined for:\n" + ", ".join(undefined), transform=ax.transAxes, ha="right",
                 va="bottom", fontsize=8, color="#555555")
     ax.set_xlim(0, max(last_step, 1))
     ax.set_ylim(-2, 102)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_title(f"human {human}", fontsize=10)
     ax.set_xlabel("step t")
     ax.grid(True, color="#dddddd", linewidth=0.6)
-    if len(never) < len(egos):
+    if shown:
         ax.legend(fontsize=8, loc="upper left")
     return ax
 
 
 def plot_identification(summary: CampaignSummary, records: Sequence[Any]) -> Figure:
     """Per human, the fraction of episodes identified (belief > 0.9 in the true level) by step t."""
-    egos = list(dict.fromkeys(c.ego for c in summary.cells))
-    humans = list(dict.fromkeys(c.human for c in summary.cells))
+    egos, humans = _egos_humans(summary)
     last_step = max((int(r.steps) for r in records), default=1)
     fig = _figure(3.4 * len(humans) + 0.6, 3.6)
     axes = [fig.add_subplot(1, len(humans), j + 1) for j in range(len(humans))]
     for ax, human in zip(axes, humans):
-        draw_identification(ax, human, egos, records, last_step)
+        cells = sorted((c for c in summary.cells if c.human == human), key=lambda c: egos.index(c.ego))
+        draw_identification(ax, human, cells, records, last_step)
     axes[0].set_ylabel("episodes identified by step t [%]")
-    fig.suptitle(f"{summary.scenario}: belief > 0.9 in the human's true level", fontsize=10)
+    fig.suptitle(f"{summary.scenario}: belief > 0.9 in the human's true level "
+                 "(where defined: an ego that infers it, a level in K)", fontsize=10)
     fig.tight_layout()
     return fig
 
