@@ -61,14 +61,17 @@ class GameGraph:
         self._safe: dict[int, _GrowingRows] = {}  # by time t (or -1 when time-invariant)
 
     # -- persistence -------------------------------------------------------------------
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """Everything computed so far, as named arrays (see :meth:`restore`)."""
+    def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
+        """Everything computed so far, as named arrays (see :meth:`restore`); with ``ego_only``
+        just what the ego's prediction reads (states, successors, R^1, safety): the rest is
+        recomputed on demand after a restore."""
         out = {"rows": self._rows.view, "next": self._next.view, "r1": self._r1.view,
-               "r2": self._r2.view, "has_next": self._has_next.view, "has_r1": self._has_r1.view,
-               "has_r2": self._has_r2.view}
-        for p in (1, 2):
-            out[f"pi0_{p}"] = self._pi0[p].view
-            out[f"has_pi0_{p}"] = self._has_pi0[p].view
+               "has_next": self._has_next.view, "has_r1": self._has_r1.view}
+        if not ego_only:
+            out |= {"r2": self._r2.view, "has_r2": self._has_r2.view}
+            for p in (1, 2):
+                out[f"pi0_{p}"] = self._pi0[p].view
+                out[f"has_pi0_{p}"] = self._has_pi0[p].view
         for key, store in self._safe.items():
             out[f"safe_{key}"] = store.view
         return {k: v.copy() for k, v in out.items()}
@@ -87,12 +90,13 @@ class GameGraph:
         if len(self._index) != len(rows):
             raise ValueError("saved states repeat a row")
         self._append_rows(rows)
-        for name, store in (("next", self._next), ("r1", self._r1), ("r2", self._r2),
-                            ("has_next", self._has_next), ("has_r1", self._has_r1), ("has_r2", self._has_r2)):
-            store.view[:] = arrays[name]
+        stores = {"next": self._next, "r1": self._r1, "r2": self._r2, "has_next": self._has_next,
+                  "has_r1": self._has_r1, "has_r2": self._has_r2}
         for p in (1, 2):
-            self._pi0[p].view[:] = arrays[f"pi0_{p}"]
-            self._has_pi0[p].view[:] = arrays[f"has_pi0_{p}"]
+            stores[f"pi0_{p}"], stores[f"has_pi0_{p}"] = self._pi0[p], self._has_pi0[p]
+        for name, store in stores.items():
+            if name in arrays:  # absent: computed again when asked for
+                store.view[:] = arrays[name]
         for name, value in arrays.items():
             if name.startswith("safe_"):
                 store = self._safe[int(name[5:])] = _GrowingRows(self.n_actions, np.int8)

@@ -79,14 +79,17 @@ class LevelKModels:
         self._w: dict[tuple[int, int, int], _MemoRows] = {}
 
     # -- persistence -------------------------------------------------------------------
-    def state_arrays(self, with_recursion: bool = True) -> dict[str, np.ndarray]:
-        """The graph's and the memos' arrays, named for :meth:`restore`; without the W
-        recursion's memo when ``with_recursion`` is False (the policies do not need it, only
-        new evaluations do, and it is most of the size)."""
-        out = {f"graph/{k}": v for k, v in self.graph.state_arrays().items()}
-        memos = [("policy", self._policy), ("q", self._q)] + ([("w", self._w)] if with_recursion else [])
+    def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
+        """The graph's and the memos' arrays, named for :meth:`restore`. With ``ego_only``
+        just what the ego's decisions and belief updates read (the environment's policies and
+        the graph's ego data): anything else is recomputed, exactly, when a restored model
+        meets a new state."""
+        out = {f"graph/{k}": v for k, v in self.graph.state_arrays(ego_only).items()}
+        memos = [("policy", self._policy)] + ([] if ego_only else [("q", self._q), ("w", self._w)])
         for prefix, memo in memos:
             for key, rows in memo.items():
+                if ego_only and key[0] != 2:
+                    continue
                 name = f"{prefix}/{'_'.join(map(str, key))}"
                 out[f"{name}/rows"] = rows.rows.view.copy()
                 out[f"{name}/known"] = rows.known.view.copy()

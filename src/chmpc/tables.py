@@ -86,7 +86,7 @@ def save_tables(models: LevelKModels, path: str | Path, key: str) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **{"key": np.array(key)}, **models.state_arrays(with_recursion=False))
+    np.savez(tmp, **{"key": np.array(key)}, **models.state_arrays(ego_only=True))
     tmp.replace(path)  # never a half-written table
     return path
 
