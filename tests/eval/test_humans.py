@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from chmpc import ConfigError, LevelKHuman, LevelKModels
+from chmpc import ConfigError, LevelKHuman
 from chmpc.driving import SCENARIOS, load_scenario
 from chmpc.eval.episode import ModelCache, step_safety
 from chmpc.eval.humans import (HUMAN_NAMES, IDMHuman, IDMParams, VariantLevelKHuman, braking_distance,
