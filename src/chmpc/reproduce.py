@@ -25,7 +25,7 @@ from chmpc.trace import Trace
 SCENARIO_NAMES = ("intersection", "overtaking", "merging")
 HUMAN_LEVELS = (1, 2)
 #: Episode length the offline tables cover from the default start (the six cases take 3-6 steps).
-TABLE_DEPTH = 8
+TABLE_DEPTH = 6
 
 
 @dataclass(frozen=True)
