@@ -544,7 +544,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="two repetitions, 3 other starts, no 7 x 4 growth corner (~1.5-2.5 minutes)")
     ap.add_argument("--depth", type=int, default=6,
-                    help="steps of episode the tables cover from the default start (default 8)")
+                    help="steps of episode the tables cover from the default start (default 6)")
     ap.add_argument("--cache-dir", metavar="DIR",
                     help="where the tables are saved and reloaded (default: a temporary directory, "
                          "removed at the end); tables already there are reused (see --rebuild)")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,7 @@ import pytest
 from chmpc.errors import ConfigError
 from chmpc.eval.backends import (Batch, EpisodeTask, Runner, default_runner, process_batches, run_batch,
                                  run_batches, serial_batches)
-from chmpc.eval.campaign import CampaignSpec, make_batches, pending_tasks, run_campaign
+from chmpc.eval.campaign import CampaignSpec, make_batches, run_campaign
 
 HAVE_RAY = importlib.util.find_spec("ray") is not None
 
@@ -48,7 +49,9 @@ class StubRecord:
 
     @classmethod
     def from_row(cls, row: dict[str, str]) -> StubRecord:
-        opt = lambda v: None if v == "" else int(v)  # noqa: E731
+        def opt(v: str) -> int | None:
+            return None if v == "" else int(v)
+
         return cls(row["scenario"], row["ego"], row["human"], int(row["episode"]), int(row["seed"]),
                    int(row["steps"]), row["collision"] == "True", float(row["violation_rate"]),
                    row["success"] == "True", opt(row["time_to_complete"]), float(row["cumulative_reward"]),
@@ -135,19 +138,55 @@ def test_run_batches_picks_the_backend_and_checks_its_arguments() -> None:
 def test_ray_backend_matches_serial(tmp_path: Path) -> None:
     import ray
 
-    spec = dict(scenario="intersection", egos=("ch",), humans=("1", "2"), episodes=2, seed=3, batch_size=1)
+    spec = {"scenario": "intersection", "egos": ("oracle", "levelk-2"), "humans": ("1", "idm"), "episodes": 2,
+            "seed": 3, "batch_size": 1}
     serial = run_campaign(CampaignSpec(**spec, workers=1, out=tmp_path / "serial"), plots=False)
     assert not ray.is_initialized()
     remote = run_campaign(CampaignSpec(**spec, workers=2, backend="ray", out=tmp_path / "ray"), plots=False)
     assert not ray.is_initialized()  # the instance it started is shut down
-    assert remote.ran == 4
+    assert remote.ran == 6  # 3 cells (the oracle is undefined against idm), 6 batches on 2 actors
     assert sorted(map(outcome, serial.records)) == sorted(map(outcome, remote.records))
 
 
-def test_default_runner_is_the_real_episode() -> None:
+def test_the_default_runner_runs_real_episodes() -> None:
     from chmpc.eval import episode
 
     runner = default_runner()
     assert runner.record is episode.run_record and runner.from_row == episode.EpisodeRecord.from_row
-    spec = CampaignSpec("intersection", ("ch",), ("1",), 2, out=Path("unused"))
-    assert [t.seed for t in pending_tasks(spec, [])] == [t.seed for t in pending_tasks(spec, [("ch", "1", 5)])]
+    batch = Batch("intersection", (EpisodeTask("levelk-2", "1", 0, 11), EpisodeTask("levelk-2", "1", 1, 12)))
+    records = run_batch(batch, runner)
+    assert [(r.episode, r.seed) for r in records] == [(0, 11), (1, 12)]
+    assert [runner.from_row({k: str(v) for k, v in r.to_row().items()}) for r in records] == records
+
+
+def failing_record(scenario: str, ego: str, human: str, episode: int, seed: int, cache: StubCache) -> StubRecord:
+    """Fails on episode 3: a ConfigError for ego "a", anything else for ego "b"."""
+    if episode == 3:
+        raise ConfigError("start", "no start") if ego == "a" else ZeroDivisionError("boom")
+    return stub_record(scenario, ego, human, episode, seed, cache)
+
+
+def dying_record(scenario: str, ego: str, human: str, episode: int, seed: int, cache: StubCache) -> StubRecord:
+    """Kills its process on episode 3, as the kernel's out-of-memory killer would."""
+    if episode == 3:
+        os._exit(3)
+    return stub_record(scenario, ego, human, episode, seed, cache)
+
+
+def test_a_worker_that_dies_stops_the_pool() -> None:
+    runner = Runner(record=dying_record, new_cache=StubCache, from_row=StubRecord.from_row)
+    batches = make_batches("intersection", tuple(EpisodeTask("a", "1", i, i) for i in range(8)), 2)
+    with pytest.raises(RuntimeError, match="exited with code 3"):
+        list(process_batches(batches, runner, 2, poll_seconds=0.1))
+
+
+@pytest.mark.parametrize("ego, error, match", [("a", ConfigError, "start: no start"),
+                                               ("b", RuntimeError, "ZeroDivisionError: boom")])
+def test_a_failing_batch_stops_the_pool_with_its_error(ego: str, error: type, match: str) -> None:
+    runner = Runner(record=failing_record, new_cache=StubCache, from_row=StubRecord.from_row)
+    batches = make_batches("intersection", tuple(EpisodeTask(ego, "1", i, i) for i in range(8)), 2)
+    finished = []
+    with pytest.raises(error, match=match):
+        for records in process_batches(batches, runner, 2):
+            finished += records
+    assert len(finished) <= 6 and all(r.episode != 3 for r in finished)

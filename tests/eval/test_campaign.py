@@ -17,14 +17,17 @@ from click.testing import CliRunner, Result
 from chmpc.cli import main
 from chmpc.errors import ConfigError
 from chmpc.eval.campaign import (EPISODES_FILE, SPEC_FILE, SUMMARY_JSON, SUMMARY_MD, CampaignResult,
-                                 CampaignSpec, episode_seeds, pending_tasks, run_campaign)
+                                 CampaignSpec, episode_seeds, identifiable_cells, pending_tasks,
+                                 run_campaign)
 from chmpc.eval.summary import (Estimate, bootstrap_estimate, cell_rng, row_mean, summarize,
                                 summary_markdown, wilson_interval)
 from chmpc.viz.campaign import IDENTIFICATION_PNG, SUCCESS_PNG, identified_by_step
 
-#: A tiny campaign: the oracle is undefined against the IDM human, so 3 cells of 3 episodes.
-TINY = dict(scenario="intersection", egos=("ch", "oracle"), humans=("1", "idm"), episodes=3, seed=7,
-            batch_size=2)
+#: A tiny campaign of quick egos: the oracle is undefined against the IDM human, so 3 cells of
+#: 3 episodes (the CH ego's first episodes from new starts take seconds each: it needs level-2
+#: models everywhere, so it is left to the summary's and the Ray test).
+TINY = {"scenario": "intersection", "egos": ("oracle", "levelk-2"), "humans": ("1", "idm"), "episodes": 3,
+        "seed": 7, "batch_size": 2}
 DECISION_FIELDS = ("decision_ms_median", "decision_ms_p99")
 
 
@@ -40,7 +43,7 @@ def csv_rows(path: Path) -> list[dict[str, str]]:
 def outcomes(path: Path) -> list[tuple]:
     """The CSV rows without the measured decision times, sorted by key."""
     rows = [{k: v for k, v in row.items() if k != "decision_times_ms"} for row in csv_rows(path)]
-    return sorted((tuple(sorted(r.items())) for r in rows))
+    return sorted(tuple(sorted(r.items())) for r in rows)
 
 
 def table_without_timing(summary_md: str) -> list[str]:
@@ -69,7 +72,7 @@ def test_episode_seeds_are_spawned_from_the_root_and_shared_by_every_cell(tmp_pa
     by_cell: dict[tuple[str, str], list[int]] = {}
     for t in tasks:
         by_cell.setdefault((t.ego, t.human), []).append(t.seed)
-    assert set(by_cell) == {("ch", "1"), ("ch", "idm"), ("oracle", "1")}  # oracle vs idm is undefined
+    assert set(by_cell) == {("oracle", "1"), ("levelk-2", "1"), ("levelk-2", "idm")}  # not oracle vs idm
     assert all(seeds == list(episode_seeds(7, 3)) for seeds in by_cell.values())  # common random numbers
 
 
@@ -139,12 +142,13 @@ def test_a_campaign_writes_its_files(serial: CampaignResult) -> None:
 def test_the_markdown_has_a_row_per_cell(serial: CampaignResult) -> None:
     text = (serial.spec.out / SUMMARY_MD).read_text()
     rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| ego")]
-    assert [r.split("|")[1:4] for r in rows] == [[" ch ", " 1 ", " 3 "], [" ch ", " idm ", " 3 "],
-                                                 [" oracle ", " 1 ", " 3 "]]
+    assert [r.split("|")[1:4] for r in rows] == [[" oracle ", " 1 ", " 3 "], [" levelk-2 ", " 1 ", " 3 "],
+                                                 [" levelk-2 ", " idm ", " 3 "]]
     assert "oracle vs idm" in text and text == summary_markdown(serial.summary)
-    cell = serial.summary.cell("ch", "1")
+    cell = serial.summary.cell("levelk-2", "1")
     assert cell.n == 3 and cell.decisions == sum(len(r.decision_times_ms) for r in serial.records
-                                                 if (r.ego, r.human) == ("ch", "1"))
+                                                 if (r.ego, r.human) == ("levelk-2", "1"))
+    assert not cell.identifiable and not cell.identified_fraction.defined
 
 
 def test_results_do_not_depend_on_the_worker_count(serial: CampaignResult, tmp_path: Path) -> None:
@@ -177,8 +181,18 @@ def test_an_interrupted_campaign_resumes_to_the_same_summary(serial: CampaignRes
     assert again.summary == resumed.summary
 
 
+def test_a_header_cut_short_is_written_again(serial: CampaignResult, tmp_path: Path) -> None:
+    out = tmp_path / "cut-header"
+    out.mkdir()
+    shutil.copy(serial.spec.out / SPEC_FILE, out / SPEC_FILE)
+    (out / EPISODES_FILE).write_text("scenario,ego,hu")
+    result = run_campaign(tiny(out), plots=False)
+    assert (result.resumed, result.ran) == (0, 9)
+    assert outcomes(out / EPISODES_FILE) == outcomes(serial.spec.out / EPISODES_FILE)
+
+
 def test_a_directory_of_another_campaign_is_refused(serial: CampaignResult, tmp_path: Path) -> None:
-    for change in ({"episodes": 4}, {"seed": 8}, {"egos": ("ch",)}, {"humans": ("idm", "1")}):
+    for change in ({"episodes": 4}, {"seed": 8}, {"egos": ("levelk-2",)}, {"humans": ("idm", "1")}):
         with pytest.raises(ConfigError, match="other arguments") as err:
             run_campaign(replace(serial.spec, **change), plots=False)
         assert err.value.field == "out"
@@ -203,7 +217,12 @@ def test_summaries_ignore_the_order_of_records(serial: CampaignResult) -> None:
     spec = serial.spec
     shuffled = [serial.records[i] for i in np.random.default_rng(1).permutation(len(serial.records))]
     assert summarize(shuffled, spec.scenario, spec.cells, spec.episodes, spec.seed,
-                     spec.undefined_cells) == serial.summary
+                     spec.undefined_cells, identifiable_cells(spec)) == serial.summary
+
+
+def test_identification_is_defined_for_a_learning_ego_and_a_human_in_k(tmp_path: Path) -> None:
+    spec = tiny(tmp_path, egos=("ch", "oracle", "maximin"), humans=("0", "2", "idm"))
+    assert identifiable_cells(spec) == (("ch", "2"),)  # K = {1, 2}; only the CH ego infers the level
 
 
 # -- the command line ----------------------------------------------------------------------
@@ -230,11 +249,11 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, .
 
 
 def test_cli_runs_and_resumes_a_campaign(tmp_path: Path) -> None:
-    args = ("intersection", "--egos", "ch", "--humans", "2", "--episodes", 2, "--workers", 1,
+    args = ("intersection", "--egos", "levelk-2", "--humans", "1", "--episodes", 2, "--workers", 1,
             "--out", tmp_path / "cli")
     first = invoke(*args)
     assert first.exit_code == 0, first.stderr
-    assert "| ch | 2 | 2 |" in first.stdout and "2 episodes run" in first.stdout
+    assert "| levelk-2 | 1 | 2 |" in first.stdout and "2 episodes run" in first.stdout
     assert (tmp_path / "cli" / SUCCESS_PNG).exists()
     again = invoke(*args)
     assert again.exit_code == 0 and "0 episodes run" in again.stdout and "2 already in" in again.stdout
