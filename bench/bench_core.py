@@ -6,9 +6,9 @@ decision state):
 
 1. the level-k model build (offline, timed separately): pi^{2,k} for k in K at every state
    the decisions can reach within N - 1 steps (which also builds the pi^{1,k-1} they need);
-2. ``chmpc.decide.decide`` (the fast engine), median time per decision over repeats, after
+2. ``chmpc.decision.decide`` (the fast engine), median time per decision over repeats, after
    the models are built (shared by both methods, so neither pays for them);
-3. ``chmpc.decide.decide_paper`` (SLSQP with finite-difference derivatives from a uniform
+3. ``chmpc.decision.decide_paper`` (SLSQP with finite-difference derivatives from a uniform
    start on top of the same fast forward prediction): median time per decision;
 4. ``chmpc.dense.dense_value`` + ``dense_safety`` (the paper's literal Kronecker formulas) at
    the fast engine's Gamma, ONE evaluation, where the block-diagonal matrix fits in memory;
@@ -78,14 +78,10 @@ import chmpc  # noqa: E402
 from chmpc.dense import DenseModel, dense_safety, dense_value  # noqa: E402
 from chmpc.game import GameSpec  # noqa: E402
 from chmpc.levelk import LevelKModels  # noqa: E402
-from chmpc.predict import predict, sequence_tables  # noqa: E402
+from chmpc.prediction import predict, sequence_tables  # noqa: E402
 from chmpc.tabular import TabularGame  # noqa: E402
 
-# ``chmpc.decide`` the attribute is the function (re-exported by chmpc/__init__), so the module
-# is taken from sys.modules; the functions are looked up on it at call time.
-import chmpc.decide  # noqa: E402,F401  (makes sure the submodule is loaded)
-
-DECIDE_MOD = sys.modules["chmpc.decide"]
+import chmpc.decision as DECIDE_MOD  # noqa: E402  (functions looked up on it at call time)
 
 LEVELS = (1, 2)
 PRIOR = (0.5, 0.5)
@@ -236,7 +232,7 @@ def traced_peak(fn: Callable[[], object]) -> tuple[float, object]:
 
 
 class CountingPredict:
-    """Wraps chmpc.decide.predict to count the paper method's forward passes and distinct points."""
+    """Wraps chmpc.decision.predict to count the paper method's forward passes and distinct points."""
 
     def __init__(self) -> None:
         self.calls = 0

@@ -18,7 +18,7 @@ from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import belief_after
 from chmpc.cli import main
 from chmpc.cli.common import dumps, json_safe
-from chmpc.decide import decide
+from chmpc.decision import decide
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.simulate import LevelKHuman, run_episode

@@ -31,7 +31,7 @@ from strategies import (
     tables_fg,
 )
 
-from chmpc.decide import (
+from chmpc.decision import (
     Decision,
     SolverOptions,
     best_on_simplex,
@@ -45,7 +45,7 @@ from chmpc.decide import (
 )
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
-from chmpc.predict import predict, sequence_tables
+from chmpc.prediction import predict, sequence_tables
 from chmpc.tabular import TabularGame
 
 TOL = 1e-9  # the solver's feasibility slack (SolverOptions.feasibility_tol)

@@ -32,11 +32,11 @@ from strategies import (
     scenarios,
 )
 
-from chmpc.decide import multilinear, pure_gamma
+from chmpc.decision import multilinear, pure_gamma
 from chmpc.dense import dense_safety, dense_value, dense_value_next_state
 from chmpc.game import Game, GameSpec
 from chmpc.levelk import LevelKModels
-from chmpc.predict import predict, sequence_tables
+from chmpc.prediction import predict, sequence_tables
 from chmpc.tabular import TabularGame
 
 

@@ -13,7 +13,7 @@ from strategies import cases, fast, make_tables, models_of
 
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import update_belief
-from chmpc.decide import decide
+from chmpc.decision import decide
 from chmpc.game import GameSpec
 from chmpc.levelk import LevelKModels
 from chmpc.simulate import LevelKHuman, run_episode

@@ -14,11 +14,11 @@ from strategies import Case, cases, fast, make_tables
 
 from chmpc.agent import CHAgent
 from chmpc.belief import update_belief
-from chmpc.decide import decide
+from chmpc.decision import decide
 from chmpc.errors import ConfigError
 from chmpc.game import Game, GameSpec
 from chmpc.levelk import LevelKModels
-from chmpc.predict import predict, sequence_tables
+from chmpc.prediction import predict, sequence_tables
 from chmpc.simulate import LevelKHuman, run_episode
 from chmpc.tabular import (
     REQUIRED,

@@ -8,11 +8,11 @@ theory, Bayesian inference, and predictive control".
 
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import belief_after, level_likelihoods, prior_belief, update_belief
-from chmpc.decide import Decision, SolverOptions, decide, decide_paper, solve_tables
+from chmpc.decision import Decision, SolverOptions, decide, decide_paper, solve_tables
 from chmpc.errors import ChmpcError, ConfigError, ImpossibleObservationError
 from chmpc.game import Game, GameSpec
 from chmpc.levelk import LevelKModels, softmax
-from chmpc.predict import Prediction, SequenceTables, predict, sequence_tables
+from chmpc.prediction import Prediction, SequenceTables, predict, sequence_tables
 from chmpc.simulate import LevelKHuman, run_episode
 from chmpc.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
 from chmpc.trace import StepDecision, Trace

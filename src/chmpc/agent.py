@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 
 from chmpc.belief import prior_belief, update_belief
-from chmpc.decide import Decision, SolverOptions, decide
+from chmpc.decision import Decision, SolverOptions, decide
 from chmpc.game import FloatArray
 from chmpc.levelk import LevelKModels
 

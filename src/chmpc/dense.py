@@ -3,7 +3,7 @@
 Eqs. state_prediction and Bayesian and Propositions 1 and 2, written as the paper writes them:
 Kronecker products, a block-diagonal matrix of the P(x_i) blocks, and the five steps of
 Prop. 2. They cost O(|X x K|^3 |U^1|) memory and time and exist as the slow, obviously correct
-oracle that the fast engine (:mod:`chmpc.predict`, :mod:`chmpc.belief`) is tested against on
+oracle that the fast engine (:mod:`chmpc.prediction`, :mod:`chmpc.belief`) is tested against on
 small tabular games. Augmented state i is (x, k) with i = x * |K| + (index of k in K).
 """
 

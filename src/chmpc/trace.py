@@ -11,7 +11,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class StepDecision:
-    """The DM_3 solution applied at one step (see :class:`chmpc.decide.Decision`)."""
+    """The DM_3 solution applied at one step (see :class:`chmpc.decision.Decision`)."""
 
     gamma: tuple[tuple[float, ...], ...]
     value: float | None

@@ -264,9 +264,10 @@ def test_bad_inputs() -> None:
         draw_scene(short, MERGING)
 
 
-def test_viz_imports_only_trace_and_road() -> None:
+def test_viz_imports_only_records_and_geometry() -> None:
+    """The pictures read traces, road geometry and campaign summaries; never the math."""
     viz = Path(__import__("chmpc.viz").viz.__file__).parent
-    allowed = {"chmpc.trace", "chmpc.driving.road"}
+    allowed = {"chmpc.trace", "chmpc.driving.road", "chmpc.eval.summary"}
     for src in viz.glob("*.py"):
         for node in ast.walk(ast.parse(src.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("chmpc"):

@@ -18,7 +18,7 @@ import numpy as np
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.belief import prior_belief, update_belief
 from chmpc.cli.common import InputError, dumps, format_table, main, user_errors
-from chmpc.decide import Decision, decide
+from chmpc.decision import Decision, decide
 from chmpc.errors import ConfigError
 from chmpc.game import FloatArray, GameSpec
 from chmpc.levelk import LevelKModels

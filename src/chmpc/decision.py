@@ -5,7 +5,7 @@
 Both functions are multilinear in (gamma_0..gamma_{N-1}): value(Gamma) = sum_s F[s] prod_tau
 gamma_tau(s_tau), with F the value of pure sequence s (likewise safety with G). So the solver
 
-1. tabulates F and G once (:func:`chmpc.predict.sequence_tables`);
+1. tabulates F and G once (:func:`chmpc.prediction.sequence_tables`);
 2. takes the best feasible pure sequence: a lower bound on the optimum;
 3. solves the LP over arbitrary distributions on sequences, in closed form (an optimum mixes at
    most two sequences): an upper bound, since product distributions are a subset of all;
@@ -33,7 +33,7 @@ from scipy.optimize import minimize
 
 from chmpc.game import FloatArray
 from chmpc.levelk import LevelKModels
-from chmpc.predict import Prediction, predict, sequence_tables
+from chmpc.prediction import Prediction, predict, sequence_tables
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,135 @@
+"""Campaign benchmark of chmpc: episodes per second of ``chmpc eval`` with 1 and 2 workers.
+
+Runs the same small campaign (default: intersection, the CH ego against level-1 and level-2
+humans, 40 episodes per cell) once per worker count, each into a fresh directory, with the
+process backend (``--workers 1`` is serial, in this process), and prints a markdown table:
+workers, episodes, wall-clock seconds, episodes per second and the speed-up over the first
+row; and the CPU seconds spent (this process and its workers), which tell how much work the
+workers repeated (and how far a busy machine slowed the wall clock). It also checks that every worker count produced the same records (up to the measured
+decision times), as the campaign's seeding promises.
+
+Every worker keeps its own model cache, so each pays the cold start of the level-k models
+once; the speed-up is therefore below the worker count on a short campaign and grows with
+its length.
+
+Usage (from the repository root)::
+
+    python bench/bench_eval.py                                   # ~3-4 minutes on 2 cores
+    python bench/bench_eval.py --episodes 10 --workers 1,2       # quicker
+    python bench/bench_eval.py --egos ch,oracle --humans 1,2,idm --out bench-eval.md
+
+``--blas-threads`` (default 1) sets ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS`` /
+``MKL_NUM_THREADS`` before numpy is imported (here and in the workers, which inherit the
+environment): a decision is many tiny BLAS calls, and several BLAS threads per worker on a
+small machine oversubscribe it. ``--blas-threads 0`` leaves the environment as it is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="intersection")
+    p.add_argument("--egos", default="ch")
+    p.add_argument("--humans", default="1,2")
+    p.add_argument("--episodes", type=int, default=40, help="episodes per (ego, human) cell")
+    p.add_argument("--workers", default="1,2", help="comma-separated worker counts")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=int, default=10)
+    p.add_argument("--blas-threads", type=int, default=1)
+    p.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
+    return p.parse_args(argv)
+
+
+@dataclass(frozen=True)
+class Timing:
+    """One run of the campaign."""
+
+    workers: int
+    episodes: int
+    seconds: float
+    cpu_seconds: float
+    outcomes: tuple[tuple[Any, ...], ...]
+
+    @property
+    def rate(self) -> float:
+        return self.episodes / self.seconds
+
+
+def outcomes(records: Any) -> tuple[tuple[Any, ...], ...]:
+    """The records without their decision times, sorted: what the seeds determine."""
+    rows = []
+    for r in records:
+        row = r.to_row()
+        row.pop("decision_times_ms")
+        rows.append(tuple(sorted(row.items())))
+    return tuple(sorted(rows))
+
+
+def time_campaign(args: argparse.Namespace, workers: int, root: Path) -> Timing:
+    """Run the campaign with ``workers`` into a fresh directory under ``root``."""
+    from chmpc.eval.campaign import CampaignSpec, run_campaign
+    from chmpc.eval.egos import parse_egos
+    from chmpc.eval.humans import parse_humans
+
+    spec = CampaignSpec(scenario=args.scenario, egos=parse_egos(args.egos), humans=parse_humans(args.humans),
+                        episodes=args.episodes, seed=args.seed, workers=workers, backend="process",
+                        out=root / f"workers-{workers}", batch_size=args.batch_size)
+    cpu_before = cpu_seconds()
+    began = time.perf_counter()
+    result = run_campaign(spec, plots=False, progress=True)
+    seconds = time.perf_counter() - began
+    return Timing(workers, result.ran, seconds, cpu_seconds() - cpu_before, outcomes(result.records))
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished (joined) children, user + system."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def table(args: argparse.Namespace, timings: list[Timing]) -> str:
+    """The markdown table of the runs."""
+    base = timings[0].rate
+    heading = (f"Campaign: {args.scenario}, egos {args.egos}, humans {args.humans}, {args.episodes} episodes "
+               f"per cell, batch size {args.batch_size}, seed {args.seed}; {platform.machine()}, "
+               f"{os.cpu_count()} CPUs, Python {platform.python_version()}, BLAS threads "
+               f"{args.blas_threads or 'as set'}.")
+    lines = [heading, "",
+             "| workers | episodes | wall s | CPU s | episodes/s | speed-up |", "|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {t.workers} | {t.episodes} | {t.seconds:.1f} | {t.cpu_seconds:.1f} | {t.rate:.2f} | "
+              f"{t.rate / base:.2f}x |" for t in timings]
+    same = all(t.outcomes == timings[0].outcomes for t in timings)
+    lines += ["", f"Same records with every worker count (up to decision times): {'yes' if same else 'NO'}.", ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    args = parse_args(argv)
+    if args.blas_threads > 0:  # before numpy is imported, here and so in the spawned workers
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[var] = str(args.blas_threads)
+    counts = [int(w) for w in args.workers.split(",")]
+    with tempfile.TemporaryDirectory(prefix="bench-eval-") as tmp:
+        timings = [time_campaign(args, w, Path(tmp)) for w in counts]
+    text = table(args, timings)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text)
+        print(f"written to {args.out}")
+    return 0 if all(t.outcomes == timings[0].outcomes for t in timings) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
