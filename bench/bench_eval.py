@@ -5,12 +5,13 @@ humans, 40 episodes per cell) once per worker count, each into a fresh directory
 process backend (``--workers 1`` is serial, in this process), and prints a markdown table:
 workers, episodes, wall-clock seconds, episodes per second and the speed-up over the first
 row; and the CPU seconds spent (this process and its workers), which tell how much work the
-workers repeated (and how far a busy machine slowed the wall clock). It also checks that every worker count produced the same records (up to the measured
-decision times), as the campaign's seeding promises.
+workers repeated (and, against the wall clock, how far a busy machine slowed them). It also
+checks that every worker count produced the same records (up to the measured decision
+times), as the campaign's seeding promises.
 
-Every worker keeps its own model cache, so each pays the cold start of the level-k models
-once; the speed-up is therefore below the worker count on a short campaign and grows with
-its length.
+Every worker keeps its own model cache, and the level-k models memoized for one start serve
+the next ones too, so each worker repeats much of the others' warm-up: on short campaigns
+the CPU seconds grow with the worker count and the speed-up stays well below it.
 
 Usage (from the repository root)::
 

@@ -112,16 +112,23 @@ def serial_batches(batches: Sequence[Batch], runner: Runner) -> Iterator[list[An
         yield run_batch(batch, runner, cache)
 
 
-def worker_loop(runner: Runner, todo: Any, done: Any) -> None:
+def worker_loop(runner: Runner, todo: Any, done: Any, poll_seconds: float = 1.0) -> None:
     """A pool worker: one cache for its life, batches from ``todo`` until a None, records to ``done``.
 
     Sends ``(index, records, None)`` per batch, or ``(index, None, failure)`` and stops when a
-    batch raises (see :func:`describe_failure`). Ctrl-C is left to the parent, which stops
-    the workers.
+    batch raises (see :func:`describe_failure`). Ctrl-C is left to the parent, which stops the
+    workers; a worker whose parent has died (killed) stops after its current batch.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = multiprocessing.parent_process()
     cache = runner.new_cache()
-    while (item := todo.get()) is not None:
+    while parent is None or parent.is_alive():
+        try:
+            item = todo.get(timeout=poll_seconds)
+        except queue.Empty:
+            continue
+        if item is None:
+            return
         index, batch = item
         try:
             done.put((index, run_batch(batch, runner, cache), None))
