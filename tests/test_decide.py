@@ -349,3 +349,22 @@ def test_decision_respects_the_chance_constraint_on_the_fast_prediction(case, da
         o = predict(models, case.game.row(x), b, g)
         if d.feasible and o.safety >= 1.0 - case.spec.epsilon:
             assert o.value <= d.upper_bound + 1e-9
+
+
+@fast(100)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.floats(0.0, 1.0))
+def test_small_and_rowwise_simplex_lps_agree_with_the_vector_one(seed, n, level):
+    """The plain-Python and the row-wise closed forms give best_on_simplex's optimum."""
+    from chmpc.decision import _rowwise_simplex_lp, _small_simplex_lp
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=n), np.round(rng.random(n), 1)
+    p = best_on_simplex(a, b, level)
+    small_value, small_w = _small_simplex_lp(a.tolist(), b.tolist(), level)
+    row_value, row_w = _rowwise_simplex_lp(a[None, :], b[None, :], level)
+    if p is None:
+        assert small_value == -np.inf and row_value[0] == -np.inf
+        return
+    for value, w in ((small_value, small_w), (row_value[0], row_w[0])):
+        assert value == pytest.approx(a @ p, abs=1e-12)
+        assert w.sum() == pytest.approx(1.0) and w @ b >= level - 1e-12 and w @ a == pytest.approx(value, abs=1e-12)

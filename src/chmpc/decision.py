@@ -94,6 +94,14 @@ def multilinear(table: FloatArray, gamma: FloatArray) -> float:
     return float(out)
 
 
+def multilinear_batch(table: FloatArray, gammas: FloatArray) -> FloatArray:
+    """:func:`multilinear` for a batch of rules ``gammas`` of shape (K, N, |U^1|), shape (K,)."""
+    n = table.ndim
+    axes = "abcdefghijklmnop"[:n]
+    spec = ",".join([axes, *(f"z{c}" for c in axes)]) + "->z"
+    return np.einsum(spec, table, *(gammas[:, tau, :] for tau in range(n)))
+
+
 def multilinear_grad(table: FloatArray, gamma: FloatArray) -> FloatArray:
     """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|)."""
     return np.stack([multilinear_partial(table, gamma, tau) for tau in range(table.ndim)])
@@ -171,9 +179,9 @@ def _coordinate_ascent(f: FloatArray, g: FloatArray, gamma: FloatArray, level: f
         for tau in range(gamma.shape[0]):
             a = multilinear_partial(f, gamma, tau)
             b = multilinear_partial(g, gamma, tau)
-            value, weights = _rowwise_simplex_lp(a[None, :], b[None, :], level)
-            if value[0] > a @ gamma[tau] + 1e-13:
-                gamma[tau] = weights[0]
+            value, weights = _small_simplex_lp(a.tolist(), b.tolist(), level)
+            if value > float(a @ gamma[tau]) + 1e-13:
+                gamma[tau] = weights
         current = multilinear(f, gamma)
         if current <= before + 1e-13:
             break
@@ -232,36 +240,37 @@ def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverO
 def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, FloatArray] | None,
              level: float, upper: float, tol: float, options: SolverOptions) -> FloatArray:
     """From the best pure sequence towards the bound, stopping as soon as the bound is attained:
-    the LP optimum when it is a product rule, else the best one-step mix, then coordinate
-    ascent from it, then SLSQP from there. Each stage keeps the best feasible rule so far."""
-    def ok(c: FloatArray) -> bool:
-        return multilinear(g, c) >= level - tol
-
-    def attained(c: FloatArray) -> bool:
-        return multilinear(f, c) >= upper - 1e-12 * (1.0 + abs(upper))
-
+    the LP optimum when it is a product rule; else the best of the one-step mixes and of the
+    rules on the segment towards the LP optimum's marginals (the problem is not concave, and
+    those lean towards the better, unsafe sequences the bound mixes in); then coordinate ascent
+    from it; then SLSQP, unless that point is already a KKT point."""
+    goal = upper - 1e-12 * (1.0 + abs(upper))
     exact = _exact_product(lp, f.shape)
-    if exact is not None and ok(exact):
+    if exact is not None and multilinear(g, exact) >= level - tol:
         return exact
-    best = max([best, *(m for m in _one_step_mixes(f, g, level) if ok(m))], key=lambda c: multilinear(f, c))
-    if attained(best):
-        return best
-    cand = _coordinate_ascent(f, g, best, level, options.max_sweeps)
-    if ok(cand) and multilinear(f, cand) > multilinear(f, best):
-        best = cand
-    if attained(best) or not options.polish:
-        return best
-    # SLSQP seeks a KKT point: from the best point when it is not one yet, and from the LP
-    # optimum's per-step marginals, which lie towards the better, unsafe sequences the LP mixes
-    # in (the problem is not concave: the best point can be a local optimum only)
-    starts = [] if is_kkt_point(f, g, best, level) else [best]
+    candidates = np.stack([best, *_one_step_mixes(f, g, level)])
     if lp is not None:
-        starts.append(_marginals(lp[1], f.shape))
-    for start in starts:
-        cand = _slsqp(f, g, start, level)
-        if ok(cand) and multilinear(f, cand) > multilinear(f, best):
-            best = cand
+        candidates = np.concatenate([candidates, _segment(best, _marginals(lp[1], f.shape))])
+    values = multilinear_batch(f, candidates)
+    feasible = multilinear_batch(g, candidates) >= level - tol
+    pick = int(np.argmax(np.where(feasible, values, -np.inf)))
+    best, best_value = candidates[pick], float(values[pick])
+    steps = [lambda c: _coordinate_ascent(f, g, c, level, options.max_sweeps)]
+    if options.polish:
+        steps.append(lambda c: None if is_kkt_point(f, g, c, level) else _slsqp(f, g, c, level))
+    for step in steps:  # SLSQP seeks a KKT point: from one, it has nothing to add
+        if best_value >= goal:
+            break
+        cand = step(best)
+        if cand is not None and multilinear(g, cand) >= level - tol and multilinear(f, cand) > best_value:
+            best, best_value = cand, multilinear(f, cand)
     return best
+
+
+def _segment(start: FloatArray, end: FloatArray, points: int = 64) -> FloatArray:
+    """The rules (1 - s) start + s end for s on a grid of (0, 1], shape (points, N, |U^1|)."""
+    s = np.linspace(0.0, 1.0, points + 1)[1:, None, None]
+    return (1.0 - s) * start[None] + s * end[None]
 
 
 def _marginals(p: FloatArray, shape: tuple[int, ...]) -> FloatArray:
@@ -333,6 +342,29 @@ def _one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> list[FloatArr
         gamma[tau] = weights[r]
         out.append(gamma)
     return out
+
+
+def _small_simplex_lp(a: list[float], b: list[float], level: float) -> tuple[float, FloatArray]:
+    """:func:`best_on_simplex` for a handful of actions, in plain Python (no array overhead):
+    (value, weights); value -inf when no point is feasible."""
+    n = len(a)
+    best, bi, bj, theta = -np.inf, -1, -1, 1.0
+    for i in range(n):
+        if b[i] < level:
+            continue
+        if a[i] > best:
+            best, bi, bj, theta = a[i], i, i, 1.0
+        for j in range(n):
+            if b[j] < level and a[j] > a[i]:
+                t = (level - b[j]) / (b[i] - b[j])
+                v = t * a[i] + (1.0 - t) * a[j]
+                if v > best:
+                    best, bi, bj, theta = v, i, j, t
+    weights = np.zeros(n)
+    if bi >= 0:
+        weights[bi] += theta
+        weights[bj] += 1.0 - theta
+    return best, weights
 
 
 def _rowwise_simplex_lp(a: FloatArray, b: FloatArray, level: float) -> tuple[FloatArray, FloatArray]:
