@@ -255,14 +255,16 @@ def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, Fl
     feasible = multilinear_batch(g, candidates) >= level - tol
     pick = int(np.argmax(np.where(feasible, values, -np.inf)))
     best, best_value = candidates[pick], float(values[pick])
+    # a KKT point is block-optimal too (each gamma_tau maximizes f + mu g), so neither the
+    # coordinate ascent nor SLSQP, which seeks a KKT point, has anything to add from one
     steps = [lambda c: _coordinate_ascent(f, g, c, level, options.max_sweeps)]
     if options.polish:
-        steps.append(lambda c: None if is_kkt_point(f, g, c, level) else _slsqp(f, g, c, level))
-    for step in steps:  # SLSQP seeks a KKT point: from one, it has nothing to add
-        if best_value >= goal:
+        steps.append(lambda c: _slsqp(f, g, c, level))
+    for step in steps:
+        if best_value >= goal or is_kkt_point(f, g, best, level):
             break
         cand = step(best)
-        if cand is not None and multilinear(g, cand) >= level - tol and multilinear(f, cand) > best_value:
+        if multilinear(g, cand) >= level - tol and multilinear(f, cand) > best_value:
             best, best_value = cand, multilinear(f, cand)
     return best
 
@@ -289,17 +291,17 @@ def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, 
     """
     lo, hi = 0.0, (np.inf if multilinear(g, gamma) <= level + tol else 0.0)
     for tau in range(gamma.shape[0]):
-        a, b = multilinear_partial(f, gamma, tau), multilinear_partial(g, gamma, tau)
-        for u in np.flatnonzero(gamma[tau] > 1e-12):
-            da, db = a - a[u], b[u] - b  # need da <= mu * db for every action
-            flat = np.abs(db) < 1e-15
-            if np.any(da[flat] > tol):
-                return False
-            up, down = db > 1e-15, db < -1e-15
-            if up.any():
-                lo = max(lo, float(np.max(da[up] / db[up])))
-            if down.any():
-                hi = min(hi, float(np.min(da[down] / db[down])))
+        a = multilinear_partial(f, gamma, tau).tolist()
+        b = multilinear_partial(g, gamma, tau).tolist()
+        for u in np.flatnonzero(gamma[tau] > 1e-12).tolist():
+            for v in range(len(a)):  # need a[v] - a[u] <= mu (b[u] - b[v])
+                da, db = a[v] - a[u], b[u] - b[v]
+                if db > 1e-15:
+                    lo = max(lo, da / db)
+                elif db < -1e-15:
+                    hi = min(hi, da / db)
+                elif da > tol:
+                    return False
     return lo <= hi + tol
 
 
@@ -329,17 +331,18 @@ def _one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> list[FloatArr
     each such slice is an LP on the simplex, solved exactly (a vertex or a two-point mix).
     """
     n, a = f.ndim, f.shape[0]
+    rows = a ** (n - 1)
+    fa = np.concatenate([np.moveaxis(f, tau, -1).reshape(rows, a) for tau in range(n)])
+    ga = np.concatenate([np.moveaxis(g, tau, -1).reshape(rows, a) for tau in range(n)])
+    value, weights = _rowwise_simplex_lp(fa, ga, level)
     out = []
     for tau in range(n):
-        fa = np.moveaxis(f, tau, -1).reshape(-1, a)
-        ga = np.moveaxis(g, tau, -1).reshape(-1, a)
-        value, weights = _rowwise_simplex_lp(fa, ga, level)
-        r = int(np.argmax(value))
-        if not np.isfinite(value[r]):
+        r = int(np.argmax(value[tau * rows:(tau + 1) * rows]))
+        if not np.isfinite(value[tau * rows + r]):
             continue
         rest = np.unravel_index(r, (a,) * (n - 1))
         gamma = pure_gamma((*rest[:tau], 0, *rest[tau:]), a)
-        gamma[tau] = weights[r]
+        gamma[tau] = weights[tau * rows + r]
         out.append(gamma)
     return out
 
