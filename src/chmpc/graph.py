@@ -114,6 +114,10 @@ class GameGraph:
         """Ids of the state rows (M, state_dim), adding the new ones."""
         states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self._dim)
         states = states + 0.0  # -0.0 and 0.0 are the same state
+        if len(states) == 1:  # the common single-state query, without the batch machinery
+            got = self._index.get(states.tobytes())
+            if got is not None:
+                return np.array([got], dtype=np.int64)
         keys = states.view(np.dtype((np.void, 8 * self._dim))).ravel()
         uniq, inverse = np.unique(keys, return_inverse=True)
         uniq_ids = np.empty(len(uniq), dtype=np.int64)

@@ -50,6 +50,10 @@ class _MemoRows:
             self.rows.extend(np.zeros((extra, self.rows.view.shape[1])))
             self.known.extend(np.zeros(extra, dtype=np.bool_))
 
+    def has_all(self, ids: IntArray) -> bool:
+        """Whether every id is memoized already."""
+        return len(ids) == 0 or (int(ids.max()) < self.known.n and bool(self.known.view[ids].all()))
+
     def missing(self, ids: IntArray) -> IntArray:
         if len(ids) == 0:
             return ids
@@ -123,8 +127,11 @@ class LevelKModels:
         _check_player_level(player, k)
         if k == 0:
             return self.graph.level0(player, ids)
-        self._ensure(player, k, ids)
-        return self._policy[(player, k)].rows.view[ids]
+        memo = self._policy.get((player, k))
+        if memo is None or not memo.has_all(ids):
+            self._ensure(player, k, ids)
+            memo = self._policy[(player, k)]
+        return memo.rows.view[ids]
 
     def q_ids(self, player: int, k: int, ids: IntArray) -> FloatArray:
         ids = np.asarray(ids, dtype=np.int64)
