@@ -45,28 +45,10 @@ from pathlib import Path
 from typing import Any
 
 
-def _blas_threads_arg(argv: list[str]) -> int:
-    """The value of --blas-threads in argv (default 1), read before numpy is imported."""
-    n = 1
-    for j, a in enumerate(argv):
-        if a == "--blas-threads" and j + 1 < len(argv):
-            n = int(argv[j + 1])
-        elif a.startswith("--blas-threads="):
-            n = int(a.split("=", 1)[1])
-    return n
+from blas_threads import BLAS_VARS, limit_blas_threads  # noqa: E402  (before numpy)
 
-
-BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 if __name__ == "__main__":
-    # A decision is many tiny BLAS/LAPACK calls: with two OpenBLAS threads on a busy 2-core
-    # machine they were measured up to ~100x slower, so the default is one thread; the env
-    # vars must be set before numpy/scipy load OpenBLAS.
-    _n_blas = _blas_threads_arg(sys.argv[1:])
-    if _n_blas > 0:
-        if "numpy" in sys.modules:
-            print("warning: numpy already imported, --blas-threads has no effect", file=sys.stderr)
-        for _var in BLAS_VARS:
-            os.environ[_var] = str(_n_blas)
+    limit_blas_threads(sys.argv[1:])
 
 import numpy as np
 
