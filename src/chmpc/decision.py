@@ -94,17 +94,30 @@ def multilinear(table: FloatArray, gamma: FloatArray) -> float:
     return float(out)
 
 
-def multilinear_batch(table: FloatArray, gammas: FloatArray) -> FloatArray:
-    """:func:`multilinear` for a batch of rules ``gammas`` of shape (K, N, |U^1|), shape (K,)."""
-    n = table.ndim
+def multilinear_batch(tables: FloatArray, gammas: FloatArray) -> FloatArray:
+    """:func:`multilinear` of a stack of tables (T, |U^1|, ..., |U^1|) at a batch of rules
+    ``gammas`` (K, N, |U^1|): shape (T, K)."""
+    n = gammas.shape[1]
     axes = "abcdefghijklmnop"[:n]
-    spec = ",".join([axes, *(f"z{c}" for c in axes)]) + "->z"
-    return np.einsum(spec, table, *(gammas[:, tau, :] for tau in range(n)))
+    spec = ",".join(["t" + axes, *(f"z{c}" for c in axes)]) + "->tz"
+    return np.einsum(spec, tables, *(gammas[:, tau, :] for tau in range(n)))
 
 
 def multilinear_grad(table: FloatArray, gamma: FloatArray) -> FloatArray:
-    """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|)."""
-    return np.stack([multilinear_partial(table, gamma, tau) for tau in range(table.ndim)])
+    """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|), from shared contractions:
+    the table contracted with gamma_0..gamma_{tau-1} (a prefix) times the outer product of
+    gamma_{tau+1}..gamma_{N-1} (a suffix)."""
+    n, a = table.ndim, table.shape[0]
+    suffixes = [np.ones(1)]
+    for tau in range(n - 1, 0, -1):
+        suffixes.append((gamma[tau][:, None] * suffixes[-1][None, :]).ravel())
+    suffixes.reverse()  # suffixes[tau]: outer product of the gammas after step tau
+    grad = np.empty((n, a))
+    prefix = table.reshape(a, -1)
+    for tau in range(n):
+        grad[tau] = prefix.reshape(a, -1) @ suffixes[tau]
+        prefix = gamma[tau] @ prefix.reshape(a, -1)
+    return grad
 
 
 def multilinear_partial(table: FloatArray, gamma: FloatArray, tau: int) -> FloatArray:
@@ -251,8 +264,8 @@ def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, Fl
     candidates = np.stack([best, *_one_step_mixes(f, g, level)])
     if lp is not None:
         candidates = np.concatenate([candidates, _segment(best, _marginals(lp[1], f.shape))])
-    values = multilinear_batch(f, candidates)
-    feasible = multilinear_batch(g, candidates) >= level - tol
+    values, safety = multilinear_batch(np.stack([f, g]), candidates)
+    feasible = safety >= level - tol
     pick = int(np.argmax(np.where(feasible, values, -np.inf)))
     best, best_value = candidates[pick], float(values[pick])
     # a KKT point is block-optimal too (each gamma_tau maximizes f + mu g), so neither the
@@ -290,9 +303,9 @@ def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, 
     maximize the partial derivative of f + mu g over U^1.
     """
     lo, hi = 0.0, (np.inf if multilinear(g, gamma) <= level + tol else 0.0)
+    grad_f, grad_g = multilinear_grad(f, gamma).tolist(), multilinear_grad(g, gamma).tolist()
     for tau in range(gamma.shape[0]):
-        a = multilinear_partial(f, gamma, tau).tolist()
-        b = multilinear_partial(g, gamma, tau).tolist()
+        a, b = grad_f[tau], grad_g[tau]
         for u in np.flatnonzero(gamma[tau] > 1e-12).tolist():
             for v in range(len(a)):  # need a[v] - a[u] <= mu (b[u] - b[v])
                 da, db = a[v] - a[u], b[u] - b[v]
