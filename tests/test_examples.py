@@ -1,0 +1,38 @@
+"""The example of a user-defined game runs and behaves as its docstring says."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from chmpc import CHAgent, GameSpec, LevelKHuman, LevelKModels, run_episode
+
+
+def load_example(name: str):  # noqa: ANN201
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def first_past(states: np.ndarray, column: int, cell: int) -> int:
+    return int(np.flatnonzero(states[:, column] > cell)[0])
+
+
+def test_junction_example_yields_to_level2_and_goes_first_against_level1():
+    ex = load_example("custom_game")
+    game = ex.Junction()
+    models = LevelKModels(game, GameSpec(3, 0.9, 0.05, (1, 2), (0.5, 0.5)))
+    outcome = {}
+    for level in (1, 2):
+        trace = run_episode(game, CHAgent(models), LevelKHuman(models, level), np.array([1.0, 1.0]), 6,
+                            np.random.default_rng(0))
+        s = np.asarray(trace.states)
+        safe = game.step_is_safe(s[:-1], np.array(trace.ego_actions), np.array(trace.env_actions), 0)
+        assert safe.all()
+        assert trace.beliefs[-1][level - 1] > 0.9
+        outcome[level] = first_past(s, 0, ex.JUNCTION) < first_past(s, 1, ex.JUNCTION)
+    assert outcome == {1: True, 2: False}  # the ego goes first against level-1, yields to level-2
