@@ -92,6 +92,10 @@ class CHAgent:
         if self.learn:
             self.belief = update_belief(self.models, self.belief, self.state, ego_action, next_state,
                                         self.options.likelihood_floor, self.levels)
+        self._advance(next_state)
+
+    def _advance(self, next_state: FloatArray) -> None:
+        """Move to x_{t+1}: the next decision is made there."""
         self.state = np.asarray(next_state, dtype=np.float64).ravel()
         self.t += 1
         self.last_decision = None

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from chmpc.errors import ConfigError, ImpossibleObservationError
+from chmpc.errors import ConfigError, ImpossibleObservationError, UnexplainedObservationError
 from chmpc.game import FloatArray
 from chmpc.levelk import LevelKModels
 
@@ -59,7 +59,7 @@ def update_belief(models: LevelKModels, belief: FloatArray, state: FloatArray, e
     post = np.asarray(belief, dtype=np.float64) * lik
     total = post.sum()
     if not total > 0.0:
-        raise ImpossibleObservationError(
+        raise UnexplainedObservationError(
             f"the observed transition under ego action {int(ego_action)} has probability zero "
             f"under every level in K = {list(levels)} with positive belief; "
             "use a likelihood floor (robust mode) to keep going")

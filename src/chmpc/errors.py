@@ -18,3 +18,8 @@ class ConfigError(ChmpcError, ValueError):
 
 class ImpossibleObservationError(ChmpcError, ValueError):
     """An observed transition that every candidate level-k model gives probability zero."""
+
+
+class UnexplainedObservationError(ImpossibleObservationError):
+    """A transition some environment action produces, but that every candidate level with
+    positive belief gives probability zero: the posterior of Eq. Bayesian would be 0/0."""

@@ -18,12 +18,10 @@ so an ego draws nothing from the episode's Generator.
 
 from __future__ import annotations
 
-import numpy as np
 
 from chmpc.agent import AgentOptions, CHAgent
 from chmpc.baselines import Level0Agent, MaximinAgent, levelk_agent, oracle_agent
-from chmpc.belief import update_belief
-from chmpc.errors import ChmpcError, ConfigError, ImpossibleObservationError
+from chmpc.errors import ChmpcError, ConfigError, UnexplainedObservationError
 from chmpc.eval.humans import _parse_names
 from chmpc.game import FloatArray
 from chmpc.levelk import LevelKModels
@@ -68,25 +66,11 @@ class CHEgo(CHAgent):
 
     def observe(self, ego_action: int, next_state: FloatArray) -> None:
         """Eq. Bayesian on x_t -> x_{t+1} under u^1_t (belief kept if it is 0/0), advance t."""
-        if self.state is None:
-            raise RuntimeError("call reset(state) before observe()")
-        if self.learn:
-            try:
-                self.belief = update_belief(self.models, self.belief, self.state, ego_action, next_state,
-                                            self.options.likelihood_floor, self.levels)
-            except ImpossibleObservationError:
-                if not self._transition_exists(ego_action, next_state):
-                    raise  # not a 0/0 posterior: the state cannot follow at all
-                self.impossible_observations += 1
-        self.state = np.asarray(next_state, dtype=np.float64).ravel()
-        self.t += 1
-        self.last_decision = None
-
-    def _transition_exists(self, ego_action: int, next_state: FloatArray) -> bool:
-        """Whether some human action takes the current state to ``next_state`` under u^1."""
-        graph = self.models.graph
-        x, x_next = graph.intern(np.stack([np.ravel(self.state), np.ravel(next_state)]))
-        return bool((graph.successors(np.array([x]))[0, int(ego_action)] == x_next).any())
+        try:
+            super().observe(ego_action, next_state)
+        except UnexplainedObservationError:  # a transition no human action makes still raises
+            self.impossible_observations += 1
+            self._advance(next_state)  # without the undefined update
 
 
 def ego_defined(name: str, true_level: int | None) -> bool:
