@@ -48,7 +48,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
-from blas_threads import BLAS_VARS, limit_blas_threads  # noqa: E402  (before numpy)
+from blas_threads import blas_threads_summary, limit_blas_threads, usable_cpus  # noqa: E402  (before numpy)
 
 if __name__ == "__main__":
     limit_blas_threads(sys.argv[1:])
@@ -569,15 +569,10 @@ def environment() -> str:
         blas_s = f"{blas.get('name', '?')} {blas.get('version', '')}".strip()
     except Exception:  # noqa: BLE001 - informational only
         blas_s = "?"
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = os.cpu_count()
     return (f"python {platform.python_version()} | numpy {np.__version__} (BLAS: {blas_s}) | "
             f"scipy {scipy.__version__} | chmpc {getattr(chmpc, '__version__', '?')} | "
             f"{platform.machine()} {platform.system()} | os.cpu_count() = {os.cpu_count()}, "
-            f"usable CPUs = {affinity} | BLAS threads: "
-            + ", ".join(v + "=" + os.environ.get(v, "unset") for v in BLAS_VARS))
+            f"usable CPUs = {usable_cpus()} | {blas_threads_summary()}")
 
 
 def legend(opts: argparse.Namespace) -> str:

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 
-from blas_threads import BLAS_VARS, limit_blas_threads  # noqa: E402  (before numpy)
+from blas_threads import blas_threads_summary, limit_blas_threads, usable_cpus  # noqa: E402  (before numpy)
 
 if __name__ == "__main__":
     limit_blas_threads(sys.argv[1:])
@@ -211,14 +211,9 @@ def loadavg() -> str:
 
 
 def environment() -> str:
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cpus = os.cpu_count()
     return (f"python {platform.python_version()} | numpy {np.__version__} | chmpc "
             f"{getattr(chmpc, '__version__', '?')} | {platform.machine()} {platform.system()} | "
-            f"usable CPUs {cpus} | BLAS threads: "
-            + ", ".join(v + "=" + os.environ.get(v, "unset") for v in BLAS_VARS))
+            f"usable CPUs {usable_cpus()} | {blas_threads_summary()}")
 
 
 # -- exactness ----------------------------------------------------------------------------

@@ -33,3 +33,16 @@ def limit_blas_threads(argv: list[str]) -> None:
             print("warning: numpy already imported, --blas-threads has no effect", file=sys.stderr)
         for var in BLAS_VARS:
             os.environ[var] = str(n)
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def blas_threads_summary() -> str:
+    """``BLAS threads: VAR=value, ...`` for the benchmark headers."""
+    return "BLAS threads: " + ", ".join(v + "=" + os.environ.get(v, "unset") for v in BLAS_VARS)
