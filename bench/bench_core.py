@@ -200,6 +200,29 @@ def time_median(fn: Callable[[], object], min_reps: int, max_reps: int, budget_s
     return statistics.median(times)
 
 
+def time_interleaved(fast: Callable[[], object], paper: Callable[[], object],
+                     opts: argparse.Namespace) -> tuple[float, float]:
+    """Median wall times of fast() and paper(), measured in alternation (a block of fast runs,
+    then one paper run, ...) so that both see the same machine: paper_min_reps to
+    paper_max_reps rounds while under the budgets."""
+    fast_t: list[float] = []
+    paper_t: list[float] = []
+    start = time.perf_counter()
+    while True:
+        for _ in range(opts.fast_block):
+            t0 = time.perf_counter()
+            fast()
+            fast_t.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        paper()
+        paper_t.append(time.perf_counter() - t0)
+        if len(paper_t) >= opts.paper_max_reps:
+            break
+        if len(paper_t) >= opts.paper_min_reps and time.perf_counter() - start > opts.paper_budget_s:
+            break
+    return statistics.median(fast_t), statistics.median(paper_t)
+
+
 def traced_peak(fn: Callable[[], object]) -> tuple[float, object]:
     """(peak bytes allocated above the starting level during fn(), fn's result), by tracemalloc."""
     tracemalloc.start()
@@ -322,12 +345,12 @@ def run_game(p: Point, gi: int, seed: int, opts: argparse.Namespace) -> GameRun:
 
     for j, x in enumerate(states.tolist()):
         row = game.row(x)
-        fast = DECIDE_MOD.decide(models, row, belief)  # warm-up: graph caches, not timed
-        fast_s = time_median(lambda: DECIDE_MOD.decide(models, row, belief),
-                             opts.fast_min_reps, opts.fast_max_reps, opts.fast_budget_s)
+        options = DECIDE_MOD.SolverOptions(backend=opts.backend)
+        fast = DECIDE_MOD.decide(models, row, belief, options=options)  # warm-up: graph caches, not timed
         paper_holder: list = []
-        paper_s = time_median(lambda: paper_holder.append(DECIDE_MOD.decide_paper(models, row, belief)),
-                              opts.paper_min_reps, opts.paper_max_reps, opts.paper_budget_s)
+        fast_s, paper_s = time_interleaved(
+            lambda: DECIDE_MOD.decide(models, row, belief, options=options),
+            lambda: paper_holder.append(DECIDE_MOD.decide_paper(models, row, belief)), opts)
         paper = paper_holder[-1]
         # diagnostics (untimed): is the chance constraint active here?
         tables = sequence_tables(models, row, belief)
@@ -355,7 +378,7 @@ def run_game(p: Point, gi: int, seed: int, opts: argparse.Namespace) -> GameRun:
             if j < opts.mem_states:
                 inst.dense_mem = traced_peak(dense_eval)[0]
         if j < opts.mem_states:
-            inst.fast_mem = traced_peak(lambda: DECIDE_MOD.decide(models, row, belief))[0]
+            inst.fast_mem = traced_peak(lambda: DECIDE_MOD.decide(models, row, belief, options=options))[0]
             with CountingPredict() as counter:
                 inst.paper_mem = traced_peak(lambda: DECIDE_MOD.decide_paper(models, row, belief))[0]
             inst.paper_calls, inst.paper_points = counter.calls, len(counter.points)
@@ -572,7 +595,14 @@ def environment() -> str:
     return (f"python {platform.python_version()} | numpy {np.__version__} (BLAS: {blas_s}) | "
             f"scipy {scipy.__version__} | chmpc {getattr(chmpc, '__version__', '?')} | "
             f"{platform.machine()} {platform.system()} | os.cpu_count() = {os.cpu_count()}, "
-            f"usable CPUs = {usable_cpus()} | {blas_threads_summary()}")
+            f"usable CPUs = {usable_cpus()} | {blas_threads_summary()} | solver kernels: "
+            f"{'numba ' + _numba_version() if DECIDE_MOD.solver_kernels.AVAILABLE else 'numpy only'}")
+
+
+def _numba_version() -> str:
+    import numba
+
+    return numba.__version__
 
 
 def legend(opts: argparse.Namespace) -> str:
@@ -685,13 +715,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dense-mem-gb", type=float, default=2.0,
                     help="skip the dense formulas where they would need more (default 2)")
     ap.add_argument("--dense-max-s", type=int, default=100, help="largest S for the dense formulas")
+    ap.add_argument("--backend", choices=("auto", "numba", "numpy"), default="auto",
+                    help="the fast engine's SolverOptions.backend (default auto: numba if installed)")
     ap.add_argument("--blas-threads", type=int, default=1,
                     help="OpenBLAS/OpenMP threads (default 1; 0 = leave the environment as it is)")
     opts = ap.parse_args(argv)
     # measurement settings (not options: keep runs comparable)
-    opts.fast_min_reps, opts.fast_max_reps, opts.fast_budget_s = 3, 15, 0.3
-    opts.paper_min_reps = 1
-    opts.paper_max_reps = 3
+    opts.fast_block = 5
+    opts.paper_min_reps = 2
+    opts.paper_max_reps = 4
     opts.paper_budget_s = 0.6 if opts.quick else 1.0
     opts.dense_budget_s = 0.5
     opts.dense_states = 3 if opts.quick else 2

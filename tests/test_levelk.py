@@ -144,3 +144,26 @@ def test_bad_player_or_level_raise():
         models.policy(2, -1, game.all_states())
     with pytest.raises(ValueError):
         models.q_values(2, 0, game.all_states())
+
+
+@fast(60)
+@given(cases(levels=[0, 1, 2]), st.integers(0, 3))
+def test_step_terms_are_the_literal_sums(case, t):
+    """[reward | survival | pi^{2,k}] with reward[x, a] = sum_b pi^{2,k}(x, b) R^1(x, a, b) and
+    survival[x, a] = sum_b pi^{2,k}(x, b) 1[T(x, a, b) safe], at every (state, level), in any
+    query order, the same when read back from the memo."""
+    models = models_of(case)
+    game = case.game
+    levels = tuple(case.spec.levels)
+    safe_next = np.asarray(game.safe, bool)[np.asarray(game.next_state)]
+    order = np.repeat(np.arange(case.S)[::-1], len(levels))  # not the states' own order
+    lev = np.tile(np.arange(len(levels)), case.S)
+    ids = models.graph.intern(game.all_states()[order])
+    terms = models.step_terms_ids(levels, ids, lev, t)
+    expected = []
+    for x, j in zip(order, lev):
+        pi2 = models.policy(2, levels[j], game.row(x)[None])[0]
+        expected.append(np.concatenate([game.reward1[x] @ pi2, safe_next[x] @ pi2, pi2]))
+    np.testing.assert_allclose(terms, np.array(expected), rtol=1e-12, atol=1e-12)
+    again = models.step_terms_ids(levels, ids[::-1], lev[::-1], t)
+    np.testing.assert_array_equal(again, terms[::-1])

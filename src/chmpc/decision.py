@@ -11,10 +11,16 @@ gamma_tau(s_tau), with F the value of pure sequence s (likewise safety with G). 
    most two sequences): an upper bound, since product distributions are a subset of all;
    when the LP optimum is itself a product rule (one sequence, or two differing in one step)
    it is returned as certified optimal;
-4. otherwise takes the best rules that mix one step only (each an exact LP in that step), improves
-   them and the best pure sequences by exact block-coordinate ascent (with the other gammas
-   fixed, the problem in gamma_tau is an LP with one constraint, solved in closed form), and
-   polishes the best with SLSQP on exact gradients of the multilinear forms.
+4. otherwise takes the best of: the rules that mix one step only (each an exact LP in that
+   step) and the rules on the segment towards the LP optimum's marginals; unless it is a KKT
+   point already, improves it by exact block-coordinate ascent (with the other gammas fixed,
+   the problem in gamma_tau is an LP with one constraint, solved in closed form), then by
+   pair exchange (two blocks at a time, where the blocks price safety differently:
+   :func:`chmpc.solver_kernels.pair_exchange`), and only then, if still not at a KKT point,
+   by SLSQP on exact gradients of the multilinear forms.
+
+The steps on the tables run as compiled loops when numba is installed (``SolverOptions.backend``,
+:mod:`chmpc.solver_kernels`), else in numpy; the tests hold the two to each other.
 
 Where nothing is feasible (max_s G[s] < 1 - epsilon, which is also the largest safety any Gamma
 reaches), the result maximizes safety (and then value) and says feasible=False.
@@ -31,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from chmpc import solver_kernels
 from chmpc.game import FloatArray
 from chmpc.levelk import LevelKModels
 from chmpc.prediction import Prediction, predict, sequence_tables
@@ -40,13 +47,21 @@ from chmpc.prediction import Prediction, predict, sequence_tables
 class SolverOptions:
     """feasibility_tol: slack allowed on safety >= 1 - epsilon (floating point only);
     polish: run SLSQP on exact gradients after the coordinate ascent;
-    max_sweeps: bound on the coordinate-ascent sweeps."""
+    max_sweeps: bound on the coordinate-ascent sweeps;
+    backend: "numba" (the compiled loops of :mod:`chmpc.solver_kernels`, ``pip install
+    'chmpc[fast]'``), "numpy", or "auto" (numba when it is installed). Both compute the same
+    steps; their results can differ in the last bits of sums."""
 
     feasibility_tol: float = 1e-9
     polish: bool = True
     max_sweeps: int = 100
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.backend not in ("auto", "numpy", "numba"):
+            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {self.backend!r}")
+        if self.backend == "numba" and not solver_kernels.AVAILABLE:
+            raise ValueError("backend 'numba' needs numba: pip install 'chmpc[fast]'")
         if not 0.0 <= self.feasibility_tol < 1e-3:
             raise ValueError(f"feasibility_tol must be in [0, 1e-3), got {self.feasibility_tol}")
         if self.max_sweeps < 0:
@@ -96,27 +111,33 @@ def multilinear(table: FloatArray, gamma: FloatArray) -> float:
 
 def multilinear_batch(tables: FloatArray, gammas: FloatArray) -> FloatArray:
     """:func:`multilinear` of a stack of tables (T, |U^1|, ..., |U^1|) at a batch of rules
-    ``gammas`` (K, N, |U^1|): shape (T, K)."""
-    n = gammas.shape[1]
-    axes = "abcdefghijklmnop"[:n]
-    spec = ",".join(["t" + axes, *(f"z{c}" for c in axes)]) + "->tz"
-    return np.einsum(spec, tables, *(gammas[:, tau, :] for tau in range(n)))
+    ``gammas`` (K, N, |U^1|): shape (T, K). Contracted from the last step backwards."""
+    t, (k, n, a) = tables.shape[0], gammas.shape
+    out = tables.reshape(t, -1, a) @ gammas[:, n - 1, :].T            # (T, a^(N-1), K)
+    for tau in range(n - 2, -1, -1):
+        out = np.einsum("tpak,ka->tpk", out.reshape(t, -1, a, k), gammas[:, tau, :])
+    return out.reshape(t, k)
 
 
 def multilinear_grad(table: FloatArray, gamma: FloatArray) -> FloatArray:
-    """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|), from shared contractions:
-    the table contracted with gamma_0..gamma_{tau-1} (a prefix) times the outer product of
-    gamma_{tau+1}..gamma_{N-1} (a suffix)."""
-    n, a = table.ndim, table.shape[0]
+    """d/d gamma[tau, a] of :func:`multilinear`, shape (N, |U^1|); see :func:`multilinear_grads`."""
+    return multilinear_grads(table[None], gamma)[0]
+
+
+def multilinear_grads(tables: FloatArray, gamma: FloatArray) -> FloatArray:
+    """The gradients of a stack of tables (T, |U^1|, ..., |U^1|) at one rule, shape (T, N, |U^1|),
+    from shared contractions: each table contracted with gamma_0..gamma_{tau-1} (a prefix)
+    times the outer product of gamma_{tau+1}..gamma_{N-1} (a suffix)."""
+    t, n, a = tables.shape[0], tables.ndim - 1, tables.shape[1]
     suffixes = [np.ones(1)]
     for tau in range(n - 1, 0, -1):
         suffixes.append((gamma[tau][:, None] * suffixes[-1][None, :]).ravel())
     suffixes.reverse()  # suffixes[tau]: outer product of the gammas after step tau
-    grad = np.empty((n, a))
-    prefix = table.reshape(a, -1)
+    grad = np.empty((t, n, a))
+    prefix = tables.reshape(t, a, -1)
     for tau in range(n):
-        grad[tau] = prefix.reshape(a, -1) @ suffixes[tau]
-        prefix = gamma[tau] @ prefix.reshape(a, -1)
+        grad[:, tau] = prefix.reshape(t, a, -1) @ suffixes[tau]
+        prefix = gamma[tau] @ prefix.reshape(t, a, -1)
     return grad
 
 
@@ -132,7 +153,8 @@ def multilinear_partial(table: FloatArray, gamma: FloatArray, tau: int) -> Float
 def pure_gamma(seq: tuple[int, ...] | np.ndarray, n_actions: int) -> FloatArray:
     """The degenerate rule that plays sequence ``seq`` with probability 1."""
     g = np.zeros((len(seq), n_actions))
-    g[np.arange(len(seq)), np.asarray(seq)] = 1.0
+    for tau, u in enumerate(seq):
+        g[tau, u] = 1.0
     return g
 
 
@@ -206,19 +228,22 @@ def _project(gamma: FloatArray) -> FloatArray:
     return gamma / gamma.sum(axis=1, keepdims=True)
 
 
-def _slsqp(f: FloatArray, g: FloatArray, gamma0: FloatArray, level: float) -> FloatArray:
+def _slsqp(ops: type[_NumpyOps], f: FloatArray, g: FloatArray, gamma0: FloatArray,
+           level: float) -> FloatArray:
     """Local solution of DM_3 by SLSQP on the exact gradients of the multilinear forms."""
     n, a = gamma0.shape
     eq_jac = np.kron(np.eye(n), np.ones((1, a)))
+    values = lru_cache(maxsize=8)(lambda key: ops.evaluate(f, g, np.frombuffer(key).reshape(1, n, a)))
+    grads = lru_cache(maxsize=8)(lambda key: ops.gradients(f, g, np.frombuffer(key).reshape(n, a)))
     cons = [
         {"type": "eq", "fun": lambda z: z.reshape(n, a).sum(axis=1) - 1.0, "jac": lambda z: eq_jac},
-        {"type": "ineq", "fun": lambda z: multilinear(g, z.reshape(n, a)) - level,
-         "jac": lambda z: multilinear_grad(g, z.reshape(n, a)).ravel()},
+        {"type": "ineq", "fun": lambda z: float(values(z.tobytes())[1][0]) - level,
+         "jac": lambda z: grads(z.tobytes())[1].ravel()},
     ]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = minimize(lambda z: -multilinear(f, z.reshape(n, a)), gamma0.ravel(),
-                       jac=lambda z: -multilinear_grad(f, z.reshape(n, a)).ravel(),
+        res = minimize(lambda z: -float(values(z.tobytes())[0][0]), gamma0.ravel(),
+                       jac=lambda z: -grads(z.tobytes())[0].ravel(),
                        bounds=[(0.0, 1.0)] * (n * a), constraints=cons, method="SLSQP",
                        options={"maxiter": 200, "ftol": 1e-12})
     return _project(res.x.reshape(n, a))
@@ -234,23 +259,25 @@ def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
 
 def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
     """max value s.t. safety >= level - feasibility_tol, for a level some pure sequence reaches."""
+    ops = _ops(options)
     a = f.shape[0]
     fv, gv = f.ravel(), g.ravel()
     tol = options.feasibility_tol
     feasible = np.flatnonzero(gv >= level - tol)
     first_best = int(feasible[np.argmax(fv[feasible])])  # ties: the first sequence
     lower = float(fv[first_best])
-    lp = lp_bound(fv, gv, level - tol)
-    upper = lower if lp is None else max(lp[0], lower)
+    lp = ops.lp(fv, gv, level - tol)
+    upper = lower if lp is None else max(lp.value, lower)
     # candidates aim at the constraint itself; the tolerance only decides acceptance
     best = pure_gamma(np.unravel_index(first_best, f.shape), a)
     if upper > lower:
-        best = _improve(f, g, best, lp_bound(fv, gv, level), level, upper, tol, options)
-    return Decision(gamma=best, value=multilinear(f, best), safety=multilinear(g, best),
+        best = _improve(ops, f, g, best, ops.lp(fv, gv, level), level, upper, tol, options)
+    value, safety = ops.evaluate(f, g, best[None])
+    return Decision(gamma=best, value=float(value[0]), safety=float(safety[0]),
                     upper_bound=upper, lower_bound=lower, feasible=True)
 
 
-def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, FloatArray] | None,
+def _improve(ops: _NumpyOps, f: FloatArray, g: FloatArray, best: FloatArray, lp: _LPPair | None,
              level: float, upper: float, tol: float, options: SolverOptions) -> FloatArray:
     """From the best pure sequence towards the bound, stopping as soon as the bound is attained:
     the LP optimum when it is a product rule; else the best of the one-step mixes and of the
@@ -258,41 +285,153 @@ def _improve(f: FloatArray, g: FloatArray, best: FloatArray, lp: tuple[float, Fl
     those lean towards the better, unsafe sequences the bound mixes in); then coordinate ascent
     from it; then SLSQP, unless that point is already a KKT point."""
     goal = upper - 1e-12 * (1.0 + abs(upper))
-    exact = _exact_product(lp, f.shape)
-    if exact is not None and multilinear(g, exact) >= level - tol:
+    exact = None if lp is None else lp.product_rule(f.shape)
+    if exact is not None and ops.evaluate(f, g, exact[None])[1][0] >= level - tol:
         return exact
-    candidates = np.stack([best, *_one_step_mixes(f, g, level)])
+    candidates = np.concatenate([best[None], ops.one_step_mixes(f, g, level)])
     if lp is not None:
-        candidates = np.concatenate([candidates, _segment(best, _marginals(lp[1], f.shape))])
-    values, safety = multilinear_batch(np.stack([f, g]), candidates)
+        candidates = np.concatenate([candidates, _segment(best, lp.marginals(f.shape))])
+    values, safety = ops.evaluate(f, g, candidates)
     feasible = safety >= level - tol
     pick = int(np.argmax(np.where(feasible, values, -np.inf)))
     best, best_value = candidates[pick], float(values[pick])
     # a KKT point is block-optimal too (each gamma_tau maximizes f + mu g), so neither the
     # coordinate ascent nor SLSQP, which seeks a KKT point, has anything to add from one
-    steps = [lambda c: _coordinate_ascent(f, g, c, level, options.max_sweeps)]
+    steps = [lambda c: ops.ascent(f, g, c, level, options.max_sweeps),
+             lambda c: ops.exchange(f, g, c, level, tol, options.max_sweeps)]
     if options.polish:
-        steps.append(lambda c: _slsqp(f, g, c, level))
+        steps.append(lambda c: _slsqp(ops, f, g, c, level))
     for step in steps:
-        if best_value >= goal or is_kkt_point(f, g, best, level):
+        if best_value >= goal or ops.kkt(f, g, best, level):
             break
         cand = step(best)
-        if multilinear(g, cand) >= level - tol and multilinear(f, cand) > best_value:
-            best, best_value = cand, multilinear(f, cand)
+        cand_value, cand_safety = (float(x[0]) for x in ops.evaluate(f, g, cand[None]))
+        if cand_safety >= level - tol and cand_value > best_value:
+            best, best_value = cand, cand_value
     return best
 
 
-def _segment(start: FloatArray, end: FloatArray, points: int = 64) -> FloatArray:
-    """The rules (1 - s) start + s end for s on a grid of (0, 1], shape (points, N, |U^1|)."""
-    s = np.linspace(0.0, 1.0, points + 1)[1:, None, None]
-    return (1.0 - s) * start[None] + s * end[None]
+@dataclass(frozen=True)
+class _LPPair:
+    """An optimum of the LP over distributions on sequences: theta on flat sequence i, the rest on j."""
+
+    value: float
+    i: int
+    j: int
+    theta: float
+
+    @classmethod
+    def from_distribution(cls, p: FloatArray, values: FloatArray) -> _LPPair:
+        support = np.flatnonzero(p > 0.0)
+        return cls(float(p @ values), int(support[0]), int(support[-1]), float(p[support[0]]))
+
+    def product_rule(self, shape: tuple[int, ...]) -> FloatArray | None:
+        """The optimum as a product rule, when it mixes two sequences that differ in one step."""
+        if self.i == self.j or not 0.0 < self.theta < 1.0:
+            return None
+        s0, s1 = np.unravel_index(self.i, shape), np.unravel_index(self.j, shape)
+        differ = [tau for tau in range(len(shape)) if s0[tau] != s1[tau]]
+        if len(differ) != 1:
+            return None
+        gamma = pure_gamma(s0, shape[0])
+        tau = differ[0]
+        gamma[tau, s0[tau]] = self.theta
+        gamma[tau, s1[tau]] = 1.0 - self.theta
+        return gamma
+
+    def marginals(self, shape: tuple[int, ...]) -> FloatArray:
+        """The per-step marginals of the two-point distribution."""
+        out = np.zeros((len(shape), shape[0]))
+        for tau, (u, v) in enumerate(zip(np.unravel_index(self.i, shape), np.unravel_index(self.j, shape))):
+            out[tau, u] += self.theta
+            out[tau, v] += 1.0 - self.theta
+        return out
 
 
-def _marginals(p: FloatArray, shape: tuple[int, ...]) -> FloatArray:
-    """The per-step marginals of a distribution p over sequences."""
-    p = np.clip(p, 0.0, None).reshape(shape)
-    n = len(shape)
-    return _project(np.stack([p.sum(axis=tuple(j for j in range(n) if j != tau)) for tau in range(n)]))
+class _NumpyOps:
+    """The solver's steps on the tables, in numpy (the oracle of :class:`_CompiledOps`)."""
+
+    @staticmethod
+    def lp(fv: FloatArray, gv: FloatArray, level: float) -> _LPPair | None:
+        p = best_on_simplex(fv, gv, level)
+        return None if p is None else _LPPair.from_distribution(p, fv)
+
+    @staticmethod
+    def one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> FloatArray:
+        mixes = _one_step_mixes(f, g, level)
+        return np.stack(mixes) if mixes else np.zeros((0, f.ndim, f.shape[0]))
+
+    @staticmethod
+    def evaluate(f: FloatArray, g: FloatArray, gammas: FloatArray) -> tuple[FloatArray, FloatArray]:
+        values, safety = multilinear_batch(np.stack([f, g]), gammas)
+        return values, safety
+
+    @staticmethod
+    def gradients(f: FloatArray, g: FloatArray, gamma: FloatArray) -> tuple[FloatArray, FloatArray]:
+        grad_f, grad_g = multilinear_grads(np.stack([f, g]), gamma)
+        return grad_f, grad_g
+
+    @staticmethod
+    def kkt(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float) -> bool:
+        return is_kkt_point(f, g, gamma, level)
+
+    @staticmethod
+    def ascent(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, sweeps: int) -> FloatArray:
+        return _coordinate_ascent(f, g, gamma, level, sweeps)
+
+    @staticmethod
+    def exchange(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float,
+                 steps: int) -> FloatArray:
+        # the same loops as compiled, run by the interpreter: slow, but the same steps
+        return solver_kernels.interpreted(solver_kernels.pair_exchange)(f.ravel(), g.ravel(), np.array(gamma, dtype=np.float64), level, tol, steps)
+
+
+class _CompiledOps(_NumpyOps):
+    """The same steps by the compiled kernels of :mod:`chmpc.solver_kernels`."""
+
+    @staticmethod
+    def lp(fv: FloatArray, gv: FloatArray, level: float) -> _LPPair | None:
+        value, i, j, theta = solver_kernels.simplex_lp(fv, gv, level)
+        return None if i < 0 else _LPPair(float(value), int(i), int(j), float(theta))
+
+    @staticmethod
+    def one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> FloatArray:
+        gammas, found = solver_kernels.one_step_mixes(f.ravel(), g.ravel(), f.shape[0], f.ndim, level)
+        return gammas[found]
+
+    @staticmethod
+    def evaluate(f: FloatArray, g: FloatArray, gammas: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return solver_kernels.multilinear_many(f.ravel(), g.ravel(), np.ascontiguousarray(gammas))
+
+    @staticmethod
+    def gradients(f: FloatArray, g: FloatArray, gamma: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return solver_kernels.gradients(f.ravel(), g.ravel(), np.ascontiguousarray(gamma))
+
+    @staticmethod
+    def kkt(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float) -> bool:
+        return bool(solver_kernels.is_kkt_point(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, 1e-9))
+
+    @staticmethod
+    def ascent(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, sweeps: int) -> FloatArray:
+        return solver_kernels.coordinate_ascent(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, sweeps)
+
+    @staticmethod
+    def exchange(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float,
+                 steps: int) -> FloatArray:
+        return solver_kernels.pair_exchange(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, tol, steps)
+
+
+def _ops(options: SolverOptions) -> type[_NumpyOps]:
+    compiled = options.backend == "numba" or (options.backend == "auto" and solver_kernels.AVAILABLE)
+    return _CompiledOps if compiled else _NumpyOps
+
+
+_SEGMENT_GRID = np.linspace(0.0, 1.0, 65)[1:, None, None]
+
+
+def _segment(start: FloatArray, end: FloatArray) -> FloatArray:
+    """The rules (1 - s) start + s end for s on a grid of 64 points in (0, 1], shape (64, N, |U^1|)."""
+    return (1.0 - _SEGMENT_GRID) * start[None] + _SEGMENT_GRID * end[None]
 
 
 def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float = 1e-9) -> bool:
@@ -303,7 +442,7 @@ def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, 
     maximize the partial derivative of f + mu g over U^1.
     """
     lo, hi = 0.0, (np.inf if multilinear(g, gamma) <= level + tol else 0.0)
-    grad_f, grad_g = multilinear_grad(f, gamma).tolist(), multilinear_grad(g, gamma).tolist()
+    grad_f, grad_g = multilinear_grads(np.stack([f, g]), gamma).tolist()
     for tau in range(gamma.shape[0]):
         a, b = grad_f[tau], grad_g[tau]
         for u in np.flatnonzero(gamma[tau] > 1e-12).tolist():
@@ -318,25 +457,6 @@ def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, 
     return lo <= hi + tol
 
 
-def _exact_product(lp: tuple[float, FloatArray] | None, shape: tuple[int, ...]) -> FloatArray | None:
-    """The LP optimum as a product rule, when its support is two sequences differing in one step."""
-    if lp is None:
-        return None
-    support = np.flatnonzero(lp[1] > 0.0)
-    if len(support) != 2:
-        return None
-    s0, s1 = (np.array(np.unravel_index(i, shape)) for i in support)
-    differ = np.flatnonzero(s0 != s1)
-    if len(differ) != 1:
-        return None
-    gamma = pure_gamma(s0, shape[0])
-    tau = int(differ[0])
-    gamma[tau] = 0.0
-    gamma[tau, s0[tau]] = lp[1][support[0]]
-    gamma[tau, s1[tau]] = lp[1][support[1]]
-    return gamma
-
-
 def _one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> list[FloatArray]:
     """For each step tau, the best rule that mixes gamma_tau only, the other steps pure.
 
@@ -345,9 +465,8 @@ def _one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> list[FloatArr
     """
     n, a = f.ndim, f.shape[0]
     rows = a ** (n - 1)
-    fa = np.concatenate([np.moveaxis(f, tau, -1).reshape(rows, a) for tau in range(n)])
-    ga = np.concatenate([np.moveaxis(g, tau, -1).reshape(rows, a) for tau in range(n)])
-    value, weights = _rowwise_simplex_lp(fa, ga, level)
+    order = _slices_by_step(a, n)
+    value, weights = _rowwise_simplex_lp(f.ravel()[order], g.ravel()[order], level)
     out = []
     for tau in range(n):
         r = int(np.argmax(value[tau * rows:(tau + 1) * rows]))
@@ -360,22 +479,19 @@ def _one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> list[FloatArr
     return out
 
 
+@lru_cache(maxsize=64)
+def _slices_by_step(a: int, n: int) -> np.ndarray:
+    """Flat indices into an (a,)*n table, shape (n a^(n-1), a): for each step tau, the rows
+    are the pure choices of the other steps and the columns the actions at step tau."""
+    flat = np.arange(a**n).reshape((a,) * n)
+    return np.concatenate([np.moveaxis(flat, tau, -1).reshape(-1, a) for tau in range(n)])
+
+
 def _small_simplex_lp(a: list[float], b: list[float], level: float) -> tuple[float, FloatArray]:
     """:func:`best_on_simplex` for a handful of actions, in plain Python (no array overhead):
     (value, weights); value -inf when no point is feasible."""
     n = len(a)
-    best, bi, bj, theta = -np.inf, -1, -1, 1.0
-    for i in range(n):
-        if b[i] < level:
-            continue
-        if a[i] > best:
-            best, bi, bj, theta = a[i], i, i, 1.0
-        for j in range(n):
-            if b[j] < level and a[j] > a[i]:
-                t = (level - b[j]) / (b[i] - b[j])
-                v = t * a[i] + (1.0 - t) * a[j]
-                if v > best:
-                    best, bi, bj, theta = v, i, j, t
+    best, bi, bj, theta = solver_kernels.interpreted(solver_kernels.small_simplex_lp)(a, b, level)
     weights = np.zeros(n)
     if bi >= 0:
         weights[bi] += theta
@@ -413,7 +529,7 @@ def _rowwise_simplex_lp(a: FloatArray, b: FloatArray, level: float) -> tuple[Flo
 def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision:
     """Nothing is feasible: the safest rule (max_s G[s] is the best any Gamma reaches), best value among those."""
     exact = SolverOptions(feasibility_tol=0.0, polish=options.polish,
-                          max_sweeps=options.max_sweeps)
+                          max_sweeps=options.max_sweeps, backend=options.backend)
     inner = _solve_at_level(f, g, float(g.max()), exact)
     return Decision(gamma=inner.gamma, value=inner.value, safety=inner.safety,
                     upper_bound=None, lower_bound=None, feasible=False)

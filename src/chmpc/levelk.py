@@ -81,6 +81,7 @@ class LevelKModels:
         self._policy: dict[tuple[int, int], _MemoRows] = {}
         self._q: dict[tuple[int, int], _MemoRows] = {}
         self._w: dict[tuple[int, int, int], _MemoRows] = {}
+        self._step_terms: dict[tuple[tuple[int, ...], int], _MemoRows] = {}
 
     # -- persistence -------------------------------------------------------------------
     def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
@@ -153,6 +154,31 @@ class LevelKModels:
         q = w_full.reshape(len(todo), a_own, -1).max(axis=2)
         self._q.setdefault((player, k), _MemoRows(a_own)).store(todo, q)
         pol.store(todo, softmax(q, self.spec.temperature))
+
+    def step_terms_ids(self, levels: tuple[int, ...], ids: IntArray, lev: IntArray, t: int) -> FloatArray:
+        """The one-step terms of Props. 1 and 2 at (x, k) = (ids[i], levels[lev[i]]), memoized per
+        id for all of ``levels`` at once: shape (len(ids), 2 |U^1| + |U^2|), each row
+        [reward | survival | pi^{2,k}(x, .)] with
+        reward[a] = sum_b pi^{2,k}(x, b) R^1(x, a, b) and survival[a] = sum_b pi^{2,k}(x, b) 1[T(x, a, b) in X_{t+1}]."""
+        ids = np.asarray(ids, dtype=np.int64)
+        safety_key = -1 if self.game.time_invariant_safety else int(t)
+        a1, a2 = self.graph.n_actions
+        width = 2 * a1 + a2
+        memo = self._step_terms.get((levels, safety_key))
+        if memo is None:
+            memo = self._step_terms[(levels, safety_key)] = _MemoRows(len(levels) * width)
+        if not memo.has_all(ids):
+            todo = memo.missing(ids)
+            safe = self.graph.step_safe(todo, t).astype(np.float64)
+            reward = self.graph.rewards(1, todo)
+            rows = np.empty((len(todo), len(levels), width))
+            for j, k in enumerate(levels):
+                pi2 = self.policy_ids(2, k, todo)
+                rows[:, j, :a1] = np.einsum("nab,nb->na", reward, pi2)
+                rows[:, j, a1:2 * a1] = np.einsum("nab,nb->na", safe, pi2)
+                rows[:, j, 2 * a1:] = pi2
+            memo.store(todo, rows.reshape(len(todo), -1))
+        return memo.rows.view.reshape(-1, width)[ids * len(levels) + lev]
 
     # -- the W recursion ---------------------------------------------------------------
     def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:

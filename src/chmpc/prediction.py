@@ -73,41 +73,28 @@ def _initial(models: LevelKModels, state: FloatArray, belief: FloatArray,
                     np.ones(n, np.bool_), b[lev], levels)
 
 
-def _environment_policy(models: LevelKModels, e: _Entries) -> FloatArray:
-    """pi^{2,sigma}(x, .) for each entry, by its own level."""
-    levels = e.levels
-    if len(levels) == 1:
-        return models.policy_ids(2, levels[0], e.sid)
-    out = np.empty((len(e.sid), models.graph.n_actions[1]))
-    bounds = np.searchsorted(e.lev, np.arange(len(levels) + 1))  # entries are sorted by level
-    for j, k in enumerate(levels):
-        lo, hi = bounds[j], bounds[j + 1]
-        if hi > lo:
-            out[lo:hi] = models.policy_ids(2, k, e.sid[lo:hi])
-    return out
+def _step_terms(models: LevelKModels, e: _Entries, t: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per entry: the expected one-step reward and the chance the step stays safe, per ego
+    action, and pi^{2,sigma}(x, .), each against the entry's own level."""
+    a1 = models.graph.n_actions[0]
+    terms = models.step_terms_ids(e.levels, e.sid, e.lev, t)
+    return terms[:, :a1], terms[:, a1:2 * a1], terms[:, 2 * a1:]
 
 
-def _one_step(models: LevelKModels, e: _Entries, t: int,
-              last: bool) -> tuple[FloatArray, FloatArray | None, FloatArray, np.ndarray]:
-    """Per entry and ego action: the expected reward and (on the last step) the safe-survival
-    mass; with the environment's policy and the safety of every branch."""
-    graph = models.graph
-    pi2 = _environment_policy(models, e)                     # (n, A2)
-    rew = np.einsum("nab,nb->na", graph.rewards(1, e.sid), pi2)
-    safe = graph.step_safe(e.sid, t)                         # (n, A1, A2)
-    survive = None
-    if last:
-        survive = np.einsum("nab,nb->na", safe.astype(np.float64), pi2) * e.alive[:, None]
-    return rew, survive, pi2, safe
+#: Merging duplicate entries costs a sort; below this many entries it is not worth it.
+_MERGE_ABOVE = 1024
 
 
-def _merge(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p: FloatArray,
-           levels: tuple[int, ...], n_states: int) -> _Entries:
-    """Sum the mass of entries that share (prefix, state, level, alive); drop zero mass."""
+def _keep(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p: FloatArray,
+          levels: tuple[int, ...], n_states: int, merge: bool) -> _Entries:
+    """The entries of positive mass, summed over duplicates of (prefix, state, level, alive)
+    when ``merge`` and there are many (worth a sort only where the entries are expanded again)."""
     keep = p > 0.0
-    prefix, sid, lev, alive, p = prefix[keep], sid[keep], lev[keep], alive[keep], p[keep]
+    if not keep.all():
+        prefix, sid, lev, alive, p = prefix[keep], sid[keep], lev[keep], alive[keep], p[keep]
+    if not merge or len(p) <= _MERGE_ABOVE:
+        return _Entries(prefix, sid, lev, alive, p, levels)
     n_prefix = int(prefix.max()) + 1 if len(prefix) else 1
-    # level most significant, so the merged entries come sorted by level
     key = ((lev * n_prefix + prefix) * n_states + sid) * 2 + alive
     uniq, inv = np.unique(key, return_inverse=True)
     mass = np.bincount(inv.ravel(), weights=p, minlength=len(uniq))
@@ -118,22 +105,24 @@ def _merge(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p:
     return _Entries(rest % n_prefix, sid_u, rest // n_prefix, alive_u, mass, levels)
 
 
-def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, safe: np.ndarray,
-            ego_weight: FloatArray | None) -> _Entries:
+def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, t: int, ego_weight: FloatArray | None,
+            merge: bool) -> _Entries:
     """The next distribution: every (u^1, u^2) branch; prefixes extended unless ego_weight given."""
-    nxt = models.graph.successors(e.sid)
+    graph = models.graph
+    nxt = graph.successors(e.sid)
+    safe = graph.step_safe(e.sid, t)
     n, a1, a2 = nxt.shape
     w = pi2[:, None, :] * e.p[:, None, None]
     if ego_weight is None:
         prefix = e.prefix[:, None, None] * a1 + np.arange(a1)[None, :, None]
     else:
         w = w * ego_weight[None, :, None]
-        prefix = np.broadcast_to(e.prefix[:, None, None], nxt.shape)
+        prefix = e.prefix[:, None, None]
     shape = nxt.shape
-    return _merge(np.broadcast_to(prefix, shape).ravel(), nxt.ravel(),
-                  np.broadcast_to(e.lev[:, None, None], shape).ravel(),
-                  (e.alive[:, None, None] & safe).ravel(), np.broadcast_to(w, shape).ravel(),
-                  e.levels, models.graph.n_states)
+    return _keep(np.broadcast_to(prefix, shape).ravel(), nxt.ravel(),
+                 np.broadcast_to(e.lev[:, None, None], shape).ravel(),
+                 (e.alive[:, None, None] & safe).ravel(), np.broadcast_to(w, shape).ravel(),
+                 e.levels, graph.n_states, merge)
 
 
 def _sum_by_prefix(prefix: IntArray, rows: FloatArray, n_prefix: int) -> FloatArray:
@@ -157,11 +146,11 @@ def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: 
     lam = models.spec.discount
     value = 0.0
     for tau in range(n_h):
-        rew, survive, pi2, safe = _one_step(models, e, t + tau, last=tau == n_h - 1)
+        rew, survive, pi2 = _step_terms(models, e, t + tau)
         value += lam**tau * float(e.p @ (rew @ gamma[tau]))
-        if survive is not None:
-            return Prediction(value=value, safety=float(e.p @ (survive @ gamma[tau])))
-        e = _branch(models, e, pi2, safe, gamma[tau])
+        if tau == n_h - 1:
+            return Prediction(value=value, safety=float((e.p * e.alive) @ (survive @ gamma[tau])))
+        e = _branch(models, e, pi2, t + tau, gamma[tau], merge=tau < n_h - 2)
     raise AssertionError("unreachable")
 
 
@@ -174,13 +163,13 @@ def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
     lam = models.spec.discount
     value = np.zeros((a1,) * n_h)
     for tau in range(n_h):
-        rew, survive, pi2, safe = _one_step(models, e, t + tau, last=tau == n_h - 1)
+        rew, survive, pi2 = _step_terms(models, e, t + tau)
         n_prefix = a1**tau
         # reward at step tau, indexed by the prefix of length tau + 1
         step_value = _sum_by_prefix(e.prefix, e.p[:, None] * rew, n_prefix)
         value += lam**tau * step_value.reshape((a1,) * (tau + 1) + (1,) * (n_h - tau - 1))
-        if survive is not None:
-            safety = _sum_by_prefix(e.prefix, e.p[:, None] * survive, n_prefix)
+        if tau == n_h - 1:
+            safety = _sum_by_prefix(e.prefix, (e.p * e.alive)[:, None] * survive, n_prefix)
             return SequenceTables(value=value, safety=safety.reshape((a1,) * n_h))
-        e = _branch(models, e, pi2, safe, None)
+        e = _branch(models, e, pi2, t + tau, None, merge=tau < n_h - 2)
     raise AssertionError("unreachable")
