@@ -286,6 +286,9 @@ class Instance:
     pred_ds: float | None = None
     paper_calls: int | None = None     # forward passes in one paper decision
     paper_points: int | None = None    # distinct Gammas among them
+    tables_s: float | None = None      # the fast engine's two parts: sequence_tables ...
+    solve_s: float | None = None       # ... and solve_tables on them
+    pass_s: float | None = None        # one forward pass (predict) at the uniform Gamma
 
     @property
     def ratio(self) -> float:
@@ -362,6 +365,12 @@ def run_game(p: Point, gi: int, seed: int, opts: argparse.Namespace) -> GameRun:
                         fast_feasible=bool(fast.feasible), gap=fast.gap,
                         paper_s=paper_s, paper_value=paper.value, paper_safety=paper.safety,
                         paper_feasible=bool(paper.feasible))
+        # where the time goes (untimed above): the two parts of fast, and one pass of the paper's method
+        inst.tables_s = time_median(lambda: sequence_tables(models, row, belief), 3, 15, 0.1)
+        inst.solve_s = time_median(lambda: DECIDE_MOD.solve_tables(tables.value, tables.safety, spec.epsilon,
+                                                                   options), 3, 15, 0.1)
+        uniform = np.full((p.N, p.U), 1.0 / p.U)
+        inst.pass_s = time_median(lambda: predict(models, row, belief, uniform), 3, 15, 0.1)
         check = predict(models, row, belief, fast.gamma)
         inst.pred_dv = abs(check.value - fast.value)
         inst.pred_ds = abs(check.safety - fast.safety)
@@ -449,6 +458,8 @@ def summary_rows(runs: list[GameRun]) -> list[dict]:
             "paper_value": statistics.fmean(i.paper_value for i in inst),
             "dense_dv": maxo([i.dense_dv for i in dense]), "dense_ds": maxo([i.dense_ds for i in dense]),
             "calls": med(calls), "points": med(pts),
+            "tables_med": med([i.tables_s for i in inst]), "solve_med": med([i.solve_s for i in inst]),
+            "pass_med": med([i.pass_s for i in inst]),
         })
     return rows
 
@@ -457,7 +468,8 @@ def summary_table(rows: list[dict]) -> str:
     head = ("| S | \\|U\\| | N | inst | active / gap>0 / infeas. | model build s (states) "
             "| fast ms med (max) | paper ms med | paper/fast med (min) | dense 1 eval ms "
             "| peak MB fast / paper / dense | value fast / paper (mean) | feasible fast / paper "
-            "| fast >= paper | paper fwd passes (distinct) | max \\|fast-dense\\| value / safety |")
+            "| fast >= paper | paper fwd passes (distinct) | tables / solve / 1 pass ms med "
+            "| max \\|fast-dense\\| value / safety |")
     sep = "|" + "---|" * head.count(" | ") + "---|"
     lines = [head, sep]
     for r in rows:
@@ -473,7 +485,8 @@ def summary_table(rows: list[dict]) -> str:
             f"| {fmt_mb(r['fast_mem'])} / {fmt_mb(r['paper_mem'])} / {fmt_mb(r['dense_mem'])} "
             f"| {r['fast_value']:.4f} / {r['paper_value']:.4f} "
             f"| {r['fast_feasible']}/{r['n']} / {r['paper_feasible']}/{r['n']} "
-            f"| {r['fast_ok']}/{r['paper_feasible']} | {calls} | {agree} |")
+            f"| {r['fast_ok']}/{r['paper_feasible']} | {calls} "
+            f"| {fmt_ms(r['tables_med'])} / {fmt_ms(r['solve_med'])} / {fmt_ms(r['pass_med'])} | {agree} |")
     return "\n".join(lines)
 
 
@@ -507,7 +520,7 @@ def _split_by_gap(inst: list[Instance]) -> str | None:
     exact = [i for i in inst if not (i.gap is not None and i.gap > GAP_TOL)]
     parts = []
     for label, group in (("LP bound attained (gap 0)", exact),
-                         ("gap > 0 (local search + SLSQP polish)", by_gap)):
+                         ("gap > 0 (local search)", by_gap)):
         if group:
             parts.append(f"{label}, {len(group)} inst.: median ratio "
                          f"{fmt_x(statistics.median(i.ratio for i in group))} (min "
@@ -541,6 +554,9 @@ def verdict(rows: list[dict], runs: list[GameRun]) -> str:
             f"-> {'MET' if ok == len(feas) else 'NOT MET'}",
         ]
         lines += [_worse_line(i) for i in feas if not i.fast_ok]
+        strict = [i for i in feas if i.paper_safety >= 1.0 - i.epsilon]
+        lines.append(f"  - where the paper's Gamma is feasible without the tolerance (safety >= 1 - eps): "
+                     f"fast >= paper - {OBJ_TOL:g} on {sum(1 for i in strict if i.fast_ok)}/{len(strict)}")
         split = _split_by_gap(inst)
         if split:
             lines.append(split)
@@ -613,13 +629,17 @@ def legend(opts: argparse.Namespace) -> str:
         "median over games of the offline level-k build (pi^{2,k}, k in K, at every state reachable in "
         "N-1 steps from the decision states: their count in brackets); *fast*, *paper* = median over "
         "instances of each instance's median wall time per decision (perf_counter; models built and shared); "
-        "*paper/fast* = median (min) over instances of the per-instance ratio; *dense 1 eval* = "
+        "*paper/fast* = median (min) over instances of the per-instance ratio (fast and paper timed "
+        "in alternation, a block of fast runs then one paper run, so that both see the same machine); "
+        "*dense 1 eval* = "
         "dense_value + dense_safety at the fast Gamma, one evaluation (block-diagonal matrix built inside); "
         f"*peak MB* = tracemalloc peak of one call (max over the first {opts.mem_states} state(s) per game), "
         "traced in a separate run; *fast >= paper* = instances with value_fast >= value_paper - "
         f"{OBJ_TOL:g} (and fast feasible) / instances where the paper's method is feasible; *paper fwd "
         "passes (distinct)* = forward predictions in one paper decision (distinct Gammas among them); "
-        "*max |fast-dense|* = the fast engine's value/safety against the dense formulas at its Gamma.",
+        "*tables / solve / 1 pass* = the fast engine's two parts timed apart (sequence_tables, "
+        "solve_tables) and one forward pass of the paper's method (predict at the uniform Gamma), "
+        "medians over instances; *max |fast-dense|* = the fast engine's value/safety against the dense formulas at its Gamma.",
     ])
 
 

@@ -95,14 +95,14 @@ def test_pair_exchange_improves_to_a_kkt_point(fg, level, seed):
     """From a feasible rule: stays feasible, never loses value, and ends at a KKT point unless
     it stops on a violation inside one block or gains nothing more (then CA or SLSQP go on)."""
     f, g = fg
-    a, n = f.shape[0], f.ndim
+    a = f.shape[0]
     feasible = np.flatnonzero(g.ravel() >= level)
     if len(feasible) == 0:
         return
     rng = np.random.default_rng(seed)
     start = D.pure_gamma(np.unravel_index(int(rng.choice(feasible)), f.shape), a)
     start = D._coordinate_ascent(f, g, start, level, 50)
-    v0, s0 = K.multilinear_many(f.ravel(), g.ravel(), start[None])
+    v0, _ = K.multilinear_many(f.ravel(), g.ravel(), start[None])
     got = K.pair_exchange(f.ravel(), g.ravel(), start, level, 1e-9, 200)
     v1, s1 = K.multilinear_many(f.ravel(), g.ravel(), got[None])
     np.testing.assert_allclose(got.sum(axis=1), 1.0, atol=1e-12)

@@ -31,8 +31,8 @@ uniform start, each evaluation a forward prediction (Props. 1 and 2).
 from __future__ import annotations
 
 import warnings
-from functools import lru_cache
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import minimize

@@ -111,7 +111,7 @@ def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, t: int, ego_weig
     graph = models.graph
     nxt = graph.successors(e.sid)
     safe = graph.step_safe(e.sid, t)
-    n, a1, a2 = nxt.shape
+    a1 = nxt.shape[1]
     w = pi2[:, None, :] * e.p[:, None, None]
     if ego_weight is None:
         prefix = e.prefix[:, None, None] * a1 + np.arange(a1)[None, :, None]

@@ -415,7 +415,7 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
             cands.append((s1, (k - g1 * s1) / den))
     best = gamma.copy()
     best_f = f00
-    n, a = gamma.shape
+    n = gamma.shape[0]
     for c in cands:
         s1, s2 = c
         if not (0.0 <= s1 <= 1.0 and 0.0 <= s2 <= 1.0):
