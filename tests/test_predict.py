@@ -290,3 +290,29 @@ def test_levels_override(sc, levels, data):
     assert out.safety == pytest.approx(dense_safety(model, x, b, g), abs=1e-10)
     tables = sequence_tables(models, case.game.row(x), b, 0, tuple(levels))
     assert multilinear(tables.value, g) == pytest.approx(out.value, abs=1e-10, rel=1e-10)
+
+
+@fast(100)
+@given(scenarios(max_horizon=4), st.integers(0, 3))
+def test_merging_duplicates_changes_nothing(sc, t):
+    """The merge of duplicate entries (used only on large trees) against no merge at all and
+    against the dense formulas: the same value, safety and tables, whichever layers merge."""
+    import chmpc.prediction as prediction
+
+    case, x, b, g = sc
+    models = models_of(case)
+    row = case.game.row(x)
+    model = dense_of(case, library_pi2(models, case))
+    saved = prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE
+    results = []
+    try:
+        for above in ((10**9, 10**9), (0, 10**9), (0, 0)):  # never / before the last step / always
+            prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = above
+            results.append((predict(models, row, b, g, t), sequence_tables(models, row, b, t)))
+    finally:
+        prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = saved
+    for out, tables in results:
+        assert out.value == pytest.approx(dense_value(model, x, b, g), abs=1e-10, rel=1e-10)
+        assert out.safety == pytest.approx(dense_safety(model, x, b, g, t), abs=1e-10)
+        np.testing.assert_allclose(tables.value, results[0][1].value, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(tables.safety, results[0][1].safety, rtol=1e-12, atol=1e-12)

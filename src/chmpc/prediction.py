@@ -81,18 +81,25 @@ def _step_terms(models: LevelKModels, e: _Entries, t: int) -> tuple[FloatArray, 
     return terms[:, :a1], terms[:, a1:2 * a1], terms[:, 2 * a1:]
 
 
-#: Merging duplicate entries costs a sort; below this many entries it is not worth it.
+#: Merging duplicate entries costs a sort, worth it above this many entries where they are
+#: expanded again, and only above the second (to bound memory) before the last step, whose
+#: entries are only read.
 _MERGE_ABOVE = 1024
+_MERGE_BEFORE_LAST_ABOVE = 65536
+
+
+def _merge_above(tau: int, horizon: int) -> int:
+    return _MERGE_ABOVE if tau < horizon - 2 else _MERGE_BEFORE_LAST_ABOVE
 
 
 def _keep(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p: FloatArray,
-          levels: tuple[int, ...], n_states: int, merge: bool) -> _Entries:
+          levels: tuple[int, ...], n_states: int, merge_above: int) -> _Entries:
     """The entries of positive mass, summed over duplicates of (prefix, state, level, alive)
-    when ``merge`` and there are many (worth a sort only where the entries are expanded again)."""
+    when there are more than ``merge_above``."""
     keep = p > 0.0
     if not keep.all():
         prefix, sid, lev, alive, p = prefix[keep], sid[keep], lev[keep], alive[keep], p[keep]
-    if not merge or len(p) <= _MERGE_ABOVE:
+    if len(p) <= merge_above:
         return _Entries(prefix, sid, lev, alive, p, levels)
     n_prefix = int(prefix.max()) + 1 if len(prefix) else 1
     key = ((lev * n_prefix + prefix) * n_states + sid) * 2 + alive
@@ -106,7 +113,7 @@ def _keep(prefix: IntArray, sid: IntArray, lev: IntArray, alive: np.ndarray, p: 
 
 
 def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, t: int, ego_weight: FloatArray | None,
-            merge: bool) -> _Entries:
+            merge_above: int) -> _Entries:
     """The next distribution: every (u^1, u^2) branch; prefixes extended unless ego_weight given."""
     graph = models.graph
     nxt = graph.successors(e.sid)
@@ -122,7 +129,7 @@ def _branch(models: LevelKModels, e: _Entries, pi2: FloatArray, t: int, ego_weig
     return _keep(np.broadcast_to(prefix, shape).ravel(), nxt.ravel(),
                  np.broadcast_to(e.lev[:, None, None], shape).ravel(),
                  (e.alive[:, None, None] & safe).ravel(), np.broadcast_to(w, shape).ravel(),
-                 e.levels, graph.n_states, merge)
+                 e.levels, graph.n_states, merge_above)
 
 
 def _sum_by_prefix(prefix: IntArray, rows: FloatArray, n_prefix: int) -> FloatArray:
@@ -150,7 +157,7 @@ def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: 
         value += lam**tau * float(e.p @ (rew @ gamma[tau]))
         if tau == n_h - 1:
             return Prediction(value=value, safety=float((e.p * e.alive) @ (survive @ gamma[tau])))
-        e = _branch(models, e, pi2, t + tau, gamma[tau], merge=tau < n_h - 2)
+        e = _branch(models, e, pi2, t + tau, gamma[tau], _merge_above(tau, n_h))
     raise AssertionError("unreachable")
 
 
@@ -171,5 +178,5 @@ def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
         if tau == n_h - 1:
             safety = _sum_by_prefix(e.prefix, (e.p * e.alive)[:, None] * survive, n_prefix)
             return SequenceTables(value=value, safety=safety.reshape((a1,) * n_h))
-        e = _branch(models, e, pi2, t + tau, None, merge=tau < n_h - 2)
+        e = _branch(models, e, pi2, t + tau, None, _merge_above(tau, n_h))
     raise AssertionError("unreachable")
