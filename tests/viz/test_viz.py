@@ -293,3 +293,30 @@ def test_headless_and_no_pyplot() -> None:
                              env={"PATH": "/usr/bin:/bin", "MPLBACKEND": ""})
         assert res.returncode == 0, res.stderr
         assert out.stat().st_size > 500
+
+
+def test_success_vs_collision_markers_sit_at_the_exact_rates() -> None:
+    """Each ego's marker is drawn at (100 x collision rate, 100 x success rate), also where two
+    egos share a point (nested markers, no sideways offset)."""
+    from chmpc.eval.summary import CellSummary, Estimate
+    from chmpc.viz.campaign import draw_success_vs_collision
+
+    def cell(ego: str, collision: float, success: float) -> CellSummary:
+        def rate(v: float) -> Estimate:
+            return Estimate(v, max(0.0, v - 0.02), min(1.0, v + 0.02))
+        undefined = Estimate.undefined()
+        return CellSummary(ego=ego, human="2", n=100, collisions=int(100 * collision), collision_rate=rate(collision),
+                           violation_step_rate=rate(0.0), successes=int(100 * success), success_rate=rate(success),
+                           completed=0, time_to_complete=undefined, cumulative_reward=undefined,
+                           identifiable=False, identified=0, identified_fraction=undefined,
+                           identify_step=undefined, decisions=0, decision_ms_median=0.0, decision_ms_p99=0.0)
+
+    cells = [cell("ch", 0.068, 0.856), cell("oracle", 0.027, 0.964), cell("levelk-1", 0.027, 0.964)]
+    ax = Figure().add_subplot()
+    draw_success_vs_collision(ax, cells, ["ch", "oracle", "levelk-1"])
+    markers = [line for line in ax.lines if line.get_marker() not in (None, "None", "", "|", "_")]
+    points = sorted((round(float(line.get_xdata()[0]), 9), round(float(line.get_ydata()[0]), 9))
+                    for line in markers)
+    assert points == sorted([(6.8, 85.6), (2.7, 96.4), (2.7, 96.4)])
+    sizes = [line.get_markersize() for line in markers]
+    assert len(set(sizes)) == 3  # coincident egos nest instead of hiding each other

@@ -1,8 +1,9 @@
 """Pictures of an evaluation campaign (:mod:`chmpc.eval.campaign`).
 
 - :func:`plot_success_vs_collision`: one panel per human; per ego, the success rate against
-  the collision rate with their 95% Wilson intervals as error bars (one colour and marker per
-  ego, dodged sideways a little so equal points stay visible). Up and to the left is better.
+  the collision rate with their 95% Wilson intervals as error bars, each at its exact value
+  (one colour and hollow marker per ego, the later egos' markers smaller, so that equal points
+  nest instead of hiding each other). Up and to the left is better.
 - :func:`plot_identification`: one panel per human; per ego, the fraction of the cell's
   episodes in which the ego's belief in the human's true level had exceeded 0.9 by step t
   (an empirical distribution function of the identify step, over all episodes of the cell, so
@@ -59,19 +60,19 @@ def collision_axis_limit(cells: Sequence[CellSummary]) -> float:
 def draw_success_vs_collision(ax: Axes, cells: Sequence[CellSummary], egos: Sequence[str],
                               x_max: float = 103.0) -> Axes:
     """One human's panel: per ego, success rate against collision rate [%] with 95% Wilson
-    error bars. Egos are dodged sideways by a small fixed offset so equal points stay visible."""
+    error bars, at the exact values; hollow markers shrinking with the ego's index, so that
+    egos at the same point show as nested markers."""
     order = _order(egos)
-    dodge = 0.012 * (x_max + 3.0)
     for c in cells:
         col, suc = c.collision_rate, c.success_rate
         if not (col.defined and suc.defined):
             continue
         i = order[c.ego]
-        shift = (i - (len(order) - 1) / 2) * dodge
-        ax.errorbar(100 * col.value + shift, 100 * suc.value, xerr=_errors(col.value, col.low, col.high),
+        ax.errorbar(100 * col.value, 100 * suc.value, xerr=_errors(col.value, col.low, col.high),
                     yerr=_errors(suc.value, suc.low, suc.high), color=EGO_COLORS[i % len(EGO_COLORS)],
-                    marker=EGO_MARKERS[i % len(EGO_MARKERS)], markersize=7, capsize=3, linewidth=1.0,
-                    linestyle="none", alpha=0.9, label=f"ego {c.ego}")
+                    marker=EGO_MARKERS[i % len(EGO_MARKERS)], markersize=max(4.0, 13.0 - 1.5 * i),
+                    markerfacecolor="none", markeredgewidth=1.8, capsize=3, linewidth=1.0,
+                    linestyle="none", label=f"ego {c.ego}")
     ax.set_xlim(-3, x_max)
     ax.set_ylim(-3, 103)
     ax.set_xlabel("collision rate [%]")
@@ -90,7 +91,8 @@ def plot_success_vs_collision(summary: CampaignSummary) -> Figure:
         ax.set_title(f"human {human}", fontsize=10)
     axes[0].set_ylabel("success rate [%]")
     handles = [Line2D([], [], color=EGO_COLORS[i % len(EGO_COLORS)], marker=EGO_MARKERS[i % len(EGO_MARKERS)],
-                      linestyle="none", label=f"ego {e}") for i, e in enumerate(egos)]
+                      markerfacecolor="none", markeredgewidth=1.8, linestyle="none", label=f"ego {e}")
+               for i, e in enumerate(egos)]
     fig.legend(handles=handles, loc="center right", fontsize=8, frameon=False)
     fig.suptitle(f"{summary.scenario}: success vs collision, {summary.episodes} episodes per cell "
                  "(95% Wilson intervals)", fontsize=10)
