@@ -383,7 +383,8 @@ class _NumpyOps:
     def exchange(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float,
                  steps: int) -> FloatArray:
         # the same loops as compiled, run by the interpreter: slow, but the same steps
-        return solver_kernels.interpreted(solver_kernels.pair_exchange)(f.ravel(), g.ravel(), np.array(gamma, dtype=np.float64), level, tol, steps)
+        exchange = solver_kernels.interpreted(solver_kernels.pair_exchange)
+        return exchange(f.ravel(), g.ravel(), np.array(gamma, dtype=np.float64), level, tol, steps)
 
 
 class _CompiledOps(_NumpyOps):
@@ -409,7 +410,8 @@ class _CompiledOps(_NumpyOps):
 
     @staticmethod
     def kkt(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float) -> bool:
-        return bool(solver_kernels.is_kkt_point(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, 1e-9))
+        return bool(solver_kernels.is_kkt_point(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level,
+                                                KKT_TOL))
 
     @staticmethod
     def ascent(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, sweeps: int) -> FloatArray:
@@ -434,7 +436,11 @@ def _segment(start: FloatArray, end: FloatArray) -> FloatArray:
     return (1.0 - _SEGMENT_GRID) * start[None] + _SEGMENT_GRID * end[None]
 
 
-def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float = 1e-9) -> bool:
+#: Slack of the KKT test (on the multiplier interval and on first-order gains), both backends.
+KKT_TOL = 1e-9
+
+
+def is_kkt_point(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float, tol: float = KKT_TOL) -> bool:
     """First-order optimality (KKT) of ``gamma`` for max f s.t. g >= level on the simplices.
 
     With the multilinear forms linear in each gamma_tau, KKT means one multiplier mu >= 0

@@ -190,6 +190,14 @@ def multilinear_many(fv: np.ndarray, gv: np.ndarray, gammas: np.ndarray) -> tupl
 
 
 @_jit
+def _values_at(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[float, float]:
+    """value and safety at one rule (:func:`multilinear_many` of one)."""
+    n, a = gamma.shape
+    vals, safs = multilinear_many(fv, gv, gamma.reshape(1, n, a))
+    return vals[0], safs[0]
+
+
+@_jit
 def gradients(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """d/d gamma[tau, u] of value and safety (:func:`chmpc.decision.multilinear_grad`), each (n, a)."""
     n, a = gamma.shape
@@ -220,8 +228,8 @@ def gradients(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[np.nda
 def is_kkt_point(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float, tol: float) -> bool:
     """First-order optimality of ``gamma`` (:func:`chmpc.decision.is_kkt_point`)."""
     n, a = gamma.shape
-    _, safety = multilinear_many(fv, gv, gamma.reshape(1, n, a))
-    lo, hi = 0.0, (np.inf if safety[0] <= level + tol else 0.0)
+    _, safety = _values_at(fv, gv, gamma)
+    lo, hi = 0.0, (np.inf if safety <= level + tol else 0.0)
     grad_f, grad_g = gradients(fv, gv, gamma)
     for tau in range(n):
         for u in range(a):
@@ -245,8 +253,7 @@ def coordinate_ascent(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: 
     """Exact block-coordinate ascent from a feasible gamma (:func:`chmpc.decision._coordinate_ascent`)."""
     n, a = gamma.shape
     gamma = gamma.copy()
-    vals, _ = multilinear_many(fv, gv, gamma.reshape(1, n, a))
-    current = vals[0]
+    current, _ = _values_at(fv, gv, gamma)
     for _ in range(sweeps):
         before = current
         for tau in range(n):
@@ -259,8 +266,7 @@ def coordinate_ascent(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: 
                 gamma[tau, :] = 0.0
                 gamma[tau, i] += t
                 gamma[tau, j] += 1.0 - t
-        vals, _ = multilinear_many(fv, gv, gamma.reshape(1, n, a))
-        current = vals[0]
+        current, _ = _values_at(fv, gv, gamma)
         if current <= before + 1e-13:
             break
     return gamma
@@ -325,13 +331,6 @@ def _most_violating_pair(grad_f: np.ndarray, grad_g: np.ndarray, gamma: np.ndarr
     if max(best1, 0.0) > best2 + tol:
         return t1, u1, v1, t2, u2, v2
     return -1, -1, -1, -1, -1, -1
-
-
-@_jit
-def _values_at(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[float, float]:
-    n, a = gamma.shape
-    vals, safs = multilinear_many(fv, gv, gamma.reshape(1, n, a))
-    return vals[0], safs[0]
 
 
 @_jit
