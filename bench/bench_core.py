@@ -71,6 +71,7 @@ DISCOUNT = 0.9
 OBJ_TOL = 1e-9          # fast counts as "at least as good" when value_fast >= value_paper - OBJ_TOL
 GAP_TOL = 1e-9          # a gap (upper bound - value) above this counts as > 0
 TARGET_RATIO = 100.0    # the issue's "Done when": >= 100x at N = 3, |U| = 5
+ROUNDING = 1e-12        # a Gamma meets DM_3's constraint when safety >= 1 - eps - ROUNDING (float sums only)
 
 
 # -- the grid ----------------------------------------------------------------------------
@@ -289,6 +290,7 @@ class Instance:
     tables_s: float | None = None      # the fast engine's two parts: sequence_tables ...
     solve_s: float | None = None       # ... and solve_tables on them
     pass_s: float | None = None        # one forward pass (predict) at the uniform Gamma
+    fast_at_paper_safety: tuple[float, float] | None = None  # (value, safety) of fast at level = paper's safety
 
     @property
     def ratio(self) -> float:
@@ -300,6 +302,28 @@ class Instance:
         if not self.paper_feasible:
             return None
         return self.fast_feasible and self.fast_value >= self.paper_value - OBJ_TOL
+
+    @property
+    def paper_meets_constraint(self) -> bool:
+        """The paper's Gamma has safety >= 1 - eps, to rounding only (not to SLSQP's tolerance)."""
+        return self.paper_safety >= 1.0 - self.epsilon - ROUNDING
+
+    @property
+    def fast_ok_at_paper_safety(self) -> bool | None:
+        """Where the paper's Gamma ends below 1 - eps: fast, asked for the safety the paper's Gamma
+        reached, reaches it (to rounding) with value >= paper - tol."""
+        if self.paper_meets_constraint or self.fast_at_paper_safety is None:
+            return None
+        value, safety = self.fast_at_paper_safety
+        return safety >= self.paper_safety - ROUNDING and value >= self.paper_value - OBJ_TOL
+
+    @property
+    def fast_ok_strict(self) -> bool | None:
+        """Where the paper's Gamma meets the constraint: fast meets it too, with value >= paper - tol."""
+        if not self.paper_meets_constraint:
+            return None
+        return (self.fast_safety >= 1.0 - self.epsilon - ROUNDING
+                and self.fast_value >= self.paper_value - OBJ_TOL)
 
 
 @dataclass
@@ -353,7 +377,7 @@ def run_game(p: Point, gi: int, seed: int, opts: argparse.Namespace) -> GameRun:
         paper_holder: list = []
         fast_s, paper_s = time_interleaved(
             lambda: DECIDE_MOD.decide(models, row, belief, options=options),
-            lambda: paper_holder.append(DECIDE_MOD.decide_paper(models, row, belief)), opts)
+            lambda: paper_holder.append(DECIDE_MOD.decide_paper(models, row, belief, backend=opts.backend)), opts)
         paper = paper_holder[-1]
         # diagnostics (untimed): is the chance constraint active here?
         tables = sequence_tables(models, row, belief)
@@ -366,11 +390,15 @@ def run_game(p: Point, gi: int, seed: int, opts: argparse.Namespace) -> GameRun:
                         paper_s=paper_s, paper_value=paper.value, paper_safety=paper.safety,
                         paper_feasible=bool(paper.feasible))
         # where the time goes (untimed above): the two parts of fast, and one pass of the paper's method
-        inst.tables_s = time_median(lambda: sequence_tables(models, row, belief), 3, 15, 0.1)
+        inst.tables_s = time_median(lambda: sequence_tables(models, row, belief, backend=opts.backend), 3, 15, 0.1)
         inst.solve_s = time_median(lambda: DECIDE_MOD.solve_tables(tables.value, tables.safety, spec.epsilon,
                                                                    options), 3, 15, 0.1)
         uniform = np.full((p.N, p.U), 1.0 / p.U)
-        inst.pass_s = time_median(lambda: predict(models, row, belief, uniform), 3, 15, 0.1)
+        inst.pass_s = time_median(lambda: predict(models, row, belief, uniform, backend=opts.backend), 3, 15, 0.1)
+        if not inst.paper_meets_constraint and paper.safety <= float(tables.safety.max()):
+            # the paper's Gamma ends below 1 - eps: the fast engine asked for the safety it reached
+            at = DECIDE_MOD.solve_tables(tables.value, tables.safety, 1.0 - paper.safety, options)
+            inst.fast_at_paper_safety = (at.value, at.safety)
         check = predict(models, row, belief, fast.gamma)
         inst.pred_dv = abs(check.value - fast.value)
         inst.pred_ds = abs(check.safety - fast.safety)
@@ -389,7 +417,7 @@ def run_game(p: Point, gi: int, seed: int, opts: argparse.Namespace) -> GameRun:
         if j < opts.mem_states:
             inst.fast_mem = traced_peak(lambda: DECIDE_MOD.decide(models, row, belief, options=options))[0]
             with CountingPredict() as counter:
-                inst.paper_mem = traced_peak(lambda: DECIDE_MOD.decide_paper(models, row, belief))[0]
+                inst.paper_mem = traced_peak(lambda: DECIDE_MOD.decide_paper(models, row, belief, backend=opts.backend))[0]
             inst.paper_calls, inst.paper_points = counter.calls, len(counter.points)
         run.instances.append(inst)
     return run
@@ -537,8 +565,8 @@ def verdict(rows: list[dict], runs: list[GameRun]) -> str:
         inst = [i for i in everything if i.point.N == 3 and i.point.U == 5]
         rom = [r["ratio_of_medians"] for r in target]
         per = [i.ratio for i in inst]
-        feas = [i for i in inst if i.paper_feasible]
-        ok = sum(1 for i in feas if i.fast_ok)
+        meets = [i for i in inst if i.paper_meets_constraint]
+        ok = sum(1 for i in meets if i.fast_ok_strict)
         met_speed = min(per) >= TARGET_RATIO
         lines += [
             f"Target (N=3, |U|=5, {len(inst)} instances over S = "
@@ -549,14 +577,23 @@ def verdict(rows: list[dict], runs: list[GameRun]) -> str:
             f"{sum(x >= TARGET_RATIO for x in per)}/{len(per)} instances >= {TARGET_RATIO:.0f}x; "
             f"ratio of median times per S: {', '.join(fmt_x(x) for x in rom)} "
             f"-> {'MET' if met_speed else 'NOT MET'} (>= {TARGET_RATIO:.0f}x on every instance)",
-            f"- objective: fast >= paper - {OBJ_TOL:g} on {ok}/{len(feas)} instances where the paper's "
-            f"method is feasible ({len(inst) - len(feas)} where it is not) "
-            f"-> {'MET' if ok == len(feas) else 'NOT MET'}",
+            f"- objective: on the {len(meets)} instances where the paper's Gamma meets the chance "
+            f"constraint (safety >= 1 - eps, to rounding {ROUNDING:g}), the fast Gamma meets it too with "
+            f"value >= paper - {OBJ_TOL:g} on {ok}/{len(meets)} -> {'MET' if ok == len(meets) else 'NOT MET'}",
         ]
+        lines += [_worse_line(i) for i in meets if not i.fast_ok_strict]
+        misses = [i for i in inst if not i.paper_meets_constraint]
+        if misses:
+            viol = [(1.0 - i.epsilon) - i.paper_safety for i in misses]
+            same = sum(1 for i in misses if i.fast_ok_at_paper_safety)
+            lines.append(f"  - on the other {len(misses)}, SLSQP ends below 1 - eps by {min(viol):.2g} to "
+                         f"{max(viol):.2g} (its own tolerance); asked for the safety the paper's Gamma "
+                         f"reached, the fast engine reaches it with value >= paper - {OBJ_TOL:g} on "
+                         f"{same}/{len(misses)} -> {'MET' if same == len(misses) else 'NOT MET'}")
+        feas = [i for i in inst if i.paper_feasible]
+        lines.append(f"  - counting a Gamma as feasible to the library's feasibility_tol = 1e-9 instead: "
+                     f"fast >= paper - {OBJ_TOL:g} on {sum(1 for i in feas if i.fast_ok)}/{len(feas)}")
         lines += [_worse_line(i) for i in feas if not i.fast_ok]
-        strict = [i for i in feas if i.paper_safety >= 1.0 - i.epsilon]
-        lines.append(f"  - where the paper's Gamma is feasible without the tolerance (safety >= 1 - eps): "
-                     f"fast >= paper - {OBJ_TOL:g} on {sum(1 for i in strict if i.fast_ok)}/{len(strict)}")
         split = _split_by_gap(inst)
         if split:
             lines.append(split)
@@ -578,15 +615,10 @@ def verdict(rows: list[dict], runs: list[GameRun]) -> str:
     counted = [i for i in everything if i.paper_calls]
     if counted:
         share = statistics.median(i.paper_points / i.paper_calls for i in counted)
-        tgt = [i for i in everything if i.point.N == 3 and i.point.U == 5]
         lines.append(
             f"- the paper's method: median {statistics.median(i.paper_calls for i in counted):.0f} forward "
-            f"passes per decision, of which {100 * share:.0f}% at distinct Gammas (its one-entry cache "
-            "misses when SLSQP differentiates the objective and then the constraint over the same "
-            "points); a cache shared across both would make it ~"
-            f"{1 / share:.1f}x faster" + (
-                f", i.e. a median paper/fast ratio of ~{fmt_x(share * statistics.median(i.ratio for i in tgt))} "
-                "at N=3, |U|=5 (an estimate)" if tgt else ""))
+            f"passes per decision, of which {100 * share:.0f}% at distinct Gammas (its cache serves "
+            "the repeats, so value and safety share one pass per point)")
     infeasible = [i for i in everything if not i.paper_feasible]
     if infeasible:
         viol = [(1.0 - i.epsilon) - i.paper_safety for i in infeasible]
@@ -736,7 +768,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="skip the dense formulas where they would need more (default 2)")
     ap.add_argument("--dense-max-s", type=int, default=100, help="largest S for the dense formulas")
     ap.add_argument("--backend", choices=("auto", "numba", "numpy"), default="auto",
-                    help="the fast engine's SolverOptions.backend (default auto: numba if installed)")
+                    help="the backend of both methods: SolverOptions.backend and the prediction walk (default auto: numba if installed)")
     ap.add_argument("--blas-threads", type=int, default=1,
                     help="OpenBLAS/OpenMP threads (default 1; 0 = leave the environment as it is)")
     opts = ap.parse_args(argv)

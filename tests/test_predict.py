@@ -32,6 +32,7 @@ from strategies import (
     scenarios,
 )
 
+from chmpc.compiled import AVAILABLE as COMPILED
 from chmpc.decision import multilinear, pure_gamma
 from chmpc.dense import dense_safety, dense_value, dense_value_next_state
 from chmpc.game import Game, GameSpec
@@ -292,12 +293,13 @@ def test_levels_override(sc, levels, data):
     assert multilinear(tables.value, g) == pytest.approx(out.value, abs=1e-10, rel=1e-10)
 
 
-@fast(100)
+@pytest.mark.parametrize("backend", ["numpy", "auto"])
+@fast(60)
 @given(scenarios(max_horizon=4), st.integers(0, 3))
-def test_merging_duplicates_changes_nothing(sc, t):
+def test_merging_duplicates_changes_nothing(backend, sc, t):
     """The merge of duplicate entries (used only on large trees) against no merge at all and
     against the dense formulas: the same value, safety and tables, whichever layers merge."""
-    import chmpc.prediction as prediction
+    from chmpc import prediction
 
     case, x, b, g = sc
     models = models_of(case)
@@ -308,7 +310,8 @@ def test_merging_duplicates_changes_nothing(sc, t):
     try:
         for above in ((10**9, 10**9), (0, 10**9), (0, 0)):  # never / before the last step / always
             prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = above
-            results.append((predict(models, row, b, g, t), sequence_tables(models, row, b, t)))
+            results.append((predict(models, row, b, g, t, backend=backend),
+                            sequence_tables(models, row, b, t, backend=backend)))
     finally:
         prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = saved
     for out, tables in results:
@@ -316,3 +319,68 @@ def test_merging_duplicates_changes_nothing(sc, t):
         assert out.safety == pytest.approx(dense_safety(model, x, b, g, t), abs=1e-10)
         np.testing.assert_allclose(tables.value, results[0][1].value, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(tables.safety, results[0][1].safety, rtol=1e-12, atol=1e-12)
+
+
+BACKENDS = ("numpy", "numba") if COMPILED else ("numpy",)
+
+
+@fast(100)
+@given(scenarios(max_horizon=4), st.integers(0, 3), st.booleans())
+def test_compiled_walk_equals_numpy_walk(sc, t, merge):
+    """The compiled walk (prediction_kernels) against the numpy walk, on cold models (the walk
+    reports the missing one-step data and is run again) and warm ones, with and without merges:
+    the same value, safety and tables, and a warm walk repeats a cold one bit for bit."""
+    from chmpc import prediction
+
+    if not COMPILED:
+        pytest.skip("numba is not installed")
+    case, x, b, g = sc
+    row = case.game.row(x)
+    saved = prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE
+    try:
+        if merge:
+            prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = 0, 0
+        by_numpy = models_of(case)
+        expected = predict(by_numpy, row, b, g, t, backend="numpy")
+        expected_tables = sequence_tables(by_numpy, row, b, t, backend="numpy")
+        cold, cold_tables = models_of(case), models_of(case)
+        got = predict(cold, row, b, g, t, backend="numba")
+        got_tables = sequence_tables(cold_tables, row, b, t, backend="numba")
+        warm = predict(cold, row, b, g, t, backend="numba")
+        warm_tables = sequence_tables(cold_tables, row, b, t, backend="numba")
+    finally:
+        prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = saved
+    assert got.value == pytest.approx(expected.value, abs=1e-12, rel=1e-12)
+    assert got.safety == pytest.approx(expected.safety, abs=1e-12)
+    np.testing.assert_allclose(got_tables.value, expected_tables.value, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got_tables.safety, expected_tables.safety, rtol=1e-12, atol=1e-12)
+    assert (warm.value, warm.safety) == (got.value, got.safety)
+    assert np.array_equal(warm_tables.value, got_tables.value)
+    assert np.array_equal(warm_tables.safety, got_tables.safety)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@fast(60)
+@given(scenarios(), st.integers(0, 3))
+def test_each_backend_equals_dense(backend, sc, t):
+    """Either walk, chosen explicitly, against the literal Prop. 1 / Prop. 2 matrices."""
+    case, x, b, g = sc
+    models = models_of(case)
+    model = dense_of(case, library_pi2(models, case))
+    out = predict(models, case.game.row(x), b, g, t, backend=backend)
+    assert out.value == pytest.approx(dense_value(model, x, b, g), abs=1e-10, rel=1e-10)
+    assert out.safety == pytest.approx(dense_safety(model, x, b, g, t), abs=1e-10)
+    tables = sequence_tables(models, case.game.row(x), b, t, backend=backend)
+    assert multilinear(tables.value, g) == pytest.approx(out.value, abs=1e-10, rel=1e-10)
+    assert multilinear(tables.safety, g) == pytest.approx(out.safety, abs=1e-10)
+
+
+def test_backend_is_validated():
+    rng = np.random.default_rng(0)
+    game = TabularGame(**make_tables(rng, 3, 2, 2, integer_rewards=True, sparse=False, safe_kind="random"))
+    spec = GameSpec(horizon=2, discount=1.0, epsilon=0.0, levels=(1, 2), prior=(0.5, 0.5))
+    models = LevelKModels(game, spec)
+    with pytest.raises(ValueError, match="backend"):
+        predict(models, game.row(0), np.array([0.5, 0.5]), np.full((2, 2), 0.5), backend="gpu")
+    with pytest.raises(ValueError, match="backend"):
+        sequence_tables(models, game.row(0), np.array([0.5, 0.5]), backend="gpu")

@@ -156,3 +156,38 @@ def test_backend_option_is_validated():
     if not K.AVAILABLE:
         with pytest.raises(ValueError, match="numba"):
             D.SolverOptions(backend="numba")
+
+
+@fast(150)
+@given(tables_fg(max_a=5, max_n=4), st.floats(0.0, 1.0), st.floats(0.0, 1e-6))
+def test_search_in_one_call_is_the_sequence_of_steps(fg, level, tol):
+    """The fused search kernel against the same steps called one by one from Python
+    (decision._search on the compiled kernels): bit for bit, ties included (binary and
+    coarse safety tables), and against the numpy steps' bounds."""
+    f, g = fg
+    level = min(level, float(g.max()))  # some pure sequence reaches it, as solve_tables ensures
+    fused = D._CompiledOps.search(f, g, level, tol, 100)
+    steps = D._CompiledOps.search_by_steps(f, g, level, tol, 100)
+    assert np.array_equal(fused[0], steps[0])
+    assert fused[1:] == steps[1:]
+    by_numpy = D._NumpyOps.search(f, g, level, tol, 100)
+    assert fused[1] == pytest.approx(by_numpy[1], abs=1e-12) and fused[2] == by_numpy[2]
+    value, safety = D.multilinear(f, fused[0]), D.multilinear(g, fused[0])
+    assert safety >= level - tol - 1e-12
+    assert fused[2] - 1e-12 <= value <= fused[1] + 1e-12
+
+
+def test_pair_exchange_takes_a_free_move_at_an_active_constraint():
+    """Active constraint, no move buys safety, but one move gains value at no first-order cost
+    in safety (step 0: action 0 -> 1 while step 1 plays 0): not a KKT point, and the exchange
+    takes that move alone."""
+    f = np.array([[0.0, 0.1], [1.0, 0.3]])
+    g = np.array([[0.5, 0.2], [0.5, 0.2]])
+    level = 0.5
+    start = np.array([[1.0, 0.0], [1.0, 0.0]])
+    assert D.multilinear(g, start) == level
+    assert not D.is_kkt_point(f, g, start, level)
+    got = K.pair_exchange(f.ravel(), g.ravel(), start, level, 1e-9, 10)
+    np.testing.assert_allclose(got, [[0.0, 1.0], [1.0, 0.0]], atol=1e-12)
+    assert D.multilinear(f, got) == pytest.approx(1.0, abs=1e-12)
+    assert D.is_kkt_point(f, g, got, level)

@@ -38,6 +38,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from chmpc import solver_kernels
+from chmpc.compiled import use_compiled
 from chmpc.game import FloatArray
 from chmpc.levelk import LevelKModels
 from chmpc.prediction import Prediction, predict, sequence_tables
@@ -46,11 +47,12 @@ from chmpc.prediction import Prediction, predict, sequence_tables
 @dataclass(frozen=True)
 class SolverOptions:
     """feasibility_tol: slack allowed on safety >= 1 - epsilon (floating point only);
-    polish: run SLSQP on exact gradients after the coordinate ascent;
-    max_sweeps: bound on the coordinate-ascent sweeps;
-    backend: "numba" (the compiled loops of :mod:`chmpc.solver_kernels`, ``pip install
-    'chmpc[fast]'``), "numpy", or "auto" (numba when it is installed). Both compute the same
-    steps; their results can differ in the last bits of sums."""
+    polish: run SLSQP on exact gradients after the coordinate ascent and pair exchange;
+    max_sweeps: bound on the coordinate-ascent sweeps and pair-exchange steps;
+    backend: "numba" (the compiled loops of :mod:`chmpc.prediction_kernels` and
+    :mod:`chmpc.solver_kernels`, ``pip install 'chmpc[fast]'``), "numpy", or "auto" (numba
+    when it is installed). Both compute the same steps; their results can differ in the last
+    bits of sums. (Games whose safe sets change with t are walked in numpy either way.)"""
 
     feasibility_tol: float = 1e-9
     polish: bool = True
@@ -58,10 +60,7 @@ class SolverOptions:
     backend: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.backend not in ("auto", "numpy", "numba"):
-            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {self.backend!r}")
-        if self.backend == "numba" and not solver_kernels.AVAILABLE:
-            raise ValueError("backend 'numba' needs numba: pip install 'chmpc[fast]'")
+        use_compiled(self.backend)  # validates it
         if not 0.0 <= self.feasibility_tol < 1e-3:
             raise ValueError(f"feasibility_tol must be in [0, 1e-3), got {self.feasibility_tol}")
         if self.max_sweeps < 0:
@@ -260,34 +259,44 @@ def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
 def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
     """max value s.t. safety >= level - feasibility_tol, for a level some pure sequence reaches."""
     ops = _ops(options)
+    best, upper, lower, unsettled = ops.search(f, g, level, options.feasibility_tol, options.max_sweeps)
+    value, safety = (float(x[0]) for x in ops.evaluate(f, g, best[None]))
+    if unsettled and options.polish:
+        cand = _slsqp(ops, f, g, best, level)
+        cand_value, cand_safety = (float(x[0]) for x in ops.evaluate(f, g, cand[None]))
+        if cand_safety >= level - options.feasibility_tol and cand_value > value:
+            best, value, safety = cand, cand_value, cand_safety
+    return Decision(gamma=best, value=value, safety=safety, upper_bound=upper, lower_bound=lower,
+                    feasible=True)
+
+
+def _search(ops: type[_NumpyOps], f: FloatArray, g: FloatArray, level: float, tol: float,
+            sweeps: int) -> tuple[FloatArray, float, float, bool]:
+    """The bounds and the search up to the SLSQP polish: (gamma, upper, lower, unsettled).
+
+    The best feasible pure sequence is the lower bound and the start; the LP over
+    distributions on sequences the upper bound. Towards the bound, stopping as soon as it is
+    attained: the LP optimum when it is a product rule; else the best of the one-step mixes and
+    of the rules on the segment towards the LP optimum's marginals (the problem is not concave,
+    and those lean towards the better, unsafe sequences the bound mixes in); then coordinate
+    ascent from it; then pair exchange. Unsettled: the result is neither at the bound nor a KKT
+    point, so SLSQP may still improve it.
+    """
     a = f.shape[0]
     fv, gv = f.ravel(), g.ravel()
-    tol = options.feasibility_tol
     feasible = np.flatnonzero(gv >= level - tol)
     first_best = int(feasible[np.argmax(fv[feasible])])  # ties: the first sequence
     lower = float(fv[first_best])
     lp = ops.lp(fv, gv, level - tol)
     upper = lower if lp is None else max(lp.value, lower)
-    # candidates aim at the constraint itself; the tolerance only decides acceptance
     best = pure_gamma(np.unravel_index(first_best, f.shape), a)
-    if upper > lower:
-        best = _improve(ops, f, g, best, ops.lp(fv, gv, level), level, upper, tol, options)
-    value, safety = ops.evaluate(f, g, best[None])
-    return Decision(gamma=best, value=float(value[0]), safety=float(safety[0]),
-                    upper_bound=upper, lower_bound=lower, feasible=True)
-
-
-def _improve(ops: _NumpyOps, f: FloatArray, g: FloatArray, best: FloatArray, lp: _LPPair | None,
-             level: float, upper: float, tol: float, options: SolverOptions) -> FloatArray:
-    """From the best pure sequence towards the bound, stopping as soon as the bound is attained:
-    the LP optimum when it is a product rule; else the best of the one-step mixes and of the
-    rules on the segment towards the LP optimum's marginals (the problem is not concave, and
-    those lean towards the better, unsafe sequences the bound mixes in); then coordinate ascent
-    from it; then SLSQP, unless that point is already a KKT point."""
+    if not upper > lower:
+        return best, upper, lower, False
     goal = upper - 1e-12 * (1.0 + abs(upper))
+    lp = ops.lp(fv, gv, level)  # candidates aim at the constraint itself; tol only decides acceptance
     exact = None if lp is None else lp.product_rule(f.shape)
     if exact is not None and ops.evaluate(f, g, exact[None])[1][0] >= level - tol:
-        return exact
+        return exact, upper, lower, False
     candidates = np.concatenate([best[None], ops.one_step_mixes(f, g, level)])
     if lp is not None:
         candidates = np.concatenate([candidates, _segment(best, lp.marginals(f.shape))])
@@ -297,18 +306,15 @@ def _improve(ops: _NumpyOps, f: FloatArray, g: FloatArray, best: FloatArray, lp:
     best, best_value = candidates[pick], float(values[pick])
     # a KKT point is block-optimal too (each gamma_tau maximizes f + mu g), so neither the
     # coordinate ascent nor SLSQP, which seeks a KKT point, has anything to add from one
-    steps = [lambda c: ops.ascent(f, g, c, level, options.max_sweeps),
-             lambda c: ops.exchange(f, g, c, level, tol, options.max_sweeps)]
-    if options.polish:
-        steps.append(lambda c: _slsqp(ops, f, g, c, level))
+    steps = [lambda c: ops.ascent(f, g, c, level, sweeps), lambda c: ops.exchange(f, g, c, level, tol, sweeps)]
     for step in steps:
         if best_value >= goal or ops.kkt(f, g, best, level):
-            break
+            return best, upper, lower, False
         cand = step(best)
         cand_value, cand_safety = (float(x[0]) for x in ops.evaluate(f, g, cand[None]))
         if cand_safety >= level - tol and cand_value > best_value:
             best, best_value = cand, cand_value
-    return best
+    return best, upper, lower, not (best_value >= goal or ops.kkt(f, g, best, level))
 
 
 @dataclass(frozen=True)
@@ -351,6 +357,11 @@ class _LPPair:
 class _NumpyOps:
     """The solver's steps on the tables, in numpy (the oracle of :class:`_CompiledOps`)."""
 
+    @classmethod
+    def search(cls, f: FloatArray, g: FloatArray, level: float, tol: float,
+               sweeps: int) -> tuple[FloatArray, float, float, bool]:
+        return _search(cls, f, g, level, tol, sweeps)
+
     @staticmethod
     def lp(fv: FloatArray, gv: FloatArray, level: float) -> _LPPair | None:
         p = best_on_simplex(fv, gv, level)
@@ -388,7 +399,21 @@ class _NumpyOps:
 
 
 class _CompiledOps(_NumpyOps):
-    """The same steps by the compiled kernels of :mod:`chmpc.solver_kernels`."""
+    """The same steps by the compiled kernels of :mod:`chmpc.solver_kernels`; the whole
+    search in one call."""
+
+    @classmethod
+    def search(cls, f: FloatArray, g: FloatArray, level: float, tol: float,
+               sweeps: int) -> tuple[FloatArray, float, float, bool]:
+        best, upper, lower, unsettled = solver_kernels.search(f.ravel(), g.ravel(), f.shape[0], f.ndim,
+                                                              level, tol, sweeps, KKT_TOL)
+        return best, float(upper), float(lower), bool(unsettled)
+
+    @classmethod
+    def search_by_steps(cls, f: FloatArray, g: FloatArray, level: float, tol: float,
+                        sweeps: int) -> tuple[FloatArray, float, float, bool]:
+        """:meth:`search` as the numpy code's sequence of kernel calls (for the tests)."""
+        return _search(cls, f, g, level, tol, sweeps)
 
     @staticmethod
     def lp(fv: FloatArray, gv: FloatArray, level: float) -> _LPPair | None:
@@ -424,8 +449,7 @@ class _CompiledOps(_NumpyOps):
 
 
 def _ops(options: SolverOptions) -> type[_NumpyOps]:
-    compiled = options.backend == "numba" or (options.backend == "auto" and solver_kernels.AVAILABLE)
-    return _CompiledOps if compiled else _NumpyOps
+    return _CompiledOps if use_compiled(options.backend) else _NumpyOps
 
 
 _SEGMENT_GRID = np.linspace(0.0, 1.0, 65)[1:, None, None]
@@ -544,13 +568,14 @@ def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision
 def decide(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
            options: SolverOptions = SolverOptions(), levels: tuple[int, ...] | None = None) -> Decision:
     """Solve DM_3 at ``state`` at time t with ``belief`` over ``levels`` (the spec's K by default)."""
-    tables = sequence_tables(models, state, belief, t, levels)
+    tables = sequence_tables(models, state, belief, t, levels, backend=options.backend)
     return solve_tables(tables.value, tables.safety, models.spec.epsilon, options)
 
 
 def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
-                 maxiter: int = 100, levels: tuple[int, ...] | None = None) -> Decision:
-    """The paper's method: SLSQP, finite-difference derivatives, uniform start, Props. 1-2 per evaluation.
+                 maxiter: int = 100, levels: tuple[int, ...] | None = None, backend: str = "auto") -> Decision:
+    """The paper's method: SLSQP, finite-difference derivatives, uniform start, Props. 1-2 per evaluation
+    (:func:`chmpc.prediction.predict` with ``backend``).
 
     Returned for comparison; bounds are not computed (None).
     """
@@ -560,7 +585,7 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
     @lru_cache(maxsize=4 * (n * a + 1))
     def pred_at(key: bytes) -> Prediction:
         z = np.frombuffer(key, dtype=np.float64)
-        return predict(models, state, belief, _project(z.reshape(n, a)), t, levels)
+        return predict(models, state, belief, _project(z.reshape(n, a)), t, levels, backend)
 
     def pred(z: FloatArray) -> Prediction:
         # value and safety share one forward pass per point (SLSQP differentiates both there)
@@ -573,6 +598,6 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
         res = minimize(lambda z: -pred(z).value, np.full(n * a, 1.0 / a), bounds=[(0.0, 1.0)] * (n * a),
                        constraints=cons, method="SLSQP", options={"maxiter": maxiter})
     gamma = _project(res.x.reshape(n, a))
-    out = predict(models, state, belief, gamma, t, levels)
+    out = predict(models, state, belief, gamma, t, levels, backend)
     return Decision(gamma=gamma, value=out.value, safety=out.safety, upper_bound=None, lower_bound=None,
                     feasible=out.safety >= level - SolverOptions().feasibility_tol)

@@ -195,6 +195,14 @@ class GameGraph:
             done.view[todo] = True
         return store.view[ids]
 
+    def walk_arrays(self) -> tuple[IntArray, BoolArray, np.ndarray]:
+        """Views for :func:`chmpc.prediction_kernels.walk` of a game with time-invariant safety:
+        successor ids (-1 where unknown), whether they are known, and the step-safety flags
+        (int8, -1 where unknown; as many rows as have been asked for)."""
+        store = self._safe.get(-1)
+        safe = store.view if store is not None else np.zeros((0, *self.n_actions), dtype=np.int8)
+        return self._next.view, self._has_next.view, safe
+
     def step_safe(self, ids: IntArray, t: int) -> BoolArray:
         """Whether each step (x, u1, u2) taken at time t stays safe, shape (M, |U^1|, |U^2|)."""
         key = -1 if self.game.time_invariant_safety else int(t)

@@ -180,6 +180,16 @@ class LevelKModels:
             memo.store(todo, rows.reshape(len(todo), -1))
         return memo.rows.view.reshape(-1, width)[ids * len(levels) + lev]
 
+    def step_terms_memo(self, levels: tuple[int, ...], t: int) -> tuple[FloatArray, np.ndarray]:
+        """The memo behind :meth:`step_terms_ids` as views: rows (n, |levels| (2 |U^1| + |U^2|))
+        and whether each id's row is known."""
+        safety_key = -1 if self.game.time_invariant_safety else int(t)
+        memo = self._step_terms.get((levels, safety_key))
+        if memo is None:
+            width = 2 * self.graph.n_actions[0] + self.graph.n_actions[1]
+            memo = self._step_terms[(levels, safety_key)] = _MemoRows(len(levels) * width)
+        return memo.rows.view, memo.known.view
+
     # -- the W recursion ---------------------------------------------------------------
     def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
         """W_m of player ``player`` against pi^{-player,k-1}, memoized (m < N)."""

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from chmpc import prediction_kernels
+from chmpc.compiled import use_compiled
 from chmpc.game import FloatArray, IntArray
 from chmpc.levelk import LevelKModels
 
@@ -139,17 +141,51 @@ def _sum_by_prefix(prefix: IntArray, rows: FloatArray, n_prefix: int) -> FloatAr
     return np.bincount(flat, weights=rows.ravel(), minlength=n_prefix * a).reshape(n_prefix, a)
 
 
+def _compiled_walk(models: LevelKModels, e: _Entries, t: int, gamma: FloatArray | None) -> tuple:
+    """:func:`chmpc.prediction_kernels.walk` from the entries ``e``, the one-step data it
+    reports missing computed (in numpy, memoized) until one walk finds it all."""
+    graph, spec = models.graph, models.spec
+    a1, a2 = graph.n_actions
+    rule = np.zeros((spec.horizon, a1)) if gamma is None else np.ascontiguousarray(gamma)
+    for _ in range(2 * spec.horizon + 1):  # each round gets at least one layer further
+        nxt, has_next, safe = graph.walk_arrays()
+        terms, known = models.step_terms_memo(e.levels, t)
+        status, miss_terms, miss_next, miss_safe, *out = prediction_kernels.walk(
+            e.sid, e.lev, e.p, nxt, has_next, safe, terms, known, a1, a2, spec.horizon,
+            spec.discount, rule, gamma is None, _MERGE_ABOVE, _MERGE_BEFORE_LAST_ABOVE)
+        if status == prediction_kernels.DONE:
+            return tuple(out)
+        if len(miss_terms):
+            ids = np.unique(miss_terms)
+            models.step_terms_ids(e.levels, ids, np.zeros(len(ids), np.int64), t)
+        if len(miss_next):
+            graph.successors(np.unique(miss_next))
+        if len(miss_safe):
+            graph.step_safe(np.unique(miss_safe), t)
+    raise AssertionError("the walk kept finding missing data")
+
+
+def _walk_compiled(models: LevelKModels, backend: str) -> bool:
+    """The compiled walk covers time-invariant safe sets (one safety table for every step)."""
+    return use_compiled(backend) and models.game.time_invariant_safety
+
+
 def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: FloatArray,
-            t: int = 0, levels: tuple[int, ...] | None = None) -> Prediction:
+            t: int = 0, levels: tuple[int, ...] | None = None, backend: str = "auto") -> Prediction:
     """value(Gamma) and safety(Gamma) for one randomized rule ``gamma`` of shape (N, |U^1|).
 
-    ``belief`` is over ``levels`` (the spec's K by default).
+    ``belief`` is over ``levels`` (the spec's K by default). ``backend``: "auto" (the compiled
+    walk of :mod:`chmpc.prediction_kernels` when numba is installed and the safe sets are
+    time-invariant), "numba" (the same, numba required) or "numpy".
     """
     gamma = np.asarray(gamma, dtype=np.float64)
     n_h = models.spec.horizon
     if gamma.shape != (n_h, models.graph.n_actions[0]):
         raise ValueError(f"gamma must have shape {(n_h, models.graph.n_actions[0])}, got {gamma.shape}")
     e = _initial(models, state, belief, levels)
+    if _walk_compiled(models, backend):
+        *_, value, safety = _compiled_walk(models, e, t, gamma)
+        return Prediction(value=float(value), safety=float(safety))
     lam = models.spec.discount
     value = 0.0
     for tau in range(n_h):
@@ -162,11 +198,16 @@ def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: 
 
 
 def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
-                    t: int = 0, levels: tuple[int, ...] | None = None) -> SequenceTables:
-    """value and safety of every pure ego sequence (the multilinear forms' coefficients)."""
+                    t: int = 0, levels: tuple[int, ...] | None = None, backend: str = "auto") -> SequenceTables:
+    """value and safety of every pure ego sequence (the multilinear forms' coefficients);
+    ``backend`` as in :func:`predict`."""
     n_h = models.spec.horizon
     a1 = models.graph.n_actions[0]
     e = _initial(models, state, belief, levels)
+    if _walk_compiled(models, backend):
+        value, safety, *_ = _compiled_walk(models, e, t, None)
+        shape = (a1,) * n_h
+        return SequenceTables(value=value.reshape(shape), safety=safety.reshape(shape))
     lam = models.spec.discount
     value = np.zeros((a1,) * n_h)
     for tau in range(n_h):

@@ -15,22 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # the numpy path of chmpc.decision is used instead
-    numba = None
-
-#: Whether the compiled kernels can be used (numba is importable).
-AVAILABLE = numba is not None
-
-
-def _jit(fn):
-    return numba.njit(cache=True, nogil=True)(fn) if AVAILABLE else fn
-
-
-def interpreted(kernel):
-    """The kernel's own Python function (the same loops, run by the interpreter)."""
-    return getattr(kernel, "py_func", kernel)
+from chmpc.compiled import AVAILABLE, interpreted  # noqa: F401  (re-exported)
+from chmpc.compiled import jit as _jit
 
 
 @_jit
@@ -302,8 +288,8 @@ def _most_violating_pair(grad_f: np.ndarray, grad_g: np.ndarray, gamma: np.ndarr
     given up per unit of safety bought (moves that gain safety), KKT holds when
     max(0, max rate) <= min cost (and min cost >= 0 when the constraint is slack). Returned:
     one move that gains both value and safety (cost < 0), or the best-rate move alone where
-    the constraint is slack, or the best-rate move with the cheapest safety-buying move
-    (tau2 = -1 when only one move is taken).
+    the constraint is slack or the move costs no safety to first order, or the best-rate move
+    with the cheapest safety-buying move (tau2 = -1 when only one move is taken).
     """
     n, a = gamma.shape
     best1, t1, u1, v1 = -np.inf, -1, -1, -1
@@ -326,6 +312,8 @@ def _most_violating_pair(grad_f: np.ndarray, grad_g: np.ndarray, gamma: np.ndarr
                     best1, t1, u1, v1 = rate, tau, u, v
     if best2 < -tol:
         return t2, u2, v2, -1, -1, -1
+    if best1 == np.inf:  # value at no first-order cost in safety: worth taking, slack or not
+        return t1, u1, v1, -1, -1, -1
     if slack:
         return (t1, u1, v1, -1, -1, -1) if best1 > tol else (-1, -1, -1, -1, -1, -1)
     if max(best1, 0.0) > best2 + tol:
@@ -426,3 +414,96 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
         if gt >= level - tol and ft > best_f:
             best, best_f = trial, ft
     return best
+
+
+@_jit
+def _pure(s: int, a: int, n: int) -> np.ndarray:
+    """The pure rule of flat sequence index ``s`` (C order: the first step most significant)."""
+    gamma = np.zeros((n, a))
+    for tau in range(n - 1, -1, -1):
+        gamma[tau, s % a] = 1.0
+        s //= a
+    return gamma
+
+
+@_jit
+def _lp_rules(i: int, j: int, theta: float, a: int, n: int) -> tuple[np.ndarray, bool, np.ndarray]:
+    """For the LP optimum theta e_i + (1 - theta) e_j: (the product rule, whether it is one:
+    the two sequences differ in one step and 0 < theta < 1; the per-step marginals)."""
+    product = _pure(i, a, n)
+    marginals = np.zeros((n, a))
+    differ, where = 0, -1
+    si, sj = i, j
+    for tau in range(n - 1, -1, -1):
+        u, v = si % a, sj % a
+        si //= a
+        sj //= a
+        marginals[tau, u] += theta
+        marginals[tau, v] += 1.0 - theta
+        if u != v:
+            differ += 1
+            where = tau
+    exact = i != j and 0.0 < theta < 1.0 and differ == 1
+    if exact:
+        product[where, i // a ** (n - 1 - where) % a] = theta
+        product[where, j // a ** (n - 1 - where) % a] = 1.0 - theta
+    return product, exact, marginals
+
+
+@_jit
+def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: float, sweeps: int,
+           kkt_tol: float) -> tuple[np.ndarray, float, float, bool]:
+    """DM_3 on the tables up to the SLSQP polish, in one call (the steps of
+    :func:`chmpc.decision._search`): (gamma, upper bound, lower bound, unsettled), unsettled
+    when gamma is neither at the bound nor a KKT point (SLSQP may still improve it).
+
+    ``level`` must be reached by some pure sequence (to ``tol``)."""
+    first = -1
+    for s in range(len(fv)):  # the best feasible pure sequence (ties: the first)
+        if gv[s] >= level - tol and (first < 0 or fv[s] > fv[first]):
+            first = s
+    lower = fv[first]
+    value_lp, i_lp, _, _ = simplex_lp(fv, gv, level - tol)
+    upper = lower if i_lp < 0 else max(value_lp, lower)
+    best = _pure(first, a, n)
+    if not upper > lower:
+        return best, upper, lower, False
+    goal = upper - 1e-12 * (1.0 + abs(upper))
+    _, i, j, theta = simplex_lp(fv, gv, level)  # candidates aim at the constraint itself
+    marginals = np.zeros((0, 0))
+    if i >= 0:
+        product, exact, marginals = _lp_rules(i, j, theta, a, n)
+        if exact and _values_at(fv, gv, product)[1] >= level - tol:
+            return product, upper, lower, False
+    mixes, found = one_step_mixes(fv, gv, a, n, level)
+    count = 1 + found.sum() + (64 if i >= 0 else 0)
+    candidates = np.empty((count, n, a))
+    candidates[0] = best
+    k = 1
+    for tau in range(n):
+        if found[tau]:
+            candidates[k] = mixes[tau]
+            k += 1
+    if i >= 0:
+        for step in range(1, 65):
+            s = step / 64.0
+            candidates[k] = (1.0 - s) * best + s * marginals
+            k += 1
+    values, safety = multilinear_many(fv, gv, candidates)
+    pick, best_value = 0, -np.inf
+    for c in range(count):
+        if safety[c] >= level - tol and values[c] > best_value:
+            pick, best_value = c, values[c]
+    best = candidates[pick].copy()
+    for step in range(2):  # coordinate ascent, then pair exchange
+        if best_value >= goal or is_kkt_point(fv, gv, best, level, kkt_tol):
+            return best, upper, lower, False
+        if step == 0:
+            cand = coordinate_ascent(fv, gv, best, level, sweeps)
+        else:
+            cand = pair_exchange(fv, gv, best, level, tol, sweeps)
+        cand_value, cand_safety = _values_at(fv, gv, cand)
+        if cand_safety >= level - tol and cand_value > best_value:
+            best, best_value = cand, cand_value
+    unsettled = not (best_value >= goal or is_kkt_point(fv, gv, best, level, kkt_tol))
+    return best, upper, lower, unsettled
