@@ -141,7 +141,8 @@ def _sum_by_prefix(prefix: IntArray, rows: FloatArray, n_prefix: int) -> FloatAr
     return np.bincount(flat, weights=rows.ravel(), minlength=n_prefix * a).reshape(n_prefix, a)
 
 
-def _compiled_walk(models: LevelKModels, e: _Entries, t: int, gamma: FloatArray | None) -> tuple:
+def _compiled_walk(models: LevelKModels, e: _Entries, t: int,
+                   gamma: FloatArray | None) -> tuple[FloatArray, FloatArray]:
     """:func:`chmpc.prediction_kernels.walk` from the entries ``e``, the one-step data it
     reports missing computed (in numpy, memoized) until one walk finds it all."""
     graph, spec = models.graph, models.spec
@@ -150,18 +151,19 @@ def _compiled_walk(models: LevelKModels, e: _Entries, t: int, gamma: FloatArray 
     for _ in range(2 * spec.horizon + 1):  # each round gets at least one layer further
         nxt, has_next, safe = graph.walk_arrays()
         terms, known = models.step_terms_memo(e.levels, t)
-        status, miss_terms, miss_next, miss_safe, *out = prediction_kernels.walk(
+        missing, value, safety = prediction_kernels.walk(
             e.sid, e.lev, e.p, nxt, has_next, safe, terms, known, a1, a2, spec.horizon,
-            spec.discount, rule, gamma is None, _MERGE_ABOVE, _MERGE_BEFORE_LAST_ABOVE)
-        if status == prediction_kernels.DONE:
-            return tuple(out)
-        if len(miss_terms):
-            ids = np.unique(miss_terms)
-            models.step_terms_ids(e.levels, ids, np.zeros(len(ids), np.int64), t)
-        if len(miss_next):
-            graph.successors(np.unique(miss_next))
-        if len(miss_safe):
-            graph.step_safe(np.unique(miss_safe), t)
+            spec.discount, rule, gamma is None, _MERGE_ABOVE)
+        if len(missing) == 0:
+            return value, safety
+        ids, kind = np.divmod(np.unique(missing), 3)
+        if (kind == prediction_kernels.TERMS).any():
+            todo = ids[kind == prediction_kernels.TERMS]
+            models.step_terms_ids(e.levels, todo, np.zeros(len(todo), np.int64), t)
+        if (kind == prediction_kernels.SUCCESSORS).any():
+            graph.successors(ids[kind == prediction_kernels.SUCCESSORS])
+        if (kind == prediction_kernels.SAFETY).any():
+            graph.step_safe(ids[kind == prediction_kernels.SAFETY], t)
     raise AssertionError("the walk kept finding missing data")
 
 
@@ -184,8 +186,8 @@ def predict(models: LevelKModels, state: FloatArray, belief: FloatArray, gamma: 
         raise ValueError(f"gamma must have shape {(n_h, models.graph.n_actions[0])}, got {gamma.shape}")
     e = _initial(models, state, belief, levels)
     if _walk_compiled(models, backend):
-        *_, value, safety = _compiled_walk(models, e, t, gamma)
-        return Prediction(value=float(value), safety=float(safety))
+        value, safety = _compiled_walk(models, e, t, gamma)
+        return Prediction(value=float(value[0]), safety=float(safety[0]))
     lam = models.spec.discount
     value = 0.0
     for tau in range(n_h):
@@ -205,7 +207,7 @@ def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
     a1 = models.graph.n_actions[0]
     e = _initial(models, state, belief, levels)
     if _walk_compiled(models, backend):
-        value, safety, *_ = _compiled_walk(models, e, t, None)
+        value, safety = _compiled_walk(models, e, t, None)
         shape = (a1,) * n_h
         return SequenceTables(value=value.reshape(shape), safety=safety.reshape(shape))
     lam = models.spec.discount

@@ -19,8 +19,8 @@ import numpy as np
 
 from chmpc.compiled import jit
 
-#: What :func:`walk` reports: everything was there, or some data is missing.
-DONE, MISSING = 0, 1
+#: Kinds of missing one-step data :func:`walk` reports, as 3 id + kind.
+TERMS, SUCCESSORS, SAFETY = 0, 1, 2
 
 
 @jit
@@ -50,120 +50,184 @@ def _merge(pre: np.ndarray, sid: np.ndarray, lev: np.ndarray, alive: np.ndarray,
 @jit
 def walk(sid0: np.ndarray, lev0: np.ndarray, p0: np.ndarray, nxt: np.ndarray, has_next: np.ndarray,
          safe: np.ndarray, terms: np.ndarray, known: np.ndarray, a1: int, a2: int, horizon: int,
-         discount: float, gamma: np.ndarray, tables: bool, merge_above: int, merge_last_above: int):
-    """(status, missing terms ids, missing successor ids, missing safety ids, value table,
-    safety table, value, safety).
+         discount: float, gamma: np.ndarray, tables: bool,
+         merge_above: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(missing, value, safety): the value and safety tables over (U^1)^N, flat in C order
+    (in single-rule mode, arrays of one number), complete when ``missing`` is empty; else
+    missing holds 3 id + kind (:data:`TERMS`, :data:`SUCCESSORS`, :data:`SAFETY`) for the data
+    the walk needed and did not find.
 
     From the entries (sid0, lev0, p0) (all still safe, empty prefix): at each step tau the
     entries' expected reward (Prop. 1) is added, then each entry branches over (u^1, u^2) with
     mass p pi^{2,k}(x, u^2) (times gamma[tau, u^1] for a single rule) to T(x, u^1, u^2), still
-    safe while every step stayed in the safe set; at the last step the surviving mass is
-    P(safe for all tau) (Prop. 2). ``terms[x, k*w:(k+1)*w]`` is the row of state x at level
-    index k (w = 2 a1 + a2), known where ``known[x]``; ``safe[x]`` is -1 where not computed.
-    The tables are flat in C order over (U^1)^N; in single-rule mode value and safety are the
-    two scalars (the tables empty).
+    safe while every step stayed in the safe set; at the last step the surviving mass times the
+    chance that step stays safe is P(safe for all tau) (Prop. 2). The last layer is never built:
+    the layer before it adds its children's terms directly. ``terms[x, k*w:(k+1)*w]`` is the
+    row of state x at level index k (w = 2 a1 + a2), known where ``known[x]``; ``safe[x]`` is -1
+    where not computed.
     """
-    width = 2 * a1 + a2
-    miss_terms = np.empty(0, dtype=np.int64)
-    miss_next = np.empty(0, dtype=np.int64)
-    miss_safe = np.empty(0, dtype=np.int64)
-    n_miss_t, n_miss_n, n_miss_s = 0, 0, 0
-    n_states = nxt.shape[0]
-    n_seq = a1**horizon if tables else 0
-    value_table = np.zeros(n_seq)
-    safety_table = np.zeros(n_seq)
-    value, safety = 0.0, 0.0
+    miss = np.empty(16, dtype=np.int64)
+    n_miss = 0
+    n_seq = a1**horizon if tables else 1
+    value = np.zeros(n_seq)
+    safety = np.zeros(n_seq)
     pre = np.zeros(len(sid0), dtype=np.int64)
-    sid, lev = sid0.copy(), lev0.copy()
+    sid, lev, p = sid0.copy(), lev0.copy(), p0.copy()
     alive = np.ones(len(sid0), dtype=np.bool_)
-    p = p0.copy()
     for tau in range(horizon):
-        lam = discount**tau
-        last = tau == horizon - 1
-        n_prefix = a1**tau if tables else 1
-        step_value = np.zeros(n_prefix * a1 if tables else 1)
-        m = len(p)
-        ok = np.ones(m, dtype=np.bool_)
-        for j in range(m):
-            x = sid[j]
-            if x >= len(known) or not known[x]:
-                miss_terms, n_miss_t = _append(miss_terms, n_miss_t, x)
-                ok[j] = False
-                continue
-            base = lev[j] * width
-            if tables:
-                row = pre[j] * a1
-                for a in range(a1):
-                    step_value[row + a] += p[j] * terms[x, base + a]
-                if last and alive[j]:
-                    for a in range(a1):
-                        safety_table[row + a] += p[j] * terms[x, base + a1 + a]
-            else:
-                r, s = 0.0, 0.0
-                for a in range(a1):
-                    r += terms[x, base + a] * gamma[tau, a]
-                    s += terms[x, base + a1 + a] * gamma[tau, a]
-                step_value[0] += p[j] * r
-                if last and alive[j]:
-                    safety += p[j] * s
-        if tables:  # the reward at step tau depends on the first tau + 1 actions only
-            stride = a1 ** (horizon - 1 - tau)
-            for q in range(n_seq):
-                value_table[q] += lam * step_value[q // stride]
-        else:
-            value += lam * step_value[0]
-        if last:
+        ok, miss, n_miss = _add_step(value, safety, pre, sid, lev, alive, p, terms, known, a1, a2,
+                                     horizon, tau, discount, gamma, tables, miss, n_miss)
+        if tau == horizon - 1:
             break
-        # the next layer: every (u^1, u^2) branch of every entry
-        cap = m * a1 * a2
-        c_pre = np.empty(cap, dtype=np.int64)
-        c_sid = np.empty(cap, dtype=np.int64)
-        c_lev = np.empty(cap, dtype=np.int64)
-        c_alive = np.empty(cap, dtype=np.bool_)
-        c_p = np.empty(cap)
-        n = 0
-        for j in range(m):
-            if not ok[j]:
+        if tau == horizon - 2:
+            miss, n_miss = _add_last_step(value, safety, pre, sid, lev, alive, p, ok, nxt, has_next, safe,
+                                          terms, known, a1, a2, horizon, discount, gamma, tables, miss, n_miss)
+            break
+        pre, sid, lev, alive, p, miss, n_miss = _branch(pre, sid, lev, alive, p, ok, nxt, has_next, safe,
+                                                        terms, a1, a2, tau, gamma, tables, merge_above,
+                                                        miss, n_miss)
+    return miss[:n_miss], value, safety
+
+
+@jit
+def _known(known: np.ndarray, x: int) -> bool:
+    return x < len(known) and known[x]
+
+
+@jit
+def _add_step(value: np.ndarray, safety: np.ndarray, pre: np.ndarray, sid: np.ndarray, lev: np.ndarray,
+              alive: np.ndarray, p: np.ndarray, terms: np.ndarray, known: np.ndarray, a1: int, a2: int,
+              horizon: int, tau: int, discount: float, gamma: np.ndarray, tables: bool, miss: np.ndarray,
+              n_miss: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Add lambda^tau E[R^1 at step tau] of the entries (and, at the last step, their chance
+    of staying safe) to the tables; which entries had their terms."""
+    width = 2 * a1 + a2
+    stride = a1 ** (horizon - 1 - tau) if tables else 1  # the reward depends on the first tau + 1 actions
+    lam = discount**tau
+    step = np.zeros(a1 ** (tau + 1) if tables else 1)
+    ok = np.ones(len(p), dtype=np.bool_)
+    last = tau == horizon - 1
+    for j in range(len(p)):
+        x = sid[j]
+        if not _known(known, x):
+            miss, n_miss = _append(miss, n_miss, 3 * x + TERMS)
+            ok[j] = False
+            continue
+        base = lev[j] * width
+        for a in range(a1):
+            w = p[j] if tables else p[j] * gamma[tau, a]
+            slot = pre[j] * a1 + a if tables else 0
+            step[slot] += w * terms[x, base + a]
+            if last and alive[j]:
+                safety[slot] += w * terms[x, base + a1 + a]
+    for q in range(len(value)):
+        value[q] += lam * step[q // stride]
+    return ok, miss, n_miss
+
+
+@jit
+def _add_last_step(value: np.ndarray, safety: np.ndarray, pre: np.ndarray, sid: np.ndarray, lev: np.ndarray,
+                   alive: np.ndarray, p: np.ndarray, ok: np.ndarray, nxt: np.ndarray, has_next: np.ndarray,
+                   safe: np.ndarray, terms: np.ndarray, known: np.ndarray, a1: int, a2: int, horizon: int,
+                   discount: float, gamma: np.ndarray, tables: bool, miss: np.ndarray,
+                   n_miss: int) -> tuple[np.ndarray, int]:
+    """Step N-1 from the entries of step N-2: each branch's child adds its expected reward
+    and, if still safe, its chance of staying safe, without being stored."""
+    width = 2 * a1 + a2
+    tau = horizon - 2
+    lam = discount ** (horizon - 1)
+    can, miss, n_miss = _expandable(sid, ok, has_next, safe, miss, n_miss)
+    for j in range(len(p)):
+        if not can[j]:
+            continue
+        x = sid[j]
+        base = lev[j] * width
+        for a in range(a1):
+            ga = 1.0 if tables else gamma[tau, a]
+            if ga == 0.0:
                 continue
-            x = sid[j]
-            if x >= len(has_next) or not has_next[x]:
-                miss_next, n_miss_n = _append(miss_next, n_miss_n, x)
-                continue
-            if x >= safe.shape[0] or safe[x, 0, 0] < 0:
-                miss_safe, n_miss_s = _append(miss_safe, n_miss_s, x)
-                continue
-            base = lev[j] * width + 2 * a1
-            for a in range(a1):
-                if not tables and gamma[tau, a] == 0.0:
+            for b in range(a2):
+                w = terms[x, base + 2 * a1 + b] * p[j] * ga
+                if not w > 0.0:
                     continue
-                for b in range(a2):
-                    w = terms[x, base + b] * p[j]
-                    if not tables:
-                        w = w * gamma[tau, a]
-                    if not w > 0.0:
-                        continue
-                    c_pre[n] = pre[j] * a1 + a if tables else 0
-                    c_sid[n] = nxt[x, a, b]
-                    c_lev[n] = lev[j]
-                    c_alive[n] = alive[j] and safe[x, a, b] == 1
-                    c_p[n] = w
-                    n += 1
-        threshold = merge_above if tau < horizon - 2 else merge_last_above
-        if n > threshold:
-            pre, sid, lev, alive, p = _merge(c_pre[:n], c_sid[:n], c_lev[:n], c_alive[:n], c_p[:n],
-                                             n_prefix * a1 if tables else 1, n_states)
-        else:
-            pre, sid, lev, alive, p = c_pre[:n], c_sid[:n], c_lev[:n], c_alive[:n], c_p[:n]
-    status = DONE if n_miss_t + n_miss_n + n_miss_s == 0 else MISSING
-    return (status, miss_terms[:n_miss_t], miss_next[:n_miss_n], miss_safe[:n_miss_s],
-            value_table, safety_table, value, safety)
+                y = nxt[x, a, b]
+                if not _known(known, y):
+                    miss, n_miss = _append(miss, n_miss, 3 * y + TERMS)
+                    continue
+                stays = alive[j] and safe[x, a, b] == 1
+                for c in range(a1):
+                    wc = w if tables else w * gamma[tau + 1, c]
+                    slot = (pre[j] * a1 + a) * a1 + c if tables else 0
+                    value[slot] += lam * wc * terms[y, base + c]
+                    if stays:
+                        safety[slot] += wc * terms[y, base + a1 + c]
+    return miss, n_miss
+
+
+@jit
+def _expandable(sid: np.ndarray, ok: np.ndarray, has_next: np.ndarray, safe: np.ndarray, miss: np.ndarray,
+                n_miss: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Which entries can branch: their terms, successors and step safety are known (the
+    missing ones recorded)."""
+    can = ok.copy()
+    for j in range(len(sid)):
+        x = sid[j]
+        if not can[j]:
+            continue
+        if x >= len(has_next) or not has_next[x]:
+            miss, n_miss = _append(miss, n_miss, 3 * x + SUCCESSORS)
+            can[j] = False
+        elif x >= safe.shape[0] or safe[x, 0, 0] < 0:
+            miss, n_miss = _append(miss, n_miss, 3 * x + SAFETY)
+            can[j] = False
+    return can, miss, n_miss
+
+
+@jit
+def _branch(pre: np.ndarray, sid: np.ndarray, lev: np.ndarray, alive: np.ndarray, p: np.ndarray, ok: np.ndarray,
+            nxt: np.ndarray, has_next: np.ndarray, safe: np.ndarray, terms: np.ndarray, a1: int, a2: int,
+            tau: int, gamma: np.ndarray, tables: bool, merge_above: int, miss: np.ndarray, n_miss: int):
+    """The next layer: every (u^1, u^2) branch of every entry, merged above ``merge_above`` entries."""
+    width = 2 * a1 + a2
+    cap = len(p) * a1 * a2
+    c_pre = np.empty(cap, dtype=np.int64)
+    c_sid = np.empty(cap, dtype=np.int64)
+    c_lev = np.empty(cap, dtype=np.int64)
+    c_alive = np.empty(cap, dtype=np.bool_)
+    c_p = np.empty(cap)
+    n = 0
+    can, miss, n_miss = _expandable(sid, ok, has_next, safe, miss, n_miss)
+    for j in range(len(p)):
+        if not can[j]:
+            continue
+        x = sid[j]
+        base = lev[j] * width + 2 * a1
+        for a in range(a1):
+            ga = 1.0 if tables else gamma[tau, a]
+            if ga == 0.0:
+                continue
+            for b in range(a2):
+                w = terms[x, base + b] * p[j] * ga
+                if not w > 0.0:
+                    continue
+                c_pre[n] = pre[j] * a1 + a if tables else 0
+                c_sid[n] = nxt[x, a, b]
+                c_lev[n] = lev[j]
+                c_alive[n] = alive[j] and safe[x, a, b] == 1
+                c_p[n] = w
+                n += 1
+    if n > merge_above:
+        n_prefix = a1 ** (tau + 1) if tables else 1
+        merged = _merge(c_pre[:n], c_sid[:n], c_lev[:n], c_alive[:n], c_p[:n], n_prefix, nxt.shape[0])
+        return merged[0], merged[1], merged[2], merged[3], merged[4], miss, n_miss
+    return c_pre[:n], c_sid[:n], c_lev[:n], c_alive[:n], c_p[:n], miss, n_miss
 
 
 @jit
 def _append(buf: np.ndarray, n: int, x: int) -> tuple[np.ndarray, int]:
     """buf[:n] with x appended (the buffer doubled when full)."""
     if n == len(buf):
-        bigger = np.empty(max(16, 2 * len(buf)), dtype=np.int64)
+        bigger = np.empty(2 * len(buf), dtype=np.int64)
         bigger[:n] = buf
         buf = bigger
     buf[n] = x
