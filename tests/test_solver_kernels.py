@@ -170,11 +170,13 @@ def test_search_in_one_call_is_the_sequence_of_steps(fg, level, tol):
     steps = D._CompiledOps.search_by_steps(f, g, level, tol, 100)
     assert np.array_equal(fused[0], steps[0])
     assert fused[1:] == steps[1:]
+    gamma, value, safety, upper, lower, _ = fused
     by_numpy = D._NumpyOps.search(f, g, level, tol, 100)
-    assert fused[1] == pytest.approx(by_numpy[1], abs=1e-12) and fused[2] == by_numpy[2]
-    value, safety = D.multilinear(f, fused[0]), D.multilinear(g, fused[0])
-    assert safety >= level - tol - 1e-12
-    assert fused[2] - 1e-12 <= value <= fused[1] + 1e-12
+    assert upper == pytest.approx(by_numpy[3], abs=1e-12) and lower == by_numpy[4]
+    assert value == pytest.approx(D.multilinear(f, gamma), abs=1e-12)
+    assert safety == pytest.approx(D.multilinear(g, gamma), abs=1e-12)
+    assert safety >= level - tol
+    assert lower - 1e-12 <= value <= upper + 1e-12
 
 
 def test_pair_exchange_takes_a_free_move_at_an_active_constraint():
@@ -191,3 +193,46 @@ def test_pair_exchange_takes_a_free_move_at_an_active_constraint():
     np.testing.assert_allclose(got, [[0.0, 1.0], [1.0, 0.0]], atol=1e-12)
     assert D.multilinear(f, got) == pytest.approx(1.0, abs=1e-12)
     assert D.is_kkt_point(f, g, got, level)
+
+
+def _dense_contraction(table: np.ndarray, gamma: np.ndarray) -> float:
+    """The multilinear form by plain loops over every row and action, the last step first."""
+    n, a = gamma.shape
+    src = [float(v) for v in table.ravel()]
+    for step in range(n - 1, -1, -1):
+        src = [sum((src[r * a + u] * float(gamma[step, u]) for u in range(a)), 0.0)
+               for r in range(len(src) // a)]
+    return src[0]
+
+
+@fast(80)
+@given(sizes, st.integers(1, 8), st.sampled_from([0.0, 0.4, 0.8]))
+def test_multilinear_many_is_the_plain_loops(size, count, zeros):
+    """The compiled contraction sums in the plain loops' order: the same numbers bit for bit."""
+    a, n, seed = size
+    f, g = _continuous(a, n, seed)
+    rng = np.random.default_rng(seed + 2)
+    gammas = rng.random((count, n, a))
+    gammas[rng.random((count, n, a)) < zeros] = 0.0
+    values, safety = K.multilinear_many(f.ravel(), g.ravel(), gammas)
+    for k in range(count):
+        assert values[k] == _dense_contraction(f, gammas[k])
+        assert safety[k] == _dense_contraction(g, gammas[k])
+
+
+@fast(80)
+@given(sizes, st.integers(0, 2**32 - 1))
+def test_segment_polynomials_are_the_rules_on_the_segment(size, seed):
+    """Value and safety along (1 - s) start + s end from the polynomials' coefficients, both
+    backends, against the multilinear forms evaluated at each rule."""
+    a, n, table_seed = size
+    f, g = _continuous(a, n, table_seed)
+    rng = np.random.default_rng(seed)
+    start, end = _random_gamma(rng, n, a, sparse=True), _random_gamma(rng, n, a)
+    rules = (1.0 - D.SEGMENT_GRID[:, None, None]) * start + D.SEGMENT_GRID[:, None, None] * end
+    expected_f = [D.multilinear(f, r) for r in rules]
+    expected_g = [D.multilinear(g, r) for r in rules]
+    for ops in (D._NumpyOps, D._CompiledOps):
+        got_f, got_g = ops.segment(f, g, start, end)
+        np.testing.assert_allclose(got_f, expected_f, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got_g, expected_g, rtol=1e-12, atol=1e-12)

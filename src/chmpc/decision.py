@@ -259,8 +259,8 @@ def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
 def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
     """max value s.t. safety >= level - feasibility_tol, for a level some pure sequence reaches."""
     ops = _ops(options)
-    best, upper, lower, unsettled = ops.search(f, g, level, options.feasibility_tol, options.max_sweeps)
-    value, safety = (float(x[0]) for x in ops.evaluate(f, g, best[None]))
+    best, value, safety, upper, lower, unsettled = ops.search(f, g, level, options.feasibility_tol,
+                                                              options.max_sweeps)
     if unsettled and options.polish:
         cand = _slsqp(ops, f, g, best, level)
         cand_value, cand_safety = (float(x[0]) for x in ops.evaluate(f, g, cand[None]))
@@ -297,13 +297,8 @@ def _search(ops: type[_NumpyOps], f: FloatArray, g: FloatArray, level: float, to
     exact = None if lp is None else lp.product_rule(f.shape)
     if exact is not None and ops.evaluate(f, g, exact[None])[1][0] >= level - tol:
         return exact, upper, lower, False
-    candidates = np.concatenate([best[None], ops.one_step_mixes(f, g, level)])
-    if lp is not None:
-        candidates = np.concatenate([candidates, _segment(best, lp.marginals(f.shape))])
-    values, safety = ops.evaluate(f, g, candidates)
-    feasible = safety >= level - tol
-    pick = int(np.argmax(np.where(feasible, values, -np.inf)))
-    best, best_value = candidates[pick], float(values[pick])
+    best, best_value = _best_candidate(ops, f, g, best, None if lp is None else lp.marginals(f.shape),
+                                       level, tol)
     # a KKT point is block-optimal too (each gamma_tau maximizes f + mu g), so neither the
     # coordinate ascent nor SLSQP, which seeks a KKT point, has anything to add from one
     steps = [lambda c: ops.ascent(f, g, c, level, sweeps), lambda c: ops.exchange(f, g, c, level, tol, sweeps)]
@@ -315,6 +310,14 @@ def _search(ops: type[_NumpyOps], f: FloatArray, g: FloatArray, level: float, to
         if cand_safety >= level - tol and cand_value > best_value:
             best, best_value = cand, cand_value
     return best, upper, lower, not (best_value >= goal or ops.kkt(f, g, best, level))
+
+
+def _search_and_evaluate(ops: type[_NumpyOps], f: FloatArray, g: FloatArray, level: float, tol: float,
+                         sweeps: int) -> tuple[FloatArray, float, float, float, float, bool]:
+    """(gamma, value, safety, upper, lower, unsettled) of :func:`_search`."""
+    best, upper, lower, unsettled = _search(ops, f, g, level, tol, sweeps)
+    value, safety = (float(x[0]) for x in ops.evaluate(f, g, best[None]))
+    return best, value, safety, upper, lower, unsettled
 
 
 @dataclass(frozen=True)
@@ -359,13 +362,18 @@ class _NumpyOps:
 
     @classmethod
     def search(cls, f: FloatArray, g: FloatArray, level: float, tol: float,
-               sweeps: int) -> tuple[FloatArray, float, float, bool]:
-        return _search(cls, f, g, level, tol, sweeps)
+               sweeps: int) -> tuple[FloatArray, float, float, float, float, bool]:
+        return _search_and_evaluate(cls, f, g, level, tol, sweeps)
 
     @staticmethod
     def lp(fv: FloatArray, gv: FloatArray, level: float) -> _LPPair | None:
         p = best_on_simplex(fv, gv, level)
         return None if p is None else _LPPair.from_distribution(p, fv)
+
+    @staticmethod
+    def segment(f: FloatArray, g: FloatArray, start: FloatArray, end: FloatArray) -> tuple[FloatArray, FloatArray]:
+        coef_f, coef_g = segment_polynomials(f, g, start, end)
+        return _polyval(coef_f, SEGMENT_GRID), _polyval(coef_g, SEGMENT_GRID)
 
     @staticmethod
     def one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> FloatArray:
@@ -404,21 +412,26 @@ class _CompiledOps(_NumpyOps):
 
     @classmethod
     def search(cls, f: FloatArray, g: FloatArray, level: float, tol: float,
-               sweeps: int) -> tuple[FloatArray, float, float, bool]:
-        best, upper, lower, unsettled = solver_kernels.search(f.ravel(), g.ravel(), f.shape[0], f.ndim,
-                                                              level, tol, sweeps, KKT_TOL)
-        return best, float(upper), float(lower), bool(unsettled)
+               sweeps: int) -> tuple[FloatArray, float, float, float, float, bool]:
+        best, value, safety, upper, lower, unsettled = solver_kernels.search(
+            f.ravel(), g.ravel(), f.shape[0], f.ndim, level, tol, sweeps, KKT_TOL, SEGMENT_GRID)
+        return best, float(value), float(safety), float(upper), float(lower), bool(unsettled)
 
     @classmethod
     def search_by_steps(cls, f: FloatArray, g: FloatArray, level: float, tol: float,
-                        sweeps: int) -> tuple[FloatArray, float, float, bool]:
+                        sweeps: int) -> tuple[FloatArray, float, float, float, float, bool]:
         """:meth:`search` as the numpy code's sequence of kernel calls (for the tests)."""
-        return _search(cls, f, g, level, tol, sweeps)
+        return _search_and_evaluate(cls, f, g, level, tol, sweeps)
 
     @staticmethod
     def lp(fv: FloatArray, gv: FloatArray, level: float) -> _LPPair | None:
         value, i, j, theta = solver_kernels.simplex_lp(fv, gv, level)
         return None if i < 0 else _LPPair(float(value), int(i), int(j), float(theta))
+
+    @staticmethod
+    def segment(f: FloatArray, g: FloatArray, start: FloatArray, end: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return solver_kernels.segment_values(f.ravel(), g.ravel(), np.ascontiguousarray(start),
+                                             np.ascontiguousarray(end), SEGMENT_GRID)
 
     @staticmethod
     def one_step_mixes(f: FloatArray, g: FloatArray, level: float) -> FloatArray:
@@ -452,12 +465,60 @@ def _ops(options: SolverOptions) -> type[_NumpyOps]:
     return _CompiledOps if use_compiled(options.backend) else _NumpyOps
 
 
-_SEGMENT_GRID = np.linspace(0.0, 1.0, 65)[1:, None, None]
+#: The rules (1 - s) start + s end tried on the segment towards the LP optimum's marginals.
+SEGMENT_GRID = np.linspace(0.0, 1.0, 65)[1:]
 
 
-def _segment(start: FloatArray, end: FloatArray) -> FloatArray:
-    """The rules (1 - s) start + s end for s on a grid of 64 points in (0, 1], shape (64, N, |U^1|)."""
-    return (1.0 - _SEGMENT_GRID) * start[None] + _SEGMENT_GRID * end[None]
+def _best_candidate(ops: type[_NumpyOps], f: FloatArray, g: FloatArray, best: FloatArray,
+                    end: FloatArray | None, level: float, tol: float) -> tuple[FloatArray, float]:
+    """The best feasible of: the best pure sequence ``best``, the one-step mixes, and the rules
+    (1 - s) best + s end for s in SEGMENT_GRID. Along the segment value and safety are
+    polynomials of degree N in s, so the segment is scored from their coefficients; the rule
+    picked there is evaluated again directly and kept only if that evaluation is feasible too."""
+    direct = np.concatenate([best[None], ops.one_step_mixes(f, g, level)])
+    values, safety = ops.evaluate(f, g, direct)
+    if end is None:
+        seg_values, seg_safety = np.zeros(0), np.zeros(0)
+    else:
+        seg_values, seg_safety = ops.segment(f, g, best, end)
+    scores = np.where(np.concatenate([safety, seg_safety]) >= level - tol,
+                      np.concatenate([values, seg_values]), -np.inf)
+    pick = int(np.argmax(scores))
+    if pick >= len(direct):
+        s = SEGMENT_GRID[pick - len(direct)]
+        gamma = (1.0 - s) * best + s * end
+        value, safety_at = (float(x[0]) for x in ops.evaluate(f, g, gamma[None]))
+        if safety_at >= level - tol:
+            return gamma, value
+        pick = int(np.argmax(scores[:len(direct)]))
+    return direct[pick], float(values[pick])
+
+
+def segment_polynomials(f: FloatArray, g: FloatArray, start: FloatArray,
+                        end: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Coefficients c_0..c_N of value and safety along gamma(s) = start + s (end - start):
+    the multilinear forms contracted step by step with the rows start_tau + s d_tau."""
+    n = start.shape[0]
+    d = end - start
+    out = []
+    for table in (f, g):
+        p = table[..., None]  # trailing axis: the coefficients of the powers of s
+        for step in range(n - 1, -1, -1):
+            with_start = np.einsum("...uk,u->...k", p, start[step])
+            with_d = np.einsum("...uk,u->...k", p, d[step])
+            p = np.zeros(with_start.shape[:-1] + (with_start.shape[-1] + 1,))
+            p[..., :-1] += with_start
+            p[..., 1:] += with_d
+        out.append(p)
+    return out[0], out[1]
+
+
+def _polyval(coef: FloatArray, s: FloatArray) -> FloatArray:
+    """sum_k coef[k] s^k by Horner's rule."""
+    out = np.full_like(s, coef[-1])
+    for c in coef[-2::-1]:
+        out = out * s + c
+    return out
 
 
 #: Slack of the KKT test (on the multiplier interval and on first-order gains), both backends.

@@ -417,6 +417,48 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
 
 
 @_jit
+def _segment_polynomial(tv: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """:func:`chmpc.decision.segment_polynomials` for one flat table: c_0..c_N."""
+    n, a = start.shape
+    p = np.zeros((len(tv), n + 1))
+    p[:, 0] = tv
+    new = np.empty(n + 1)
+    length = len(tv)
+    for step in range(n - 1, -1, -1):
+        length //= a
+        deg = n - 1 - step  # of the entries before this contraction
+        for r in range(length):
+            new[: deg + 2] = 0.0
+            for u in range(a):
+                lo, d = start[step, u], end[step, u] - start[step, u]
+                row = r * a + u
+                for k in range(deg + 1):
+                    new[k] += p[row, k] * lo
+                    new[k + 1] += p[row, k] * d
+            p[r, : deg + 2] = new[: deg + 2]  # row r < r a + u: read before it is written
+    return p[0].copy()
+
+
+@_jit
+def _polyval(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
+    out = np.empty(len(s))
+    for i in range(len(s)):
+        v = coef[-1]
+        for k in range(len(coef) - 2, -1, -1):
+            v = v * s[i] + coef[k]
+        out[i] = v
+    return out
+
+
+@_jit
+def segment_values(fv: np.ndarray, gv: np.ndarray, start: np.ndarray, end: np.ndarray,
+                   grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Value and safety at (1 - s) start + s end for s in ``grid``, from their polynomials in s."""
+    return (_polyval(_segment_polynomial(fv, start, end), grid),
+            _polyval(_segment_polynomial(gv, start, end), grid))
+
+
+@_jit
 def _pure(s: int, a: int, n: int) -> np.ndarray:
     """The pure rule of flat sequence index ``s`` (C order: the first step most significant)."""
     gamma = np.zeros((n, a))
@@ -452,12 +494,11 @@ def _lp_rules(i: int, j: int, theta: float, a: int, n: int) -> tuple[np.ndarray,
 
 @_jit
 def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: float, sweeps: int,
-           kkt_tol: float) -> tuple[np.ndarray, float, float, bool]:
+           kkt_tol: float, grid: np.ndarray) -> tuple[np.ndarray, float, float, float, float, bool]:
     """DM_3 on the tables up to the SLSQP polish, in one call (the steps of
-    :func:`chmpc.decision._search`): (gamma, upper bound, lower bound, unsettled), unsettled
-    when gamma is neither at the bound nor a KKT point (SLSQP may still improve it).
-
-    ``level`` must be reached by some pure sequence (to ``tol``)."""
+    :func:`chmpc.decision._search`): (gamma, value, safety, upper bound, lower bound,
+    unsettled), unsettled when gamma is neither at the bound nor a KKT point (SLSQP may still
+    improve it). ``level`` must be reached by some pure sequence (to ``tol``)."""
     first = -1
     for s in range(len(fv)):  # the best feasible pure sequence (ties: the first)
         if gv[s] >= level - tol and (first < 0 or fv[s] > fv[first]):
@@ -467,37 +508,21 @@ def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: fl
     upper = lower if i_lp < 0 else max(value_lp, lower)
     best = _pure(first, a, n)
     if not upper > lower:
-        return best, upper, lower, False
+        return best, fv[first], gv[first], upper, lower, False
     goal = upper - 1e-12 * (1.0 + abs(upper))
     _, i, j, theta = simplex_lp(fv, gv, level)  # candidates aim at the constraint itself
-    marginals = np.zeros((0, 0))
+    end = np.zeros((0, 0))
     if i >= 0:
-        product, exact, marginals = _lp_rules(i, j, theta, a, n)
-        if exact and _values_at(fv, gv, product)[1] >= level - tol:
-            return product, upper, lower, False
-    mixes, found = one_step_mixes(fv, gv, a, n, level)
-    count = 1 + found.sum() + (64 if i >= 0 else 0)
-    candidates = np.empty((count, n, a))
-    candidates[0] = best
-    k = 1
-    for tau in range(n):
-        if found[tau]:
-            candidates[k] = mixes[tau]
-            k += 1
-    if i >= 0:
-        for step in range(1, 65):
-            s = step / 64.0
-            candidates[k] = (1.0 - s) * best + s * marginals
-            k += 1
-    values, safety = multilinear_many(fv, gv, candidates)
-    pick, best_value = 0, -np.inf
-    for c in range(count):
-        if safety[c] >= level - tol and values[c] > best_value:
-            pick, best_value = c, values[c]
-    best = candidates[pick].copy()
+        product, exact, end = _lp_rules(i, j, theta, a, n)
+        if exact:
+            value, safety = _values_at(fv, gv, product)
+            if safety >= level - tol:
+                return product, value, safety, upper, lower, False
+    best, best_value = _best_candidate(fv, gv, best, end, i >= 0, a, n, level, tol, grid)
     for step in range(2):  # coordinate ascent, then pair exchange
         if best_value >= goal or is_kkt_point(fv, gv, best, level, kkt_tol):
-            return best, upper, lower, False
+            value, safety = _values_at(fv, gv, best)
+            return best, value, safety, upper, lower, False
         if step == 0:
             cand = coordinate_ascent(fv, gv, best, level, sweeps)
         else:
@@ -506,4 +531,37 @@ def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: fl
         if cand_safety >= level - tol and cand_value > best_value:
             best, best_value = cand, cand_value
     unsettled = not (best_value >= goal or is_kkt_point(fv, gv, best, level, kkt_tol))
-    return best, upper, lower, unsettled
+    value, safety = _values_at(fv, gv, best)
+    return best, value, safety, upper, lower, unsettled
+
+
+@_jit
+def _best_candidate(fv: np.ndarray, gv: np.ndarray, best: np.ndarray, end: np.ndarray, has_end: bool,
+                    a: int, n: int, level: float, tol: float, grid: np.ndarray) -> tuple[np.ndarray, float]:
+    """:func:`chmpc.decision._best_candidate`: the best feasible of the best pure sequence, the
+    one-step mixes and the rules on the segment towards ``end``."""
+    mixes, found = one_step_mixes(fv, gv, a, n, level)
+    direct = np.empty((1 + found.sum(), n, a))
+    direct[0] = best
+    k = 1
+    for tau in range(n):
+        if found[tau]:
+            direct[k] = mixes[tau]
+            k += 1
+    values, safety = multilinear_many(fv, gv, direct)
+    pick, pick_value = -1, -np.inf
+    for c in range(len(direct)):
+        if safety[c] >= level - tol and (pick < 0 or values[c] > pick_value):
+            pick, pick_value = c, values[c]
+    if has_end:
+        seg_values, seg_safety = segment_values(fv, gv, best, end, grid)
+        seg = -1
+        for c in range(len(grid)):
+            if seg_safety[c] >= level - tol and seg_values[c] > pick_value:
+                seg, pick_value = c, seg_values[c]
+        if seg >= 0:
+            gamma = (1.0 - grid[seg]) * best + grid[seg] * end
+            value, safety_at = _values_at(fv, gv, gamma)
+            if safety_at >= level - tol:
+                return gamma, value
+    return direct[pick].copy(), values[pick]
