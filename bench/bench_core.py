@@ -644,7 +644,7 @@ def environment() -> str:
             f"scipy {scipy.__version__} | chmpc {getattr(chmpc, '__version__', '?')} | "
             f"{platform.machine()} {platform.system()} | os.cpu_count() = {os.cpu_count()}, "
             f"usable CPUs = {usable_cpus()} | {blas_threads_summary()} | solver kernels: "
-            f"{'numba ' + _numba_version() if DECIDE_MOD.solver_kernels.AVAILABLE else 'numpy only'}")
+            f"{'numba ' + _numba_version() if chmpc.compiled.AVAILABLE else 'numpy only'}")
 
 
 def _numba_version() -> str:

@@ -355,7 +355,7 @@ def test_decision_respects_the_chance_constraint_on_the_fast_prediction(case, da
 @given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.floats(0.0, 1.0))
 def test_small_and_rowwise_simplex_lps_agree_with_the_vector_one(seed, n, level):
     """The plain-Python and the row-wise closed forms give best_on_simplex's optimum."""
-    from chmpc.decision import _rowwise_simplex_lp, _small_simplex_lp
+    from chmpc.solver import _rowwise_simplex_lp, _small_simplex_lp
 
     rng = np.random.default_rng(seed)
     a, b = rng.normal(size=n), np.round(rng.random(n), 1)

@@ -1,4 +1,4 @@
-"""The compiled solver kernels (chmpc.solver_kernels) against the numpy steps of chmpc.decision.
+"""The compiled solver kernels (chmpc.solver_kernels) against the numpy steps of chmpc.solver.
 
 Where numba is not installed the kernels are plain Python functions and these tests check the
 same loops interpreted. On continuous random tables ties have probability zero, so the two
@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from strategies import fast, tables_fg
 
 import chmpc.decision as D
+import chmpc.solver as S
 from chmpc import solver_kernels as K
 
 
@@ -55,8 +56,8 @@ def test_simplex_lp_is_best_on_simplex(fg, level):
 @given(tables_fg(max_a=4, max_n=4), st.floats(0.0, 1.0))
 def test_one_step_mixes_are_the_numpy_ones(fg, level):
     f, g = fg
-    expected = D._NumpyOps.one_step_mixes(f, g, level)
-    got = D._CompiledOps.one_step_mixes(f, g, level)
+    expected = S._NumpyOps.one_step_mixes(f, g, level)
+    got = S._CompiledOps.one_step_mixes(f, g, level)
     np.testing.assert_allclose(got, expected, atol=1e-12)
 
 
@@ -86,7 +87,7 @@ def test_kkt_test_and_coordinate_ascent_are_the_numpy_ones(size, level, sparse):
     if not (g >= level).any():
         return
     got = K.coordinate_ascent(f.ravel(), g.ravel(), start, level, 50)
-    np.testing.assert_allclose(got, D._coordinate_ascent(f, g, start, level, 50), atol=1e-9)
+    np.testing.assert_allclose(got, S._coordinate_ascent(f, g, start, level, 50), atol=1e-9)
 
 
 @fast(150)
@@ -101,7 +102,7 @@ def test_pair_exchange_improves_to_a_kkt_point(fg, level, seed):
         return
     rng = np.random.default_rng(seed)
     start = D.pure_gamma(np.unravel_index(int(rng.choice(feasible)), f.shape), a)
-    start = D._coordinate_ascent(f, g, start, level, 50)
+    start = S._coordinate_ascent(f, g, start, level, 50)
     v0, _ = K.multilinear_many(f.ravel(), g.ravel(), start[None])
     got = K.pair_exchange(f.ravel(), g.ravel(), start, level, 1e-9, 200)
     v1, s1 = K.multilinear_many(f.ravel(), g.ravel(), got[None])
@@ -123,7 +124,7 @@ STUCK_LEVEL = 0.33
 def test_pair_exchange_reaches_the_kkt_point_block_ascent_misses():
     f, g, level = STUCK_F, STUCK_G, STUCK_LEVEL
     start = D.pure_gamma(np.unravel_index(int(np.argmax(np.where(g >= level, f, -np.inf))), f.shape), 3)
-    stuck = D._coordinate_ascent(f, g, start, level, 100)
+    stuck = S._coordinate_ascent(f, g, start, level, 100)
     np.testing.assert_allclose(stuck, [[0, 1 / 9, 8 / 9], [1, 0, 0]], atol=1e-12)
     assert not D.is_kkt_point(f, g, stuck, level)
     got = K.pair_exchange(f.ravel(), g.ravel(), stuck, level, 1e-9, 200)
@@ -166,12 +167,12 @@ def test_search_in_one_call_is_the_sequence_of_steps(fg, level, tol):
     coarse safety tables), and against the numpy steps' bounds."""
     f, g = fg
     level = min(level, float(g.max()))  # some pure sequence reaches it, as solve_tables ensures
-    fused = D._CompiledOps.search(f, g, level, tol, 100)
-    steps = D._CompiledOps.search_by_steps(f, g, level, tol, 100)
+    fused = S._CompiledOps.search(f, g, level, tol, 100)
+    steps = S._CompiledOps.search_by_steps(f, g, level, tol, 100)
     assert np.array_equal(fused[0], steps[0])
     assert fused[1:] == steps[1:]
     gamma, value, safety, upper, lower, _ = fused
-    by_numpy = D._NumpyOps.search(f, g, level, tol, 100)
+    by_numpy = S._NumpyOps.search(f, g, level, tol, 100)
     assert upper == pytest.approx(by_numpy[3], abs=1e-12) and lower == by_numpy[4]
     assert value == pytest.approx(D.multilinear(f, gamma), abs=1e-12)
     assert safety == pytest.approx(D.multilinear(g, gamma), abs=1e-12)
@@ -229,10 +230,10 @@ def test_segment_polynomials_are_the_rules_on_the_segment(size, seed):
     f, g = _continuous(a, n, table_seed)
     rng = np.random.default_rng(seed)
     start, end = _random_gamma(rng, n, a, sparse=True), _random_gamma(rng, n, a)
-    rules = (1.0 - D.SEGMENT_GRID[:, None, None]) * start + D.SEGMENT_GRID[:, None, None] * end
+    rules = (1.0 - S.SEGMENT_GRID[:, None, None]) * start + S.SEGMENT_GRID[:, None, None] * end
     expected_f = [D.multilinear(f, r) for r in rules]
     expected_g = [D.multilinear(g, r) for r in rules]
-    for ops in (D._NumpyOps, D._CompiledOps):
+    for ops in (S._NumpyOps, S._CompiledOps):
         got_f, got_g = ops.segment(f, g, start, end)
         np.testing.assert_allclose(got_f, expected_f, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(got_g, expected_g, rtol=1e-12, atol=1e-12)

@@ -18,7 +18,7 @@ formulas are in :mod:`chmpc.dense` and are the tests' oracle.
 
 Both functions are multilinear in (gamma_0..gamma_{N-1}), so :func:`sequence_tables` computes
 them once for every pure sequence (the tree of ego prefixes): any Gamma's value is then the
-contraction of that table with the gammas (see :mod:`chmpc.decision`).
+contraction of that table with the gammas (see :mod:`chmpc.multilinear` and :mod:`chmpc.decision`).
 """
 
 from __future__ import annotations

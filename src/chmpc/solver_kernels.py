@@ -1,10 +1,10 @@
-"""Compiled loops of the DM_3 solver, used by :mod:`chmpc.decision` when numba is installed
+"""Compiled loops of the DM_3 solver, used by :mod:`chmpc.solver` when numba is installed
 (``pip install 'chmpc[fast]'``).
 
 The solver's work on the tables F and G of the pure sequences is many small steps (LPs on a
 simplex, multilinear forms and their gradients at a few dozen rules, a KKT test), each a handful
 of numpy calls on arrays of |U^1|^N numbers, where the calls' own overhead dominates. Each kernel
-here computes what its numpy counterpart in :mod:`chmpc.decision` computes, with the same
+here computes what its numpy counterpart in :mod:`chmpc.solver` computes, with the same
 tie-breaking (first index wins); the tests hold the two to each other on random tables. They can
 differ in the last bits of sums taken in another order.
 
@@ -22,7 +22,7 @@ from chmpc.compiled import jit as _jit
 @_jit
 def _pareto_order(idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The indices in ``idx`` (ascending) not dominated in (a, b), in the order a desc, b desc,
-    index asc (as :func:`chmpc.decision._pareto_maximal`)."""
+    index asc (as :func:`chmpc.solver._pareto_maximal`)."""
     order = idx[np.argsort(-a[idx], kind="mergesort")]  # stable: ties in a keep index order
     start = 0
     while start < len(order):  # within a run of equal a: b desc, then index asc (insertion sort)
@@ -60,7 +60,7 @@ def _select(mask: np.ndarray) -> np.ndarray:
 
 @_jit
 def simplex_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
-    """argmax_p a.p s.t. b.p >= level on the simplex (:func:`chmpc.decision.best_on_simplex`):
+    """argmax_p a.p s.t. b.p >= level on the simplex (:func:`chmpc.solver.best_on_simplex`):
     (value, i, j, theta) with p = theta e_i + (1 - theta) e_j; i = -1 when nothing is feasible."""
     n = len(a)
     i0 = -1
@@ -88,7 +88,7 @@ def simplex_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, 
 
 @_jit
 def _row_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
-    """One row of :func:`chmpc.decision._rowwise_simplex_lp`: (value, i, j, theta), i = -1 if
+    """One row of :func:`chmpc.solver._rowwise_simplex_lp`: (value, i, j, theta), i = -1 if
     no point is feasible; the pure optimum unless a mix of a feasible i and an infeasible j
     (the first best pair) is strictly better."""
     n = len(a)
@@ -119,7 +119,7 @@ def _row_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int
 def one_step_mixes(fv: np.ndarray, gv: np.ndarray, a: int, n: int,
                    level: float) -> tuple[np.ndarray, np.ndarray]:
     """(gammas (n, n, a), found (n,)): for each step tau the best rule mixing gamma_tau only, the
-    other steps pure (:func:`chmpc.decision._one_step_mixes`); found[tau] False when no row has
+    other steps pure (:func:`chmpc.solver._one_step_mixes`); found[tau] False when no row has
     a feasible point."""
     gammas = np.zeros((n, n, a))
     found = np.zeros(n, dtype=np.bool_)
@@ -153,7 +153,7 @@ def one_step_mixes(fv: np.ndarray, gv: np.ndarray, a: int, n: int,
 
 @_jit
 def multilinear_many(fv: np.ndarray, gv: np.ndarray, gammas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """value and safety (:func:`chmpc.decision.multilinear`) at each rule of ``gammas`` (K, n, a),
+    """value and safety (:func:`chmpc.multilinear.multilinear`) at each rule of ``gammas`` (K, n, a),
     each table contracted with gamma_{n-1}, then gamma_{n-2}, ... (the last step is the fastest
     index)."""
     k_count, n, a = gammas.shape
@@ -185,7 +185,7 @@ def _values_at(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[float
 
 @_jit
 def gradients(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """d/d gamma[tau, u] of value and safety (:func:`chmpc.decision.multilinear_grad`), each (n, a)."""
+    """d/d gamma[tau, u] of value and safety (:func:`chmpc.multilinear.multilinear_grad`), each (n, a)."""
     n, a = gamma.shape
     grad_f, grad_g = np.zeros((n, a)), np.zeros((n, a))
     digits = np.zeros(n, dtype=np.int64)
@@ -212,7 +212,7 @@ def gradients(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[np.nda
 
 @_jit
 def is_kkt_point(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float, tol: float) -> bool:
-    """First-order optimality of ``gamma`` (:func:`chmpc.decision.is_kkt_point`)."""
+    """First-order optimality of ``gamma`` (:func:`chmpc.solver.is_kkt_point`)."""
     n, a = gamma.shape
     _, safety = _values_at(fv, gv, gamma)
     lo, hi = 0.0, (np.inf if safety <= level + tol else 0.0)
@@ -236,7 +236,7 @@ def is_kkt_point(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float
 @_jit
 def coordinate_ascent(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float,
                       sweeps: int) -> np.ndarray:
-    """Exact block-coordinate ascent from a feasible gamma (:func:`chmpc.decision._coordinate_ascent`)."""
+    """Exact block-coordinate ascent from a feasible gamma (:func:`chmpc.solver._coordinate_ascent`)."""
     n, a = gamma.shape
     gamma = gamma.copy()
     current, _ = _values_at(fv, gv, gamma)
@@ -418,7 +418,7 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
 
 @_jit
 def _segment_polynomial(tv: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """:func:`chmpc.decision.segment_polynomials` for one flat table: c_0..c_N."""
+    """:func:`chmpc.solver.segment_polynomials` for one flat table: c_0..c_N."""
     n, a = start.shape
     p = np.zeros((len(tv), n + 1))
     p[:, 0] = tv
@@ -496,7 +496,7 @@ def _lp_rules(i: int, j: int, theta: float, a: int, n: int) -> tuple[np.ndarray,
 def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: float, sweeps: int,
            kkt_tol: float, grid: np.ndarray) -> tuple[np.ndarray, float, float, float, float, bool]:
     """DM_3 on the tables up to the SLSQP polish, in one call (the steps of
-    :func:`chmpc.decision._search`): (gamma, value, safety, upper bound, lower bound,
+    :func:`chmpc.solver._search`): (gamma, value, safety, upper bound, lower bound,
     unsettled), unsettled when gamma is neither at the bound nor a KKT point (SLSQP may still
     improve it). ``level`` must be reached by some pure sequence (to ``tol``)."""
     first = -1
@@ -538,7 +538,7 @@ def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: fl
 @_jit
 def _best_candidate(fv: np.ndarray, gv: np.ndarray, best: np.ndarray, end: np.ndarray, has_end: bool,
                     a: int, n: int, level: float, tol: float, grid: np.ndarray) -> tuple[np.ndarray, float]:
-    """:func:`chmpc.decision._best_candidate`: the best feasible of the best pure sequence, the
+    """:func:`chmpc.solver._best_candidate`: the best feasible of the best pure sequence, the
     one-step mixes and the rules on the segment towards ``end``."""
     mixes, found = one_step_mixes(fv, gv, a, n, level)
     direct = np.empty((1 + found.sum(), n, a))
