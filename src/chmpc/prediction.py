@@ -156,15 +156,22 @@ def _compiled_walk(models: LevelKModels, e: _Entries, t: int,
             spec.discount, rule, gamma is None, _MERGE_ABOVE)
         if len(missing) == 0:
             return value, safety
-        ids, kind = np.divmod(np.unique(missing), 3)
-        if (kind == prediction_kernels.TERMS).any():
-            todo = ids[kind == prediction_kernels.TERMS]
-            models.step_terms_ids(e.levels, todo, np.zeros(len(todo), np.int64), t)
-        if (kind == prediction_kernels.SUCCESSORS).any():
-            graph.successors(ids[kind == prediction_kernels.SUCCESSORS])
-        if (kind == prediction_kernels.SAFETY).any():
-            graph.step_safe(ids[kind == prediction_kernels.SAFETY], t)
+        _compute_missing(models, e.levels, missing, t)
     raise AssertionError("the walk kept finding missing data")
+
+
+def _compute_missing(models: LevelKModels, levels: tuple[int, ...], missing: IntArray, t: int) -> None:
+    """The one-step data the compiled walk reported missing (3 id + kind), memoized."""
+    ids, kind = np.divmod(np.unique(missing), 3)
+    terms = ids[kind == prediction_kernels.TERMS]
+    if len(terms):
+        models.step_terms_ids(levels, terms, np.zeros(len(terms), np.int64), t)
+    successors = ids[kind == prediction_kernels.SUCCESSORS]
+    if len(successors):
+        models.graph.successors(successors)
+    safety = ids[kind == prediction_kernels.SAFETY]
+    if len(safety):
+        models.graph.step_safe(safety, t)
 
 
 def _walk_compiled(models: LevelKModels, backend: str) -> bool:
