@@ -223,6 +223,8 @@ def test_summaries_ignore_the_order_of_records(serial: CampaignResult) -> None:
 def test_identification_is_defined_for_a_learning_ego_and_a_human_in_k(tmp_path: Path) -> None:
     spec = tiny(tmp_path, egos=("ch", "oracle", "maximin"), humans=("0", "2", "idm"))
     assert identifiable_cells(spec) == (("ch", "2"),)  # K = {1, 2}; only the CH ego infers the level
+    wide = tiny(tmp_path / "wide", egos=("ch", "ch-k012"), humans=("0", "2", "3"))
+    assert identifiable_cells(wide) == (("ch", "2"), ("ch-k012", "0"), ("ch-k012", "2"))  # each ego's own K
 
 
 # -- the command line ----------------------------------------------------------------------

@@ -41,6 +41,10 @@ def test_egos_are_the_documented_controllers(models) -> None:
     m = models["intersection"]
     ch = make_ego("ch", m, 2)
     assert isinstance(ch, CHEgo) and ch.levels == m.spec.levels and ego_learns(ch)
+    wide = make_ego("ch-k012", m, 0)
+    assert isinstance(wide, CHEgo) and wide.levels == (0, 1, 2) and ego_learns(wide)
+    wide.reset(load_scenario("intersection").x0)
+    np.testing.assert_array_equal(wide.belief, np.full(3, 1.0 / 3.0))
     oracle = make_ego("oracle", m, 3)
     assert oracle.levels == (3,) and not oracle.learn and np.array_equal(oracle.belief, [1.0])
     for k in (1, 2, 3):

@@ -155,12 +155,18 @@ def cell_defined(ego: str, human: str) -> bool:
 
 def identifiable_cells(spec: CampaignSpec) -> tuple[tuple[str, str], ...]:
     """The cells where the time to identify is defined: the ego infers the human's level
-    (:func:`chmpc.eval.egos.ego_learns`) and that level is in the scenario's K."""
+    (:func:`chmpc.eval.egos.ego_learns`) and that level is in the ego's own K."""
     scenario = load_scenario(spec.scenario)
     models = LevelKModels(scenario.game, scenario.spec)  # lazy: nothing is solved here
     levels = {h: human_true_level(h) for h in spec.humans}
-    return tuple((e, h) for e, h in spec.cells if levels[h] in scenario.spec.levels
-                 and ego_learns(make_ego(e, models, levels[h])))
+    out = []
+    for e, h in spec.cells:
+        if levels[h] is None:
+            continue
+        ego = make_ego(e, models, levels[h])
+        if ego_learns(ego) and levels[h] in ego.levels:
+            out.append((e, h))
+    return tuple(out)
 
 
 def episode_seeds(root: int, episodes: int) -> tuple[int, ...]:

@@ -4,6 +4,8 @@ Names (:data:`EGO_NAMES`):
 
 - ``ch``: the paper's controller (Section IV): a belief over K updated by Eq. Bayesian and
   the chance-constrained decision Eq. DM_3 (:class:`CHEgo`);
+- ``ch-k012``: the same controller over the candidate levels K = {0, 1, 2} with a uniform
+  prior, so that a level-0 human is inside its model set;
 - ``oracle``: the same decision with the human's true level known (K = {sigma}, belief fixed
   on it); undefined for a human outside the model set (:class:`UndefinedEgoError`);
 - ``levelk-1``, ``levelk-2``, ``levelk-3``: a fixed level-k ego that answers a level-(k-1)
@@ -30,7 +32,10 @@ from chmpc.simulate import EgoAgent
 #: Fixed level-k egos: name -> k.
 LEVELK_EGOS: dict[str, int] = {"levelk-1": 1, "levelk-2": 2, "levelk-3": 3}
 
-EGO_NAMES: tuple[str, ...] = ("ch", "oracle", *LEVELK_EGOS, "maximin", "level0")
+#: CH egos over other candidate levels than the scenario's K: name -> K (uniform prior).
+CH_LEVEL_EGOS: dict[str, tuple[int, ...]] = {"ch-k012": (0, 1, 2)}
+
+EGO_NAMES: tuple[str, ...] = ("ch", *CH_LEVEL_EGOS, "oracle", *LEVELK_EGOS, "maximin", "level0")
 
 
 class UndefinedEgoError(ChmpcError, ValueError):
@@ -56,8 +61,9 @@ class CHEgo(CHAgent):
     action produces still raises.
     """
 
-    def __init__(self, models: LevelKModels, options: AgentOptions = AgentOptions()) -> None:
-        super().__init__(models, options)
+    def __init__(self, models: LevelKModels, options: AgentOptions = AgentOptions(),
+                 levels: tuple[int, ...] | None = None) -> None:
+        super().__init__(models, options, levels=levels)
         self.impossible_observations = 0
 
     def reset(self, state: FloatArray, t: int = 0, belief: FloatArray | None = None) -> None:
@@ -89,6 +95,8 @@ def make_ego(name: str, models: LevelKModels, true_level: int | None) -> EgoAgen
     _check_name(name)
     if name == "ch":
         return CHEgo(models)
+    if name in CH_LEVEL_EGOS:
+        return CHEgo(models, levels=CH_LEVEL_EGOS[name])
     if name == "oracle":
         if true_level is None:
             raise UndefinedEgoError(name, "undefined against a human outside the model set "
@@ -118,5 +126,5 @@ def _check_name(name: str) -> None:
         raise ConfigError("ego", f"unknown ego {name!r}; expected one of {list(EGO_NAMES)}")
 
 
-__all__ = ["CHEgo", "EGO_NAMES", "LEVELK_EGOS", "UndefinedEgoError", "ego_defined", "ego_learns",
+__all__ = ["CHEgo", "CH_LEVEL_EGOS", "EGO_NAMES", "LEVELK_EGOS", "UndefinedEgoError", "ego_defined", "ego_learns",
            "make_ego", "parse_egos"]
