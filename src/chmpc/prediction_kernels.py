@@ -137,9 +137,6 @@ def _add_last_step(value: np.ndarray, safety: np.ndarray, pre: np.ndarray, sid: 
     tau = horizon - 2
     lam = discount ** (horizon - 1)
     can, miss, n_miss = _expandable(sid, ok, has_next, safe, miss, n_miss)
-    # per (entry, u^1): the children's rewards and survival chances summed over u^2 first
-    acc_value, acc_safety = np.zeros(a1), np.zeros(a1)
-    last = np.ones(a1) if tables else gamma[tau + 1].copy()
     for j in range(len(p)):
         if not can[j]:
             continue
@@ -149,8 +146,6 @@ def _add_last_step(value: np.ndarray, safety: np.ndarray, pre: np.ndarray, sid: 
             ga = 1.0 if tables else gamma[tau, a]
             if ga == 0.0:
                 continue
-            acc_value[:] = 0.0
-            acc_safety[:] = 0.0
             for b in range(a2):
                 w = terms[x, base + 2 * a1 + b] * p[j] * ga
                 if not w > 0.0:
@@ -159,20 +154,13 @@ def _add_last_step(value: np.ndarray, safety: np.ndarray, pre: np.ndarray, sid: 
                 if not _known(known, y):
                     miss, n_miss = _append(miss, n_miss, 3 * y + TERMS)
                     continue
+                stays = alive[j] and safe[x, a, b] == 1
                 for c in range(a1):
-                    acc_value[c] += w * terms[y, base + c]
-                if alive[j] and safe[x, a, b] == 1:
-                    for c in range(a1):
-                        acc_safety[c] += w * terms[y, base + a1 + c]
-            if tables:
-                slot = (pre[j] * a1 + a) * a1
-                for c in range(a1):
-                    value[slot + c] += lam * acc_value[c]
-                    safety[slot + c] += acc_safety[c]
-            else:
-                for c in range(a1):
-                    value[0] += lam * acc_value[c] * last[c]
-                    safety[0] += acc_safety[c] * last[c]
+                    wc = w if tables else w * gamma[tau + 1, c]
+                    slot = (pre[j] * a1 + a) * a1 + c if tables else 0
+                    value[slot] += lam * wc * terms[y, base + c]
+                    if stays:
+                        safety[slot] += wc * terms[y, base + a1 + c]
     return miss, n_miss
 
 
