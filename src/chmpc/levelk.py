@@ -161,12 +161,9 @@ class LevelKModels:
         [reward | survival | pi^{2,k}(x, .)] with
         reward[a] = sum_b pi^{2,k}(x, b) R^1(x, a, b) and survival[a] = sum_b pi^{2,k}(x, b) 1[T(x, a, b) in X_{t+1}]."""
         ids = np.asarray(ids, dtype=np.int64)
-        safety_key = -1 if self.game.time_invariant_safety else int(t)
         a1, a2 = self.graph.n_actions
         width = 2 * a1 + a2
-        memo = self._step_terms.get((levels, safety_key))
-        if memo is None:
-            memo = self._step_terms[(levels, safety_key)] = _MemoRows(len(levels) * width)
+        memo = self._step_terms_store(levels, t)
         if not memo.has_all(ids):
             todo = memo.missing(ids)
             safe = self.graph.step_safe(todo, t).astype(np.float64)
@@ -183,12 +180,18 @@ class LevelKModels:
     def step_terms_memo(self, levels: tuple[int, ...], t: int) -> tuple[FloatArray, np.ndarray]:
         """The memo behind :meth:`step_terms_ids` as views: rows (n, |levels| (2 |U^1| + |U^2|))
         and whether each id's row is known."""
-        safety_key = -1 if self.game.time_invariant_safety else int(t)
-        memo = self._step_terms.get((levels, safety_key))
+        memo = self._step_terms_store(levels, t)
+        return memo.rows.view, memo.known.view
+
+    def _step_terms_store(self, levels: tuple[int, ...], t: int) -> _MemoRows:
+        """The step-terms memo of ``levels`` for the safe set of time t (one for all t when
+        the safe set does not change), created empty on first use."""
+        key = (levels, -1 if self.game.time_invariant_safety else int(t))
+        memo = self._step_terms.get(key)
         if memo is None:
             width = 2 * self.graph.n_actions[0] + self.graph.n_actions[1]
-            memo = self._step_terms[(levels, safety_key)] = _MemoRows(len(levels) * width)
-        return memo.rows.view, memo.known.view
+            memo = self._step_terms[key] = _MemoRows(len(levels) * width)
+        return memo
 
     # -- the W recursion ---------------------------------------------------------------
     def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
