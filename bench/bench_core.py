@@ -6,11 +6,11 @@ decision state):
 
 1. the level-k model build (offline, timed separately): pi^{2,k} for k in K at every state
    the decisions can reach within N - 1 steps (which also builds the pi^{1,k-1} they need);
-2. ``chmpc.decision.decide`` (the fast engine), median time per decision over repeats, after
+2. ``chmpc.engine.decision.decide`` (the fast engine), median time per decision over repeats, after
    the models are built (shared by both methods, so neither pays for them);
-3. ``chmpc.decision.decide_paper`` (SLSQP with finite-difference derivatives from a uniform
+3. ``chmpc.engine.decision.decide_paper`` (SLSQP with finite-difference derivatives from a uniform
    start on top of the same fast forward prediction): median time per decision;
-4. ``chmpc.dense.dense_value`` + ``dense_safety`` (the paper's literal Kronecker formulas) at
+4. ``chmpc.engine.prediction.dense.dense_value`` + ``dense_safety`` (the paper's literal Kronecker formulas) at
    the fast engine's Gamma, ONE evaluation, where the block-diagonal matrix fits in memory;
 5. the ratio paper / fast;
 6. peak memory of each (``tracemalloc`` peak of one call, measured in a separate run so that
@@ -57,13 +57,13 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 import chmpc  # noqa: E402
-from chmpc.dense import DenseModel, dense_safety, dense_value  # noqa: E402
-from chmpc.game import GameSpec  # noqa: E402
-from chmpc.levelk import LevelKModels  # noqa: E402
-from chmpc.prediction import predict, sequence_tables  # noqa: E402
-from chmpc.tabular import TabularGame  # noqa: E402
+from chmpc.engine.prediction.dense import DenseModel, dense_safety, dense_value  # noqa: E402
+from chmpc.core.game import GameSpec  # noqa: E402
+from chmpc.engine.levelk import LevelKModels  # noqa: E402
+from chmpc.engine.prediction.sparse import predict, sequence_tables  # noqa: E402
+from chmpc.core.tabular import TabularGame  # noqa: E402
 
-import chmpc.decision as DECIDE_MOD  # noqa: E402  (functions looked up on it at call time)
+import chmpc.engine.decision as DECIDE_MOD  # noqa: E402  (functions looked up on it at call time)
 
 LEVELS = (1, 2)
 PRIOR = (0.5, 0.5)
@@ -238,7 +238,7 @@ def traced_peak(fn: Callable[[], object]) -> tuple[float, object]:
 
 
 class CountingPredict:
-    """Wraps chmpc.decision.predict to count the paper method's forward passes and distinct points."""
+    """Wraps chmpc.engine.decision.predict to count the paper method's forward passes and distinct points."""
 
     def __init__(self) -> None:
         self.calls = 0
@@ -644,7 +644,7 @@ def environment() -> str:
             f"scipy {scipy.__version__} | chmpc {getattr(chmpc, '__version__', '?')} | "
             f"{platform.machine()} {platform.system()} | os.cpu_count() = {os.cpu_count()}, "
             f"usable CPUs = {usable_cpus()} | {blas_threads_summary()} | solver kernels: "
-            f"{'numba ' + _numba_version() if chmpc.compiled.AVAILABLE else 'numpy only'}")
+            f"{'numba ' + _numba_version() if chmpc.engine.backend.AVAILABLE else 'numpy only'}")
 
 
 def _numba_version() -> str:

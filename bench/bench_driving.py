@@ -5,7 +5,7 @@ packaged default start with seed 0, it measures:
 
 1. cold: fresh level-k models, the closed loop (``chmpc.run_episode``): median and max decision
    time per step, the first decision's time, and the number of states the models touched;
-2. the offline tables of the level-k models for the default start (``chmpc.tables``, shared by
+2. the offline tables of the level-k models for the default start (``chmpc.engine.tables``, shared by
    both human levels): build seconds, roots, states, file size on disk, reload time from disk;
 3. warm: the closed loop on the tables reloaded from disk (a fresh reload for every run, so no
    run profits from another's misses): median / p90 / max decision time per step and the table
@@ -53,8 +53,8 @@ if __name__ == "__main__":
 import numpy as np
 
 import chmpc
-from chmpc import tables
-from chmpc.driving import Scenario, load_scenario
+from chmpc.engine import tables
+from chmpc.scenarios import Scenario, load_scenario
 
 SCENARIOS = ("intersection", "overtaking", "merging")
 HUMAN_LEVELS = (1, 2)
@@ -270,7 +270,7 @@ class ScenarioResult:
 
 
 def table_file(sc: Scenario, cache_dir: Path, depth: int) -> Path:
-    """The file :func:`chmpc.tables.cached_models` uses for the default start (same key)."""
+    """The file :func:`chmpc.engine.tables.cached_models` uses for the default start (same key)."""
     key = tables.fingerprint((sc.config, np.asarray(sc.x0).tolist(), depth), sc.spec)
     path = cache_dir / f"{sc.name}-{key}.npz"
     if path.is_file():

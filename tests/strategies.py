@@ -18,8 +18,8 @@ import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from chmpc.game import GameSpec
-from chmpc.tabular import TabularGame
+from chmpc.core.game import GameSpec
+from chmpc.core.tabular import TabularGame
 
 #: Settings shared by the property tests: small examples, no per-example deadline.
 FAST = settings(max_examples=40, deadline=None,
@@ -199,7 +199,7 @@ def tables_fg(draw, max_a: int = 4, max_n: int = 3, min_n: int = 1):
 # -- small helpers shared by the test modules ------------------------------------------------
 def models_of(case: Case):
     """Fresh LevelKModels of a case."""
-    from chmpc.levelk import LevelKModels
+    from chmpc.engine.levelk import LevelKModels
 
     return LevelKModels(case.game, case.spec)
 
@@ -212,7 +212,7 @@ def library_pi2(models, case: Case) -> dict[int, np.ndarray]:
 
 def dense_of(case: Case, pi2: dict[int, np.ndarray], safe=None):
     """The paper's literal dense model of a case (safe: t -> (S,) bool, default the game's)."""
-    from chmpc.dense import DenseModel
+    from chmpc.engine.prediction.dense import DenseModel
 
     table = np.asarray(case.game.safe, bool)
     return DenseModel(next_state=np.asarray(case.game.next_state), reward1=np.asarray(case.game.reward1),

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chmpc import CHAgent, GameSpec, LevelKModels, TabularGame, decide
-from chmpc.baselines import Level0Agent, MaximinAgent, levelk_agent, open_loop_tables, oracle_agent
+from chmpc.engine.baselines import Level0Agent, MaximinAgent, levelk_agent, open_loop_tables, oracle_agent
 
 
 def random_game(seed: int, s: int = 5, a1: int = 3, a2: int = 2, n: int = 2) -> tuple[TabularGame, GameSpec]:

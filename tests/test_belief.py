@@ -9,12 +9,12 @@ from hypothesis import strategies as st
 from oracles import LevelKOracle, bayes_direct
 from strategies import beliefs, cases, dense_of, fast, library_pi2, models_of
 
-from chmpc.belief import belief_after, level_likelihoods, prior_belief, update_belief
-from chmpc.dense import dense_bayes
-from chmpc.errors import ConfigError, ImpossibleObservationError
-from chmpc.game import GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.tabular import TabularGame
+from chmpc.engine.belief import belief_after, level_likelihoods, prior_belief, update_belief
+from chmpc.engine.prediction.dense import dense_bayes
+from chmpc.core.errors import ConfigError, ImpossibleObservationError
+from chmpc.core.game import GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.core.tabular import TabularGame
 
 
 @fast(150)

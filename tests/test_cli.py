@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 
-from chmpc.agent import AgentOptions, CHAgent
-from chmpc.belief import belief_after
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.belief import belief_after
 from chmpc.cli import main
 from chmpc.cli.common import dumps, json_safe
-from chmpc.decision import decide
-from chmpc.game import GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.tabular import TabularGame, load_tabular, save_tabular
+from chmpc.engine.decision import decide
+from chmpc.core.game import GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.simulate import LevelKHuman, run_episode
+from chmpc.core.tabular import TabularGame, load_tabular, save_tabular
 
 S, A1, A2 = 7, 2, 3
 LEVELS, PRIOR = (1, 2), (0.3, 0.7)

@@ -31,7 +31,7 @@ from strategies import (
     tables_fg,
 )
 
-from chmpc.decision import (
+from chmpc.engine.decision import (
     Decision,
     SolverOptions,
     best_on_simplex,
@@ -43,10 +43,10 @@ from chmpc.decision import (
     pure_gamma,
     solve_tables,
 )
-from chmpc.game import GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.prediction import predict, sequence_tables
-from chmpc.tabular import TabularGame
+from chmpc.core.game import GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.prediction.sparse import predict, sequence_tables
+from chmpc.core.tabular import TabularGame
 
 TOL = 1e-9  # the solver's feasibility slack (SolverOptions.feasibility_tol)
 
@@ -355,7 +355,7 @@ def test_decision_respects_the_chance_constraint_on_the_fast_prediction(case, da
 @given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.floats(0.0, 1.0))
 def test_small_and_rowwise_simplex_lps_agree_with_the_vector_one(seed, n, level):
     """The plain-Python and the row-wise closed forms give best_on_simplex's optimum."""
-    from chmpc.solver import _rowwise_simplex_lp, _small_simplex_lp
+    from chmpc.engine.solver.steps import _rowwise_simplex_lp, _small_simplex_lp
 
     rng = np.random.default_rng(seed)
     a, b = rng.normal(size=n), np.round(rng.random(n), 1)

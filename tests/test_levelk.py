@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from oracles import LevelKOracle
 from strategies import cases, fast, models_of
 
-from chmpc.game import GameSpec
-from chmpc.levelk import LevelKModels, softmax
-from chmpc.tabular import TabularGame
+from chmpc.core.game import GameSpec
+from chmpc.engine.levelk import LevelKModels, softmax
+from chmpc.core.tabular import TabularGame
 
 
 @fast(120)

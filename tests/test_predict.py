@@ -1,6 +1,6 @@
 """Prediction over the augmented state (Props. 1 and 2, Eq. state_prediction).
 
-Three oracles: the paper's literal dense Kronecker formulas (:mod:`chmpc.dense`, to 1e-10), plain
+Three oracles: the paper's literal dense Kronecker formulas (:mod:`chmpc.engine.prediction.dense`, to 1e-10), plain
 enumeration of every trajectory (:func:`oracles.enumerate_prediction`, with the oracle's own
 level-k policies), and Monte Carlo sampling of trajectories with a seeded Generator.
 """
@@ -32,13 +32,13 @@ from strategies import (
     scenarios,
 )
 
-from chmpc.compiled import AVAILABLE as COMPILED
-from chmpc.decision import multilinear, pure_gamma
-from chmpc.dense import dense_safety, dense_value, dense_value_next_state
-from chmpc.game import Game, GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.prediction import predict, sequence_tables
-from chmpc.tabular import TabularGame
+from chmpc.engine.backend import AVAILABLE as COMPILED
+from chmpc.engine.decision import multilinear, pure_gamma
+from chmpc.engine.prediction.dense import dense_safety, dense_value, dense_value_next_state
+from chmpc.core.game import Game, GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.prediction.sparse import predict, sequence_tables
+from chmpc.core.tabular import TabularGame
 
 
 @fast(200)
@@ -299,7 +299,7 @@ def test_levels_override(sc, levels, data):
 def test_merging_duplicates_changes_nothing(backend, sc, t):
     """The merge of duplicate entries (used only on large trees) against no merge at all and
     against the dense formulas: the same value, safety and tables, whichever layers merge."""
-    from chmpc import prediction
+    from chmpc.engine.prediction import sparse as prediction
 
     case, x, b, g = sc
     models = models_of(case)
@@ -330,7 +330,7 @@ def test_compiled_walk_equals_numpy_walk(sc, t, merge):
     """The compiled walk (prediction_kernels) against the numpy walk, on cold models (the walk
     reports the missing one-step data and is run again) and warm ones, with and without merges:
     the same value, safety and tables, and a warm walk repeats a cold one bit for bit."""
-    from chmpc import prediction
+    from chmpc.engine.prediction import sparse as prediction
 
     if not COMPILED:
         pytest.skip("numba is not installed")

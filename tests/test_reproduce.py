@@ -8,9 +8,9 @@ import pytest
 from click.testing import CliRunner, Result
 
 from chmpc.cli import main
-from chmpc.driving import config_path
-from chmpc.reproduce import HUMAN_LEVELS, SCENARIO_NAMES
-from chmpc.trace import Trace
+from chmpc.scenarios import config_path
+from chmpc.studies.reproduce import HUMAN_LEVELS, SCENARIO_NAMES
+from chmpc.core.trace import Trace
 
 
 def invoke(*args: object) -> Result:

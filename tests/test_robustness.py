@@ -11,10 +11,10 @@ import pytest
 from click.testing import CliRunner, Result
 
 from chmpc.cli import main
-from chmpc.driving import load_scenario
-from chmpc.errors import ConfigError
-from chmpc.reproduce import SCENARIO_NAMES
-from chmpc.robustness import (CHECKS, GridResult, IntersectionGrid, MergingGrid, OvertakingGrid,
+from chmpc.scenarios import load_scenario
+from chmpc.core.errors import ConfigError
+from chmpc.studies.reproduce import SCENARIO_NAMES
+from chmpc.studies.robustness import (CHECKS, GridResult, IntersectionGrid, MergingGrid, OvertakingGrid,
                               Start, StartGrid, default_grid, fractions_markdown, load_start,
                               run_grid, runs_total, same_game)
 

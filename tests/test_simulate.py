@@ -11,14 +11,14 @@ from hypothesis import strategies as st
 from oracles import hoeffding_halfwidth
 from strategies import cases, fast, make_tables, models_of
 
-from chmpc.agent import AgentOptions, CHAgent
-from chmpc.belief import update_belief
-from chmpc.decision import decide
-from chmpc.game import GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.tabular import TabularGame
-from chmpc.trace import StepDecision, Trace
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.belief import update_belief
+from chmpc.engine.decision import decide
+from chmpc.core.game import GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.simulate import LevelKHuman, run_episode
+from chmpc.core.tabular import TabularGame
+from chmpc.core.trace import StepDecision, Trace
 
 
 def _episode(case, true_level: int, x0: int, steps: int, seed: int, act: str = "argmax",

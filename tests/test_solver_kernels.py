@@ -1,4 +1,4 @@
-"""The compiled solver kernels (chmpc.solver_kernels) against the numpy steps of chmpc.solver.
+"""The compiled solver kernels (chmpc.engine.solver.compiled) against the numpy steps of chmpc.engine.solver.steps.
 
 Where numba is not installed the kernels are plain Python functions and these tests check the
 same loops interpreted. On continuous random tables ties have probability zero, so the two
@@ -14,9 +14,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from strategies import fast, tables_fg
 
-import chmpc.decision as D
-import chmpc.solver as S
-from chmpc import solver_kernels as K
+import chmpc.engine.decision as D
+import chmpc.engine.solver.steps as S
+from chmpc.engine.solver import compiled as K
 
 
 def _random_gamma(rng: np.random.Generator, n: int, a: int, sparse: bool = False) -> np.ndarray:

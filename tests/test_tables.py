@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from chmpc import CHAgent, GameSpec, LevelKHuman, LevelKModels, TabularGame, decide, run_episode
-from chmpc.tables import cached_models, load_tables, reachable, save_tables, tabulate
+from chmpc.engine.tables import cached_models, load_tables, reachable, save_tables, tabulate
 
 
 def small_game(seed: int = 0, s: int = 12) -> tuple[TabularGame, GameSpec]:

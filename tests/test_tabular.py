@@ -12,15 +12,15 @@ from hypothesis import given
 from oracles import LevelKOracle, enumerate_prediction, safe_set_step
 from strategies import Case, cases, fast, make_tables
 
-from chmpc.agent import CHAgent
-from chmpc.belief import update_belief
-from chmpc.decision import decide
-from chmpc.errors import ConfigError
-from chmpc.game import Game, GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.prediction import predict, sequence_tables
-from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.tabular import (
+from chmpc.engine.agent import CHAgent
+from chmpc.engine.belief import update_belief
+from chmpc.engine.decision import decide
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import Game, GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.prediction.sparse import predict, sequence_tables
+from chmpc.engine.simulate import LevelKHuman, run_episode
+from chmpc.core.tabular import (
     REQUIRED,
     TabularGame,
     load_tabular,

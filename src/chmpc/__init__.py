@@ -6,16 +6,16 @@ The public API, re-exported. Equation labels refer to Li, Li, Girard and Kolmano
 theory, Bayesian inference, and predictive control".
 """
 
-from chmpc.agent import AgentOptions, CHAgent
-from chmpc.belief import belief_after, level_likelihoods, prior_belief, update_belief
-from chmpc.decision import Decision, SolverOptions, decide, decide_paper, solve_tables
-from chmpc.errors import ChmpcError, ConfigError, ImpossibleObservationError
-from chmpc.game import Game, GameSpec
-from chmpc.levelk import LevelKModels, softmax
-from chmpc.prediction import Prediction, SequenceTables, predict, sequence_tables
-from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
-from chmpc.trace import StepDecision, Trace
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.belief import belief_after, level_likelihoods, prior_belief, update_belief
+from chmpc.engine.decision import Decision, SolverOptions, decide, decide_paper, solve_tables
+from chmpc.core.errors import ChmpcError, ConfigError, ImpossibleObservationError
+from chmpc.core.game import Game, GameSpec
+from chmpc.engine.levelk import LevelKModels, softmax
+from chmpc.engine.prediction.sparse import Prediction, SequenceTables, predict, sequence_tables
+from chmpc.engine.simulate import LevelKHuman, run_episode
+from chmpc.core.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
+from chmpc.core.trace import StepDecision, Trace
 
 __version__ = "0.1.0"
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from chmpc.errors import ConfigError
+from chmpc.core.errors import ConfigError
 from chmpc.eval.backends import (Batch, EpisodeTask, Runner, default_runner, process_batches, run_batch,
                                  run_batches, serial_batches)
 from chmpc.eval.campaign import CampaignSpec, make_batches, run_campaign

@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner, Result
 
 from chmpc.cli import main
-from chmpc.errors import ConfigError
+from chmpc.core.errors import ConfigError
 from chmpc.eval.campaign import (EPISODES_FILE, SPEC_FILE, SUMMARY_JSON, SUMMARY_MD, CampaignResult,
                                  CampaignSpec, episode_seeds, identifiable_cells, pending_tasks,
                                  run_campaign)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from chmpc import CHAgent, ConfigError, ImpossibleObservationError, LevelKModels
-from chmpc.baselines import Level0Agent, MaximinAgent
-from chmpc.driving import SCENARIOS, load_scenario
+from chmpc.engine.baselines import Level0Agent, MaximinAgent
+from chmpc.scenarios import SCENARIOS, load_scenario
 from chmpc.eval.egos import (EGO_NAMES, CHEgo, UndefinedEgoError, ego_defined, ego_learns, make_ego,
                              parse_egos)
 

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from chmpc import ConfigError
-from chmpc.driving import SCENARIOS, load_scenario
+from chmpc.scenarios import SCENARIOS, load_scenario
 from chmpc.eval.egos import UndefinedEgoError
 from chmpc.eval.episode import (ROW_COLUMNS, EpisodeRecord, ModelCache, completion_step, pair_defined,
                                 paper_return, record_from_trace, run_record, simulate_record,
                                 step_safety)
 from chmpc.eval.starts import (START_DISTRIBUTIONS, IntersectionStarts, OvertakingStarts, check_start,
                                sample_start, start_distribution)
-from chmpc.trace import StepDecision, Trace
+from chmpc.core.trace import StepDecision, Trace
 
 
 @pytest.fixture(scope="module")

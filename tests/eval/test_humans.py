@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from chmpc import ConfigError, LevelKHuman
-from chmpc.driving import SCENARIOS, load_scenario
+from chmpc.scenarios import SCENARIOS, load_scenario
 from chmpc.eval.episode import ModelCache, step_safety
 from chmpc.eval.humans import (HUMAN_NAMES, IDMHuman, IDMParams, VariantLevelKHuman, braking_distance,
                                check_compatible, human_true_level, human_variant, idm_acceleration,

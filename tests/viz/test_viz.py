@@ -14,8 +14,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from PIL import Image
 
-from chmpc.driving.road import CAR_LENGTH, Highway, Intersection, MergeSection, MergingRoad
-from chmpc.trace import StepDecision, Trace
+from chmpc.scenarios.road import CAR_LENGTH, Highway, Intersection, MergeSection, MergingRoad
+from chmpc.core.trace import StepDecision, Trace
 from chmpc.viz import (car_patches, draw_scene, figure_for, first_confident_step, interpolate_poses,
                        plot_belief, save_case, save_gif)
 from chmpc.viz.scene import CAR_WIDTH, MERGE_MARKING_COLOR, road_view
@@ -267,7 +267,7 @@ def test_bad_inputs() -> None:
 def test_viz_imports_only_records_and_geometry() -> None:
     """The pictures read traces, road geometry and campaign summaries; never the math."""
     viz = Path(__import__("chmpc.viz").viz.__file__).parent
-    allowed = {"chmpc.trace", "chmpc.driving.road", "chmpc.eval.summary"}
+    allowed = {"chmpc.core.trace", "chmpc.scenarios.road", "chmpc.eval.summary"}
     for src in viz.glob("*.py"):
         for node in ast.walk(ast.parse(src.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("chmpc"):
@@ -279,8 +279,8 @@ def test_viz_imports_only_records_and_geometry() -> None:
 
 
 def test_headless_and_no_pyplot() -> None:
-    code = ("import sys; import chmpc.viz as v; from chmpc.driving.road import Highway; "
-            "from chmpc.trace import Trace, StepDecision; "
+    code = ("import sys; import chmpc.viz as v; from chmpc.scenarios.road import Highway; "
+            "from chmpc.core.trace import Trace, StepDecision; "
             "d = StepDecision(((1.0,),), 0.0, 1.0, None, True); "
             "t = Trace((1, 2), 1, 0, ((0., 1.8, 8., 10., 5.4, 8.), (8., 1.8, 8., 18., 5.4, 8.)), (0,), (0,), "
             "((.5, .5), (.6, .4)), (d,), (0.,)); "

@@ -4,7 +4,7 @@ Bad input (a malformed file, an inconsistent history, an out-of-range option) is
 one line ``error: <field>: <problem>`` on stderr with exit code 2 and nothing on stdout; bad
 option syntax is left to click's own usage errors (also exit code 2). Subcommands live in
 sibling modules and report bad input by raising :class:`InputError` (or a
-:class:`chmpc.errors.ChmpcError` inside :func:`user_errors`).
+:class:`chmpc.core.errors.ChmpcError` inside :func:`user_errors`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import IO, Any
 import click
 import numpy as np
 
-from chmpc.errors import ChmpcError, ConfigError
+from chmpc.core.errors import ChmpcError, ConfigError
 
 #: Exit code of every input error (the same as click's usage errors).
 INPUT_ERROR_EXIT = 2

@@ -10,8 +10,8 @@ import click
 from tqdm import tqdm
 
 from chmpc.cli.common import InputError, main, user_errors
-from chmpc.reproduce import SCENARIO_NAMES
-from chmpc.robustness import GridResult, StartRun, default_grid, fractions_markdown, run_grid, runs_total
+from chmpc.studies.reproduce import SCENARIO_NAMES
+from chmpc.studies.robustness import GridResult, StartRun, default_grid, fractions_markdown, run_grid, runs_total
 
 
 def scenario_names(given: Sequence[str]) -> tuple[str, ...]:

@@ -8,9 +8,9 @@ import click
 from tqdm import tqdm
 
 from chmpc.cli.common import InputError, main, user_errors
-from chmpc.driving import load_scenario
-from chmpc.driving.paper import EXPECTED, describe
-from chmpc.reproduce import (
+from chmpc.scenarios import load_scenario
+from chmpc.scenarios.paper import EXPECTED, describe
+from chmpc.studies.reproduce import (
     HUMAN_LEVELS,
     SCENARIO_NAMES,
     CaseResult,
@@ -19,7 +19,7 @@ from chmpc.reproduce import (
     summary_markdown,
     write_case,
 )
-from chmpc.tables import default_cache_dir
+from chmpc.engine.tables import default_cache_dir
 
 
 def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> None:

@@ -1,6 +1,6 @@
 """``chmpc tabular GAME.npz``: a finite game's level-k policies, level belief and decision.
 
-The level-k policies of a tabular game (:mod:`chmpc.tabular`), the belief over the
+The level-k policies of a tabular game (:mod:`chmpc.core.tabular`), the belief over the
 environment's level after an observed history, the decision (DM_3) at the current state
 and, optionally, a closed-loop episode against a level-k environment player.
 """
@@ -15,16 +15,16 @@ from typing import Any
 import click
 import numpy as np
 
-from chmpc.agent import AgentOptions, CHAgent
-from chmpc.belief import prior_belief, update_belief
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.belief import prior_belief, update_belief
 from chmpc.cli.common import InputError, dumps, format_table, main, user_errors
-from chmpc.decision import Decision, decide
-from chmpc.errors import ConfigError
-from chmpc.game import FloatArray, GameSpec
-from chmpc.levelk import LevelKModels
-from chmpc.simulate import LevelKHuman, run_episode
-from chmpc.tabular import TabularGame, load_tabular
-from chmpc.trace import Trace
+from chmpc.engine.decision import Decision, decide
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray, GameSpec
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.simulate import LevelKHuman, run_episode
+from chmpc.core.tabular import TabularGame, load_tabular
+from chmpc.core.trace import Trace
 
 #: The keys of a decision in the JSON output of ``chmpc tabular``.
 DECISION_KEYS = ("gamma", "value", "safety", "upper_bound", "feasible", "action")

@@ -33,7 +33,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from chmpc.errors import ConfigError
+from chmpc.core.errors import ConfigError
 
 #: The backends, the default first.
 BACKENDS = ("process", "ray")

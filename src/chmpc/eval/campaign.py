@@ -38,15 +38,15 @@ from typing import Any, Self
 import numpy as np
 from tqdm import tqdm
 
-from chmpc.driving import load_scenario
-from chmpc.errors import ConfigError
+from chmpc.scenarios import load_scenario
+from chmpc.core.errors import ConfigError
 from chmpc.eval.backends import BACKENDS, Batch, EpisodeTask, Runner, default_runner, run_batches
 from chmpc.eval.egos import ego_learns, make_ego, parse_egos
 from chmpc.eval.episode import pair_defined
 from chmpc.eval.humans import human_true_level, parse_humans
 from chmpc.eval.summary import CampaignSummary, json_ready, summarize
-from chmpc.levelk import LevelKModels
-from chmpc.reproduce import SCENARIO_NAMES
+from chmpc.engine.levelk import LevelKModels
+from chmpc.studies.reproduce import SCENARIO_NAMES
 
 #: The files of a campaign directory.
 SPEC_FILE = "campaign.json"

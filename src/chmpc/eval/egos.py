@@ -11,7 +11,7 @@ Names (:data:`EGO_NAMES`):
 - ``levelk-1``, ``levelk-2``, ``levelk-3``: a fixed level-k ego that answers a level-(k-1)
   human only (the level-k rule of Section III-A), whatever the human really is;
 - ``maximin``: the worst-case decision Eq. DM_maximin with the hard constraint held against
-  every human sequence (:class:`chmpc.baselines.MaximinAgent`);
+  every human sequence (:class:`chmpc.engine.baselines.MaximinAgent`);
 - ``level0``: the game's level-0 policy pi^{1,0}, the human a stationary obstacle.
 
 Every ego applies the most likely action of its decision (``AgentOptions.act = "argmax"``),
@@ -21,13 +21,13 @@ so an ego draws nothing from the episode's Generator.
 from __future__ import annotations
 
 
-from chmpc.agent import AgentOptions, CHAgent
-from chmpc.baselines import Level0Agent, MaximinAgent, levelk_agent, oracle_agent
-from chmpc.errors import ChmpcError, ConfigError, UnexplainedObservationError
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.baselines import Level0Agent, MaximinAgent, levelk_agent, oracle_agent
+from chmpc.core.errors import ChmpcError, ConfigError, UnexplainedObservationError
 from chmpc.eval.humans import _parse_names
-from chmpc.game import FloatArray
-from chmpc.levelk import LevelKModels
-from chmpc.simulate import EgoAgent
+from chmpc.core.game import FloatArray
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.simulate import EgoAgent
 
 #: Fixed level-k egos: name -> k.
 LEVELK_EGOS: dict[str, int] = {"levelk-1": 1, "levelk-2": 2, "levelk-3": 3}

@@ -6,7 +6,7 @@
 
 :func:`run_record` is a pure function of its arguments: it draws the start from
 ``numpy.random.default_rng(seed)`` first (:func:`chmpc.eval.starts.sample_start`), then runs
-the closed loop (:func:`chmpc.simulate.run_episode`) with the same Generator. The cache only
+the closed loop (:func:`chmpc.engine.simulate.run_episode`) with the same Generator. The cache only
 saves work: the level-k models are an exact memo, so what is cached changes no action (the
 last bits of a floating-point sum may differ with the order the memo was filled in, which
 moves no decision; the tests check a fresh cache against a warm one).
@@ -14,7 +14,7 @@ moves no decision; the tests check a fresh cache against a warm one).
 The metrics (see :class:`EpisodeRecord`) are computed from the trace:
 
 - collision: the pairwise part of Omega violated at some step, checked between samples at the
-  instants of :class:`chmpc.driving.base.CheckPoints` (the scenario's safety.check mode);
+  instants of :class:`chmpc.scenarios.base.CheckPoints` (the scenario's safety.check mode);
 - violation_rate: the fraction of steps where the whole Omega (pairwise and the ego's road
   constraint of Eq. safety_merge) was violated, checked the same way;
 - success / time_to_complete: the task done (intersection: the ego cleared the conflict
@@ -38,19 +38,19 @@ from typing import Any
 
 import numpy as np
 
-from chmpc.driving import SCENARIOS, Scenario, load_scenario
-from chmpc.driving.base import DrivingGame, Motion, car_points
-from chmpc.driving.paper import identification_step
-from chmpc.errors import ConfigError
+from chmpc.scenarios import SCENARIOS, Scenario, load_scenario
+from chmpc.scenarios.base import DrivingGame, Motion, car_points
+from chmpc.scenarios.paper import identification_step
+from chmpc.core.errors import ConfigError
 from chmpc.eval.egos import EGO_NAMES, ego_defined, ego_learns, make_ego
 from chmpc.eval.humans import HUMAN_NAMES, VARIANTS, human_true_level, load_variant, make_human
 from chmpc.eval.starts import sample_start
-from chmpc.game import BoolArray, FloatArray
-from chmpc.levelk import LevelKModels
-from chmpc.simulate import run_episode
-from chmpc.trace import Trace
+from chmpc.core.game import BoolArray, FloatArray
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.simulate import run_episode
+from chmpc.core.trace import Trace
 
-#: Belief threshold of the time-to-identify metric (as in the issue and chmpc.robustness).
+#: Belief threshold of the time-to-identify metric (as in the issue and chmpc.studies.robustness).
 IDENTIFY_THRESHOLD = 0.9
 
 

@@ -26,15 +26,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from chmpc.driving import Scenario, load_scenario
-from chmpc.driving.base import GEOMETRY_TOL, CarModel, DrivingGame
-from chmpc.driving.highway import HighwayGame
-from chmpc.driving.intersection import IntersectionGame
-from chmpc.driving.vehicle import feasible
-from chmpc.errors import ConfigError
-from chmpc.game import FloatArray
-from chmpc.levelk import LevelKModels
-from chmpc.simulate import LevelKHuman
+from chmpc.scenarios import Scenario, load_scenario
+from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame
+from chmpc.scenarios.highway import HighwayGame
+from chmpc.scenarios.intersection import IntersectionGame
+from chmpc.scenarios.vehicle import feasible
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.simulate import LevelKHuman
 
 #: The level-k humans of the ego's own hierarchy, by name.
 LEVEL_HUMANS: dict[str, int] = {"0": 0, "1": 1, "2": 2, "3": 3}

@@ -18,11 +18,11 @@ order the fields are listed:
 Why these numbers: every start is a genuine interaction (both cars reach the conflict
 together within a few seconds) from which the ego can still brake to a stop before the
 conflict (4 m/s^2 from 8 m/s takes 8 m at the intersection), and they span the grids of
-:mod:`chmpc.robustness` with some room.
+:mod:`chmpc.studies.robustness` with some room.
 
 The lattice: with dt = 1 s and integer speeds and accelerations a position moves by
 v + a / 2 per step, a multiple of 0.5 m, so every state reached from a start on the 0.5 m
-grid stays on it, exactly in binary floating point (see :mod:`chmpc.driving.vehicle`); the
+grid stays on it, exactly in binary floating point (see :mod:`chmpc.scenarios.vehicle`); the
 configs accept any multiple of 0.25 m, and the default starts lie on the 0.5 m grid, so the
 sampled episodes share the default's states and the level-k memo.
 
@@ -38,9 +38,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from chmpc.driving import Scenario, load_scenario
-from chmpc.errors import ConfigError
-from chmpc.game import FloatArray
+from chmpc.scenarios import Scenario, load_scenario
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
 
 #: The grid of sampled positions [m].
 POSITION_STEP = 0.5

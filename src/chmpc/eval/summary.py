@@ -29,7 +29,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from chmpc.errors import ConfigError
+from chmpc.core.errors import ConfigError
 
 #: The standard normal quantile of a two-sided 95% interval.
 Z95 = 1.959963984540054

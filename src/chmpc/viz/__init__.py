@@ -1,7 +1,7 @@
 """Pictures of a driving episode: paper-like snapshots, the belief over levels, an animated GIF.
 
-Inputs are a :class:`chmpc.trace.Trace` (state rows (x1, y1, v1, x2, y2, v2)) and the road
-geometry of :mod:`chmpc.driving.road` (Intersection, Highway or MergingRoad). Everything is
+Inputs are a :class:`chmpc.core.trace.Trace` (state rows (x1, y1, v1, x2, y2, v2)) and the road
+geometry of :mod:`chmpc.scenarios.road` (Intersection, Highway or MergingRoad). Everything is
 headless: figures are :class:`matplotlib.figure.Figure` objects with an Agg canvas, no pyplot.
 
 - :func:`draw_scene` -- snapshots of one episode (panels, or overlaid in one axes);
@@ -10,7 +10,7 @@ headless: figures are :class:`matplotlib.figure.Figure` objects with an Agg canv
 - :func:`save_gif` -- an animated GIF, interpolated along the double-integrator path;
 - :func:`save_case` -- all three pictures of one case written to a directory.
 
-The math modules never import this package; it imports only chmpc.trace and chmpc.driving.road.
+The math modules never import this package; it imports only chmpc.core.trace and chmpc.scenarios.road.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from chmpc.trace import Trace
+from chmpc.core.trace import Trace
 from chmpc.viz.animate import animate, interpolate_poses, save_gif
 from chmpc.viz.belief import first_confident_step, plot_belief
 from chmpc.viz.scene import (Road, car_patches, default_steps, draw_overlay, draw_panels, draw_road,

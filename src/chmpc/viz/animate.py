@@ -24,8 +24,8 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from chmpc.driving.road import Intersection
-from chmpc.trace import Trace
+from chmpc.scenarios.road import Intersection
+from chmpc.core.trace import Trace
 from chmpc.viz.scene import (Road, _along_axis, _legend_handles, _setup_axes, add_car, car_outline,
                              car_windshield, draw_road, headings, road_view, state_array)
 

@@ -14,7 +14,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from chmpc.trace import Trace
+from chmpc.core.trace import Trace
 
 #: The belief the tests and the README call "identified".
 THRESHOLD = 0.9

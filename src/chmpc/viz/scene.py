@@ -1,7 +1,7 @@
 """Paper-like snapshots of a driving episode (the paper's Figs. 1-3), drawn to scale.
 
-The road comes from :mod:`chmpc.driving.road` (Intersection, Highway or MergingRoad) and the
-cars from a :class:`chmpc.trace.Trace`, whose state rows are (x1, y1, v1, x2, y2, v2): each
+The road comes from :mod:`chmpc.scenarios.road` (Intersection, Highway or MergingRoad) and the
+cars from a :class:`chmpc.core.trace.Trace`, whose state rows are (x1, y1, v1, x2, y2, v2): each
 car's world position [m] (taken as the centre of the car) and its speed [m/s] along its own
 road's heading; car 1 is the automated ego (blue), car 2 the human driver (red). At the
 intersection the ego heads east and the human north; on the highway both head east (+x).
@@ -28,8 +28,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon, Rectangle
 
-from chmpc.driving.road import CAR_LENGTH, Highway, Intersection, MergingRoad
-from chmpc.trace import Trace
+from chmpc.scenarios.road import CAR_LENGTH, Highway, Intersection, MergingRoad
+from chmpc.core.trace import Trace
 
 Road = Intersection | Highway | MergingRoad
 

@@ -1,0 +1,12 @@
+"""The model: what a game is and what an episode leaves behind.
+
+- :mod:`chmpc.core.game`: the 6-tuple <P, X, U, T, R, C> of Section II as the :class:`Game`
+  base class, and :class:`GameSpec` (N, lambda, epsilon, K, prior, temperature);
+- :mod:`chmpc.core.tabular`: a finite game given as tables, and its ``.npz`` file format;
+- :mod:`chmpc.core.trace`: the record of a closed-loop episode and its JSON round trip;
+- :mod:`chmpc.core.errors`: the library's exceptions;
+- :mod:`chmpc.core.validation`, :mod:`chmpc.core.jsonio`: the checks and the JSON helper every
+  layer shares.
+
+Imports: numpy only; nothing else of chmpc.
+"""

@@ -1,0 +1,142 @@
+"""The two-player dynamic game <P, X, U, T, R, C> of Section II, and its solution settings.
+
+A game is written once, vectorized over a batch of M states. A state is a row of
+``state_dim`` float64 numbers (a tabular game uses one number, the state's index; a driving
+scenario uses positions and speeds on an exact lattice). The engine interns rows by their
+bytes, so two states are the same exactly when their rows are equal bit for bit: keep the
+dynamics exact (lattice values that floats represent exactly) and caching is exact too.
+
+Players are numbered as in the paper: 1 is the ego agent, 2 the environment.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from chmpc.core.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+PLAYERS = (1, 2)
+
+
+class Game(ABC):
+    """The game's primitives: U^1, U^2, T (Eq. dynamic_1), R^1, R^2, the safe sets X_t and
+    the level-0 policies pi^{1,0}, pi^{2,0}.
+
+    Every method takes a batch: ``states`` of shape (M, state_dim) and integer action arrays
+    ``u1``, ``u2`` of shape (M,). Implement :meth:`is_safe` for a safe set on states (the
+    paper's X_t), or override :meth:`step_is_safe` when safety depends on the path between
+    samples too.
+    """
+
+    #: True when X_t does not depend on t, so the engine may cache safety per transition.
+    time_invariant_safety: bool = True
+
+    @property
+    @abstractmethod
+    def n_actions(self) -> tuple[int, int]:
+        """(|U^1|, |U^2|)."""
+
+    @property
+    @abstractmethod
+    def state_dim(self) -> int:
+        """Number of floats in one state row."""
+
+    @abstractmethod
+    def step(self, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
+        """T(x, u^1, u^2): the next states, shape (M, state_dim) (Eq. dynamic_1)."""
+
+    @abstractmethod
+    def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
+        """R^player(x, u^1, u^2), shape (M,)."""
+
+    @abstractmethod
+    def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
+        """pi^{player,0}(x, .), shape (M, |U^player|), rows summing to 1."""
+
+    def is_safe(self, states: FloatArray, t: int) -> BoolArray:
+        """Membership of ``states`` in the safe set X_t, shape (M,)."""
+        raise NotImplementedError(f"{type(self).__name__} defines neither is_safe nor step_is_safe")
+
+    def step_is_safe(self, states: FloatArray, u1: IntArray, u2: IntArray, t: int) -> BoolArray:
+        """Whether the step taken at time t keeps the system safe: x_{t+1} in X_{t+1}.
+
+        Override this when the safe set must also hold between sampling instants.
+        """
+        return self.is_safe(self.step(states, u1, u2), t + 1)
+
+
+@dataclass(frozen=True)
+class GameSpec:
+    """The settings of the decision problem (Eqs. levelk_policy and DM_3).
+
+    horizon: N >= 1; discount: lambda in (0, 1]; epsilon: the chance-constraint level in
+    [0, 1]; levels: the candidate levels K of the environment; prior: P(sigma = k) over K;
+    temperature: the softmax uses exp(Q / temperature).
+    """
+
+    horizon: int
+    discount: float
+    epsilon: float
+    levels: tuple[int, ...]
+    prior: tuple[float, ...]
+    temperature: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check(all(_is_int(k) for k in self.levels), "levels",
+               f"must be integers, got {list(self.levels)!r}")
+        object.__setattr__(self, "levels", tuple(int(k) for k in self.levels))
+        _check(all(_is_real(p) for p in self.prior), "prior", f"must be numbers, got {list(self.prior)!r}")
+        object.__setattr__(self, "prior", tuple(float(p) for p in self.prior))
+        _check(_is_int(self.horizon), "horizon", f"must be an integer, got {self.horizon!r}")
+        object.__setattr__(self, "horizon", int(self.horizon))
+        for name in ("discount", "epsilon", "temperature"):
+            value = getattr(self, name)
+            _check(_is_real(value), name, f"must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        _check(self.horizon >= 1, "horizon", f"must be >= 1, got {self.horizon}")
+        _check(math.isfinite(self.discount) and 0.0 < self.discount <= 1.0,
+               "discount", f"must lie in (0, 1], got {self.discount}")
+        _check(math.isfinite(self.epsilon) and 0.0 <= self.epsilon <= 1.0,
+               "epsilon", f"must lie in [0, 1], got {self.epsilon}")
+        _check(math.isfinite(self.temperature) and self.temperature > 0.0,
+               "temperature", f"must be > 0, got {self.temperature}")
+        _check(len(self.levels) >= 1, "levels", "must name at least one level")
+        _check(all(k >= 0 for k in self.levels), "levels", f"must be >= 0, got {list(self.levels)}")
+        _check(len(set(self.levels)) == len(self.levels), "levels",
+               f"must not repeat, got {list(self.levels)}")
+        _check(len(self.prior) == len(self.levels), "prior",
+               f"has {len(self.prior)} entries but levels has {len(self.levels)}")
+        check_distribution("prior", np.asarray(self.prior))
+
+    @property
+    def max_level(self) -> int:
+        return max(self.levels)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check(ok: bool, field: str, problem: str) -> None:
+    if not ok:
+        raise ConfigError(field, problem)
+
+
+def check_distribution(field: str, p: FloatArray, atol: float = 1e-9) -> None:
+    """Raise ConfigError unless ``p`` is a finite, non-negative vector summing to 1."""
+    _check(bool(np.all(np.isfinite(p))), field, "contains NaN or inf")
+    _check(bool(np.all(p >= 0.0)), field, "has negative entries")
+    _check(abs(float(p.sum()) - 1.0) <= atol, field, f"must sum to 1, sums to {float(p.sum())!r}")

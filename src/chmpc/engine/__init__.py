@@ -1,0 +1,15 @@
+"""The engine: the paper's mathematics on any :class:`chmpc.core.game.Game`.
+
+- :mod:`~chmpc.engine.graph`: the explored part of a game, states interned to integer ids;
+- :mod:`~chmpc.engine.levelk`: Eq. ``levelk_policy``, the level-k models of both players;
+- :mod:`~chmpc.engine.belief`: Eq. ``Bayesian``, the posterior over the levels K;
+- :mod:`~chmpc.engine.prediction`: Eq. ``state_prediction`` and Propositions 1 and 2;
+- :mod:`~chmpc.engine.solver`: the solver of Eq. ``DM_3`` on the pure-sequence tables;
+- :mod:`~chmpc.engine.decision`: Eq. ``DM_3`` put together (``decide``);
+- :mod:`~chmpc.engine.agent`, :mod:`~chmpc.engine.simulate`, :mod:`~chmpc.engine.baselines`:
+  the receding-horizon agent, the closed loop, and the egos CH is compared with;
+- :mod:`~chmpc.engine.tables`: offline tables of the level-k models (an exact memo);
+- :mod:`~chmpc.engine.backend`: the choice between the numpy and the compiled (numba) kernels.
+
+Imports: :mod:`chmpc.core` only; never the scenarios, the studies, eval, viz or the CLI.
+"""

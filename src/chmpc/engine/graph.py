@@ -1,0 +1,227 @@
+"""The explored part of a game, as integer state ids with cached transitions.
+
+The engine never works on state rows directly: it interns each distinct row once and keeps,
+per id, the successors T(x, u1, u2), the rewards R^1, R^2 and the level-0 policies, so every
+later computation is integer indexing into arrays. The graph grows on demand, which is what
+makes large lattices (the driving scenarios) and small tables (tabular games) the same case.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chmpc.core.game import BoolArray, FloatArray, Game, IntArray
+
+
+class _GrowingRows:
+    """An (n, *shape) array that grows by doubling; rows are filled in id order."""
+
+    def __init__(self, shape: tuple[int, ...], dtype: type) -> None:
+        self._data = np.zeros((64, *shape), dtype=dtype)
+        self.n = 0
+
+    def extend(self, rows: np.ndarray) -> None:
+        need = self.n + len(rows)
+        if need > len(self._data):
+            bigger = np.zeros((max(need, 2 * len(self._data)), *self._data.shape[1:]),
+                              dtype=self._data.dtype)
+            bigger[: self.n] = self._data[: self.n]
+            self._data = bigger
+        self._data[self.n: need] = rows
+        self.n = need
+
+    @property
+    def view(self) -> np.ndarray:
+        return self._data[: self.n]
+
+
+class GameGraph:
+    """Interned states of ``game`` and their cached one-step data.
+
+    Each kind of data (successors, rewards of either player, level-0 policy of either player,
+    safety at a time) is computed the first time it is asked for at an id, and only then:
+    the states at the leaves of a tree need their rewards but not their successors.
+    """
+
+    def __init__(self, game: Game) -> None:
+        self.game = game
+        self.n_actions: tuple[int, int] = tuple(int(a) for a in game.n_actions)  # type: ignore[assignment]
+        a1, a2 = self.n_actions
+        self._dim = int(game.state_dim)
+        self._index: dict[bytes, int] = {}
+        self._rows = _GrowingRows((self._dim,), np.float64)
+        self._has_next = _GrowingRows((), np.bool_)
+        self._has_r1 = _GrowingRows((), np.bool_)
+        self._has_r2 = _GrowingRows((), np.bool_)
+        self._has_pi0 = {1: _GrowingRows((), np.bool_), 2: _GrowingRows((), np.bool_)}
+        self._next = _GrowingRows((a1, a2), np.int64)
+        self._r1 = _GrowingRows((a1, a2), np.float64)
+        self._r2 = _GrowingRows((a1, a2), np.float64)
+        self._pi0 = {1: _GrowingRows((a1,), np.float64), 2: _GrowingRows((a2,), np.float64)}
+        self._safe: dict[int, _GrowingRows] = {}  # by time t (or -1 when time-invariant)
+
+    # -- persistence -------------------------------------------------------------------
+    def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
+        """Everything computed so far, as named arrays (see :meth:`restore`); with ``ego_only``
+        just what the ego's prediction reads (states, successors, R^1, safety): the rest is
+        recomputed on demand after a restore."""
+        out = {"rows": self._rows.view, "next": self._next.view, "r1": self._r1.view,
+               "has_next": self._has_next.view, "has_r1": self._has_r1.view}
+        if not ego_only:
+            out |= {"r2": self._r2.view, "has_r2": self._has_r2.view}
+            for p in (1, 2):
+                out[f"pi0_{p}"] = self._pi0[p].view
+                out[f"has_pi0_{p}"] = self._has_pi0[p].view
+        for key, store in self._safe.items():
+            out[f"safe_{key}"] = store.view
+        return {k: v.copy() for k, v in out.items()}
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Load what :meth:`state_arrays` saved into this (empty) graph of the same game."""
+        if self.n_states:
+            raise ValueError("restore needs an empty graph")
+        rows = np.ascontiguousarray(arrays["rows"], dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != self._dim:
+            raise ValueError(f"saved states have shape {rows.shape}, the game's rows have {self._dim} numbers")
+        if arrays["next"].shape[1:] != self.n_actions:
+            raise ValueError("saved tables are for another number of actions")
+        keys = rows.view(np.dtype((np.void, 8 * self._dim))).ravel()
+        self._index = {key: i for i, key in enumerate(keys.tolist())}
+        if len(self._index) != len(rows):
+            raise ValueError("saved states repeat a row")
+        self._append_rows(rows)
+        stores = {"next": self._next, "r1": self._r1, "r2": self._r2, "has_next": self._has_next,
+                  "has_r1": self._has_r1, "has_r2": self._has_r2}
+        for p in (1, 2):
+            stores[f"pi0_{p}"], stores[f"has_pi0_{p}"] = self._pi0[p], self._has_pi0[p]
+        for name, store in stores.items():
+            if name in arrays:  # absent: computed again when asked for
+                store.view[:] = arrays[name]
+        for name, value in arrays.items():
+            if name.startswith("safe_"):
+                store = self._safe[int(name[5:])] = _GrowingRows(self.n_actions, np.int8)
+                store.extend(value)
+
+    # -- interning ---------------------------------------------------------------------
+    @property
+    def n_states(self) -> int:
+        return self._rows.n
+
+    def rows(self, ids: IntArray) -> FloatArray:
+        return self._rows.view[ids]
+
+    def intern(self, states: FloatArray) -> IntArray:
+        """Ids of the state rows (M, state_dim), adding the new ones."""
+        states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self._dim)
+        states = states + 0.0  # -0.0 and 0.0 are the same state
+        if len(states) == 1:  # the common single-state query, without the batch machinery
+            got = self._index.get(states.tobytes())
+            if got is not None:
+                return np.array([got], dtype=np.int64)
+        keys = states.view(np.dtype((np.void, 8 * self._dim))).ravel()
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        uniq_ids = np.empty(len(uniq), dtype=np.int64)
+        new_rows = []
+        index = self._index
+        for j, key in enumerate(uniq.tolist()):
+            got = index.get(key)
+            if got is None:
+                got = len(index)
+                index[key] = got
+                new_rows.append(j)
+            uniq_ids[j] = got
+        if new_rows:
+            self._append_rows(uniq[np.asarray(new_rows)].view(np.float64).reshape(-1, self._dim))
+        return uniq_ids[inverse.ravel()]
+
+    def _append_rows(self, rows: FloatArray) -> None:
+        """Store new state rows (ids in order) with empty per-id data, filled when asked for."""
+        n = len(rows)
+        a1, a2 = self.n_actions
+        self._rows.extend(rows)
+        for flags in (self._has_next, self._has_r1, self._has_r2, *self._has_pi0.values()):
+            flags.extend(np.zeros(n, dtype=np.bool_))
+        self._next.extend(np.full((n, a1, a2), -1, dtype=np.int64))
+        self._r1.extend(np.zeros((n, a1, a2)))
+        self._r2.extend(np.zeros((n, a1, a2)))
+        self._pi0[1].extend(np.zeros((n, a1)))
+        self._pi0[2].extend(np.zeros((n, a2)))
+
+    # -- one-step data, each computed lazily for the ids that need it ---------------------
+    def _todo(self, done: _GrowingRows, ids: IntArray) -> IntArray:
+        """The distinct ids among ``ids`` whose entry in ``done`` is still False."""
+        fresh = ~done.view[ids]
+        return np.unique(ids[fresh]) if fresh.any() else ids[:0]
+
+    def _all_pairs(self, todo: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
+        """Each state row of ``todo`` repeated for every (u1, u2), with those actions."""
+        a1, a2 = self.n_actions
+        m = len(todo)
+        rows = np.repeat(self._rows.view[todo], a1 * a2, axis=0)
+        return rows, np.tile(np.repeat(np.arange(a1), a2), m), np.tile(np.arange(a2), m * a1)
+
+    def successors(self, ids: IntArray) -> IntArray:
+        """T as ids, shape (M, |U^1|, |U^2|)."""
+        ids = np.asarray(ids, dtype=np.int64)
+        todo = self._todo(self._has_next, ids)
+        if len(todo):
+            rows, u1, u2 = self._all_pairs(todo)
+            nxt_rows = np.asarray(self.game.step(rows, u1, u2), dtype=np.float64)
+            nxt = self.intern(nxt_rows).reshape(len(todo), *self.n_actions)  # may grow the arrays
+            self._next.view[todo] = nxt
+            self._has_next.view[todo] = True
+        return self._next.view[ids]
+
+    def rewards(self, player: int, ids: IntArray) -> FloatArray:
+        """R^player(x, u1, u2), shape (M, |U^1|, |U^2|)."""
+        ids = np.asarray(ids, dtype=np.int64)
+        store, done = (self._r1, self._has_r1) if player == 1 else (self._r2, self._has_r2)
+        todo = self._todo(done, ids)
+        if len(todo):
+            rows, u1, u2 = self._all_pairs(todo)
+            r = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
+            store.view[todo] = r.reshape(len(todo), *self.n_actions)
+            done.view[todo] = True
+        return store.view[ids]
+
+    def level0(self, player: int, ids: IntArray) -> FloatArray:
+        """pi^{player,0}(x, .), shape (M, |U^player|)."""
+        ids = np.asarray(ids, dtype=np.int64)
+        store, done = self._pi0[player], self._has_pi0[player]
+        todo = self._todo(done, ids)
+        if len(todo):
+            p = np.asarray(self.game.level0_policy(player, self._rows.view[todo]), dtype=np.float64)
+            store.view[todo] = p.reshape(len(todo), -1)
+            done.view[todo] = True
+        return store.view[ids]
+
+    def walk_arrays(self) -> tuple[IntArray, BoolArray, np.ndarray]:
+        """Views for :func:`chmpc.engine.prediction.compiled.walk` of a game with time-invariant safety:
+        successor ids (-1 where unknown), whether they are known, and the step-safety flags
+        (int8, -1 where unknown; as many rows as have been asked for)."""
+        store = self._safe.get(-1)
+        safe = store.view if store is not None else np.zeros((0, *self.n_actions), dtype=np.int8)
+        return self._next.view, self._has_next.view, safe
+
+    def step_safe(self, ids: IntArray, t: int) -> BoolArray:
+        """Whether each step (x, u1, u2) taken at time t stays safe, shape (M, |U^1|, |U^2|)."""
+        key = -1 if self.game.time_invariant_safety else int(t)
+        a1, a2 = self.n_actions
+        store = self._safe.get(key)
+        if store is None:
+            store = self._safe[key] = _GrowingRows((a1, a2), np.int8)
+        if store.n < self.n_states:  # unknown: -1
+            store.extend(np.full((self.n_states - store.n, a1, a2), -1, dtype=np.int8))
+        ids = np.asarray(ids, dtype=np.int64)
+        got = store.view[ids]
+        unknown = got[:, 0, 0] < 0  # a row is filled whole or not at all
+        if unknown.any():
+            missing = np.unique(ids[unknown])
+            m = len(missing)
+            rows = np.repeat(self._rows.view[missing], a1 * a2, axis=0)
+            u1 = np.tile(np.repeat(np.arange(a1), a2), m)
+            u2 = np.tile(np.arange(a2), m * a1)
+            ok = np.asarray(self.game.step_is_safe(rows, u1, u2, int(t)), dtype=np.bool_)
+            store.view[missing] = ok.reshape(m, a1, a2).astype(np.int8)
+            got = store.view[ids]
+        return got.astype(np.bool_)

@@ -1,0 +1,244 @@
+"""Level-k behaviour models of both players (Section IV-A, Eq. levelk_policy).
+
+    pi^{i,k}(x, u) = softmax_u( Q^{i,k}(x, u) / temperature ),
+
+    Q^{i,k}(x, u) = max_{u^i_1..u^i_{N-1}} E[ sum_{tau=0}^{N-1} lambda^tau R^i(x_tau, u^1_tau, u^2_tau)
+                                            | x_0 = x, u^i_0 = u, the other player ~ pi^{-i,k-1} ],
+
+with the max over player i's own open-loop continuation taken outside the expectation, as the
+paper writes it, and no safety constraint inside the models. Level 0 is the game's own.
+
+How it is computed: for a fixed own action sequence a_0..a_{m-1} (m steps to go) the expected
+reward-to-go satisfies the backward recursion
+
+    W_m(x, a_0 a_1..a_{m-1}) = sum_o pi^{-i,k-1}(x, o) [ R^i(x, a_0, o) + lambda W_{m-1}(T(x, a_0, o), a_1..a_{m-1}) ],
+
+so W_m(x, .) is a vector over |U^i|^m sequences, shared by every start state whose tree
+passes through x. Q^{i,k}(x, u) = max over the continuation of W_N(x, u ...). Both W_m (m < N)
+and the policies are memoized per state id, across decisions and time steps, and computed in
+batches; branches the other player takes with probability exactly zero are skipped (exact).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
+from chmpc.engine.graph import GameGraph, _GrowingRows
+
+#: Largest number of floats one batch of the W recursion may hold at once.
+_CHUNK_FLOATS = 4_000_000
+
+
+def softmax(q: FloatArray, temperature: float) -> FloatArray:
+    """Row-wise softmax of q / temperature, stable (the row maximum is subtracted first)."""
+    z = (q - q.max(axis=1, keepdims=True)) / temperature
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+class _MemoRows:
+    """Per-id memo of fixed-width float rows, aligned with a graph's id space."""
+
+    def __init__(self, width: int) -> None:
+        self.rows = _GrowingRows((width,), np.float64)
+        self.known = _GrowingRows((), np.bool_)
+
+    def grow_to(self, n: int) -> None:
+        if self.rows.n < n:
+            extra = n - self.rows.n
+            self.rows.extend(np.zeros((extra, self.rows.view.shape[1])))
+            self.known.extend(np.zeros(extra, dtype=np.bool_))
+
+    def has_all(self, ids: IntArray) -> bool:
+        """Whether every id is memoized already."""
+        return len(ids) == 0 or (int(ids.max()) < self.known.n and bool(self.known.view[ids].all()))
+
+    def missing(self, ids: IntArray) -> IntArray:
+        if len(ids) == 0:
+            return ids
+        self.grow_to(int(ids.max()) + 1)
+        unknown = ~self.known.view[ids]
+        return np.unique(ids[unknown]) if unknown.any() else ids[:0]
+
+    def store(self, ids: IntArray, values: FloatArray) -> None:
+        self.grow_to(int(ids.max()) + 1)
+        self.rows.view[ids] = values
+        self.known.view[ids] = True
+
+
+class LevelKModels:
+    """Memoized level-k policies pi^{i,k} and Q-functions Q^{i,k} of a game.
+
+    ``policy(player, k, states)`` evaluates pi^{player,k} at state rows; ``policy_ids`` does the
+    same on the ids of ``self.graph``. Everything computed is kept for later calls.
+    """
+
+    def __init__(self, game: Game, spec: GameSpec, graph: GameGraph | None = None) -> None:
+        self.game = game
+        self.spec = spec
+        self.graph = graph if graph is not None else GameGraph(game)
+        self._policy: dict[tuple[int, int], _MemoRows] = {}
+        self._q: dict[tuple[int, int], _MemoRows] = {}
+        self._w: dict[tuple[int, int, int], _MemoRows] = {}
+        self._step_terms: dict[tuple[tuple[int, ...], int], _MemoRows] = {}
+
+    # -- persistence -------------------------------------------------------------------
+    def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
+        """The graph's and the memos' arrays, named for :meth:`restore`. With ``ego_only``
+        just what the ego's decisions and belief updates read (the environment's policies and
+        the graph's ego data): anything else is recomputed, exactly, when a restored model
+        meets a new state."""
+        out = {f"graph/{k}": v for k, v in self.graph.state_arrays(ego_only).items()}
+        memos = [("policy", self._policy)] + ([] if ego_only else [("q", self._q), ("w", self._w)])
+        for prefix, memo in memos:
+            for key, rows in memo.items():
+                if ego_only and key[0] != 2:
+                    continue
+                name = f"{prefix}/{'_'.join(map(str, key))}"
+                out[f"{name}/rows"] = rows.rows.view.copy()
+                out[f"{name}/known"] = rows.known.view.copy()
+        return out
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> None:
+        """Load :meth:`state_arrays` output into these (empty) models of the same game and spec."""
+        self.graph.restore({k[len("graph/"):]: v for k, v in arrays.items() if k.startswith("graph/")})
+        memos = {"policy": self._policy, "q": self._q, "w": self._w}
+        for name, value in arrays.items():
+            prefix, *rest = name.split("/")
+            if prefix not in memos or rest[-1] != "rows":
+                continue
+            key = tuple(int(v) for v in rest[0].split("_"))
+            memo = memos[prefix].setdefault(key, _MemoRows(value.shape[1]))
+            memo.rows.extend(value)
+            memo.known.extend(arrays[f"{prefix}/{rest[0]}/known"])
+
+    # -- public, on state rows ---------------------------------------------------------
+    def policy(self, player: int, k: int, states: FloatArray) -> FloatArray:
+        """pi^{player,k}(x, .) for each row of ``states``, shape (M, |U^player|)."""
+        return self.policy_ids(player, k, self.graph.intern(states))
+
+    def q_values(self, player: int, k: int, states: FloatArray) -> FloatArray:
+        """Q^{player,k}(x, .) for k >= 1, shape (M, |U^player|)."""
+        return self.q_ids(player, k, self.graph.intern(states))
+
+    # -- on ids ------------------------------------------------------------------------
+    def policy_ids(self, player: int, k: int, ids: IntArray) -> FloatArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        _check_player_level(player, k)
+        if k == 0:
+            return self.graph.level0(player, ids)
+        memo = self._policy.get((player, k))
+        if memo is None or not memo.has_all(ids):
+            self._ensure(player, k, ids)
+            memo = self._policy[(player, k)]
+        return memo.rows.view[ids]
+
+    def q_ids(self, player: int, k: int, ids: IntArray) -> FloatArray:
+        ids = np.asarray(ids, dtype=np.int64)
+        _check_player_level(player, k)
+        if k == 0:
+            raise ValueError("level 0 is given by the game and has no Q-function")
+        self._ensure(player, k, ids)
+        return self._q[(player, k)].rows.view[ids]
+
+    def _ensure(self, player: int, k: int, ids: IntArray) -> None:
+        a_own = self.graph.n_actions[player - 1]
+        pol = self._policy.get((player, k))
+        if pol is None:
+            pol = self._policy[(player, k)] = _MemoRows(a_own)
+        todo = pol.missing(ids)
+        if len(todo) == 0:
+            return
+        w_full = self._w_compute(player, k, self.spec.horizon, todo)
+        q = w_full.reshape(len(todo), a_own, -1).max(axis=2)
+        self._q.setdefault((player, k), _MemoRows(a_own)).store(todo, q)
+        pol.store(todo, softmax(q, self.spec.temperature))
+
+    def step_terms_ids(self, levels: tuple[int, ...], ids: IntArray, lev: IntArray, t: int) -> FloatArray:
+        """The one-step terms of Props. 1 and 2 at (x, k) = (ids[i], levels[lev[i]]), memoized per
+        id for all of ``levels`` at once: shape (len(ids), 2 |U^1| + |U^2|), each row
+        [reward | survival | pi^{2,k}(x, .)] with
+        reward[a] = sum_b pi^{2,k}(x, b) R^1(x, a, b) and survival[a] = sum_b pi^{2,k}(x, b) 1[T(x, a, b) in X_{t+1}]."""
+        ids = np.asarray(ids, dtype=np.int64)
+        a1, a2 = self.graph.n_actions
+        width = 2 * a1 + a2
+        memo = self._step_terms_store(levels, t)
+        if not memo.has_all(ids):
+            todo = memo.missing(ids)
+            safe = self.graph.step_safe(todo, t).astype(np.float64)
+            reward = self.graph.rewards(1, todo)
+            rows = np.empty((len(todo), len(levels), width))
+            for j, k in enumerate(levels):
+                pi2 = self.policy_ids(2, k, todo)
+                rows[:, j, :a1] = np.einsum("nab,nb->na", reward, pi2)
+                rows[:, j, a1:2 * a1] = np.einsum("nab,nb->na", safe, pi2)
+                rows[:, j, 2 * a1:] = pi2
+            memo.store(todo, rows.reshape(len(todo), -1))
+        return memo.rows.view.reshape(-1, width)[ids * len(levels) + lev]
+
+    def step_terms_memo(self, levels: tuple[int, ...], t: int) -> tuple[FloatArray, np.ndarray]:
+        """The memo behind :meth:`step_terms_ids` as views: rows (n, |levels| (2 |U^1| + |U^2|))
+        and whether each id's row is known."""
+        memo = self._step_terms_store(levels, t)
+        return memo.rows.view, memo.known.view
+
+    def _step_terms_store(self, levels: tuple[int, ...], t: int) -> _MemoRows:
+        """The step-terms memo of ``levels`` for the safe set of time t (one for all t when
+        the safe set does not change), created empty on first use."""
+        key = (levels, -1 if self.game.time_invariant_safety else int(t))
+        memo = self._step_terms.get(key)
+        if memo is None:
+            width = 2 * self.graph.n_actions[0] + self.graph.n_actions[1]
+            memo = self._step_terms[key] = _MemoRows(len(levels) * width)
+        return memo
+
+    # -- the W recursion ---------------------------------------------------------------
+    def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        """W_m of player ``player`` against pi^{-player,k-1}, memoized (m < N)."""
+        memo = self._w.get((player, k, m))
+        if memo is None:
+            memo = self._w[(player, k, m)] = _MemoRows(self.graph.n_actions[player - 1] ** m)
+        todo = memo.missing(ids)
+        if len(todo):
+            memo.store(todo, self._w_compute(player, k, m, todo))
+        return memo.rows.view[ids]
+
+    def _w_compute(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        """W_m(x, .) for the given ids, shape (len(ids), |U^player|^m), in batches."""
+        a1, a2 = self.graph.n_actions
+        a_own, a_oth = (a1, a2) if player == 1 else (a2, a1)
+        per_state = a_own * a_oth * a_own ** (m - 1)
+        chunk = max(1, _CHUNK_FLOATS // per_state)
+        out = np.empty((len(ids), a_own**m))
+        for start in range(0, len(ids), chunk):
+            sl = slice(start, start + chunk)
+            out[sl] = self._w_block(player, k, m, ids[sl])
+        return out
+
+    def _w_block(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        graph = self.graph
+        other = 3 - player
+        pi_o = self.policy_ids(other, k - 1, ids)  # (n, A_oth)
+        nxt = graph.successors(ids)
+        rew = graph.rewards(player, ids)
+        if player == 2:  # index as [state, own action, other's action]
+            nxt = nxt.transpose(0, 2, 1)
+            rew = rew.transpose(0, 2, 1)
+        n, a_own, a_oth = nxt.shape
+        if m == 1:
+            return np.einsum("no,nao->na", pi_o, rew)
+        taken = np.broadcast_to(pi_o[:, None, :] > 0.0, nxt.shape)
+        w_next = np.zeros((n, a_own, a_oth, a_own ** (m - 1)))
+        succ = nxt[taken]
+        w_next[taken] = self._w_memo(player, k, m - 1, succ)
+        lam = self.spec.discount
+        w = np.einsum("no,naor->nar", pi_o, rew[..., None] + lam * w_next)
+        return w.reshape(n, a_own**m)
+
+
+def _check_player_level(player: int, k: int) -> None:
+    if player not in (1, 2):
+        raise ValueError(f"player must be 1 or 2, got {player!r}")
+    if k < 0:
+        raise ValueError(f"level must be >= 0, got {k!r}")

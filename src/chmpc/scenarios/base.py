@@ -1,0 +1,368 @@
+"""The shared machinery of the three driving games: state layout, motion, safety, level 0.
+
+A state row is (x1, y1, v1, x2, y2, v2): each car's position [m] in the world frame and its
+speed [m/s] along its own road's heading (car 1 is the ego, car 2 the human). Each scenario
+supplies the paper's reward R^i (as a function of the next position), the pairwise safe set
+(the part of Omega about both cars) and the ego's road constraint (the rest of Omega).
+
+Safety of a step (Eq. AV_chance asks it at every sampling instant tau = 1..N) is checked, by
+default, *between* the samples too, at the instants of :class:`CheckPoints`, along the exact
+double-integrator path of both cars; see :meth:`DrivingGame.step_is_safe`.
+
+The level-k models' reward replaces the hard constraint by a penalty (Section IV-A):
+
+    R^i_model(x, u^1, u^2) = R^i(x') - C * 1[the step x -> x' is unsafe for player i]
+                             - P * 1[player i's acceleration is masked at x],
+
+where x' = T(x, u^1, u^2), "unsafe for the ego" uses the whole safe set and "unsafe for the
+human" only its pairwise part (the road constraint of Eq. safety_merge binds the ego alone),
+and P is large enough that a masked action's softmax probability is exactly 0.
+
+Level 0 (Section V, following Li et al. 2018 and Tian et al. 2018): a level-0 car maximizes
+sum_{tau<N} lambda^tau R^i_model over its own open-loop sequences, the other car frozen at
+its current position (a stationary obstacle, speed 0), re-planned at every state; it plays
+the first action of the best sequence, deterministically (ties: :class:`Level0Config`).
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
+from chmpc.scenarios.vehicle import (ActionSet, action_sequences, displacement,
+                                   effective_acceleration, feasible, toggle_lane)
+from chmpc.core.game import BoolArray, FloatArray, Game, IntArray
+
+#: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
+_LEVEL0_BLOCK = 1_000_000
+#: Tolerance of comparisons of lateral offsets with the lane width (5.4 - 1.8 > 3.6 in floats).
+GEOMETRY_TOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class CheckPoints:
+    """The instants of a step at which the safe set is evaluated.
+
+    ``tau[k]`` is a fraction of the step; ``new1[k]`` / ``new2[k]`` say whether car 1 / car 2
+    is taken in its new lane (after a lane change) at that point. For "between_samples" with
+    n sub-steps and lane change at c in [0, 1] the instants are tau = j / n (j = 1..n) and c:
+    before c a car is in its old lane, after c in its new lane, and at c itself every
+    combination of old and new lanes is checked (the car straddles the lane marking). The
+    start of the step (tau = 0, old lanes) is not re-checked: it is the previous step's end.
+    "sample_instants" is the paper's check: tau = 1 only, in the new lanes.
+    """
+
+    tau: FloatArray
+    new1: BoolArray
+    new2: BoolArray
+
+    @classmethod
+    def from_config(cls, safety: SafetyConfig, lane_changes: bool = True) -> CheckPoints:
+        """The check instants; without lane changes only tau = j / n (j = 1..n) are needed."""
+        if safety.check == "sample_instants":
+            return cls(np.array([1.0]), np.array([True]), np.array([True]))
+        n = safety.substeps
+        if not lane_changes:
+            tau = np.arange(1, n + 1, dtype=np.float64) / n
+            return cls(tau, np.ones(n, dtype=np.bool_), np.ones(n, dtype=np.bool_))
+        c = safety.lane_change_at
+        points: list[tuple[float, bool, bool]] = []
+        for tau in sorted({j / n for j in range(1, n + 1)} | {c}):
+            if tau < c:
+                points.append((tau, False, False))
+            elif tau > c:
+                points.append((tau, True, True))
+            else:
+                combos = [(False, False), (False, True), (True, False), (True, True)]
+                points += [(tau, a, b) for a, b in combos if tau > 0.0 or (a or b)]
+        arr = np.array(points, dtype=object)
+        return cls(arr[:, 0].astype(np.float64), arr[:, 1].astype(np.bool_), arr[:, 2].astype(np.bool_))
+
+    @property
+    def n(self) -> int:
+        return len(self.tau)
+
+
+@dataclass(frozen=True)
+class CarModel:
+    """One car: its action set U^i, speed bounds, road heading and (highway) lane centres."""
+
+    actions: ActionSet
+    v_min: float
+    v_max: float
+    heading: tuple[float, float]
+    lanes: tuple[float, float] | None = None  # (right y, left y) when it may change lanes
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """One step of one car: the effective acceleration, the mask, start and end lanes."""
+
+    a: FloatArray
+    available: BoolArray
+    y_new: FloatArray
+
+    @staticmethod
+    def of(car: CarModel, y: FloatArray, v: FloatArray, u: IntArray) -> Motion:
+        a_req = car.actions.accel_array[u]
+        avail = feasible(v, a_req, car.v_min, car.v_max)
+        a = effective_acceleration(v, a_req, car.v_min, car.v_max)
+        if car.lanes is None:
+            y_new = y
+        else:
+            change = car.actions.change_array[u]
+            y_new = toggle_lane(y, change, car.lanes[0], car.lanes[1])
+        return Motion(a, avail, y_new)
+
+
+def car_points(car: CarModel, x: FloatArray, y: FloatArray, v: FloatArray, m: Motion,
+               checks: CheckPoints, new: BoolArray) -> tuple[FloatArray, FloatArray]:
+    """Positions at the check instants, shape x.shape + (K,).
+
+    s(tau) = s + h (v tau + a tau^2 / 2), with y taken in the old or new lane per ``new``.
+    """
+    d = displacement(v[..., None], m.a[..., None], checks.tau)
+    hx, hy = car.heading
+    xs = x[..., None] + hx * d
+    ys = np.where(new, m.y_new[..., None], y[..., None]) + hy * d
+    return xs, ys
+
+
+@dataclass(frozen=True, eq=False)
+class PlanTables:
+    """A car's open-loop plans over N steps from every lattice speed, for level-0 planning.
+
+    Against a frozen other, a plan's path relative to its start depends only on the start
+    speed (and, for lane parities, on nothing else), so it is tabulated once per game. Plans
+    share prefixes: step tau of sequence u_0..u_{N-1} depends on u_0..u_tau only, so step tau
+    is stored per prefix node (|U|^(tau+1) of them) and ``node_of_sequence[tau]`` maps each
+    of the |U|^N sequences (lexicographic, u_0 most significant) to its node.
+
+    disp_points[tau]: (n_speeds, nodes, K) displacement along the heading, from the plan's
+    start, at the check instants of step tau; disp_end[tau]: (n_speeds, nodes) at its end;
+    available[tau]: (n_speeds, nodes) whether the node's acceleration is unmasked;
+    parity_points[tau] / parity_end[tau]: the number of lane changes so far, mod 2, at the
+    check instants / end of step tau; effort: (S,) total effort of each sequence.
+    """
+
+    speeds: FloatArray
+    disp_points: tuple[FloatArray, ...]
+    disp_end: tuple[FloatArray, ...]
+    available: tuple[BoolArray, ...]
+    parity_points: tuple[IntArray, ...]
+    parity_end: tuple[IntArray, ...]
+    node_of_sequence: tuple[IntArray, ...]
+    first_action: IntArray
+    effort: FloatArray
+
+    @property
+    def n_sequences(self) -> int:
+        return len(self.effort)
+
+    @property
+    def width(self) -> int:
+        """Floats per state in the largest block (the last step's points)."""
+        return int(self.disp_points[-1].shape[1] * self.disp_points[-1].shape[2])
+
+    @classmethod
+    def build(cls, car: CarModel, horizon: int, checks: CheckPoints, player: int) -> PlanTables:
+        n = car.actions.n
+        seqs = action_sequences(n, horizon)
+        new_all = checks.new1 if player == 1 else checks.new2
+        pts = sorted(set(zip(checks.tau.tolist(), new_all.tolist())))  # own-car check points
+        tau_k = np.array([p[0] for p in pts])
+        new_k = np.array([p[1] for p in pts], dtype=np.bool_)
+        speeds = np.arange(car.v_min, car.v_max + 1, dtype=np.float64)
+        acc, chg = car.actions.accel_array, car.actions.change_array.astype(np.int64)
+        d = np.zeros((len(speeds), 1))  # displacement so far, per node
+        v = speeds[:, None].copy()
+        parity = np.zeros(1, dtype=np.int64)
+        disp_p, disp_e, avail, par_p, par_e, nodes = [], [], [], [], [], []
+        for tau in range(horizon):
+            # children: node j of depth tau-1 -> nodes j * n + u
+            d = np.repeat(d, n, axis=1)
+            v = np.repeat(v, n, axis=1)
+            parity = np.repeat(parity, n)
+            u = np.tile(np.arange(n), d.shape[1] // n)
+            a = effective_acceleration(v, acc[u][None, :], car.v_min, car.v_max)
+            avail.append(feasible(v, acc[u][None, :], car.v_min, car.v_max))
+            disp_p.append(d[..., None] + displacement(v[..., None], a[..., None], tau_k))
+            new_par = parity ^ chg[u]
+            par_p.append(np.where(new_k[None, :], new_par[:, None], parity[:, None]))
+            d = d + displacement(v, a, 1.0)
+            v = v + a
+            parity = new_par
+            disp_e.append(d.copy())
+            par_e.append(parity.copy())
+            nodes.append(np.arange(len(seqs)) // n ** (horizon - 1 - tau))
+        effort = car.actions.effort[seqs].sum(axis=1)
+        return cls(speeds, tuple(disp_p), tuple(disp_e), tuple(avail), tuple(par_p), tuple(par_e),
+                   tuple(nodes), np.ascontiguousarray(seqs[:, 0]), effort)
+
+
+class DrivingGame(Game):
+    """Base class of the driving scenarios (see the module docstring for the maths)."""
+
+    time_invariant_safety = True
+
+    def __init__(self, ego: CarModel, human: CarModel, safety: SafetyConfig,
+                 reward: RewardConfig, level0: Level0Config, horizon: int, discount: float) -> None:
+        self.cars = (ego, human)
+        self.safety = safety
+        changes = any(c.lanes is not None and any(c.actions.lane_change) for c in self.cars)
+        self.checks = CheckPoints.from_config(safety, lane_changes=changes)
+        self.collision_penalty = float(reward.collision_penalty)
+        self.mask_penalty = float(reward.mask_penalty)
+        self.level0 = level0
+        self.horizon = int(horizon)
+        self.discount = float(discount)
+        self._plans = {p: PlanTables.build(c, self.horizon, self.checks, p) for p, c in zip((1, 2), self.cars)}
+
+    # -- the paper's ingredients, per scenario ------------------------------------------
+    @abstractmethod
+    def progress(self, player: int, x: FloatArray, y: FloatArray) -> FloatArray:
+        """The paper's reward R^i at position (x, y) of car i."""
+
+    @abstractmethod
+    def pair_safe(self, x1: FloatArray, y1: FloatArray, x2: FloatArray, y2: FloatArray) -> BoolArray:
+        """The pairwise part of the safe set Omega at the given positions."""
+
+    def road_safe(self, x1: FloatArray, y1: FloatArray) -> BoolArray:
+        """The ego's road constraint (the rest of Omega); none by default."""
+        return np.ones(np.broadcast(x1, y1).shape, dtype=np.bool_)
+
+    # -- Game interface ---------------------------------------------------------------
+    @property
+    def n_actions(self) -> tuple[int, int]:
+        return (self.cars[0].actions.n, self.cars[1].actions.n)
+
+    @property
+    def state_dim(self) -> int:
+        return 6
+
+    def step(self, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
+        """T(x, u^1, u^2): both cars' double-integrator step (Section V), lane changes applied."""
+        states = np.asarray(states, dtype=np.float64)
+        out = np.empty_like(states)
+        for i, (car, u) in enumerate(zip(self.cars, (u1, u2))):
+            x, y, v = states[:, 3 * i], states[:, 3 * i + 1], states[:, 3 * i + 2]
+            m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64))
+            d = displacement(v, m.a, 1.0)
+            out[:, 3 * i] = x + car.heading[0] * d
+            out[:, 3 * i + 1] = m.y_new + car.heading[1] * d
+            out[:, 3 * i + 2] = v + m.a
+        return out
+
+    def is_safe(self, states: FloatArray, t: int) -> BoolArray:
+        """Membership in the paper's Omega at a sampling instant (time-invariant)."""
+        s = np.asarray(states, dtype=np.float64)
+        return self.pair_safe(s[:, 0], s[:, 1], s[:, 3], s[:, 4]) & self.road_safe(s[:, 0], s[:, 1])
+
+    def step_is_safe(self, states: FloatArray, u1: IntArray, u2: IntArray, t: int) -> BoolArray:
+        """Whether Omega holds at every check instant of the step (see CheckPoints)."""
+        pair_ok, road_ok, _, _ = self._step_parts(states, u1, u2)
+        return pair_ok & road_ok
+
+    def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
+        """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties."""
+        s = np.asarray(states, dtype=np.float64)
+        pair_ok, road_ok, m1, m2 = self._step_parts(s, u1, u2)
+        nxt = self.step(s, u1, u2)
+        i = 3 * (player - 1)
+        ok = pair_ok & road_ok if player == 1 else pair_ok
+        avail = m1.available if player == 1 else m2.available
+        return (self.progress(player, nxt[:, i], nxt[:, i + 1])
+                - self.collision_penalty * (~ok) - self.mask_penalty * (~avail))
+
+    def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
+        """pi^{i,0}: one-hot on the first action of the best plan against the frozen other.
+
+        Vectorized over the batch and over all |U^i|^N own sequences (see :class:`PlanTables`);
+        states must have integer speeds within the car's bounds (every reachable state does).
+        """
+        s = np.asarray(states, dtype=np.float64).reshape(-1, 6)
+        tables = self._plans[player]
+        out = np.zeros((len(s), self.cars[player - 1].actions.n))
+        block = max(1, _LEVEL0_BLOCK // tables.width)
+        for start in range(0, len(s), block):
+            rows = s[start: start + block]
+            best = self._break_ties(player, self._level0_values(player, rows))
+            out[start + np.arange(len(rows)), tables.first_action[best]] = 1.0
+        return out
+
+    # -- helpers ----------------------------------------------------------------------
+    def _step_parts(self, states: FloatArray, u1: IntArray, u2: IntArray
+                    ) -> tuple[BoolArray, BoolArray, Motion, Motion]:
+        s = np.asarray(states, dtype=np.float64)
+        ego, human = self.cars
+        m1 = Motion.of(ego, s[:, 1], s[:, 2], np.asarray(u1, dtype=np.int64))
+        m2 = Motion.of(human, s[:, 4], s[:, 5], np.asarray(u2, dtype=np.int64))
+        x1, y1 = car_points(ego, s[:, 0], s[:, 1], s[:, 2], m1, self.checks, self.checks.new1)
+        x2, y2 = car_points(human, s[:, 3], s[:, 4], s[:, 5], m2, self.checks, self.checks.new2)
+        pair_ok = self.pair_safe(x1, y1, x2, y2).all(axis=-1)
+        road_ok = self.road_safe(x1, y1).all(axis=-1)
+        return pair_ok, road_ok, m1, m2
+
+    def _level0_values(self, player: int, s: FloatArray) -> FloatArray:
+        """sum_tau lambda^tau R^i_model of every own sequence, other frozen: shape (M, |U^i|^N)."""
+        car = self.cars[player - 1]
+        tab = self._plans[player]
+        i, o = 3 * (player - 1), 3 * (2 - player)
+        x0, y0, v0 = s[:, i], s[:, i + 1], s[:, i + 2]
+        vidx = np.rint(v0 - car.v_min).astype(np.int64)
+        if np.any(vidx < 0) or np.any(vidx >= len(tab.speeds)) or np.any(tab.speeds[vidx] != v0):
+            raise ValueError(f"level-0 needs integer speeds in [{car.v_min}, {car.v_max}]")
+        xo = s[:, o, None, None]  # the frozen other, broadcast over (nodes, points)
+        yo = s[:, o + 1, None, None]
+        hx, hy = car.heading
+        lane0 = None
+        if car.lanes is not None:
+            lane0 = (np.abs(y0 - car.lanes[1]) < np.abs(y0 - car.lanes[0])).astype(np.int64)
+            lane_y = np.asarray(car.lanes, dtype=np.float64)
+        total = np.zeros((len(s), tab.n_sequences))
+        for tau in range(self.horizon):
+            dp = tab.disp_points[tau][vidx]  # (M, nodes, K)
+            de = tab.disp_end[tau][vidx]  # (M, nodes)
+            xs = x0[:, None, None] + hx * dp
+            xe = x0[:, None] + hx * de
+            if lane0 is None:
+                ys = y0[:, None, None] + hy * dp
+                ye = y0[:, None] + hy * de
+            else:
+                ys = lane_y[lane0[:, None, None] ^ tab.parity_points[tau][None]]
+                ye = lane_y[lane0[:, None] ^ tab.parity_end[tau][None]]
+            if player == 1:
+                ok = self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)
+            else:
+                ok = self.pair_safe(xo, yo, xs, ys)
+            r = (self.progress(player, xe, ye) - self.collision_penalty * ~ok.all(axis=-1)
+                 - self.mask_penalty * ~tab.available[tau][vidx])
+            total += self.discount**tau * r[:, tab.node_of_sequence[tau]]
+        return total
+
+    def _break_ties(self, player: int, total: FloatArray) -> IntArray:
+        best = total.max(axis=1, keepdims=True)
+        tol = self.level0.tie_tolerance * np.maximum(1.0, np.abs(best))
+        near = total >= best - tol
+        if self.level0.tie_rule == "first":
+            return np.argmax(near, axis=1)
+        key = np.where(near, self._plans[player].effort[None, :], np.inf)
+        return np.argmin(key, axis=1)  # argmin returns the first of equal minima
+
+
+def trajectory_safety(game: DrivingGame, states: FloatArray, ego_actions, env_actions  # noqa: ANN001
+                      ) -> tuple[bool, bool]:
+    """(every step taken passed game.step_is_safe, every sampled state is in Omega).
+
+    ``states`` has one more row than there are actions (the last state has no action).
+    """
+    s = np.asarray(states, dtype=np.float64).reshape(-1, game.state_dim)
+    u1 = np.asarray(ego_actions, dtype=np.int64).reshape(-1)
+    u2 = np.asarray(env_actions, dtype=np.int64).reshape(-1)
+    n = min(len(u1), len(u2), len(s) - 1)
+    steps_ok = bool(game.step_is_safe(s[:n], u1[:n], u2[:n], 0).all()) if n else True
+    samples_ok = bool(game.is_safe(s[1:], 0).all()) if len(s) > 1 else True
+    return steps_ok, samples_ok

@@ -1,0 +1,250 @@
+"""Scenario configuration: TOML tables loaded into frozen, validated dataclasses.
+
+Every section of a scenario file maps to one dataclass below (or a scenario's own); every key
+is required and unknown keys are an error, so a typo cannot be silently ignored. Errors are
+:class:`chmpc.core.errors.ConfigError` naming the dotted key, e.g. ``reward.collision_penalty``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import GameSpec
+
+T = TypeVar("T")
+
+CHECK_MODES = ("between_samples", "sample_instants")
+TIE_RULES = ("least_effort", "first")
+
+
+def _require(ok: bool, field: str, problem: str) -> None:
+    if not ok:
+        raise ConfigError(field, problem)
+
+
+# -- generic table -> dataclass ---------------------------------------------------------
+def build(cls: type[T], table: Any, path: str) -> T:
+    """Construct dataclass ``cls`` from a TOML table, strictly.
+
+    Every field must be present, no other key may be, values must have the field's type
+    (ints for int fields, numbers for float fields, arrays for tuples, tables for nested
+    dataclasses). Errors raised by the dataclass's own validation are re-raised with the
+    dotted ``path`` prefixed.
+    """
+    if not isinstance(table, Mapping):
+        raise ConfigError(path or "<file>", f"must be a table, got {type(table).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    hints = typing.get_type_hints(cls)
+    prefix = f"{path}." if path else ""
+    for key in table:
+        if key not in fields:
+            raise ConfigError(f"{prefix}{key}", f"unknown key; expected one of {sorted(fields)}")
+    kwargs: dict[str, Any] = {}
+    for name in fields:
+        if name not in table:
+            raise ConfigError(f"{prefix}{name}", "missing")
+        kwargs[name] = _convert(hints[name], table[name], f"{prefix}{name}")
+    try:
+        return cls(**kwargs)
+    except ConfigError as err:
+        field = err.field if err.field.startswith(prefix) else f"{prefix}{err.field}"
+        raise ConfigError(field, err.problem) from None
+
+
+def _convert(hint: Any, value: Any, path: str) -> Any:
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        return build(hint, value, path)
+    if origin is tuple:
+        _require(isinstance(value, list), path, f"must be an array, got {value!r}")
+        (item, _ellipsis) = typing.get_args(hint)
+        return tuple(_convert(item, v, f"{path}[{i}]") for i, v in enumerate(value))
+    if origin in (typing.Union, types.UnionType):
+        raise TypeError(f"unsupported annotation {hint!r}")
+    if hint is bool:
+        _require(isinstance(value, bool), path, f"must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        _require(isinstance(value, int) and not isinstance(value, bool), path,
+                 f"must be an integer, got {value!r}")
+        return value
+    if hint is float:
+        _require(isinstance(value, (int, float)) and not isinstance(value, bool), path,
+                 f"must be a number, got {value!r}")
+        _require(math.isfinite(value), path, f"must be finite, got {value!r}")
+        return float(value)
+    if hint is str:
+        _require(isinstance(value, str), path, f"must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported annotation {hint!r}")
+
+
+def _on_grid(x: float, step: float) -> bool:
+    return math.isfinite(x) and float(x / step).is_integer()
+
+
+# -- sections shared by the scenarios ---------------------------------------------------
+@dataclass(frozen=True)
+class SolverConfig:
+    """The decision problem's settings (Eqs. levelk_policy, DM_3, AV_chance)."""
+
+    horizon: int
+    discount: float
+    epsilon: float
+    levels: tuple[int, ...]
+    prior: tuple[float, ...]
+    temperature: float
+
+    def __post_init__(self) -> None:
+        self.to_spec()  # GameSpec validates and names the field
+
+    def to_spec(self) -> GameSpec:
+        return GameSpec(horizon=self.horizon, discount=self.discount, epsilon=self.epsilon,
+                        levels=self.levels, prior=self.prior, temperature=self.temperature)
+
+
+@dataclass(frozen=True)
+class CarConfig:
+    """One car's action set and speed bounds [m/s, m/s^2]."""
+
+    accelerations: tuple[int, ...]
+    v_min: int
+    v_max: int
+
+    def __post_init__(self) -> None:
+        acc = self.accelerations
+        _require(len(acc) >= 1, "accelerations", "must not be empty")
+        _require(list(acc) == sorted(set(acc)), "accelerations",
+                 f"must be strictly increasing, got {list(acc)}")
+        _require(0 in acc, "accelerations",
+                 f"must contain 0 so that some action is available at every speed, got {list(acc)}")
+        _require(self.v_min >= 0, "v_min", f"must be >= 0 (no reversing), got {self.v_min}")
+        _require(self.v_max > self.v_min, "v_max",
+                 f"must exceed v_min={self.v_min}, got {self.v_max}")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """How the safe set is checked along a step (see chmpc.scenarios.base.CheckPoints).
+
+    check: "between_samples" evaluates the safe set at ``substeps`` equally spaced instants
+    of each step along the exact double-integrator path (and at the lane-change instant in
+    both lanes); "sample_instants" is the paper's check at the end of the step only.
+    lane_change_at: the fraction of the step at which a lane change happens.
+    car_length, separation_factor: the safe set's distance is separation_factor * l_car
+    (1.2 l_car at the intersection, 1.6 l_car longitudinally on the highway).
+    """
+
+    check: str
+    substeps: int
+    lane_change_at: float
+    car_length: float
+    separation_factor: float
+
+    def __post_init__(self) -> None:
+        _require(self.check in CHECK_MODES, "check",
+                 f"must be one of {list(CHECK_MODES)}, got {self.check!r}")
+        _require(1 <= self.substeps <= 64, "substeps", f"must lie in [1, 64], got {self.substeps}")
+        _require(0.0 <= self.lane_change_at <= 1.0, "lane_change_at",
+                 f"must lie in [0, 1], got {self.lane_change_at}")
+        _require(self.car_length > 0.0, "car_length", f"must be > 0, got {self.car_length}")
+        _require(self.separation_factor > 0.0, "separation_factor",
+                 f"must be > 0, got {self.separation_factor}")
+
+    @property
+    def separation(self) -> float:
+        """The separation distance of the safe set: separation_factor * l_car [m]."""
+        return self.separation_factor * self.car_length
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Penalties added to the paper's reward in the level-k models.
+
+    R^i(x, u) = paper's R^i(T(x, u)) - collision_penalty * 1[step unsafe]
+                - mask_penalty * 1[own acceleration unavailable].
+    """
+
+    collision_penalty: float
+    mask_penalty: float
+
+    def __post_init__(self) -> None:
+        _require(self.collision_penalty > 0.0, "collision_penalty",
+                 f"must be > 0, got {self.collision_penalty}")
+        _require(self.mask_penalty >= 1000.0, "mask_penalty",
+                 f"must be >= 1000 so that masked actions get softmax probability 0, got {self.mask_penalty}")
+
+
+@dataclass(frozen=True)
+class Level0Config:
+    """Level-0 plans against the other car frozen in place; how its ties are broken.
+
+    tie_rule: "least_effort" picks, among sequences within ``tie_tolerance`` of the best, the
+    one of least total effort (sum of |a| plus lane changes), then the first in order;
+    "first" picks the first best sequence. The tolerance is relative: a sequence ties when
+    its value is within tie_tolerance * max(1, |best|) of the best.
+    """
+
+    tie_rule: str
+    tie_tolerance: float
+
+    def __post_init__(self) -> None:
+        _require(self.tie_rule in TIE_RULES, "tie_rule",
+                 f"must be one of {list(TIE_RULES)}, got {self.tie_rule!r}")
+        _require(0.0 <= self.tie_tolerance < 1.0, "tie_tolerance",
+                 f"must lie in [0, 1), got {self.tie_tolerance}")
+
+
+@dataclass(frozen=True)
+class RoadStart:
+    """A car's initial position along its road [m] and speed [m/s] (intersection)."""
+
+    position: float
+    speed: int
+
+    def __post_init__(self) -> None:
+        _require(_on_grid(self.position, 0.25), "position",
+                 f"must be a multiple of 0.25 m (the state lattice), got {self.position}")
+
+
+@dataclass(frozen=True)
+class LaneStart:
+    """A car's initial x [m], lane ("right" or "left") and speed [m/s] (highway)."""
+
+    x: float
+    lane: str
+    speed: int
+
+    def __post_init__(self) -> None:
+        _require(_on_grid(self.x, 0.25), "x",
+                 f"must be a multiple of 0.25 m (the state lattice), got {self.x}")
+        _require(self.lane in ("right", "left"), "lane",
+                 f"must be 'right' or 'left', got {self.lane!r}")
+
+
+def check_speed(start_speed: int, car: CarConfig, field: str) -> None:
+    _require(car.v_min <= start_speed <= car.v_max, field,
+             f"must lie in [{car.v_min}, {car.v_max}], got {start_speed}")
+
+
+def check_mask_vs_temperature(reward: RewardConfig, solver: SolverConfig) -> None:
+    """A masked action's probability exp(-mask_penalty / temperature) must underflow to 0."""
+    _require(reward.mask_penalty / solver.temperature >= 1000.0, "reward.mask_penalty",
+             f"must be >= 1000 * temperature = {1000.0 * solver.temperature}")
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Closed-loop length: at most ``steps`` decisions (an episode also ends when done)."""
+
+    steps: int
+
+    def __post_init__(self) -> None:
+        _require(1 <= self.steps <= 1000, "steps", f"must lie in [1, 1000], got {self.steps}")

@@ -1,0 +1,88 @@
+"""What the two highway scenarios (overtaking, merging) share.
+
+Both cars drive east (+x) on a two-lane highway (:class:`chmpc.scenarios.road.Highway`). The ego
+chooses an acceleration and whether to change lane (U^1 = A x {keep, change}); the human only
+accelerates (U^2 = A), as in the paper's figures where the human keeps its lane. The pairwise
+safe set is that of Eq. safety_overtake (also the first bracket of Eq. safety_merge):
+
+    |s^{1,x} - s^{2,x}| >= 1.6 l_car   or   |s^{1,y} - s^{2,y}| >= w_lane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame
+from chmpc.scenarios.config import (CarConfig, Level0Config, LaneStart, RewardConfig, SafetyConfig,
+                                  _require)
+from chmpc.scenarios.road import Highway
+from chmpc.scenarios.vehicle import ActionSet
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import BoolArray, FloatArray
+
+
+@dataclass(frozen=True)
+class HighwayRoadConfig:
+    """Lane width [m] and the modelled x extent [m]."""
+
+    lane_width: float
+    x_min: float
+    x_max: float
+
+    def highway(self) -> Highway:
+        return Highway(self.lane_width, self.x_min, self.x_max)
+
+
+@dataclass(frozen=True)
+class HighwayStart:
+    """Both cars' initial x, lane and speed."""
+
+    ego: LaneStart
+    human: LaneStart
+
+
+def check_start_on_road(start: HighwayStart, road: Highway) -> None:
+    for who in ("ego", "human"):
+        x = getattr(start, who).x
+        _require(road.x_min <= x <= road.x_max, f"initial.{who}.x",
+                 f"must lie within [{road.x_min}, {road.x_max}], got {x}")
+
+
+def make_highway_road(road: HighwayRoadConfig) -> Highway:
+    try:
+        return road.highway()
+    except ConfigError as err:
+        raise ConfigError(f"road.{err.field}", err.problem) from None
+
+
+class HighwayGame(DrivingGame):
+    """Two cars on a highway; the pairwise safe set of Eq. safety_overtake."""
+
+    def __init__(self, road: Highway, ego: CarConfig, human: CarConfig, safety: SafetyConfig,
+                 reward: RewardConfig, level0: Level0Config, horizon: int, discount: float) -> None:
+        lanes = road.lane_centres
+        ego_car = CarModel(ActionSet.build(ego.accelerations, lane_changes=True),
+                           ego.v_min, ego.v_max, (1.0, 0.0), lanes)
+        human_car = CarModel(ActionSet.build(human.accelerations, lane_changes=False),
+                             human.v_min, human.v_max, (1.0, 0.0), None)
+        super().__init__(ego_car, human_car, safety, reward, level0, horizon, discount)
+        self.highway = road
+        self.separation = safety.separation
+
+    def pair_safe(self, x1: FloatArray, y1: FloatArray, x2: FloatArray, y2: FloatArray) -> BoolArray:
+        """|dx| >= 1.6 l_car or |dy| >= w_lane (Eq. safety_overtake), lane offsets to 1e-9 m."""
+        far = np.abs(x1 - x2) >= self.separation
+        apart = np.abs(y1 - y2) >= self.highway.lane_width - GEOMETRY_TOL
+        return far | apart
+
+    def in_lane(self, y: FloatArray, lane: str) -> BoolArray:
+        """Whether y is the centre of the named lane ("right" or "left")."""
+        centre = self.highway.right_lane_y if lane == "right" else self.highway.left_lane_y
+        return np.abs(np.asarray(y) - centre) <= GEOMETRY_TOL
+
+    def initial_state(self, start: HighwayStart) -> FloatArray:
+        lane_y = {"right": self.highway.right_lane_y, "left": self.highway.left_lane_y}
+        return np.array([start.ego.x, lane_y[start.ego.lane], float(start.ego.speed),
+                         start.human.x, lane_y[start.human.lane], float(start.human.speed)])

@@ -1,0 +1,8 @@
+"""Studies: the paper's Section V reproduced, and the same cases over grids of starts.
+
+- :mod:`~chmpc.studies.reproduce`: the six cases (three scenarios x level-1 / level-2 humans);
+- :mod:`~chmpc.studies.robustness`: the cases over each scenario's grid of starts.
+
+They return results; pictures are drawn by :mod:`chmpc.viz` at the CLI's request.
+Imports: core, engine and scenarios; never eval, viz or the CLI.
+"""
