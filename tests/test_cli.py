@@ -17,7 +17,7 @@ from click.testing import CliRunner, Result
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.belief import belief_after
 from chmpc.cli import main
-from chmpc.cli.common import dumps, json_safe
+from chmpc.core.jsonio import dumps, json_ready as json_safe
 from chmpc.engine.decision import decide
 from chmpc.core.game import GameSpec
 from chmpc.engine.levelk import LevelKModels

@@ -9,7 +9,8 @@ from click.testing import CliRunner, Result
 
 from chmpc.cli import main
 from chmpc.scenarios import config_path
-from chmpc.studies.reproduce import HUMAN_LEVELS, SCENARIO_NAMES
+from chmpc.scenarios import PAPER_SCENARIOS as SCENARIO_NAMES
+from chmpc.studies.reproduce import HUMAN_LEVELS
 from chmpc.core.trace import Trace
 
 

@@ -13,10 +13,13 @@ from click.testing import CliRunner, Result
 from chmpc.cli import main
 from chmpc.scenarios import load_scenario
 from chmpc.core.errors import ConfigError
-from chmpc.studies.reproduce import SCENARIO_NAMES
-from chmpc.studies.robustness import (CHECKS, GridResult, IntersectionGrid, MergingGrid, OvertakingGrid,
-                              Start, StartGrid, default_grid, fractions_markdown, load_start,
-                              run_grid, runs_total, same_game)
+from chmpc.scenarios import PAPER_SCENARIOS as SCENARIO_NAMES
+from chmpc.scenarios.grid import Start, StartGrid
+from chmpc.scenarios.intersection import IntersectionGrid
+from chmpc.scenarios.merging import MergingGrid
+from chmpc.scenarios.overtaking import OvertakingGrid
+from chmpc.studies.robustness import (GridResult, check_keys, default_grid, fractions_markdown, load_start,
+                                      run_grid, runs_total, same_game)
 
 #: Small grids, each holding the default start and starts that held in the full grid;
 #: the merging one also holds two starts where a check fails (for the failure list).
@@ -110,9 +113,12 @@ def test_small_grid_runs_and_the_default_start_holds(small_results: dict[str, Gr
             assert run.identified_at is not None and run.identified_at <= 3
     assert sum(r.is_default for r in result.runs) == 2  # one per level
     checks = result.runs[0].checks()
-    assert set(checks) == set(CHECKS)
-    assert (checks["quicker"] is None) is (name != "overtaking")
-    assert (checks["merge_inside"] is None) is (name != "merging")
+    assert list(checks) == list(check_keys([name]))
+    assert ("quicker" in checks) is (name == "overtaking")
+    if name == "overtaking":
+        assert checks["quicker"] is not None  # both levels ran from every start
+    assert ("merge_inside" in checks) is (name == "merging")
+    assert list(check_keys(SCENARIO_NAMES)) == ["outcome", "quicker", "safe", "merge_inside", "identified"]
 
 
 def test_runs_are_determined_by_the_seed(small_results: dict[str, GridResult]) -> None:
@@ -143,7 +149,7 @@ def test_markdown_rows_and_failures(small_results: dict[str, GridResult]) -> Non
 def test_markdown_without_failures(small_results: dict[str, GridResult]) -> None:
     text = fractions_markdown([small_results["intersection"]])
     assert "Every check held from every start." in text
-    assert "| intersection | level-2 | 2 | 2/2 | - | 2/2 | - | 2/2 |" in text
+    assert "| intersection | level-2 | 2 | 2/2 | 2/2 | 2/2 |" in text  # only its own checks: outcome, safe, identified
 
 
 # -- the command ---------------------------------------------------------------------------

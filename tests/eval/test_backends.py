@@ -140,9 +140,9 @@ def test_ray_backend_matches_serial(tmp_path: Path) -> None:
 
     spec = {"scenario": "intersection", "egos": ("oracle", "levelk-2"), "humans": ("1", "idm"), "episodes": 2,
             "seed": 3, "batch_size": 1}
-    serial = run_campaign(CampaignSpec(**spec, workers=1, out=tmp_path / "serial"), plots=False)
+    serial = run_campaign(CampaignSpec(**spec, workers=1, out=tmp_path / "serial"))
     assert not ray.is_initialized()
-    remote = run_campaign(CampaignSpec(**spec, workers=2, backend="ray", out=tmp_path / "ray"), plots=False)
+    remote = run_campaign(CampaignSpec(**spec, workers=2, backend="ray", out=tmp_path / "ray"))
     assert not ray.is_initialized()  # the instance it started is shut down
     assert remote.ran == 6  # 3 cells (the oracle is undefined against idm), 6 batches on 2 actors
     assert sorted(map(outcome, serial.records)) == sorted(map(outcome, remote.records))

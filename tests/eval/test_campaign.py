@@ -131,8 +131,9 @@ def test_identified_by_step_is_the_fraction_identified_so_far() -> None:
 # -- a campaign ----------------------------------------------------------------------------
 def test_a_campaign_writes_its_files(serial: CampaignResult) -> None:
     out = serial.spec.out
-    for name in (SPEC_FILE, EPISODES_FILE, SUMMARY_MD, SUMMARY_JSON, SUCCESS_PNG, IDENTIFICATION_PNG):
+    for name in (SPEC_FILE, EPISODES_FILE, SUMMARY_MD, SUMMARY_JSON):
         assert (out / name).stat().st_size > 0, name
+    assert not (out / SUCCESS_PNG).exists()  # computation draws nothing: the CLI asks viz for the plots
     assert serial.ran == 9 and serial.resumed == 0 and len(csv_rows(out / EPISODES_FILE)) == 9
     payload = json.loads((out / SUMMARY_JSON).read_text())
     assert payload["campaign"]["episodes"] == 3 and len(payload["cells"]) == 3
@@ -152,7 +153,7 @@ def test_the_markdown_has_a_row_per_cell(serial: CampaignResult) -> None:
 
 
 def test_results_do_not_depend_on_the_worker_count(serial: CampaignResult, tmp_path: Path) -> None:
-    pooled = run_campaign(tiny(tmp_path / "pooled", workers=2), plots=False)
+    pooled = run_campaign(tiny(tmp_path / "pooled", workers=2))
     assert pooled.ran == 9
     assert outcomes(pooled.spec.out / EPISODES_FILE) == outcomes(serial.spec.out / EPISODES_FILE)
     assert cells_without_timing(pooled.spec.out / SUMMARY_JSON) == cells_without_timing(serial.spec.out / SUMMARY_JSON)
@@ -167,7 +168,7 @@ def test_an_interrupted_campaign_resumes_to_the_same_summary(serial: CampaignRes
     # the header, 4 finished rows, and half of the 5th: a run killed while writing
     (out / EPISODES_FILE).write_text("".join(lines[:1 + kept]) + lines[1 + kept][: len(lines[1 + kept]) // 2])
 
-    resumed = run_campaign(tiny(out, workers=2, batch_size=1), plots=False)
+    resumed = run_campaign(tiny(out, workers=2, batch_size=1))
     assert (resumed.resumed, resumed.ran) == (kept, 9 - kept)
     rows = csv_rows(out / EPISODES_FILE)
     assert len(rows) == 9 and len({(r["ego"], r["human"], r["episode"]) for r in rows}) == 9
@@ -176,7 +177,7 @@ def test_an_interrupted_campaign_resumes_to_the_same_summary(serial: CampaignRes
         table_without_timing((serial.spec.out / SUMMARY_MD).read_text())
     assert cells_without_timing(out / SUMMARY_JSON) == cells_without_timing(serial.spec.out / SUMMARY_JSON)
 
-    again = run_campaign(tiny(out, workers=1), plots=False)  # complete: nothing runs, nothing changes
+    again = run_campaign(tiny(out, workers=1))  # complete: nothing runs, nothing changes
     assert (again.resumed, again.ran) == (9, 0)
     assert again.summary == resumed.summary
 
@@ -186,7 +187,7 @@ def test_a_header_cut_short_is_written_again(serial: CampaignResult, tmp_path: P
     out.mkdir()
     shutil.copy(serial.spec.out / SPEC_FILE, out / SPEC_FILE)
     (out / EPISODES_FILE).write_text("scenario,ego,hu")
-    result = run_campaign(tiny(out), plots=False)
+    result = run_campaign(tiny(out))
     assert (result.resumed, result.ran) == (0, 9)
     assert outcomes(out / EPISODES_FILE) == outcomes(serial.spec.out / EPISODES_FILE)
 
@@ -194,13 +195,13 @@ def test_a_header_cut_short_is_written_again(serial: CampaignResult, tmp_path: P
 def test_a_directory_of_another_campaign_is_refused(serial: CampaignResult, tmp_path: Path) -> None:
     for change in ({"episodes": 4}, {"seed": 8}, {"egos": ("levelk-2",)}, {"humans": ("idm", "1")}):
         with pytest.raises(ConfigError, match="other arguments") as err:
-            run_campaign(replace(serial.spec, **change), plots=False)
+            run_campaign(replace(serial.spec, **change))
         assert err.value.field == "out"
     orphan = tmp_path / "orphan"
     orphan.mkdir()
     shutil.copy(serial.spec.out / EPISODES_FILE, orphan / EPISODES_FILE)
     with pytest.raises(ConfigError, match="without"):
-        run_campaign(tiny(orphan), plots=False)
+        run_campaign(tiny(orphan))
 
 
 def test_a_corrupt_row_is_refused(serial: CampaignResult, tmp_path: Path) -> None:
@@ -210,7 +211,7 @@ def test_a_corrupt_row_is_refused(serial: CampaignResult, tmp_path: Path) -> Non
     lines[3] = lines[3].replace(",", ";", 2)
     (out / EPISODES_FILE).write_text("".join(lines))
     with pytest.raises(ConfigError, match="line 4"):
-        run_campaign(tiny(out), plots=False)
+        run_campaign(tiny(out))
 
 
 def test_summaries_ignore_the_order_of_records(serial: CampaignResult) -> None:

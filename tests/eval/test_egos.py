@@ -7,7 +7,7 @@ import pytest
 
 from chmpc import CHAgent, ConfigError, ImpossibleObservationError, LevelKModels
 from chmpc.engine.baselines import Level0Agent, MaximinAgent
-from chmpc.scenarios import SCENARIOS, load_scenario
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
 from chmpc.eval.egos import (EGO_NAMES, CHEgo, UndefinedEgoError, ego_defined, ego_learns, make_ego,
                              parse_egos)
 
@@ -15,13 +15,13 @@ from chmpc.eval.egos import (EGO_NAMES, CHEgo, UndefinedEgoError, ego_defined, e
 @pytest.fixture(scope="module")
 def models() -> dict[str, LevelKModels]:
     out = {}
-    for name in SCENARIOS:
+    for name in PAPER_SCENARIOS:
         sc = load_scenario(name)
         out[name] = LevelKModels(sc.game, sc.spec)
     return out
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS)
 @pytest.mark.parametrize("true_level", [0, 1, 2, 3, None])
 def test_every_ego_is_constructible_for_every_scenario(models, scenario: str, true_level: int | None) -> None:
     sc = load_scenario(scenario)

@@ -11,13 +11,15 @@ import numpy as np
 import pytest
 
 from chmpc import ConfigError
-from chmpc.scenarios import SCENARIOS, load_scenario
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
 from chmpc.eval.egos import UndefinedEgoError
 from chmpc.eval.episode import (ROW_COLUMNS, EpisodeRecord, ModelCache, completion_step, pair_defined,
                                 paper_return, record_from_trace, run_record, simulate_record,
                                 step_safety)
-from chmpc.eval.starts import (START_DISTRIBUTIONS, IntersectionStarts, OvertakingStarts, check_start,
-                               sample_start, start_distribution)
+from chmpc.scenarios import get_definition
+from chmpc.scenarios.intersection import IntersectionStarts
+from chmpc.scenarios.overtaking import OvertakingStarts
+from chmpc.scenarios.starts import check_start, sample_start
 from chmpc.core.trace import StepDecision, Trace
 
 
@@ -27,12 +29,12 @@ def cache() -> ModelCache:
 
 
 # -- starts -----------------------------------------------------------------------------------
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS)
 def test_starts_are_valid_for_200_draws(scenario: str) -> None:
     sc = load_scenario(scenario)
     game = sc.game
     rng = np.random.default_rng(2024)
-    draws = np.array([sample_start(scenario, rng, sc) for _ in range(200)])
+    draws = np.array([sample_start(sc, rng) for _ in range(200)])
     along = draws[:, [0, 4]] if scenario == "intersection" else draws[:, [0, 3]]
     assert np.all(np.mod(along, 0.5) == 0.0)  # the 0.5 m lattice, exactly
     for i, car in enumerate(game.cars):
@@ -48,14 +50,14 @@ def test_starts_are_valid_for_200_draws(scenario: str) -> None:
         assert np.all((draws[:, [0, 3]] >= hw.x_min) & (draws[:, [0, 3]] <= hw.x_max))
         assert np.all(draws[:, 4] == sc.x0[4]) and np.all(draws[:, 1] == sc.x0[1])
     assert len({tuple(s) for s in draws}) > 50  # a distribution, not a point
-    again = np.array([sample_start(scenario, np.random.default_rng(2024), sc) for _ in range(3)])
+    again = np.array([sample_start(sc, np.random.default_rng(2024)) for _ in range(3)])
     assert np.array_equal(again[0], draws[0]) and np.array_equal(again[1], draws[0])
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS)
 def test_the_default_start_is_in_the_distribution(scenario: str) -> None:
     x0 = load_scenario(scenario).x0
-    d = start_distribution(scenario)
+    d = get_definition(scenario).starts
     if scenario == "intersection":
         assert d.ego_distance[0] <= -x0[0] <= d.ego_distance[1]
         assert d.human_offset[0] <= x0[0] - x0[4] <= d.human_offset[1]
@@ -84,7 +86,7 @@ def test_start_validation() -> None:
     with pytest.raises(ConfigError, match="over"):  # both already through
         check_start(sc, np.array([10.0, 0.0, 8.0, 0.0, 10.0, 8.0]))
     with pytest.raises(ConfigError):
-        sample_start("intersection", np.random.default_rng(0), distribution=START_DISTRIBUTIONS["merging"])
+        sample_start(sc, np.random.default_rng(0), distribution=get_definition("merging").starts)
 
 
 # -- metrics on hand-made traces ----------------------------------------------------------------
@@ -163,17 +165,20 @@ def test_task_completion_and_identification() -> None:
     assert paper_return(game, trace.states) == pytest.approx(sum(8 * s[0] - s[1] for s in trace.states[1:]))
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS)
 def test_step_safety_matches_the_game(scenario: str) -> None:
-    game = load_scenario(scenario).game
+    sc = load_scenario(scenario)
+    game = sc.game
     rng = np.random.default_rng(5)
-    x0 = np.asarray(sample_start(scenario, rng))
+    x0 = np.asarray(sample_start(sc, rng))
     a1, a2 = game.n_actions
     trace = _trace(game, x0, rng.integers(0, a1, 12).tolist(), rng.integers(0, a2, 12).tolist())
     s = np.array(trace.states)
-    _, omega = step_safety(game, s, trace.ego_actions, trace.env_actions)
-    assert np.array_equal(omega, game.step_is_safe(s[:-1], np.array(trace.ego_actions),
-                                                   np.array(trace.env_actions), 0))
+    pair, omega = step_safety(game, s, trace.ego_actions, trace.env_actions)
+    assert pair.shape == omega.shape == (12,)
+    assert not np.any(omega & ~pair)  # Omega holds only where its pairwise part does
+    if scenario != "merging":  # no road constraint: Omega is the pairwise set
+        assert np.array_equal(pair, omega)
 
 
 # -- run_record ----------------------------------------------------------------------------------
@@ -186,7 +191,7 @@ def test_run_record_is_a_function_of_its_arguments(cache: ModelCache) -> None:
     assert numpy_ints.without_times() == first.without_times() and type(numpy_ints.seed) is int
     rec, trace = simulate_record("intersection", "ch", "2", 3, 1234, cache)
     assert rec.without_times() == first.without_times()
-    assert np.array_equal(trace.states[0], sample_start("intersection", np.random.default_rng(1234)))
+    assert np.array_equal(trace.states[0], sample_start(load_scenario("intersection"), np.random.default_rng(1234)))
 
 
 @pytest.mark.parametrize("scenario, ego, human", [("intersection", "ch", "2"), ("merging", "maximin", "lk2-cold"),

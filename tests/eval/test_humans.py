@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from chmpc import ConfigError, LevelKHuman
-from chmpc.scenarios import SCENARIOS, load_scenario
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
 from chmpc.eval.episode import ModelCache, step_safety
-from chmpc.eval.humans import (HUMAN_NAMES, IDMHuman, IDMParams, VariantLevelKHuman, braking_distance,
+from chmpc.scenarios.vehicle import braking_distance
+from chmpc.eval.humans import (HUMAN_NAMES, IDMHuman, IDMParams, VariantLevelKHuman, 
                                check_compatible, human_true_level, human_variant, idm_acceleration,
                                load_variant, make_human, parse_humans, snap_action)
 
@@ -20,7 +21,7 @@ def cache() -> ModelCache:
     return ModelCache()
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS)
 def test_every_human_is_constructible_for_every_scenario(cache: ModelCache, scenario: str) -> None:
     sc, models = cache.get(scenario)
     for name in HUMAN_NAMES:
@@ -51,7 +52,7 @@ def test_variant_human_acts_from_its_own_models(cache: ModelCache) -> None:
     assert isinstance(fresh, VariantLevelKHuman)
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", PAPER_SCENARIOS)
 def test_variants_are_compatible_games(scenario: str) -> None:
     base = load_scenario(scenario)
     for variant in ("cold", "bold"):
@@ -110,7 +111,7 @@ def test_idm_follows_a_braking_leader_without_collision() -> None:
     every action admissible, and ends stopped behind it."""
     sc = load_scenario("overtaking")
     game = sc.game
-    human = IDMHuman(game)
+    human = IDMHuman(sc)
     state = np.array([20.0, 1.8, 8.0, 0.0, 1.8, 8.0])
     states, u1s, u2s = [state], [], []
     rng = np.random.default_rng(0)
@@ -135,8 +136,9 @@ def test_idm_follows_a_braking_leader_without_collision() -> None:
 
 
 def test_idm_free_road_and_lane_keeping() -> None:
-    game = load_scenario("merging").game
-    human = IDMHuman(game)
+    sc = load_scenario("merging")
+    game = sc.game
+    human = IDMHuman(sc)
     beside = np.array([0.0, 1.8, 8.0, 0.0, 5.4, 8.0])  # the ego in the other lane: free road
     assert human.acceleration(beside) == pytest.approx(3.0 * (1.0 - (8.0 / 12.0) ** 4))
     assert game.cars[1].actions.accelerations[human.act(beside, np.random.default_rng(0))] == 2.0
@@ -145,8 +147,9 @@ def test_idm_free_road_and_lane_keeping() -> None:
 
 
 def test_idm_gap_acceptance_at_the_intersection() -> None:
-    game = load_scenario("intersection").game  # separation 6 m, human A = (-4..4), v_max 8
-    human = IDMHuman(game)
+    sc = load_scenario("intersection")  # separation 6 m, human A = (-4..4), v_max 8
+    game = sc.game
+    human = IDMHuman(sc)
     acc = game.cars[1].actions.accel_array
     rng = np.random.default_rng(0)
     approaching = np.array([-20.0, 0.0, 8.0, 0.0, -25.0, 8.0])  # the ego reaches the zone in 1.75 s
@@ -166,7 +169,7 @@ def test_idm_human_stops_before_the_conflict_zone() -> None:
     """The ego waits in its conflict zone; the IDM human stops short of it, safely."""
     sc = load_scenario("intersection")
     game = sc.game
-    human = IDMHuman(game)
+    human = IDMHuman(sc)
     state = np.array([-3.0, 0.0, 0.0, 0.0, -30.0, 8.0])
     rng = np.random.default_rng(0)
     hold = int(np.flatnonzero(game.cars[0].actions.accel_array == 0.0)[0])

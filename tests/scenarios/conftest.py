@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from chmpc.scenarios import SCENARIOS, Scenario, load_scenario
+from chmpc.scenarios import PAPER_SCENARIOS, Scenario, load_scenario
 
 
 @pytest.fixture(scope="session")
 def scenarios() -> dict[str, Scenario]:
-    return {name: load_scenario(name) for name in SCENARIOS}
+    return {name: load_scenario(name) for name in PAPER_SCENARIOS}

@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from chmpc.scenarios import SCENARIOS, config_path, load_scenario, load_table, scenario_from_table
+from chmpc.scenarios import PAPER_SCENARIOS, config_path, load_scenario, load_table, scenario_from_table
 from chmpc.core.errors import ConfigError
 
 
@@ -61,7 +61,7 @@ def test_unknown_scenario_and_missing_file() -> None:
         scenario_from_table({"scenario": "roundabout"})
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
 def test_every_value_in_the_packaged_files_has_a_reason(name) -> None:  # noqa: ANN001
     for line in config_path(name).read_text().splitlines():
         if re.match(r"^\s*[A-Za-z_]+\s*=", line):

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from chmpc.engine.backend import AVAILABLE
-from chmpc.scenarios import SCENARIOS
+from chmpc.scenarios import PAPER_SCENARIOS
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.prediction.sparse import sequence_tables
 
 
 @pytest.mark.skipif(not AVAILABLE, reason="numba is not installed")
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
 def test_compiled_tables_equal_numpy_tables(scenarios, name) -> None:
     sc = scenarios[name]
     belief = np.asarray(sc.spec.prior)

@@ -165,8 +165,9 @@ def test_belief_plot() -> None:
     assert any(np.allclose(line.get_ydata(), 0.9) for line in ax.lines)          # threshold
     curve = next(line for line in ax.lines if line.get_label() == "level 2 (true)")
     assert np.allclose(curve.get_ydata(), [b[1] for b in trace.beliefs])
-    assert first_confident_step(trace) == 2                   # 0.5, 0.7, 0.9: reaches 0.9 at t = 2
-    assert any(t.get_text() == "t = 2" for t in ax.texts)
+    assert trace.beliefs[2][1] == 0.9  # reaching the threshold is not passing it
+    assert first_confident_step(trace) == 3   # 0.5, 0.7, 0.9, 0.99: first above 0.9 at t = 3
+    assert any(t.get_text() == "t = 3" for t in ax.texts)
 
 
 def test_belief_plot_without_true_level() -> None:
@@ -265,9 +266,9 @@ def test_bad_inputs() -> None:
 
 
 def test_viz_imports_only_records_and_geometry() -> None:
-    """The pictures read traces, road geometry and campaign summaries; never the math."""
+    """The pictures read traces, road geometry, case results and campaign summaries; never the math."""
     viz = Path(__import__("chmpc.viz").viz.__file__).parent
-    allowed = {"chmpc.core.trace", "chmpc.scenarios.road", "chmpc.eval.summary"}
+    allowed = {"chmpc.core.trace", "chmpc.scenarios.road", "chmpc.eval.summary", "chmpc.studies.reproduce"}
     for src in viz.glob("*.py"):
         for node in ast.walk(ast.parse(src.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("chmpc"):

@@ -9,8 +9,6 @@ sibling modules and report bad input by raising :class:`InputError` (or a
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import IO, Any
@@ -19,6 +17,7 @@ import click
 import numpy as np
 
 from chmpc.core.errors import ChmpcError, ConfigError
+from chmpc.core.jsonio import dumps, json_ready
 
 #: Exit code of every input error (the same as click's usage errors).
 INPUT_ERROR_EXIT = 2
@@ -64,24 +63,8 @@ def main() -> None:
 
 
 # -- output --------------------------------------------------------------------------------
-def json_safe(value: Any) -> Any:
-    """``value`` with numpy scalars made Python ones, tuples made lists, NaN and inf made None."""
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return json_safe(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
-def dumps(obj: Any) -> str:
-    """Strict JSON (never NaN or Infinity) of ``obj``."""
-    return json.dumps(json_safe(obj), allow_nan=False)
 
 
 def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: int = 2) -> list[str]:

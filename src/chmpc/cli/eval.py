@@ -73,4 +73,7 @@ def eval_command(scenario: str, egos: str, humans: str, episodes: int, workers: 
     began = time.perf_counter()
     with user_errors("campaign"):
         result = run_campaign(spec, progress=True)
+    from chmpc.viz.campaign import save_campaign_plots
+
+    result.files.update(save_campaign_plots(result.summary, result.records, spec.out))
     report(result, time.perf_counter() - began)

@@ -10,16 +10,18 @@ import click
 from tqdm import tqdm
 
 from chmpc.cli.common import InputError, main, user_errors
-from chmpc.studies.reproduce import SCENARIO_NAMES
+from chmpc.scenarios import PAPER_SCENARIOS
+from chmpc.scenarios import scenario_names as registered_names
 from chmpc.studies.robustness import GridResult, StartRun, default_grid, fractions_markdown, run_grid, runs_total
 
 
 def scenario_names(given: Sequence[str]) -> tuple[str, ...]:
-    """The scenarios asked for, in order without repeats (all three when none is given)."""
+    """The scenarios asked for, in order without repeats (the paper's three when none is given)."""
+    known = registered_names()
     for name in given:
-        if name not in SCENARIO_NAMES:
-            raise InputError("scenario", f"unknown scenario {name!r}; expected one of {list(SCENARIO_NAMES)}")
-    return tuple(dict.fromkeys(given)) if given else SCENARIO_NAMES
+        if name not in known:
+            raise InputError("scenario", f"unknown scenario {name!r}; expected one of {list(known)}")
+    return tuple(dict.fromkeys(given)) if given else PAPER_SCENARIOS
 
 
 def check_out_file(path: Path | None) -> None:
@@ -40,7 +42,7 @@ def timing_line(results: Sequence[GridResult], seconds: float) -> str:
 
 @main.command("robustness")
 @click.option("--scenario", "scenarios", multiple=True, metavar="NAME",
-              help=f"A scenario to check (repeatable; default: all of {', '.join(SCENARIO_NAMES)}).")
+              help=f"A scenario to check (repeatable; default: the paper's {', '.join(PAPER_SCENARIOS)}).")
 @click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
               help="Also write the markdown report to this file.")
 @click.option("--seed", type=int, default=0, show_default=True,

@@ -8,25 +8,17 @@ import click
 from tqdm import tqdm
 
 from chmpc.cli.common import InputError, main, user_errors
-from chmpc.scenarios import load_scenario
-from chmpc.scenarios.paper import EXPECTED, describe
-from chmpc.studies.reproduce import (
-    HUMAN_LEVELS,
-    SCENARIO_NAMES,
-    CaseResult,
-    reproduce,
-    run_case,
-    summary_markdown,
-    write_case,
-)
 from chmpc.engine.tables import default_cache_dir
+from chmpc.scenarios import PAPER_SCENARIOS, get_definition, load_scenario, scenario_names
+from chmpc.studies.reproduce import CaseResult, reproduce, run_case, summary_markdown
 
 
 def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> None:
     mark = "holds" if result.holds else "DOES NOT HOLD"
     ident = "never" if result.identified_at is None else f"step {result.identified_at}"
-    tqdm.write(f"{result.scenario:>12} vs level-{result.human_level}: {describe(result.scenario, result.outcome)}"
-               f" [paper: {EXPECTED[(result.scenario, result.human_level)]}: {mark}];"
+    definition = get_definition(result.scenario)
+    tqdm.write(f"{result.scenario:>12} vs level-{result.human_level}: {definition.describe(result.outcome)}"
+               f" [paper: {definition.expected(result.human_level)}: {mark}];"
                f" belief > 0.9 at {ident}; median decision {result.median_decision_ms:.1f} ms")
     for kind, path in (files or {}).items():
         tqdm.write(f"{'':>14}{kind}: {path}")
@@ -48,13 +40,22 @@ def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | 
     Writes, per case, a trace (JSON), a figure like the paper's, a belief plot and a GIF,
     and summary.md with the six outcomes.
     """
+    from chmpc.viz.report import write_case, write_comparison
+
     cache = (cache_dir or default_cache_dir()) if tables else None
-    with tqdm(total=len(SCENARIO_NAMES) * len(HUMAN_LEVELS), desc="reproduce", unit="case") as bar:
+    names = PAPER_SCENARIOS
+    roads = {name: load_scenario(name).road for name in names}
+    total = sum(len(get_definition(name).levels) for name in names)
+    with tqdm(total=total, desc="reproduce", unit="case") as bar:
         def done(result: CaseResult) -> None:
+            write_case(result, roads[result.scenario], out_dir)
             _print_case(result)
             bar.update(1)
 
-        results = reproduce(out_dir, seed=seed, on_case=done, cache_dir=cache)
+        results = reproduce(names, seed=seed, on_case=done, cache_dir=cache)
+    for name in names:
+        write_comparison([r for r in results if r.scenario == name], roads[name], out_dir / f"{name}-figure.png")
+    (out_dir / "summary.md").write_text(summary_markdown(results))
     click.echo(summary_markdown(results))
     click.echo(f"files in {out_dir}/ (summary.md, <scenario>-level<k>.json / -scene.png / -belief.png / .gif)")
     if not all(r.holds for r in results):
@@ -62,7 +63,7 @@ def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | 
 
 
 @main.command("run")
-@click.argument("scenario", type=click.Choice(SCENARIO_NAMES))
+@click.argument("scenario")
 @click.option("--human-level", type=click.IntRange(min=0), required=True, metavar="K",
               help="The human's true level (any k >= 0; the ego's K comes from the config).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
@@ -71,7 +72,13 @@ def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | 
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("run-out"), show_default=True)
 def run_command(scenario: str, human_level: int, seed: int, config_file: Path | None, out_dir: Path) -> None:
-    """Run one scenario against a level-K human and write its trace, figures and GIF."""
+    """Run one scenario against a level-K human and write its trace, figures and GIF.
+
+    SCENARIO is a registered scenario (the paper's: intersection, overtaking, merging)."""
+    from chmpc.viz.report import write_case
+
+    with user_errors("scenario"):
+        get_definition(scenario)
     with user_errors("config"):
         sc = load_scenario(config_file if config_file is not None else scenario)
     if sc.name != scenario:
@@ -80,9 +87,9 @@ def run_command(scenario: str, human_level: int, seed: int, config_file: Path | 
         result = run_case(sc, human_level, seed)
         files = write_case(result, sc.road, out_dir)
         bar.update(1)
-    if (scenario, human_level) in EXPECTED:
+    if human_level in sc.definition.claims:
         _print_case(result, files)
     else:
-        click.echo(f"{scenario} vs level-{human_level}: {describe(scenario, result.outcome)}")
+        click.echo(f"{scenario} vs level-{human_level}: {sc.definition.describe(result.outcome)}")
         for kind, path in files.items():
             click.echo(f"  {kind}: {path}")

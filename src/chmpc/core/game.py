@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from chmpc.core.errors import ConfigError
+from chmpc.core.validation import is_int, is_real, require
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -91,29 +92,29 @@ class GameSpec:
     temperature: float = 1.0
 
     def __post_init__(self) -> None:
-        _check(all(_is_int(k) for k in self.levels), "levels",
+        require(all(is_int(k) for k in self.levels), "levels",
                f"must be integers, got {list(self.levels)!r}")
         object.__setattr__(self, "levels", tuple(int(k) for k in self.levels))
-        _check(all(_is_real(p) for p in self.prior), "prior", f"must be numbers, got {list(self.prior)!r}")
+        require(all(is_real(p) for p in self.prior), "prior", f"must be numbers, got {list(self.prior)!r}")
         object.__setattr__(self, "prior", tuple(float(p) for p in self.prior))
-        _check(_is_int(self.horizon), "horizon", f"must be an integer, got {self.horizon!r}")
+        require(is_int(self.horizon), "horizon", f"must be an integer, got {self.horizon!r}")
         object.__setattr__(self, "horizon", int(self.horizon))
         for name in ("discount", "epsilon", "temperature"):
             value = getattr(self, name)
-            _check(_is_real(value), name, f"must be a number, got {value!r}")
+            require(is_real(value), name, f"must be a number, got {value!r}")
             object.__setattr__(self, name, float(value))
-        _check(self.horizon >= 1, "horizon", f"must be >= 1, got {self.horizon}")
-        _check(math.isfinite(self.discount) and 0.0 < self.discount <= 1.0,
+        require(self.horizon >= 1, "horizon", f"must be >= 1, got {self.horizon}")
+        require(math.isfinite(self.discount) and 0.0 < self.discount <= 1.0,
                "discount", f"must lie in (0, 1], got {self.discount}")
-        _check(math.isfinite(self.epsilon) and 0.0 <= self.epsilon <= 1.0,
+        require(math.isfinite(self.epsilon) and 0.0 <= self.epsilon <= 1.0,
                "epsilon", f"must lie in [0, 1], got {self.epsilon}")
-        _check(math.isfinite(self.temperature) and self.temperature > 0.0,
+        require(math.isfinite(self.temperature) and self.temperature > 0.0,
                "temperature", f"must be > 0, got {self.temperature}")
-        _check(len(self.levels) >= 1, "levels", "must name at least one level")
-        _check(all(k >= 0 for k in self.levels), "levels", f"must be >= 0, got {list(self.levels)}")
-        _check(len(set(self.levels)) == len(self.levels), "levels",
+        require(len(self.levels) >= 1, "levels", "must name at least one level")
+        require(all(k >= 0 for k in self.levels), "levels", f"must be >= 0, got {list(self.levels)}")
+        require(len(set(self.levels)) == len(self.levels), "levels",
                f"must not repeat, got {list(self.levels)}")
-        _check(len(self.prior) == len(self.levels), "prior",
+        require(len(self.prior) == len(self.levels), "prior",
                f"has {len(self.prior)} entries but levels has {len(self.levels)}")
         check_distribution("prior", np.asarray(self.prior))
 
@@ -122,21 +123,14 @@ class GameSpec:
         return max(self.levels)
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def _is_real(value: object) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
-def _check(ok: bool, field: str, problem: str) -> None:
-    if not ok:
-        raise ConfigError(field, problem)
 
 
 def check_distribution(field: str, p: FloatArray, atol: float = 1e-9) -> None:
     """Raise ConfigError unless ``p`` is a finite, non-negative vector summing to 1."""
-    _check(bool(np.all(np.isfinite(p))), field, "contains NaN or inf")
-    _check(bool(np.all(p >= 0.0)), field, "has negative entries")
-    _check(abs(float(p.sum()) - 1.0) <= atol, field, f"must sum to 1, sums to {float(p.sum())!r}")
+    require(bool(np.all(np.isfinite(p))), field, "contains NaN or inf")
+    require(bool(np.all(p >= 0.0)), field, "has negative entries")
+    require(abs(float(p.sum()) - 1.0) <= atol, field, f"must sum to 1, sums to {float(p.sum())!r}")

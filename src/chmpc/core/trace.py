@@ -38,6 +38,11 @@ def _opt(value: object, kind: type) -> object:
     return None if value is None else kind(value)
 
 
+#: The belief in a level above which the level counts as identified (the metrics, the
+#: reports and the belief plots all use this one threshold).
+IDENTIFY_THRESHOLD = 0.9
+
+
 @dataclass(frozen=True)
 class Trace:
     """One closed-loop episode of T steps.
@@ -104,3 +109,12 @@ class Trace:
     @classmethod
     def load(cls, path: str | Path) -> Trace:
         return cls.from_json(Path(path).read_text())
+
+
+def identification_step(trace: Trace, level: int | None, threshold: float = IDENTIFY_THRESHOLD) -> int | None:
+    """The first step t with b_t(level) > ``threshold`` (None if never, or ``level`` not in K)."""
+    if level is None or level not in trace.levels:
+        return None
+    b = np.asarray(trace.beliefs)[:, list(trace.levels).index(level)]
+    hits = np.flatnonzero(b > threshold)
+    return int(hits[0]) if len(hits) else None

@@ -7,7 +7,8 @@ The parts the campaign runner builds on:
 - :mod:`chmpc.eval.humans`: the humans by name (levels ``0``-``3``, the Intelligent Driver
   Model ``idm``, level-2 humans of other hierarchies ``lk2-cold`` and ``lk2-bold``):
   :func:`make_human`, :func:`parse_humans`;
-- :mod:`chmpc.eval.starts`: the documented distributions of initial states, :func:`sample_start`;
+- the start distributions are the scenarios' own (:mod:`chmpc.scenarios.starts`,
+  ``ScenarioDef.starts``);
 - :mod:`chmpc.eval.episode`: :func:`run_record`, one seeded episode to an
   :class:`EpisodeRecord` (its metrics, ``to_row`` / ``from_row``), and :class:`ModelCache`.
 """
@@ -16,10 +17,9 @@ from chmpc.eval.egos import EGO_NAMES, UndefinedEgoError, ego_defined, make_ego,
 from chmpc.eval.episode import (EpisodeRecord, ModelCache, ROW_COLUMNS, pair_defined, run_record,
                                 simulate_record)
 from chmpc.eval.humans import HUMAN_NAMES, human_true_level, make_human, parse_humans
-from chmpc.eval.starts import START_DISTRIBUTIONS, sample_start, start_distribution
 
 __all__ = [
-    "EGO_NAMES", "EpisodeRecord", "HUMAN_NAMES", "ModelCache", "ROW_COLUMNS", "START_DISTRIBUTIONS",
+    "EGO_NAMES", "EpisodeRecord", "HUMAN_NAMES", "ModelCache", "ROW_COLUMNS",
     "UndefinedEgoError", "ego_defined", "human_true_level", "make_ego", "make_human", "pair_defined",
-    "parse_egos", "parse_humans", "run_record", "sample_start", "simulate_record", "start_distribution",
+    "parse_egos", "parse_humans", "run_record", "simulate_record",
 ]

@@ -13,7 +13,8 @@ episodes per (ego, human) cell and a root seed. :func:`run_campaign` runs it int
 - ``summary.md`` / ``summary.json``: the per-cell metrics with 95% intervals
   (:mod:`chmpc.eval.summary`), always computed from the rows as read back from the file, so a
   resumed campaign gives the same summary as an uninterrupted one;
-- ``success_vs_collision.png`` and ``identification.png`` (:mod:`chmpc.viz.campaign`).
+- the pictures, ``success_vs_collision.png`` and ``identification.png``, are drawn from the
+  result by :mod:`chmpc.viz.campaign` (the CLI does so).
 
 **Seeds and common random numbers.** Episode ``i`` has the seed
 ``SeedSequence(root).spawn(episodes)[i].generate_state(1)[0]`` (:func:`episode_seeds`), and
@@ -38,15 +39,16 @@ from typing import Any, Self
 import numpy as np
 from tqdm import tqdm
 
-from chmpc.scenarios import load_scenario
+from chmpc.scenarios import get_definition, load_scenario
 from chmpc.core.errors import ConfigError
 from chmpc.eval.backends import BACKENDS, Batch, EpisodeTask, Runner, default_runner, run_batches
 from chmpc.eval.egos import ego_learns, make_ego, parse_egos
 from chmpc.eval.episode import pair_defined
 from chmpc.eval.humans import human_true_level, parse_humans
-from chmpc.eval.summary import CampaignSummary, json_ready, summarize
+from chmpc.eval.summary import CampaignSummary, summarize
 from chmpc.engine.levelk import LevelKModels
-from chmpc.studies.reproduce import SCENARIO_NAMES
+from chmpc.core.jsonio import json_ready
+from chmpc.core.validation import is_int
 
 #: The files of a campaign directory.
 SPEC_FILE = "campaign.json"
@@ -64,8 +66,6 @@ Key = tuple[str, str, int]
 
 
 # -- the spec ------------------------------------------------------------------------------
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 def _names(field: str, names: Sequence[str], parse: Any) -> tuple[str, ...]:
@@ -102,13 +102,12 @@ class CampaignSpec:
     batch_size: int = DEFAULT_BATCH_SIZE
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIO_NAMES:
-            raise ConfigError("scenario", f"unknown scenario {self.scenario!r}; expected one of {list(SCENARIO_NAMES)}")
+        get_definition(self.scenario)  # ConfigError naming the registered scenarios
         object.__setattr__(self, "egos", _names("egos", self.egos, parse_egos))
         object.__setattr__(self, "humans", _names("humans", self.humans, parse_humans))
         for field, low in (("episodes", 1), ("seed", 0), ("workers", 1), ("batch_size", 1)):
             value = getattr(self, field)
-            if not _is_int(value) or value < low:
+            if not is_int(value) or value < low:
                 raise ConfigError(field, f"must be an integer >= {low}, got {value!r}")
             object.__setattr__(self, field, int(value))
         if self.backend not in BACKENDS:
@@ -333,9 +332,9 @@ def run_pending(spec: CampaignSpec, runner: Runner, batches: Sequence[Batch], do
             yield len(records)
 
 
-def run_campaign(spec: CampaignSpec, runner: Runner | None = None, *, progress: bool = False,
-                 plots: bool = True) -> CampaignResult:
-    """Run (or resume) ``spec`` into ``spec.out`` and write its summary and plots.
+def run_campaign(spec: CampaignSpec, runner: Runner | None = None, *, progress: bool = False) -> CampaignResult:
+    """Run (or resume) ``spec`` into ``spec.out`` and write its episodes and summaries (the
+    plots are drawn from the result by :func:`chmpc.viz.campaign.save_campaign_plots`).
 
     ``runner`` defaults to the real episodes (:func:`chmpc.eval.backends.default_runner`);
     ``progress`` shows a progress bar with an ETA on stderr.
@@ -352,22 +351,17 @@ def run_campaign(spec: CampaignSpec, runner: Runner | None = None, *, progress: 
     ordered = tuple(records[(e, h, i)] for e, h in spec.cells for i in range(spec.episodes))
     summary = summarize(ordered, spec.scenario, spec.cells, spec.episodes, spec.seed, spec.undefined_cells,
                         identifiable_cells(spec))
-    files = write_outputs(spec, summary, ordered, plots)
+    files = write_outputs(spec, summary)
     return CampaignResult(spec, summary, ordered, resumed=len(done), ran=ran, files=files)
 
 
-def write_outputs(spec: CampaignSpec, summary: CampaignSummary, records: Sequence[Any],
-                  plots: bool) -> dict[str, Path]:
-    """``summary.md``, ``summary.json`` and (with ``plots``) the two figures; name -> path."""
+def write_outputs(spec: CampaignSpec, summary: CampaignSummary) -> dict[str, Path]:
+    """``summary.md`` and ``summary.json`` (beside ``episodes.csv``); name -> path."""
     out = spec.out
     files = {"episodes": out / EPISODES_FILE, "summary_md": out / SUMMARY_MD, "summary_json": out / SUMMARY_JSON}
     write_text_atomic(files["summary_md"], summary.markdown())
     payload = {"campaign": spec.identity(), **summary.to_dict()}
     write_text_atomic(files["summary_json"], json.dumps(json_ready(payload), indent=2, allow_nan=False) + "\n")
-    if plots:
-        from chmpc.viz.campaign import save_campaign_plots
-
-        files.update(save_campaign_plots(summary, records, out))
     return files
 
 

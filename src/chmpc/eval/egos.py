@@ -24,10 +24,10 @@ from __future__ import annotations
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.baselines import Level0Agent, MaximinAgent, levelk_agent, oracle_agent
 from chmpc.core.errors import ChmpcError, ConfigError, UnexplainedObservationError
-from chmpc.eval.humans import _parse_names
 from chmpc.core.game import FloatArray
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import EgoAgent
+from chmpc.core.validation import parse_names
 
 #: Fixed level-k egos: name -> k.
 LEVELK_EGOS: dict[str, int] = {"levelk-1": 1, "levelk-2": 2, "levelk-3": 3}
@@ -118,7 +118,7 @@ def ego_learns(agent: object) -> bool:
 
 def parse_egos(text: str) -> tuple[str, ...]:
     """Comma-separated ego names, e.g. "ch,oracle,levelk-2", validated (ConfigError naming a bad one)."""
-    return _parse_names(text, EGO_NAMES, "egos", "ego")
+    return parse_names(text, EGO_NAMES, "egos", "ego")
 
 
 def _check_name(name: str) -> None:

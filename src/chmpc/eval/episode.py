@@ -38,20 +38,17 @@ from typing import Any
 
 import numpy as np
 
-from chmpc.scenarios import SCENARIOS, Scenario, load_scenario
-from chmpc.scenarios.base import DrivingGame, Motion, car_points
-from chmpc.scenarios.paper import identification_step
+from chmpc.scenarios import Scenario, get_definition, load_scenario, scenario_names
+from chmpc.scenarios.base import DrivingGame
+from chmpc.scenarios.starts import sample_start
 from chmpc.core.errors import ConfigError
 from chmpc.eval.egos import EGO_NAMES, ego_defined, ego_learns, make_ego
 from chmpc.eval.humans import HUMAN_NAMES, VARIANTS, human_true_level, load_variant, make_human
-from chmpc.eval.starts import sample_start
 from chmpc.core.game import BoolArray, FloatArray
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import run_episode
-from chmpc.core.trace import Trace
-
-#: Belief threshold of the time-to-identify metric (as in the issue and chmpc.studies.robustness).
-IDENTIFY_THRESHOLD = 0.9
+from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
+from chmpc.core.validation import is_int, is_real, require
 
 
 # -- the models, shared by the episodes of one worker ----------------------------------------
@@ -117,8 +114,7 @@ class ModelCache:
 
 
 def _cache_key(name: str, variant: str) -> tuple[str, str]:
-    if name not in SCENARIOS:
-        raise ConfigError("scenario", f"unknown scenario {name!r}; expected one of {list(SCENARIOS)}")
+    get_definition(name)  # ConfigError naming the registered scenarios
     if variant not in VARIANTS:
         raise ConfigError("variant", f"unknown model variant {variant!r}; expected one of {list(VARIANTS)}")
     return (name, variant)
@@ -153,13 +149,14 @@ class EpisodeRecord:
     decision_times_ms: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        _require(self.scenario in SCENARIOS, "scenario", f"must be one of {list(SCENARIOS)}, got {self.scenario!r}")
+        _require(self.scenario in scenario_names(), "scenario",
+                 f"must be one of {list(scenario_names())}, got {self.scenario!r}")
         _require(self.ego in EGO_NAMES, "ego", f"must be one of {list(EGO_NAMES)}, got {self.ego!r}")
         _require(self.human in HUMAN_NAMES, "human", f"must be one of {list(HUMAN_NAMES)}, got {self.human!r}")
         self._coerce()
         for name in ("episode", "seed", "steps"):
             value = getattr(self, name)
-            _require(_is_int(value) and value >= 0, name, f"must be an integer >= 0, got {value!r}")
+            _require(is_int(value) and value >= 0, name, f"must be an integer >= 0, got {value!r}")
         for name in ("collision", "success"):
             _require(isinstance(getattr(self, name), bool), name, f"must be a bool, got {getattr(self, name)!r}")
         _require(isinstance(self.violation_rate, float) and 0.0 <= self.violation_rate <= 1.0,
@@ -168,7 +165,7 @@ class EpisodeRecord:
                  "cumulative_reward", f"must be a finite float, got {self.cumulative_reward!r}")
         for name in ("time_to_complete", "identify_step"):
             value = getattr(self, name)
-            _require(value is None or (_is_int(value) and 0 <= value <= self.steps), name,
+            _require(value is None or (is_int(value) and 0 <= value <= self.steps), name,
                      f"must be None or an integer in [0, {self.steps}], got {value!r}")
         times = self.decision_times_ms
         _require(isinstance(times, tuple) and len(times) == self.steps
@@ -191,7 +188,7 @@ class EpisodeRecord:
             if isinstance(value, (int, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)):
                 object.__setattr__(self, name, float(value))
         times = self.decision_times_ms
-        if isinstance(times, (tuple, list)) and all(_is_real(v) for v in times):
+        if isinstance(times, (tuple, list)) and all(is_real(v) for v in times):
             object.__setattr__(self, "decision_times_ms", tuple(float(v) for v in times))
 
     def without_times(self) -> EpisodeRecord:
@@ -230,16 +227,11 @@ ROW_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(EpisodeRecord))
 
 
 def _require(ok: bool, field: str, problem: str) -> None:
-    if not ok:
-        raise ConfigError(f"record.{field}", problem)
+    require(ok, f"record.{field}", problem)
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _is_real(value: object) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
 def _is_missing(value: object) -> bool:
@@ -298,29 +290,14 @@ def step_safety(game: DrivingGame, states: FloatArray, ego_actions: Any, env_act
         raise ValueError(f"need one more state than actions, got {len(s)} states, {len(u1)} and {len(u2)} actions")
     if not len(u1):
         return np.zeros(0, dtype=np.bool_), np.zeros(0, dtype=np.bool_)
-    s = s[:-1]
-    ego, human = game.cars
-    m1 = Motion.of(ego, s[:, 1], s[:, 2], u1)
-    m2 = Motion.of(human, s[:, 4], s[:, 5], u2)
-    x1, y1 = car_points(ego, s[:, 0], s[:, 1], s[:, 2], m1, game.checks, game.checks.new1)
-    x2, y2 = car_points(human, s[:, 3], s[:, 4], s[:, 5], m2, game.checks, game.checks.new2)
-    pair = game.pair_safe(x1, y1, x2, y2).all(axis=-1)
-    road = game.road_safe(x1, y1).all(axis=-1)
-    return pair, pair & road
+    pair = game.step_pair_safe(s[:-1], u1, u2)
+    omega = game.step_is_safe(s[:-1], u1, u2, 0)
+    return pair, omega
 
 
 def completion_step(scenario: Scenario, trace: Trace) -> int | None:
-    """The first step at which the task is done (module docstring), None if never."""
-    s = np.asarray(trace.states, dtype=np.float64).reshape(-1, scenario.game.state_dim)
-    if scenario.name == "intersection":
-        cleared = np.flatnonzero(s[:, 0] >= scenario.game.separation)
-        return int(cleared[0]) if len(cleared) else None
-    outcome = scenario.outcome(s, trace.ego_actions, trace.env_actions)
-    if scenario.name == "overtaking":
-        return outcome.return_step
-    if scenario.name == "merging":
-        return outcome.merge_step if (outcome.merged and outcome.inside_section) else None
-    raise ConfigError("scenario", f"no task defined for {scenario.name!r}")
+    """The first step at which the task is done (the scenario's own rule), None if never."""
+    return scenario.completed_at(trace.states, trace.ego_actions, trace.env_actions)
 
 
 def paper_return(game: DrivingGame, states: FloatArray) -> float:
@@ -354,7 +331,7 @@ def simulate_record(scenario_name: str, ego: str, human: str, episode: int, seed
     episode, seed = _index(episode, "episode"), _index(seed, "seed")
     rng = np.random.default_rng(seed)
     scenario, models = cache.get(scenario_name)
-    x0 = sample_start(scenario_name, rng, scenario)
+    x0 = sample_start(scenario, rng)
     agent = make_ego(ego, models, human_true_level(human))
     player = make_human(human, scenario, models, source=cache)
     trace = run_episode(scenario.game, agent, player, x0, scenario.steps, rng, done=scenario.done, seed=seed)
@@ -384,14 +361,13 @@ def _index(value: object, field: str) -> int:
 
 
 def _check_names(scenario: str, ego: str, human: str) -> None:
-    if scenario not in SCENARIOS:
-        raise ConfigError("scenario", f"unknown scenario {scenario!r}; expected one of {list(SCENARIOS)}")
+    get_definition(scenario)  # ConfigError naming the registered scenarios
     if ego not in EGO_NAMES:
         raise ConfigError("ego", f"unknown ego {ego!r}; expected one of {list(EGO_NAMES)}")
     if human not in HUMAN_NAMES:
         raise ConfigError("human", f"unknown human {human!r}; expected one of {list(HUMAN_NAMES)}")
 
 
-__all__ = ["EpisodeRecord", "IDENTIFY_THRESHOLD", "ModelCache", "ROW_COLUMNS", "completion_step",
+__all__ = ["EpisodeRecord", "ModelCache", "ROW_COLUMNS", "completion_step",
            "pair_defined", "paper_return", "record_from_trace", "run_record", "simulate_record",
            "step_safety"]

@@ -27,14 +27,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from chmpc.scenarios import Scenario, load_scenario
-from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame
-from chmpc.scenarios.highway import HighwayGame
-from chmpc.scenarios.intersection import IntersectionGame
+from chmpc.scenarios.base import CarModel
+from chmpc.scenarios.definition import LeaderRule
 from chmpc.scenarios.vehicle import feasible
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import LevelKHuman
+from chmpc.core.validation import parse_names
 
 #: The level-k humans of the ego's own hierarchy, by name.
 LEVEL_HUMANS: dict[str, int] = {"0": 0, "1": 1, "2": 2, "3": 3}
@@ -208,84 +208,35 @@ def snap_action(car: CarModel, v: float, accel: float) -> int:
     return int(best[np.argmin(acc[best])])
 
 
-def braking_distance(v: float, decel: float) -> float:
-    """Distance covered while braking at ``decel`` from v to standstill on the lattice:
-    per step a = -min(decel, v), d += v + a / 2 (the double integrator, dt = 1 s)."""
-    d, v = 0.0, float(v)
-    while v > 0.0:
-        a = -min(decel, v)
-        d += v + 0.5 * a
-        v += a
-    return d
-
-
 class IDMHuman:
     """The human as an Intelligent Driver Model, snapped to its admissible actions.
 
-    Highway (overtaking, merging): the human keeps its lane (the games give it no lane-change
-    action, U^2 = A, so MOBIL has nothing to choose); its leader is the ego when the ego is
-    in the human's lane and ahead (x^1 > x^2), with gap x^1 - x^2 - l_car; else free road.
-
-    Intersection (gap acceptance): the human's conflict zone begins ``separation`` before the
-    conflict point (y^2 = -separation, where the safe distance to an ego on its road starts to
-    bind). The human yields, i.e. follows a virtual stopped car standing at the zone's edge
-    (gap -separation - y^2 from the human's position, leader speed 0), when
-
-    - the ego is in its own conflict zone (|x^1| <= separation), or before it and would
-      reach it within ``critical_gap`` seconds at its current speed ((-separation - x^1) / v^1
-      < t_c, v^1 > 0),
-    - and the human can still stop before the zone: it is before the edge and its braking
-      distance at full braking (|min A|) does not exceed the gap.
-
-    Otherwise (the ego has cleared the zone, is stopped, or is far; or the human is committed)
-    the road is free. The IDM acceleration is snapped by :func:`snap_action`. The human is
-    deterministic; ``act`` ignores the Generator.
+    Whom it follows, and at what gap, is its scenario's leader rule
+    (:attr:`chmpc.scenarios.ScenarioDef.idm_leader`): on the highway (overtaking, merging)
+    the human keeps its lane and follows the ego when the ego is ahead in its lane; at the
+    intersection it accepts or rejects the gap before the ego (yielding means following a
+    virtual stopped car at the edge of its conflict zone). The IDM acceleration is snapped
+    by :func:`snap_action`. The human is deterministic; ``act`` ignores the Generator.
     """
 
     level = None
 
-    def __init__(self, game: DrivingGame, params: IDMParams = IDMParams()) -> None:
-        if not isinstance(game, (IntersectionGame, HighwayGame)):
-            raise ConfigError("human", f"the IDM human needs an intersection or highway game, got {type(game).__name__}")
-        self.game = game
+    def __init__(self, scenario: Scenario, params: IDMParams = IDMParams()) -> None:
+        self.game = scenario.game
+        self.leader: LeaderRule = scenario.definition.idm_leader
         self.params = params
-        self.car = game.cars[1]
+        self.car = self.game.cars[1]
         self.v0 = float(self.car.v_max if params.desired_speed is None else params.desired_speed)
-        self.car_length = float(game.safety.car_length)
 
     def acceleration(self, state: FloatArray) -> float:
         """The continuous IDM acceleration at a state row (x1, y1, v1, x2, y2, v2)."""
         s = np.asarray(state, dtype=np.float64).reshape(-1)
-        if isinstance(self.game, IntersectionGame):
-            gap, v_lead = self._intersection_leader(s)
-        else:
-            gap, v_lead = self._highway_leader(s)
+        gap, v_lead = self.leader(self.game, s, self.params)
         return idm_acceleration(float(s[5]), self.v0, self.params, gap, v_lead)
 
     def act(self, state: FloatArray, rng: np.random.Generator) -> int:
         s = np.asarray(state, dtype=np.float64).reshape(-1)
         return snap_action(self.car, float(s[5]), self.acceleration(s))
-
-    def _highway_leader(self, s: FloatArray) -> tuple[float | None, float]:
-        lane_width = self.game.highway.lane_width
-        same_lane = abs(s[1] - s[4]) < lane_width - GEOMETRY_TOL
-        if same_lane and s[0] > s[3]:
-            return float(s[0] - s[3] - self.car_length), float(s[2])
-        return None, 0.0
-
-    def _intersection_leader(self, s: FloatArray) -> tuple[float | None, float]:
-        sep = float(self.game.separation)
-        x1, v1, y2, v2 = float(s[0]), float(s[2]), float(s[4]), float(s[5])
-        gap = -sep - y2
-        decel = -float(self.car.actions.accel_array.min())
-        can_stop = gap > 0.0 and braking_distance(v2, decel) <= gap
-        if not can_stop:
-            return None, 0.0
-        ego_in_zone = -sep <= x1 <= sep
-        ego_soon = x1 < -sep and v1 > 0.0 and (-sep - x1) / v1 < self.params.critical_gap
-        if ego_in_zone or ego_soon:
-            return gap, 0.0
-        return None, 0.0
 
 
 # -- names ----------------------------------------------------------------------------------
@@ -313,7 +264,7 @@ def make_human(name: str, scenario: Scenario, models: LevelKModels,
     if name in LEVEL_HUMANS:
         return LevelKHuman(models, LEVEL_HUMANS[name])
     if name == "idm":
-        return IDMHuman(scenario.game)
+        return IDMHuman(scenario)
     variant = VARIANT_HUMANS[name]
     if source is not None:
         _, variant_models = source.get(scenario.name, variant)
@@ -325,7 +276,7 @@ def make_human(name: str, scenario: Scenario, models: LevelKModels,
 
 def parse_humans(text: str) -> tuple[str, ...]:
     """Comma-separated human names, e.g. "1,2,idm", validated (ConfigError naming a bad one)."""
-    return _parse_names(text, HUMAN_NAMES, "humans", "human")
+    return parse_names(text, HUMAN_NAMES, "humans", "human")
 
 
 def _check_name(name: str) -> None:
@@ -333,26 +284,12 @@ def _check_name(name: str) -> None:
         raise ConfigError("human", f"unknown human {name!r}; expected one of {list(HUMAN_NAMES)}")
 
 
-def _parse_names(text: str, allowed: tuple[str, ...], field: str, kind: str) -> tuple[str, ...]:
-    """Split on commas, strip blanks; every name must be allowed, none empty or repeated."""
-    if not isinstance(text, str):
-        raise ConfigError(field, f"must be a comma-separated string, got {text!r}")
-    names = tuple(part.strip() for part in text.split(","))
-    for name in names:
-        if not name:
-            raise ConfigError(field, f"empty {kind} name in {text!r}")
-        if name not in allowed:
-            raise ConfigError(field, f"unknown {kind} {name!r}; expected one of {list(allowed)}")
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
-        raise ConfigError(field, f"{kind} {repeated[0]!r} named more than once in {text!r}")
-    return names
 
 
 __all__ = [
     "BOLD_PENALTY_FACTOR", "COLD_TEMPERATURE", "HUMAN_NAMES", "IDMHuman", "IDMParams",
     "LEVEL_HUMANS", "ModelSource", "VARIANTS", "VARIANT_HUMANS", "VariantLevelKHuman",
-    "braking_distance", "check_compatible", "human_true_level", "human_variant",
+    "check_compatible", "human_true_level", "human_variant",
     "idm_acceleration", "load_variant", "make_human", "parse_humans", "snap_action",
     "variant_overrides",
 ]

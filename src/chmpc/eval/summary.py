@@ -262,17 +262,6 @@ def summarize(records: Iterable[EpisodeLike], scenario: str, cells: Sequence[tup
     return CampaignSummary(scenario, seed, episodes, summaries, tuple(tuple(c) for c in undefined))
 
 
-def json_ready(value: Any) -> Any:
-    """``value`` for strict JSON: NaN and inf made None, tuples made lists, numpy scalars Python ones."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 # -- the markdown table --------------------------------------------------------------------

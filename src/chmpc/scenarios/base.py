@@ -266,6 +266,11 @@ class DrivingGame(Game):
         pair_ok, road_ok, _, _ = self._step_parts(states, u1, u2)
         return pair_ok & road_ok
 
+    def step_pair_safe(self, states: FloatArray, u1: IntArray, u2: IntArray) -> BoolArray:
+        """Whether the pairwise part of Omega (the two cars apart) holds at every check
+        instant of the step: the collision check of the metrics."""
+        return self._step_parts(states, u1, u2)[0]
+
     def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
         """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties."""
         s = np.asarray(states, dtype=np.float64)

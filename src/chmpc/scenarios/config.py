@@ -16,7 +16,9 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from chmpc.core.errors import ConfigError
+from chmpc.core.validation import require
 from chmpc.core.game import GameSpec
+from chmpc.scenarios.vehicle import POSITION_LATTICE
 
 T = TypeVar("T")
 
@@ -24,9 +26,6 @@ CHECK_MODES = ("between_samples", "sample_instants")
 TIE_RULES = ("least_effort", "first")
 
 
-def _require(ok: bool, field: str, problem: str) -> None:
-    if not ok:
-        raise ConfigError(field, problem)
 
 
 # -- generic table -> dataclass ---------------------------------------------------------
@@ -63,25 +62,25 @@ def _convert(hint: Any, value: Any, path: str) -> Any:
     if dataclasses.is_dataclass(hint):
         return build(hint, value, path)
     if origin is tuple:
-        _require(isinstance(value, list), path, f"must be an array, got {value!r}")
+        require(isinstance(value, list), path, f"must be an array, got {value!r}")
         (item, _ellipsis) = typing.get_args(hint)
         return tuple(_convert(item, v, f"{path}[{i}]") for i, v in enumerate(value))
     if origin in (typing.Union, types.UnionType):
         raise TypeError(f"unsupported annotation {hint!r}")
     if hint is bool:
-        _require(isinstance(value, bool), path, f"must be true or false, got {value!r}")
+        require(isinstance(value, bool), path, f"must be true or false, got {value!r}")
         return value
     if hint is int:
-        _require(isinstance(value, int) and not isinstance(value, bool), path,
+        require(isinstance(value, int) and not isinstance(value, bool), path,
                  f"must be an integer, got {value!r}")
         return value
     if hint is float:
-        _require(isinstance(value, (int, float)) and not isinstance(value, bool), path,
+        require(isinstance(value, (int, float)) and not isinstance(value, bool), path,
                  f"must be a number, got {value!r}")
-        _require(math.isfinite(value), path, f"must be finite, got {value!r}")
+        require(math.isfinite(value), path, f"must be finite, got {value!r}")
         return float(value)
     if hint is str:
-        _require(isinstance(value, str), path, f"must be a string, got {value!r}")
+        require(isinstance(value, str), path, f"must be a string, got {value!r}")
         return value
     raise TypeError(f"unsupported annotation {hint!r}")
 
@@ -120,13 +119,13 @@ class CarConfig:
 
     def __post_init__(self) -> None:
         acc = self.accelerations
-        _require(len(acc) >= 1, "accelerations", "must not be empty")
-        _require(list(acc) == sorted(set(acc)), "accelerations",
+        require(len(acc) >= 1, "accelerations", "must not be empty")
+        require(list(acc) == sorted(set(acc)), "accelerations",
                  f"must be strictly increasing, got {list(acc)}")
-        _require(0 in acc, "accelerations",
+        require(0 in acc, "accelerations",
                  f"must contain 0 so that some action is available at every speed, got {list(acc)}")
-        _require(self.v_min >= 0, "v_min", f"must be >= 0 (no reversing), got {self.v_min}")
-        _require(self.v_max > self.v_min, "v_max",
+        require(self.v_min >= 0, "v_min", f"must be >= 0 (no reversing), got {self.v_min}")
+        require(self.v_max > self.v_min, "v_max",
                  f"must exceed v_min={self.v_min}, got {self.v_max}")
 
 
@@ -149,13 +148,13 @@ class SafetyConfig:
     separation_factor: float
 
     def __post_init__(self) -> None:
-        _require(self.check in CHECK_MODES, "check",
+        require(self.check in CHECK_MODES, "check",
                  f"must be one of {list(CHECK_MODES)}, got {self.check!r}")
-        _require(1 <= self.substeps <= 64, "substeps", f"must lie in [1, 64], got {self.substeps}")
-        _require(0.0 <= self.lane_change_at <= 1.0, "lane_change_at",
+        require(1 <= self.substeps <= 64, "substeps", f"must lie in [1, 64], got {self.substeps}")
+        require(0.0 <= self.lane_change_at <= 1.0, "lane_change_at",
                  f"must lie in [0, 1], got {self.lane_change_at}")
-        _require(self.car_length > 0.0, "car_length", f"must be > 0, got {self.car_length}")
-        _require(self.separation_factor > 0.0, "separation_factor",
+        require(self.car_length > 0.0, "car_length", f"must be > 0, got {self.car_length}")
+        require(self.separation_factor > 0.0, "separation_factor",
                  f"must be > 0, got {self.separation_factor}")
 
     @property
@@ -176,9 +175,9 @@ class RewardConfig:
     mask_penalty: float
 
     def __post_init__(self) -> None:
-        _require(self.collision_penalty > 0.0, "collision_penalty",
+        require(self.collision_penalty > 0.0, "collision_penalty",
                  f"must be > 0, got {self.collision_penalty}")
-        _require(self.mask_penalty >= 1000.0, "mask_penalty",
+        require(self.mask_penalty >= 1000.0, "mask_penalty",
                  f"must be >= 1000 so that masked actions get softmax probability 0, got {self.mask_penalty}")
 
 
@@ -196,9 +195,9 @@ class Level0Config:
     tie_tolerance: float
 
     def __post_init__(self) -> None:
-        _require(self.tie_rule in TIE_RULES, "tie_rule",
+        require(self.tie_rule in TIE_RULES, "tie_rule",
                  f"must be one of {list(TIE_RULES)}, got {self.tie_rule!r}")
-        _require(0.0 <= self.tie_tolerance < 1.0, "tie_tolerance",
+        require(0.0 <= self.tie_tolerance < 1.0, "tie_tolerance",
                  f"must lie in [0, 1), got {self.tie_tolerance}")
 
 
@@ -210,8 +209,8 @@ class RoadStart:
     speed: int
 
     def __post_init__(self) -> None:
-        _require(_on_grid(self.position, 0.25), "position",
-                 f"must be a multiple of 0.25 m (the state lattice), got {self.position}")
+        require(_on_grid(self.position, POSITION_LATTICE), "position",
+                 f"must be a multiple of {POSITION_LATTICE} m (the state lattice), got {self.position}")
 
 
 @dataclass(frozen=True)
@@ -223,20 +222,20 @@ class LaneStart:
     speed: int
 
     def __post_init__(self) -> None:
-        _require(_on_grid(self.x, 0.25), "x",
-                 f"must be a multiple of 0.25 m (the state lattice), got {self.x}")
-        _require(self.lane in ("right", "left"), "lane",
+        require(_on_grid(self.x, POSITION_LATTICE), "x",
+                 f"must be a multiple of {POSITION_LATTICE} m (the state lattice), got {self.x}")
+        require(self.lane in ("right", "left"), "lane",
                  f"must be 'right' or 'left', got {self.lane!r}")
 
 
 def check_speed(start_speed: int, car: CarConfig, field: str) -> None:
-    _require(car.v_min <= start_speed <= car.v_max, field,
+    require(car.v_min <= start_speed <= car.v_max, field,
              f"must lie in [{car.v_min}, {car.v_max}], got {start_speed}")
 
 
 def check_mask_vs_temperature(reward: RewardConfig, solver: SolverConfig) -> None:
     """A masked action's probability exp(-mask_penalty / temperature) must underflow to 0."""
-    _require(reward.mask_penalty / solver.temperature >= 1000.0, "reward.mask_penalty",
+    require(reward.mask_penalty / solver.temperature >= 1000.0, "reward.mask_penalty",
              f"must be >= 1000 * temperature = {1000.0 * solver.temperature}")
 
 
@@ -247,4 +246,4 @@ class EpisodeConfig:
     steps: int
 
     def __post_init__(self) -> None:
-        _require(1 <= self.steps <= 1000, "steps", f"must lie in [1, 1000], got {self.steps}")
+        require(1 <= self.steps <= 1000, "steps", f"must lie in [1, 1000], got {self.steps}")

@@ -11,15 +11,16 @@ safe set is that of Eq. safety_overtake (also the first bracket of Eq. safety_me
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame
-from chmpc.scenarios.config import (CarConfig, Level0Config, LaneStart, RewardConfig, SafetyConfig,
-                                  _require)
+from chmpc.scenarios.config import (CarConfig, Level0Config, LaneStart, RewardConfig, SafetyConfig)
 from chmpc.scenarios.road import Highway
 from chmpc.scenarios.vehicle import ActionSet
 from chmpc.core.errors import ConfigError
+from chmpc.core.validation import require
 from chmpc.core.game import BoolArray, FloatArray
 
 
@@ -46,7 +47,7 @@ class HighwayStart:
 def check_start_on_road(start: HighwayStart, road: Highway) -> None:
     for who in ("ego", "human"):
         x = getattr(start, who).x
-        _require(road.x_min <= x <= road.x_max, f"initial.{who}.x",
+        require(road.x_min <= x <= road.x_max, f"initial.{who}.x",
                  f"must lie within [{road.x_min}, {road.x_max}], got {x}")
 
 
@@ -86,3 +87,30 @@ class HighwayGame(DrivingGame):
         lane_y = {"right": self.highway.right_lane_y, "left": self.highway.left_lane_y}
         return np.array([start.ego.x, lane_y[start.ego.lane], float(start.ego.speed),
                          start.human.x, lane_y[start.human.lane], float(start.human.speed)])
+
+
+def idm_leader(game: HighwayGame, state: FloatArray, params: Any) -> tuple[float | None, float]:
+    """The human keeps its lane (U^2 = A); its leader is the ego when the ego is in the
+    human's lane and ahead (x^1 > x^2), at the gap x^1 - x^2 - l_car; else a free road."""
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    same_lane = abs(s[1] - s[4]) < game.highway.lane_width - GEOMETRY_TOL
+    if same_lane and s[0] > s[3]:
+        return float(s[0] - s[3] - game.safety.car_length), float(s[2])
+    return None, 0.0
+
+
+def positions_along(state: FloatArray) -> tuple[float, ...]:
+    """Both cars' x (the coordinates on the start lattice)."""
+    return (float(state[0]), float(state[3]))
+
+
+def check_start_on_highway(scenario: Any, s: FloatArray) -> None:
+    """Both cars within the modelled x extent on a lane centre, the human in its packaged lane."""
+    highway = scenario.game.highway
+    for i, who in ((0, "ego"), (3, "human")):
+        if not highway.x_min <= s[i] <= highway.x_max:
+            raise ConfigError(f"start.{who}.x", f"must lie in [{highway.x_min}, {highway.x_max}], got {s[i]}")
+        if min(abs(s[i + 1] - c) for c in highway.lane_centres) > GEOMETRY_TOL:
+            raise ConfigError(f"start.{who}.y", f"must be a lane centre {highway.lane_centres}, got {s[i + 1]}")
+    if s[4] != scenario.x0[4]:
+        raise ConfigError("start.human.y", f"the human starts in its packaged lane (y = {scenario.x0[4]}), got {s[4]}")

@@ -11,7 +11,11 @@ chance constraint Eq. AV_chance with probability 0.99 over N = 3 steps.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -19,8 +23,11 @@ from chmpc.scenarios.base import CarModel, DrivingGame, trajectory_safety
 from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig, RoadStart,
                                   SafetyConfig, SolverConfig, check_mask_vs_temperature,
                                   check_speed)
+from chmpc.scenarios.definition import Claim, ScenarioDef
+from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.road import Intersection
-from chmpc.scenarios.vehicle import ActionSet
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
+from chmpc.scenarios.vehicle import ActionSet, braking_distance
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
 
@@ -156,6 +163,11 @@ class IntersectionTask:
         dist = np.hypot(s[:, 0] - s[:, 3], s[:, 1] - s[:, 4])
         return IntersectionOutcome(first, ego_k, hum_k, safe, at_samples, float(dist.min()))
 
+    def completed_at(self, states, ego_actions, env_actions) -> int | None:  # noqa: ANN001
+        """The first step with the ego past the conflict point by the safe distance."""
+        s = np.asarray(states, dtype=np.float64).reshape(-1, 6)
+        return _first(s[:, 0] >= self.game.separation)
+
 
 def _first(mask: np.ndarray) -> int | None:
     idx = np.flatnonzero(mask)
@@ -165,3 +177,113 @@ def _first(mask: np.ndarray) -> int | None:
 def make(config: IntersectionConfig) -> tuple[IntersectionGame, FloatArray, IntersectionTask]:
     game = IntersectionGame(config)
     return game, game.initial_state(config.initial), IntersectionTask(game)
+
+
+# -- the campaign start distribution and the robustness grid --------------------------------
+@dataclass(frozen=True)
+class IntersectionStarts(StartDistribution):
+    """The ego ``ego_distance`` in [18, 32] m before the conflict point, the human
+    ``ego_distance + human_offset`` (offset in [-4, 4] m), speeds in [5, 8] m/s each (default
+    25 m, offset 0, 8 and 8 m/s): every start a genuine conflict (both reach the crossing
+    together within a few seconds) from which the ego can still brake to a stop (4 m/s^2 from
+    8 m/s takes 8 m), spanning the robustness grid with some room."""
+
+    scenario: ClassVar[str] = NAME
+    ego_distance: tuple[float, float] = (18.0, 32.0)
+    human_offset: tuple[float, float] = (-4.0, 4.0)
+    ego_speed: tuple[int, int] = (5, 8)
+    human_speed: tuple[int, int] = (5, 8)
+
+    def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
+        d1 = draw_position(rng, *self.ego_distance)
+        d2 = d1 + draw_position(rng, *self.human_offset)
+        v1 = draw_speed(rng, *self.ego_speed)
+        v2 = draw_speed(rng, *self.human_speed)
+        return np.array([-d1, 0.0, v1, 0.0, -d2, v2])
+
+    def positions_along(self, state: FloatArray) -> tuple[float, ...]:
+        return (float(state[0]), float(state[4]))
+
+    def check_on_road(self, scenario: Any, state: FloatArray) -> None:
+        approach = scenario.game.road.approach
+        s = state
+        if not (s[1] == 0.0 and s[3] == 0.0 and abs(s[0]) <= approach and abs(s[4]) <= approach):
+            raise ConfigError("start", f"{s.tolist()} is not on the two roads (within +-{approach} m)")
+
+
+@dataclass(frozen=True)
+class IntersectionGrid(StartGrid):
+    """Intersection starts: distance to the conflict point, offset between the cars, speed.
+
+    The ego starts ``distance`` m before the conflict point, the human ``distance + offset``
+    m before it (a positive offset: the human is further away); both at ``speed`` m/s.
+    Default 25 m, offset 0, 8 m/s.
+    """
+
+    scenario: ClassVar[str] = NAME
+    distances: tuple[float, ...] = (20.0, 25.0, 30.0)
+    offsets: tuple[float, ...] = (-2.0, 0.0, 2.0)
+    speeds: tuple[int, ...] = (6, 8)
+
+    def __post_init__(self) -> None:
+        check_axis(self.distances, "distances", float, lattice=True)
+        check_axis(self.offsets, "offsets", float, lattice=True)
+        check_axis(self.speeds, "speeds", int)
+
+    def starts(self) -> tuple[Start, ...]:
+        return tuple(
+            Start(f"ego {d:g} m, human {d + o:g} m before the crossing, both {v} m/s",
+                  (("position", -float(d)), ("speed", v)), (("position", -float(d + o)), ("speed", v)))
+            for d, o, v in itertools.product(self.distances, self.offsets, self.speeds))
+
+    def axes(self) -> str:
+        return (f"ego's distance to the conflict point {join_values(self.distances)} m x human's extra "
+                f"distance {join_values(self.offsets, signed=True)} m x speed (both) {join_values(self.speeds)} m/s")
+
+
+# -- the Intelligent Driver Model's leader: gap acceptance -----------------------------------
+def idm_leader(game: IntersectionGame, state: FloatArray, params: Any) -> tuple[float | None, float]:
+    """Gap acceptance at the crossing: the human's conflict zone begins ``separation`` before
+    the conflict point (y^2 = -separation). The human yields, i.e. follows a virtual stopped
+    car at the zone's edge (gap -separation - y^2, leader speed 0), when the ego is in its own
+    conflict zone (|x^1| <= separation) or would reach it within ``params.critical_gap``
+    seconds at its current speed, and the human can still stop before the zone (its braking
+    distance at full braking |min A| does not exceed the gap). Otherwise the road is free."""
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    sep = float(game.separation)
+    x1, v1, y2, v2 = float(s[0]), float(s[2]), float(s[4]), float(s[5])
+    gap = -sep - y2
+    decel = -float(game.cars[1].actions.accel_array.min())
+    can_stop = gap > 0.0 and braking_distance(v2, decel) <= gap
+    if not can_stop:
+        return None, 0.0
+    ego_in_zone = -sep <= x1 <= sep
+    ego_soon = x1 < -sep and v1 > 0.0 and (-sep - x1) / v1 < params.critical_gap
+    if ego_in_zone or ego_soon:
+        return gap, 0.0
+    return None, 0.0
+
+
+# -- the paper's claims (Fig. 1) -------------------------------------------------------------
+def describe(outcome: IntersectionOutcome) -> str:
+    """One line on what happened in the run."""
+    safe = "no collision" if outcome.safe else "SAFE SET VIOLATED"
+    who = {"ego": "ego crossed first", "human": "human crossed first", None: "nobody crossed"}
+    return (f"{who[outcome.first]} (ego at step {outcome.ego_cross_step}, human at step "
+            f"{outcome.human_cross_step}); {safe}")
+
+
+DEFINITION = ScenarioDef(
+    name=NAME,
+    config_class=IntersectionConfig,
+    make=make,
+    config_file=Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}.toml")),
+    claims={1: Claim("ego crosses first", lambda o: o.first == "ego"),
+            2: Claim("ego yields: human crosses first", lambda o: o.first == "human")},
+    describe=describe,
+    starts=IntersectionStarts(),
+    grid=IntersectionGrid(),
+    idm_leader=idm_leader,
+    road_drawer="chmpc.viz.roads:IntersectionDrawer",
+    summary="Section V-A: an unsignalized four-way intersection, both cars straight through (Fig. 1)",
+)

@@ -11,20 +11,29 @@ and the safe set is Eq. safety_merge: the pairwise set of Eq. safety_overtake, a
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
 from chmpc.scenarios.base import trajectory_safety
 from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig,
-                                  SafetyConfig, SolverConfig, _require, check_mask_vs_temperature,
+                                  SafetyConfig, SolverConfig, check_mask_vs_temperature,
                                   check_speed)
+from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
+from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
-                                   check_start_on_road, make_highway_road)
+                                   check_start_on_highway, check_start_on_road, idm_leader,
+                                   make_highway_road, positions_along)
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
 from chmpc.scenarios.road import MergeSection, MergingRoad
 from chmpc.scenarios.vehicle import displacement
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
+from chmpc.core.validation import require
 
 NAME = "merging"
 
@@ -54,14 +63,14 @@ class MergingConfig:
     episode: EpisodeConfig
 
     def __post_init__(self) -> None:
-        _require(self.scenario == NAME, "scenario",
+        require(self.scenario == NAME, "scenario",
                  f"must be {NAME!r} for this file, got {self.scenario!r}")
         road = self.roadway
-        _require(self.initial.ego.lane == "right", "initial.ego.lane",
+        require(self.initial.ego.lane == "right", "initial.ego.lane",
                  "must be 'right': the ego starts in the lane that ends")
-        _require(self.initial.human.lane == "left", "initial.human.lane",
+        require(self.initial.human.lane == "left", "initial.human.lane",
                  "must be 'left': the human drives in the lane the ego merges into")
-        _require(self.initial.ego.x <= road.section.x_start, "initial.ego.x",
+        require(self.initial.ego.x <= road.section.x_start, "initial.ego.x",
                  f"must be at or before the merge section's start {road.section.x_start}")
         check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
         check_speed(self.initial.human.speed, self.human, "initial.human.speed")
@@ -147,7 +156,106 @@ class MergingTask:
         inside = self.game.road.section.contains(x_change)
         return MergingOutcome(True, k, x_change, ahead, inside, safe, at_samples)
 
+    def completed_at(self, states, ego_actions, env_actions) -> int | None:  # noqa: ANN001
+        """The merge step, when the lane change happened inside the section."""
+        outcome = self.outcome(states, ego_actions, env_actions)
+        return outcome.merge_step if (outcome.merged and outcome.inside_section) else None
+
 
 def make(config: MergingConfig) -> tuple[MergingGame, FloatArray, MergingTask]:
     game = MergingGame(config)
     return game, game.initial_state(config.initial), MergingTask(game)
+
+
+# -- the campaign start distribution and the robustness grid --------------------------------
+@dataclass(frozen=True)
+class MergingStarts(StartDistribution):
+    """The ego at ``ego_x`` in [-4, 4] m in the right lane, the human at ``ego_x +
+    human_offset`` (offset in [-6, 6] m) in the left lane; speeds in [6, 10] m/s each (default
+    x = 0, offset 0, 8 and 8 m/s)."""
+
+    scenario: ClassVar[str] = NAME
+    ego_x: tuple[float, float] = (-4.0, 4.0)
+    human_offset: tuple[float, float] = (-6.0, 6.0)
+    ego_speed: tuple[int, int] = (6, 10)
+    human_speed: tuple[int, int] = (6, 10)
+
+    def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
+        right, left = scenario.game.highway.lane_centres
+        x1 = draw_position(rng, *self.ego_x)
+        x2 = x1 + draw_position(rng, *self.human_offset)
+        v1 = draw_speed(rng, *self.ego_speed)
+        v2 = draw_speed(rng, *self.human_speed)
+        return np.array([x1, right, v1, x2, left, v2])
+
+    def positions_along(self, state: FloatArray) -> tuple[float, ...]:
+        return positions_along(state)
+
+    def check_on_road(self, scenario: Any, state: FloatArray) -> None:
+        check_start_on_highway(scenario, state)
+
+
+@dataclass(frozen=True)
+class MergingGrid(StartGrid):
+    """Merging starts: the human's offset from the ego (right lane, x = 0) and both speeds.
+
+    The ego starts at x = 0 in the right lane, the human at x = ``offset`` in the left lane
+    (positive: ahead). Default: offset 0, both 8 m/s.
+    """
+
+    scenario: ClassVar[str] = NAME
+    offsets: tuple[float, ...] = (-4.0, 0.0, 4.0)
+    ego_speeds: tuple[int, ...] = (6, 8, 10)
+    human_speeds: tuple[int, ...] = (6, 8, 10)
+
+    def __post_init__(self) -> None:
+        check_axis(self.offsets, "offsets", float, lattice=True)
+        check_axis(self.ego_speeds, "ego_speeds", int)
+        check_axis(self.human_speeds, "human_speeds", int)
+
+    def starts(self) -> tuple[Start, ...]:
+        return tuple(
+            Start(f"human {o:+g} m, ego {ve} m/s, human {vh} m/s",
+                  (("x", 0.0), ("lane", "right"), ("speed", ve)),
+                  (("x", float(o)), ("lane", "left"), ("speed", vh)))
+            for o, ve, vh in itertools.product(self.offsets, self.ego_speeds, self.human_speeds))
+
+    def axes(self) -> str:
+        return (f"human's offset from the ego {join_values(self.offsets, signed=True)} m x ego speed "
+                f"{join_values(self.ego_speeds)} m/s x human speed {join_values(self.human_speeds)} m/s")
+
+
+# -- the paper's claims (Fig. 3) -------------------------------------------------------------
+def merged_inside(outcome: MergingOutcome) -> bool:
+    """The ego merged, with the lane change inside the merge section."""
+    return bool(outcome.merged and outcome.inside_section)
+
+
+def describe(outcome: MergingOutcome) -> str:
+    """One line on what happened in the run."""
+    safe = "no collision" if outcome.safe else "SAFE SET VIOLATED"
+    if not outcome.merged:
+        return f"did not merge; {safe}"
+    where = "ahead of" if outcome.ahead else "behind"
+    inside = "inside" if outcome.inside_section else "OUTSIDE"
+    return (f"merged {where} the human at step {outcome.merge_step}, x = {outcome.x_change:.1f} m "
+            f"({inside} the section); {safe}")
+
+
+DEFINITION = ScenarioDef(
+    name=NAME,
+    config_class=MergingConfig,
+    make=make,
+    config_file=Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}.toml")),
+    claims={1: Claim("ego merges ahead of the human, inside the section",
+                     lambda o: merged_inside(o) and o.ahead is True),
+            2: Claim("ego merges behind the human, inside the section",
+                     lambda o: merged_inside(o) and o.ahead is False)},
+    describe=describe,
+    starts=MergingStarts(),
+    grid=MergingGrid(),
+    idm_leader=idm_leader,
+    road_drawer="chmpc.viz.roads:MergingDrawer",
+    checks=(OutcomeCheck("merge_inside", "merged inside the section", merged_inside),),
+    summary="Section V-C: a forced merge into the human's lane within a road section (Fig. 3)",
+)

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from chmpc.core.errors import ConfigError
+from chmpc.core.validation import is_finite_number, require
 
 #: The paper's car length l_car [m] (Section V).
 CAR_LENGTH = 5.0
@@ -18,13 +19,8 @@ CAR_LENGTH = 5.0
 LANE_WIDTH = 3.6
 
 
-def _require(ok: bool, field: str, problem: str) -> None:
-    if not ok:
-        raise ConfigError(field, problem)
 
 
-def _finite(value: float) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 @dataclass(frozen=True)
@@ -42,9 +38,9 @@ class Highway:
     x_max: float
 
     def __post_init__(self) -> None:
-        _require(_finite(self.lane_width) and self.lane_width > 0.0, "lane_width",
+        require(is_finite_number(self.lane_width) and self.lane_width > 0.0, "lane_width",
                  f"must be a positive number, got {self.lane_width!r}")
-        _require(_finite(self.x_min) and _finite(self.x_max) and self.x_min < self.x_max,
+        require(is_finite_number(self.x_min) and is_finite_number(self.x_max) and self.x_min < self.x_max,
                  "x_max", f"must exceed x_min, got x_min={self.x_min!r}, x_max={self.x_max!r}")
 
     @property
@@ -78,7 +74,7 @@ class MergeSection:
     x_end: float
 
     def __post_init__(self) -> None:
-        _require(_finite(self.x_start) and _finite(self.x_end) and self.x_start < self.x_end,
+        require(is_finite_number(self.x_start) and is_finite_number(self.x_end) and self.x_start < self.x_end,
                  "x_end", f"must exceed x_start, got x_start={self.x_start!r}, x_end={self.x_end!r}")
 
     def contains(self, x: float) -> bool:
@@ -94,7 +90,7 @@ class MergingRoad:
     section: MergeSection
 
     def __post_init__(self) -> None:
-        _require(self.highway.x_min <= self.section.x_start and self.section.x_end <= self.highway.x_max,
+        require(self.highway.x_min <= self.section.x_start and self.section.x_end <= self.highway.x_max,
                  "section", "must lie within the highway's x extent")
 
 
@@ -116,9 +112,9 @@ class Intersection:
     approach: float
 
     def __post_init__(self) -> None:
-        _require(_finite(self.lane_width) and self.lane_width > 0.0, "lane_width",
+        require(is_finite_number(self.lane_width) and self.lane_width > 0.0, "lane_width",
                  f"must be a positive number, got {self.lane_width!r}")
-        _require(_finite(self.approach) and self.approach > 2.0 * self.lane_width, "approach",
+        require(is_finite_number(self.approach) and self.approach > 2.0 * self.lane_width, "approach",
                  f"must exceed the road width {2.0 * self.lane_width}, got {self.approach!r}")
 
     @property

@@ -28,6 +28,12 @@ from chmpc.core.game import BoolArray, FloatArray, IntArray
 
 #: The paper's sampling period [s]; the lattice argument above relies on it being 1.
 DT = 1.0
+#: Initial positions in a config must be multiples of this [m]: from such a start every
+#: position reached stays on it (a step moves by v + a / 2, a multiple of 0.5 m).
+POSITION_LATTICE = 0.25
+#: The campaigns draw their starts on this coarser grid [m], the one the default starts lie
+#: on, so that sampled episodes share the default's states (and the level-k memo).
+START_LATTICE = 0.5
 
 
 def feasible(v: FloatArray, a: FloatArray, v_min: float, v_max: float) -> BoolArray:
@@ -50,6 +56,17 @@ def displacement(v: FloatArray, a: FloatArray, tau: FloatArray | float) -> Float
 def advance(s: FloatArray, v: FloatArray, a: FloatArray) -> tuple[FloatArray, FloatArray]:
     """One step of the double integrator: (s + v dt + a dt^2 / 2, v + a dt)."""
     return s + displacement(v, a, 1.0), v + a * DT
+
+
+def braking_distance(v: float, decel: float) -> float:
+    """Distance covered while braking at ``decel`` from v to standstill on the lattice:
+    per step a = -min(decel, v), d += v + a / 2 (the double integrator, dt = 1 s)."""
+    d, v = 0.0, float(v)
+    while v > 0.0:
+        a = -min(decel, v)
+        d += v + 0.5 * a
+        v += a
+    return d
 
 
 def toggle_lane(y: FloatArray, change: BoolArray, right_y: float, left_y: float) -> FloatArray:

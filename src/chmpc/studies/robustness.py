@@ -4,223 +4,54 @@ The paper shows each scenario from one start. Here every scenario is run from a 
 grid of initial gaps and speeds around its packaged default (the default is one of the grid's
 points), against a level-1 and a level-2 human, and each run is checked for:
 
-- the paper's outcome (:func:`chmpc.scenarios.paper.outcome_holds`, no collision included);
-- overtaking only: fewer steps in the passing lane against level-1 than against level-2 from
-  the same start (:func:`chmpc.scenarios.paper.overtake_quicker`);
+- the paper's outcome (:meth:`chmpc.scenarios.ScenarioDef.outcome_holds`, no collision included);
+- each comparison across levels the scenario defines (overtaking: fewer steps in the passing
+  lane against level-1 than against level-2 from the same start);
 - no collision: the configured safe-set check held on every step;
-- merging only: the ego merged, inside the merge section;
+- each extra check the scenario defines (merging: the ego merged, inside the merge section);
 - the belief in the human's true level exceeded 0.9, and at which step.
 
-A grid is a frozen dataclass per scenario (:class:`IntersectionGrid`, :class:`OvertakingGrid`,
-:class:`MergingGrid`); its starts are ``overrides`` of the ``initial`` table for
+A grid is the frozen dataclass of its scenario's definition (``ScenarioDef.grid``, e.g.
+:class:`chmpc.scenarios.intersection.IntersectionGrid`); its starts are ``overrides`` of the ``initial`` table for
 :func:`chmpc.scenarios.load_scenario`, so every start is validated like a user's config file
 (speed bounds, road extent, the 0.25 m position lattice). Only the start changes, so the
 level-k models are built once per scenario and shared by all its starts (this is checked:
 a start whose config differs from the default in anything but ``initial`` gets its own).
 
-    >>> results = [run_grid(default_grid(name)) for name in SCENARIO_NAMES]
+    >>> results = [run_grid(default_grid(name)) for name in PAPER_SCENARIOS]
     >>> print(fractions_markdown(results))
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
-import math
 import statistics
 import time
-from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
-from chmpc.scenarios import Scenario, load_scenario
-from chmpc.scenarios.paper import describe, overtake_quicker
 from chmpc.core.errors import ConfigError
+from chmpc.core.trace import IDENTIFY_THRESHOLD
 from chmpc.engine.levelk import LevelKModels
-from chmpc.studies.reproduce import HUMAN_LEVELS, SCENARIO_NAMES, run_case
+from chmpc.scenarios import PAPER_SCENARIOS, Scenario, get_definition, load_scenario
+from chmpc.scenarios.grid import Start, StartGrid
+from chmpc.studies.reproduce import HUMAN_LEVELS, run_case
 
-#: Positions of the configs' state lattice [m] (see chmpc.scenarios.config.RoadStart).
-LATTICE = 0.25
-
-#: The checks of one run, in table order: key -> column heading.
-CHECKS: dict[str, str] = {
-    "outcome": "paper's outcome",
-    "quicker": "quicker vs level-1 than vs level-2",
-    "safe": "no collision",
-    "merge_inside": "merged inside the section",
-    "identified": "belief > 0.9",
-}
-
-
-# -- starts and grids ----------------------------------------------------------------------
-Pairs = tuple[tuple[str, Any], ...]
-
-
-@dataclass(frozen=True)
-class Start:
-    """One start of a grid: a label and the ``initial`` values of both cars.
-
-    ``ego`` / ``human`` are (key, value) pairs of the scenario's ``initial.ego`` /
-    ``initial.human`` tables (keys the TOML file uses: position or x, lane, speed).
-    """
-
-    label: str
-    ego: Pairs
-    human: Pairs
-
-    def __post_init__(self) -> None:
-        if not self.label:
-            raise ConfigError("start.label", "must not be empty")
-        for who, pairs in (("ego", self.ego), ("human", self.human)):
-            keys = [k for k, _ in pairs]
-            if len(set(keys)) != len(keys):
-                raise ConfigError(f"start.{who}", f"repeated key in {keys}")
-
-    @property
-    def overrides(self) -> dict[str, Any]:
-        """The nested overrides for :func:`chmpc.scenarios.load_scenario`."""
-        return {"initial": {"ego": dict(self.ego), "human": dict(self.human)}}
-
-
-def _check_axis(values: tuple[Any, ...], field: str, kind: type, lattice: bool = False) -> None:
-    """A grid axis: non-empty, no repeats, values of ``kind``, positions on the lattice."""
-    if not isinstance(values, tuple) or not values:
-        raise ConfigError(field, f"must be a non-empty tuple, got {values!r}")
-    if len(set(values)) != len(values):
-        raise ConfigError(field, f"must not repeat a value, got {list(values)}")
-    for v in values:
-        number = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-        if kind is int and not (number and isinstance(v, int)):
-            raise ConfigError(field, f"must hold integers, got {v!r}")
-        if not number:
-            raise ConfigError(field, f"must hold finite numbers, got {v!r}")
-        if lattice and not float(v / LATTICE).is_integer():
-            raise ConfigError(field, f"must hold multiples of {LATTICE} m (the state lattice), got {v!r}")
-
-
-class StartGrid(ABC):
-    """A scenario's grid of starts around its default (the Cartesian product of its axes)."""
-
-    scenario: ClassVar[str]
-
-    @abstractmethod
-    def starts(self) -> tuple[Start, ...]:
-        """Every start of the grid, the default among them."""
-
-    @abstractmethod
-    def axes(self) -> str:
-        """One line naming the axes and their values, for the report."""
-
-    def __len__(self) -> int:
-        return len(self.starts())
-
-
-def _signed(v: float) -> str:
-    return f"{v:+g}"
-
-
-@dataclass(frozen=True)
-class IntersectionGrid(StartGrid):
-    """Intersection starts: distance to the conflict point, offset between the cars, speed.
-
-    The ego starts ``distance`` m before the conflict point, the human ``distance + offset``
-    m before it (a positive offset: the human is further away); both at ``speed`` m/s.
-    Default 25 m, offset 0, 8 m/s.
-    """
-
-    scenario: ClassVar[str] = "intersection"
-    distances: tuple[float, ...] = (20.0, 25.0, 30.0)
-    offsets: tuple[float, ...] = (-2.0, 0.0, 2.0)
-    speeds: tuple[int, ...] = (6, 8)
-
-    def __post_init__(self) -> None:
-        _check_axis(self.distances, "distances", float, lattice=True)
-        _check_axis(self.offsets, "offsets", float, lattice=True)
-        _check_axis(self.speeds, "speeds", int)
-
-    def starts(self) -> tuple[Start, ...]:
-        return tuple(
-            Start(f"ego {d:g} m, human {d + o:g} m before the crossing, both {v} m/s",
-                  (("position", -float(d)), ("speed", v)), (("position", -float(d + o)), ("speed", v)))
-            for d, o, v in itertools.product(self.distances, self.offsets, self.speeds))
-
-    def axes(self) -> str:
-        return (f"ego's distance to the conflict point {_join(self.distances)} m x human's extra "
-                f"distance {_join(self.offsets, signed=True)} m x speed (both) {_join(self.speeds)} m/s")
-
-
-@dataclass(frozen=True)
-class OvertakingGrid(StartGrid):
-    """Overtaking starts: the gap the ego (left lane) is behind the human (right lane, x = 0).
-
-    The ego starts at x = -gap in the passing lane at ``ego speed``, the human at x = 0 in
-    the right lane at ``human speed``. Default: gap 6 m, 10 m/s vs 8 m/s.
-    """
-
-    scenario: ClassVar[str] = "overtaking"
-    gaps: tuple[float, ...] = (2.0, 4.0, 6.0, 8.0, 10.0)
-    ego_speeds: tuple[int, ...] = (10, 12)
-    human_speeds: tuple[int, ...] = (6, 8)
-
-    def __post_init__(self) -> None:
-        _check_axis(self.gaps, "gaps", float, lattice=True)
-        _check_axis(self.ego_speeds, "ego_speeds", int)
-        _check_axis(self.human_speeds, "human_speeds", int)
-
-    def starts(self) -> tuple[Start, ...]:
-        return tuple(
-            Start(f"gap {g:g} m, ego {ve} m/s, human {vh} m/s",
-                  (("x", -float(g)), ("lane", "left"), ("speed", ve)),
-                  (("x", 0.0), ("lane", "right"), ("speed", vh)))
-            for g, ve, vh in itertools.product(self.gaps, self.ego_speeds, self.human_speeds))
-
-    def axes(self) -> str:
-        return (f"gap behind the human {_join(self.gaps)} m x ego speed {_join(self.ego_speeds)} m/s"
-                f" x human speed {_join(self.human_speeds)} m/s")
-
-
-@dataclass(frozen=True)
-class MergingGrid(StartGrid):
-    """Merging starts: the human's offset from the ego (right lane, x = 0) and both speeds.
-
-    The ego starts at x = 0 in the right lane, the human at x = ``offset`` in the left lane
-    (positive: ahead). Default: offset 0, both 8 m/s.
-    """
-
-    scenario: ClassVar[str] = "merging"
-    offsets: tuple[float, ...] = (-4.0, 0.0, 4.0)
-    ego_speeds: tuple[int, ...] = (6, 8, 10)
-    human_speeds: tuple[int, ...] = (6, 8, 10)
-
-    def __post_init__(self) -> None:
-        _check_axis(self.offsets, "offsets", float, lattice=True)
-        _check_axis(self.ego_speeds, "ego_speeds", int)
-        _check_axis(self.human_speeds, "human_speeds", int)
-
-    def starts(self) -> tuple[Start, ...]:
-        return tuple(
-            Start(f"human {o:+g} m, ego {ve} m/s, human {vh} m/s",
-                  (("x", 0.0), ("lane", "right"), ("speed", ve)),
-                  (("x", float(o)), ("lane", "left"), ("speed", vh)))
-            for o, ve, vh in itertools.product(self.offsets, self.ego_speeds, self.human_speeds))
-
-    def axes(self) -> str:
-        return (f"human's offset from the ego {_join(self.offsets, signed=True)} m x ego speed "
-                f"{_join(self.ego_speeds)} m/s x human speed {_join(self.human_speeds)} m/s")
-
-
-def _join(values: Sequence[float], signed: bool = False) -> str:
-    return "/".join(_signed(v) if signed else f"{v:g}" for v in values)
+def check_keys(scenarios: Sequence[str]) -> dict[str, str]:
+    """The checks of runs of ``scenarios``, in table order (key -> column heading): the
+    paper's outcome, each scenario's comparisons across levels, no collision, each scenario's
+    extra checks, the identification of the level."""
+    definitions = [get_definition(name) for name in dict.fromkeys(scenarios)]
+    comparisons = {c.key: c.heading for d in definitions for c in d.comparisons}
+    extra = {c.key: c.heading for d in definitions for c in d.checks}
+    return {"outcome": "paper's outcome", **comparisons, "safe": "no collision", **extra,
+            "identified": f"belief > {IDENTIFY_THRESHOLD:g}"}
 
 
 def default_grid(name: str) -> StartGrid:
-    """The documented grid of a scenario (the one the README reports)."""
-    grids: dict[str, Callable[[], StartGrid]] = {
-        "intersection": IntersectionGrid, "overtaking": OvertakingGrid, "merging": MergingGrid}
-    if name not in grids:
-        raise ConfigError("scenario", f"unknown scenario {name!r}; expected one of {list(grids)}")
-    return grids[name]()
+    """The documented grid of a scenario (the one the README reports for the paper's three)."""
+    return get_definition(name).grid
 
 
 def load_start(grid: StartGrid, start: Start) -> Scenario:
@@ -242,8 +73,8 @@ def same_game(a: Scenario, b: Scenario) -> bool:
 class StartRun:
     """One closed-loop run: a start against a human of ``human_level``, and its checks.
 
-    ``quicker`` is the overtaking comparison at this start (None for other scenarios, or
-    when the start was not run against both levels 1 and 2);
+    ``comparisons`` holds (key, result) of each of the scenario's comparisons across levels at
+    this start (overtaking: quicker against level-1), for those whose levels were all run;
     ``identified_at`` the first step with belief > 0.9 in the true level (None if never).
     """
 
@@ -253,28 +84,27 @@ class StartRun:
     is_default: bool
     outcome: Any
     holds: bool
-    quicker: bool | None
+    comparisons: tuple[tuple[str, bool], ...]
     identified_at: int | None
     steps: int
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIO_NAMES:
-            raise ConfigError("scenario", f"must be one of {list(SCENARIO_NAMES)}, got {self.scenario!r}")
-        if self.quicker is not None and self.scenario != "overtaking":
-            raise ConfigError("quicker", "applies to overtaking runs only")
+        definition = get_definition(self.scenario)  # ConfigError naming the registered ones
+        known = {c.key for c in definition.comparisons}
+        for key, _ in self.comparisons:
+            if key not in known:
+                raise ConfigError("comparisons", f"{key!r} is not a comparison of {self.scenario!r}")
         if self.steps < 0 or (self.identified_at is not None and not 0 <= self.identified_at <= self.steps):
             raise ConfigError("identified_at", f"must lie in [0, {self.steps}], got {self.identified_at}")
 
     def checks(self) -> dict[str, bool | None]:
-        """Each check of :data:`CHECKS`: True / False, or None where it does not apply."""
-        merging = self.scenario == "merging"
-        return {
-            "outcome": self.holds,
-            "quicker": self.quicker,
-            "safe": bool(self.outcome.safe),
-            "merge_inside": bool(self.outcome.merged and self.outcome.inside_section) if merging else None,
-            "identified": self.identified_at is not None,
-        }
+        """Each check of the scenario (:func:`check_keys`): True / False, or None where it
+        does not apply (a comparison whose levels were not all run)."""
+        definition = get_definition(self.scenario)
+        own = {c.key: bool(c.holds(self.outcome)) for c in definition.checks}
+        own.update(dict(self.comparisons))
+        own.update(outcome=self.holds, safe=bool(self.outcome.safe), identified=self.identified_at is not None)
+        return {key: own.get(key) for key in check_keys([self.scenario])}
 
     @property
     def all_hold(self) -> bool:
@@ -282,11 +112,12 @@ class StartRun:
 
     @property
     def failed(self) -> tuple[str, ...]:
-        return tuple(CHECKS[k] for k, v in self.checks().items() if v is False)
+        headings = check_keys([self.scenario])
+        return tuple(headings[k] for k, v in self.checks().items() if v is False)
 
     def describe(self) -> str:
         ident = "never" if self.identified_at is None else f"at step {self.identified_at}"
-        return f"{describe(self.scenario, self.outcome)}; belief > 0.9 {ident}"
+        return f"{get_definition(self.scenario).describe(self.outcome)}; belief > {IDENTIFY_THRESHOLD:g} {ident}"
 
 
 @dataclass(frozen=True)
@@ -345,14 +176,13 @@ def run_grid(grid: StartGrid, seed: int = 0, levels: Sequence[int] = HUMAN_LEVEL
 
 def _run_start(scenario: Scenario, start: Start, is_default: bool, levels: tuple[int, ...], seed: int,
                models: LevelKModels, on_run: Callable[[StartRun], None] | None) -> list[StartRun]:
-    """The runs of one start, one per level, with the overtaking comparison filled in."""
+    """The runs of one start, one per level, with the scenario's comparisons filled in."""
     cases = {level: run_case(scenario, level, seed, models) for level in levels}
-    quicker = None
-    if scenario.name == "overtaking" and 1 in cases and 2 in cases:
-        quicker = overtake_quicker(cases[1].outcome, cases[2].outcome)
+    comparisons = tuple((c.key, bool(c.holds(cases[c.levels[0]].outcome, cases[c.levels[1]].outcome)))
+                        for c in scenario.definition.comparisons if all(k in cases for k in c.levels))
     runs = []
     for level, case in cases.items():
-        run = StartRun(scenario.name, level, start, is_default, case.outcome, case.holds, quicker,
+        run = StartRun(scenario.name, level, start, is_default, case.outcome, case.holds, comparisons,
                        case.identified_at, case.trace.n_steps)
         runs.append(run)
         if on_run is not None:
@@ -362,7 +192,7 @@ def _run_start(scenario: Scenario, start: Start, is_default: bool, levels: tuple
 
 # -- the report ----------------------------------------------------------------------------
 def _fraction(runs: Sequence[StartRun], key: str) -> str:
-    values = [r.checks()[key] for r in runs]
+    values = [r.checks().get(key) for r in runs]
     if all(v is None for v in values):
         return "-"
     return f"{sum(v is True for v in values)}/{len(values)}"
@@ -381,14 +211,15 @@ def fractions_markdown(results: Sequence[GridResult]) -> str:
     seeds = ", ".join(sorted({str(r.seed) for r in results})) or "-"
     lines = [f"Grids of starts (seed of the human's actions: {seeds}):", ""]
     lines += [f"- {r.scenario} ({len(r.grid)} starts): {r.grid.axes()}" for r in results]
-    lines += ["", "| scenario | human | starts | " + " | ".join(CHECKS.values())
-              + " | median step of belief > 0.9 | latest | all checks |",
-              "|---|---|---|" + "---|" * len(CHECKS) + "---|---|---|"]
+    checks = check_keys([r.scenario for r in results])
+    lines += ["", "| scenario | human | starts | " + " | ".join(checks.values())
+              + f" | median step of belief > {IDENTIFY_THRESHOLD:g} | latest | all checks |",
+              "|---|---|---|" + "---|" * len(checks) + "---|---|---|"]
     for result in results:
         for level in result.levels:
             runs = result.for_level(level)
             median, latest = _steps(runs)
-            cells = [_fraction(runs, key) for key in CHECKS]
+            cells = [_fraction(runs, key) for key in checks]
             every = f"{sum(r.all_hold for r in runs)}/{len(runs)}"
             lines.append(f"| {result.scenario} | level-{level} | {len(runs)} | " + " | ".join(cells)
                          + f" | {median} | {latest} | {every} |")

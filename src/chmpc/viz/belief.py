@@ -14,23 +14,16 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from chmpc.core.trace import Trace
+from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
 
-#: The belief the tests and the README call "identified".
-THRESHOLD = 0.9
+THRESHOLD = IDENTIFY_THRESHOLD
 #: Colours per level, in the order of ``trace.levels`` (level-1 and level-2 first).
 LEVEL_COLORS = ("#2a9d8f", "#e76f51", "#6a4c93", "#8ab17d", "#264653")
 
 
 def first_confident_step(trace: Trace, threshold: float = THRESHOLD) -> int | None:
-    """The first step t with b_t(true level) >= threshold (None if never, or no true level)."""
-    if trace.true_level is None or trace.true_level not in trace.levels:
-        return None
-    j = trace.levels.index(trace.true_level)
-    for t, b in enumerate(trace.beliefs):
-        if b[j] >= threshold:
-            return t
-    return None
+    """The first step t with b_t(true level) > threshold (None if never, or no true level)."""
+    return identification_step(trace, trace.true_level, threshold)
 
 
 def draw_belief(ax: Axes, trace: Trace, threshold: float = THRESHOLD) -> Axes:

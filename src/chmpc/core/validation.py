@@ -1,0 +1,50 @@
+"""The checks every layer's frozen dataclasses run on construction, written once.
+
+Each failed check raises :class:`chmpc.core.errors.ConfigError` naming the field (a dotted key
+such as ``reward.collision_penalty``) and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+
+
+def require(ok: bool, field: str, problem: str) -> None:
+    """Raise ConfigError(field, problem) unless ``ok``."""
+    if not ok:
+        raise ConfigError(field, problem)
+
+
+def is_int(value: object) -> bool:
+    """A Python or numpy integer, not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def is_real(value: object) -> bool:
+    """A Python or numpy integer or float, not a bool."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def is_finite_number(value: object) -> bool:
+    """A finite Python int or float, not a bool."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def parse_names(text: str, allowed: tuple[str, ...], field: str, kind: str) -> tuple[str, ...]:
+    """Comma-separated names, blanks stripped: every one allowed, none empty or repeated."""
+    if not isinstance(text, str):
+        raise ConfigError(field, f"must be a comma-separated string, got {text!r}")
+    names = tuple(part.strip() for part in text.split(","))
+    for name in names:
+        if not name:
+            raise ConfigError(field, f"empty {kind} name in {text!r}")
+        if name not in allowed:
+            raise ConfigError(field, f"unknown {kind} {name!r}; expected one of {list(allowed)}")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ConfigError(field, f"{kind} {repeated[0]!r} named more than once in {text!r}")
+    return names
