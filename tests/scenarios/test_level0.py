@@ -25,13 +25,13 @@ def brute_force_first_action(sc: Scenario, player: int, state: np.ndarray) -> in
     still = list(other.actions.accelerations).index(0.0)
     tol = game.level0.tie_tolerance
     values = []
-    for seq in itertools.product(range(own.actions.n), repeat=game.horizon):
+    for seq in itertools.product(range(own.actions.n), repeat=game.spec.horizon):
         x = frozen[None, :].copy()
         total = 0.0
         for tau, u in enumerate(seq):
             u_own, u_oth = np.array([u]), np.array([still])
             u1, u2 = (u_own, u_oth) if player == 1 else (u_oth, u_own)
-            total += game.discount**tau * float(game.reward(player, x, u1, u2)[0])
+            total += game.spec.discount**tau * float(game.reward(player, x, u1, u2)[0])
             x = game.step(x, u1, u2)
         values.append((total, float(sum(own.actions.effort[list(seq)])), seq[0]))
     top = max(v for v, _, _ in values)

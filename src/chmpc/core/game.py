@@ -122,6 +122,12 @@ class GameSpec:
     def max_level(self) -> int:
         return max(self.levels)
 
+    @property
+    def safety_level(self) -> float:
+        """1 - epsilon: the probability of staying safe the chance constraint asks for
+        (Eq. DM_3's constraint; 0.99 in the paper's Eq. AV_chance)."""
+        return 1.0 - self.epsilon
+
 
 
 

@@ -34,7 +34,7 @@ import numpy as np
 from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
 from chmpc.scenarios.vehicle import (ActionSet, action_sequences, displacement,
                                    effective_acceleration, feasible, toggle_lane)
-from chmpc.core.game import BoolArray, FloatArray, Game, IntArray
+from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
 
 #: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
 _LEVEL0_BLOCK = 1_000_000
@@ -209,7 +209,7 @@ class DrivingGame(Game):
     time_invariant_safety = True
 
     def __init__(self, ego: CarModel, human: CarModel, safety: SafetyConfig,
-                 reward: RewardConfig, level0: Level0Config, horizon: int, discount: float) -> None:
+                 reward: RewardConfig, level0: Level0Config, spec: GameSpec) -> None:
         self.cars = (ego, human)
         self.safety = safety
         changes = any(c.lanes is not None and any(c.actions.lane_change) for c in self.cars)
@@ -217,9 +217,8 @@ class DrivingGame(Game):
         self.collision_penalty = float(reward.collision_penalty)
         self.mask_penalty = float(reward.mask_penalty)
         self.level0 = level0
-        self.horizon = int(horizon)
-        self.discount = float(discount)
-        self._plans = {p: PlanTables.build(c, self.horizon, self.checks, p) for p, c in zip((1, 2), self.cars)}
+        self.spec = spec  # the one owner of N and lambda, which level-0's plans use too
+        self._plans = {p: PlanTables.build(c, spec.horizon, self.checks, p) for p, c in zip((1, 2), self.cars)}
 
     # -- the paper's ingredients, per scenario ------------------------------------------
     @abstractmethod
@@ -328,7 +327,7 @@ class DrivingGame(Game):
             lane0 = (np.abs(y0 - car.lanes[1]) < np.abs(y0 - car.lanes[0])).astype(np.int64)
             lane_y = np.asarray(car.lanes, dtype=np.float64)
         total = np.zeros((len(s), tab.n_sequences))
-        for tau in range(self.horizon):
+        for tau in range(self.spec.horizon):
             dp = tab.disp_points[tau][vidx]  # (M, nodes, K)
             de = tab.disp_end[tau][vidx]  # (M, nodes)
             xs = x0[:, None, None] + hx * dp
@@ -345,7 +344,7 @@ class DrivingGame(Game):
                 ok = self.pair_safe(xo, yo, xs, ys)
             r = (self.progress(player, xe, ye) - self.collision_penalty * ~ok.all(axis=-1)
                  - self.mask_penalty * ~tab.available[tau][vidx])
-            total += self.discount**tau * r[:, tab.node_of_sequence[tau]]
+            total += self.spec.discount**tau * r[:, tab.node_of_sequence[tau]]
         return total
 
     def _break_ties(self, player: int, total: FloatArray) -> IntArray:

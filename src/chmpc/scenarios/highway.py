@@ -21,7 +21,7 @@ from chmpc.scenarios.road import Highway
 from chmpc.scenarios.vehicle import ActionSet
 from chmpc.core.errors import ConfigError
 from chmpc.core.validation import require
-from chmpc.core.game import BoolArray, FloatArray
+from chmpc.core.game import BoolArray, FloatArray, GameSpec
 
 
 @dataclass(frozen=True)
@@ -62,13 +62,13 @@ class HighwayGame(DrivingGame):
     """Two cars on a highway; the pairwise safe set of Eq. safety_overtake."""
 
     def __init__(self, road: Highway, ego: CarConfig, human: CarConfig, safety: SafetyConfig,
-                 reward: RewardConfig, level0: Level0Config, horizon: int, discount: float) -> None:
+                 reward: RewardConfig, level0: Level0Config, spec: GameSpec) -> None:
         lanes = road.lane_centres
         ego_car = CarModel(ActionSet.build(ego.accelerations, lane_changes=True),
                            ego.v_min, ego.v_max, (1.0, 0.0), lanes)
         human_car = CarModel(ActionSet.build(human.accelerations, lane_changes=False),
                              human.v_min, human.v_max, (1.0, 0.0), None)
-        super().__init__(ego_car, human_car, safety, reward, level0, horizon, discount)
+        super().__init__(ego_car, human_car, safety, reward, level0, spec)
         self.highway = road
         self.separation = safety.separation
 

@@ -96,7 +96,7 @@ class IntersectionGame(DrivingGame):
         human = CarModel(ActionSet.build(config.human.accelerations, lane_changes=False),
                          config.human.v_min, config.human.v_max, road.human_heading)
         super().__init__(ego, human, config.safety, config.reward, config.level0,
-                         config.solver.horizon, config.solver.discount)
+                         config.solver.to_spec())
         self.road = road
         self.separation = config.safety.separation
 

@@ -93,7 +93,7 @@ class MergingGame(HighwayGame):
     def __init__(self, config: MergingConfig) -> None:
         road = config.roadway
         super().__init__(road.highway, config.ego, config.human, config.safety, config.reward,
-                         config.level0, config.solver.horizon, config.solver.discount)
+                         config.level0, config.solver.to_spec())
         self.road = road
         self.lane_change_at = config.safety.lane_change_at
 

@@ -74,7 +74,7 @@ class OvertakingGame(HighwayGame):
 
     def __init__(self, config: OvertakingConfig) -> None:
         super().__init__(config.roadway, config.ego, config.human, config.safety, config.reward,
-                         config.level0, config.solver.horizon, config.solver.discount)
+                         config.level0, config.solver.to_spec())
 
     def progress(self, player: int, x: FloatArray, y: FloatArray) -> FloatArray:
         """R^i = 8 s^{i,x} - s^{i,y}."""

@@ -149,7 +149,7 @@ def scenario_from_table(table: Mapping[str, Any]) -> Scenario:
     game, x0, task = definition.make(config)
     x0 = np.asarray(x0, dtype=np.float64)
     x0.setflags(write=False)
-    return Scenario(name, config, game, config.solver.to_spec(), x0, task, config.episode.steps, definition)
+    return Scenario(name, config, game, game.spec, x0, task, config.episode.steps, definition)
 
 
 def load_scenario(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:

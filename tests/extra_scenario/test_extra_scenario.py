@@ -1,0 +1,93 @@
+"""A scenario is one module plus one TOML file: registered from the tests, it runs through every
+command (reproduce, robustness, a 2-episode campaign, run with its pictures) with no edit
+anywhere else in chmpc."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+from click.testing import CliRunner
+
+from chmpc.cli import main
+from chmpc.core.trace import Trace
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario, register, scenario_names, unregister
+from chmpc.studies.reproduce import reproduce, summary_markdown
+
+HERE = Path(__file__).parent
+
+
+def load_module() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("following_scenario", HERE / "following.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def following() -> Iterator[ModuleType]:
+    module = load_module()
+    register(module.DEFINITION)
+    yield module
+    unregister(module.DEFINITION.name)
+
+
+def invoke(*args: object) -> str:
+    result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, result.stderr
+    return result.stdout
+
+
+def test_it_is_registered_and_loads(following: ModuleType) -> None:
+    assert scenario_names() == (*PAPER_SCENARIOS, "following")
+    sc = load_scenario("following")
+    assert sc.definition is following.DEFINITION and isinstance(sc.game, following.FollowingGame)
+    assert sc.x0.tolist() == [-12.0, 1.8, 8.0, 0.0, 1.8, 8.0]
+    # a TOML path names the scenario too, and overrides validate like the file
+    assert load_scenario(HERE / "following.toml", {"initial": {"ego": {"speed": 6}}}).x0[2] == 6.0
+
+
+def test_reproduce(following: ModuleType) -> None:
+    results = reproduce(["following"])
+    assert [(r.scenario, r.human_level) for r in results] == [("following", 1), ("following", 2)]
+    assert all(r.holds and r.outcome.safe and r.outcome.min_gap >= 8.0 for r in results)
+    table = summary_markdown(results)
+    assert "| following | level-1 | the ego follows without collision |" in table
+
+
+def test_robustness_command(following: ModuleType, tmp_path: Path) -> None:
+    out = tmp_path / "robustness.md"
+    stdout = invoke("robustness", "--scenario", "following", "--out", out)
+    report = out.read_text()
+    assert report in stdout
+    assert "| following | level-1 | 4 | 4/4 | 4/4 |" in report  # outcome, no collision
+    assert "gap 10/14 m x speed (both) 6/8 m/s" in report
+
+
+def test_eval_command(following: ModuleType, tmp_path: Path) -> None:
+    out = tmp_path / "campaign"
+    invoke("eval", "following", "--egos", "ch,levelk-2", "--humans", "1,2", "--episodes", 2,
+           "--workers", 1, "--out", out)
+    with open(out / "episodes.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 8 and {r["scenario"] for r in rows} == {"following"}
+    assert {(r["ego"], r["human"]) for r in rows} == {(e, h) for e in ("ch", "levelk-2") for h in ("1", "2")}
+    assert (out / "success_vs_collision.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| ch | 1 | 2 |" in (out / "summary.md").read_text()
+
+
+def test_run_command_draws_its_pictures(following: ModuleType, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    stdout = invoke("run", "following", "--human-level", 2, "--out", out)
+    trace = Trace.load(out / "following-level2.json")
+    assert trace.n_steps == 8 and trace.true_level == 2
+    for name in ("following-level2-scene.png", "following-level2-belief.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "following-level2.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    assert "reached the goal" in stdout
