@@ -13,14 +13,16 @@ import numpy as np
 from chmpc.core.game import BoolArray, FloatArray, Game, IntArray
 
 
-class _GrowingRows:
-    """An (n, *shape) array that grows by doubling; rows are filled in id order."""
+class GrowingRows:
+    """An (n, *shape) array that grows by doubling; rows are filled in id order (the storage
+    behind every per-id cache of the engine: this graph's and the level-k memo's)."""
 
     def __init__(self, shape: tuple[int, ...], dtype: type) -> None:
         self._data = np.zeros((64, *shape), dtype=dtype)
         self.n = 0
 
     def extend(self, rows: np.ndarray) -> None:
+        """Append ``rows`` (ids n..n+len(rows)-1), doubling the storage when it is full."""
         need = self.n + len(rows)
         if need > len(self._data):
             bigger = np.zeros((max(need, 2 * len(self._data)), *self._data.shape[1:]),
@@ -32,6 +34,7 @@ class _GrowingRows:
 
     @property
     def view(self) -> np.ndarray:
+        """The n rows filled so far (a view: writes go to the store)."""
         return self._data[: self.n]
 
 
@@ -49,16 +52,16 @@ class GameGraph:
         a1, a2 = self.n_actions
         self._dim = int(game.state_dim)
         self._index: dict[bytes, int] = {}
-        self._rows = _GrowingRows((self._dim,), np.float64)
-        self._has_next = _GrowingRows((), np.bool_)
-        self._has_r1 = _GrowingRows((), np.bool_)
-        self._has_r2 = _GrowingRows((), np.bool_)
-        self._has_pi0 = {1: _GrowingRows((), np.bool_), 2: _GrowingRows((), np.bool_)}
-        self._next = _GrowingRows((a1, a2), np.int64)
-        self._r1 = _GrowingRows((a1, a2), np.float64)
-        self._r2 = _GrowingRows((a1, a2), np.float64)
-        self._pi0 = {1: _GrowingRows((a1,), np.float64), 2: _GrowingRows((a2,), np.float64)}
-        self._safe: dict[int, _GrowingRows] = {}  # by time t (or -1 when time-invariant)
+        self._rows = GrowingRows((self._dim,), np.float64)
+        self._has_next = GrowingRows((), np.bool_)
+        self._has_r1 = GrowingRows((), np.bool_)
+        self._has_r2 = GrowingRows((), np.bool_)
+        self._has_pi0 = {1: GrowingRows((), np.bool_), 2: GrowingRows((), np.bool_)}
+        self._next = GrowingRows((a1, a2), np.int64)
+        self._r1 = GrowingRows((a1, a2), np.float64)
+        self._r2 = GrowingRows((a1, a2), np.float64)
+        self._pi0 = {1: GrowingRows((a1,), np.float64), 2: GrowingRows((a2,), np.float64)}
+        self._safe: dict[int, GrowingRows] = {}  # by time t (or -1 when time-invariant)
 
     # -- persistence -------------------------------------------------------------------
     def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
@@ -99,7 +102,7 @@ class GameGraph:
                 store.view[:] = arrays[name]
         for name, value in arrays.items():
             if name.startswith("safe_"):
-                store = self._safe[int(name[5:])] = _GrowingRows(self.n_actions, np.int8)
+                store = self._safe[int(name[5:])] = GrowingRows(self.n_actions, np.int8)
                 store.extend(value)
 
     # -- interning ---------------------------------------------------------------------
@@ -148,7 +151,7 @@ class GameGraph:
         self._pi0[2].extend(np.zeros((n, a2)))
 
     # -- one-step data, each computed lazily for the ids that need it ---------------------
-    def _todo(self, done: _GrowingRows, ids: IntArray) -> IntArray:
+    def _todo(self, done: GrowingRows, ids: IntArray) -> IntArray:
         """The distinct ids among ``ids`` whose entry in ``done`` is still False."""
         fresh = ~done.view[ids]
         return np.unique(ids[fresh]) if fresh.any() else ids[:0]
@@ -209,7 +212,7 @@ class GameGraph:
         a1, a2 = self.n_actions
         store = self._safe.get(key)
         if store is None:
-            store = self._safe[key] = _GrowingRows((a1, a2), np.int8)
+            store = self._safe[key] = GrowingRows((a1, a2), np.int8)
         if store.n < self.n_states:  # unknown: -1
             store.extend(np.full((self.n_states - store.n, a1, a2), -1, dtype=np.int8))
         ids = np.asarray(ids, dtype=np.int64)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
-from chmpc.engine.graph import GameGraph, _GrowingRows
+from chmpc.engine.graph import GameGraph, GrowingRows
 
 #: Largest number of floats one batch of the W recursion may hold at once.
 _CHUNK_FLOATS = 4_000_000
@@ -41,8 +41,8 @@ class _MemoRows:
     """Per-id memo of fixed-width float rows, aligned with a graph's id space."""
 
     def __init__(self, width: int) -> None:
-        self.rows = _GrowingRows((width,), np.float64)
-        self.known = _GrowingRows((), np.bool_)
+        self.rows = GrowingRows((width,), np.float64)
+        self.known = GrowingRows((), np.bool_)
 
     def grow_to(self, n: int) -> None:
         if self.rows.n < n:
