@@ -353,17 +353,17 @@ def test_decision_respects_the_chance_constraint_on_the_fast_prediction(case, da
 
 @fast(100)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.floats(0.0, 1.0))
-def test_small_and_rowwise_simplex_lps_agree_with_the_vector_one(seed, n, level):
-    """The plain-Python and the row-wise closed forms give best_on_simplex's optimum."""
-    from chmpc.engine.solver.steps import _rowwise_simplex_lp, _small_simplex_lp
-
+def test_block_and_rowwise_simplex_lps_agree_with_the_vector_one(solver, seed, n, level):
+    """Each backend's LP of one block (a handful of actions) and row-wise LP give best_on_simplex's
+    optimum; where nothing is feasible, value -inf and no weights."""
     rng = np.random.default_rng(seed)
     a, b = rng.normal(size=n), np.round(rng.random(n), 1)
     p = best_on_simplex(a, b, level)
-    small_value, small_w = _small_simplex_lp(a.tolist(), b.tolist(), level)
-    row_value, row_w = _rowwise_simplex_lp(a[None, :], b[None, :], level)
+    small_value, small_w = solver.block_lp(a, b, level)
+    row_value, row_w = solver.rowwise_lp(a[None, :], b[None, :], level)
     if p is None:
         assert small_value == -np.inf and row_value[0] == -np.inf
+        assert not small_w.any() and not row_w.any()
         return
     for value, w in ((small_value, small_w), (row_value[0], row_w[0])):
         assert value == pytest.approx(a @ p, abs=1e-12)

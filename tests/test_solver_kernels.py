@@ -1,12 +1,16 @@
-"""The compiled solver kernels (chmpc.engine.solver.compiled) against the numpy steps of chmpc.engine.solver.steps.
+"""The solver's two backends (chmpc.engine.solver.numba_backend, the compiled loops, and
+chmpc.engine.solver.numpy_backend, the oracle), reached through ``solver_backend``.
 
-Where numba is not installed the kernels are plain Python functions and these tests check the
-same loops interpreted. On continuous random tables ties have probability zero, so the two
-backends must take the same steps and agree to rounding; on tables with ties (binary or coarse
-safety) only the invariants are asserted.
+The fixtures ``solver`` (each backend), ``numpy_solver`` and ``numba_solver`` come from
+conftest.py; numba is skipped where it is not installed (the numpy backend still runs the pair
+exchange's and the block LP's loops, interpreted). On continuous random tables ties have
+probability zero, so the two backends must take the same steps and agree to rounding; on tables
+with ties (binary or coarse safety) only the invariants are asserted.
 """
 
 from __future__ import annotations
+
+import inspect
 
 import numpy as np
 import pytest
@@ -15,8 +19,11 @@ from hypothesis import strategies as st
 from strategies import fast, tables_fg
 
 import chmpc.engine.decision as D
-import chmpc.engine.solver.steps as S
-from chmpc.engine.solver import compiled as K
+from chmpc.engine.backend import AVAILABLE
+from chmpc.engine.solver import numba_backend, numpy_backend
+from chmpc.engine.solver.backend import SolverBackend, solver_backend
+from chmpc.engine.solver.search import search_by_steps
+from chmpc.engine.solver.thresholds import SEGMENT_GRID
 
 
 def _random_gamma(rng: np.random.Generator, n: int, a: int, sparse: bool = False) -> np.ndarray:
@@ -35,13 +42,24 @@ def _continuous(a: int, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 sizes = st.tuples(st.integers(1, 5), st.integers(1, 4), st.integers(0, 2**32 - 1))
 
 
+def test_the_backends_are_twins():
+    """The two modules have the same public names, each with the same signature, and those are
+    the protocol's."""
+    protocol = {name for name in vars(SolverBackend) if not name.startswith("_")} | {"NAME"}
+    assert set(numpy_backend.__all__) == set(numba_backend.__all__) == protocol
+    for name in protocol - {"NAME"}:
+        assert inspect.signature(getattr(numpy_backend, name)) == inspect.signature(getattr(numba_backend, name))
+    assert solver_backend("numpy") is numpy_backend and numpy_backend.NAME == "numpy"
+    assert solver_backend("auto") is (numba_backend if AVAILABLE else numpy_backend)
+
+
 @fast(80)
 @given(tables_fg(max_a=5, max_n=4), st.floats(0.0, 1.0))
-def test_simplex_lp_is_best_on_simplex(fg, level):
+def test_lp_on_simplex_is_best_on_simplex(solver, fg, level):
     f, g = fg
     fv, gv = f.ravel(), g.ravel()
     p = D.best_on_simplex(fv, gv, level)
-    value, i, j, theta = K.simplex_lp(fv, gv, level)
+    value, i, j, theta = solver.lp_on_simplex(fv, gv, level)
     if p is None:
         assert i == -1
         return
@@ -54,45 +72,45 @@ def test_simplex_lp_is_best_on_simplex(fg, level):
 
 @fast(60)
 @given(tables_fg(max_a=4, max_n=4), st.floats(0.0, 1.0))
-def test_one_step_mixes_are_the_numpy_ones(fg, level):
+def test_one_step_mixes_are_the_numpy_ones(numba_solver, numpy_solver, fg, level):
     f, g = fg
-    expected = S._NumpyOps.one_step_mixes(f, g, level)
-    got = S._CompiledOps.one_step_mixes(f, g, level)
+    expected = numpy_solver.one_step_mixes(f, g, level)
+    got = numba_solver.one_step_mixes(f, g, level)
     np.testing.assert_allclose(got, expected, atol=1e-12)
 
 
 @fast(60)
 @given(sizes, st.integers(1, 70), st.booleans())
-def test_multilinear_many_and_gradients_are_the_numpy_forms(size, count, sparse):
+def test_evaluate_many_and_gradients_are_the_multilinear_forms(solver, size, count, sparse):
     a, n, seed = size
     f, g = _continuous(a, n, seed)
     rng = np.random.default_rng(seed + 1)
     gammas = np.stack([_random_gamma(rng, n, a, sparse) for _ in range(count)])
-    values, safety = K.multilinear_many(f.ravel(), g.ravel(), gammas)
+    values, safety = solver.evaluate_many(f, g, gammas)
     np.testing.assert_allclose(values, D.multilinear_batch(f[None], gammas)[0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(safety, [D.multilinear(g, gm) for gm in gammas], rtol=1e-12, atol=1e-12)
-    grad_f, grad_g = K.gradients(f.ravel(), g.ravel(), gammas[0])
+    grad_f, grad_g = solver.gradients(f, g, gammas[0])
     np.testing.assert_allclose(grad_f, D.multilinear_grad(f, gammas[0]), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(grad_g, D.multilinear_grad(g, gammas[0]), rtol=1e-12, atol=1e-12)
 
 
 @fast(80)
 @given(sizes, st.floats(0.0, 1.0), st.booleans())
-def test_kkt_test_and_coordinate_ascent_are_the_numpy_ones(size, level, sparse):
+def test_kkt_test_and_coordinate_ascent_are_the_numpy_ones(numba_solver, numpy_solver, size, level, sparse):
     a, n, seed = size
     f, g = _continuous(a, n, seed)
     gamma = _random_gamma(np.random.default_rng(seed + 2), n, a, sparse)
-    assert K.is_kkt_point(f.ravel(), g.ravel(), gamma, level, 1e-9) == D.is_kkt_point(f, g, gamma, level)
+    assert numba_solver.is_kkt_point(f, g, gamma, level, 1e-9) == numpy_solver.is_kkt_point(f, g, gamma, level)
     start = D.pure_gamma(np.unravel_index(int(np.argmax(np.where(g >= level, f, -np.inf))), f.shape), a)
     if not (g >= level).any():
         return
-    got = K.coordinate_ascent(f.ravel(), g.ravel(), start, level, 50)
-    np.testing.assert_allclose(got, S._coordinate_ascent(f, g, start, level, 50), atol=1e-9)
+    got = numba_solver.coordinate_ascent(f, g, start, level, 50)
+    np.testing.assert_allclose(got, numpy_solver.coordinate_ascent(f, g, start, level, 50), atol=1e-9)
 
 
 @fast(150)
 @given(tables_fg(max_a=5, max_n=4), st.floats(0.0, 1.0), st.integers(0, 2**32 - 1))
-def test_pair_exchange_improves_to_a_kkt_point(fg, level, seed):
+def test_pair_exchange_improves_to_a_kkt_point(solver, numpy_solver, fg, level, seed):
     """From a feasible rule: stays feasible, never loses value, and ends at a KKT point unless
     it stops on a violation inside one block or gains nothing more (then CA or SLSQP go on)."""
     f, g = fg
@@ -102,10 +120,10 @@ def test_pair_exchange_improves_to_a_kkt_point(fg, level, seed):
         return
     rng = np.random.default_rng(seed)
     start = D.pure_gamma(np.unravel_index(int(rng.choice(feasible)), f.shape), a)
-    start = S._coordinate_ascent(f, g, start, level, 50)
-    v0, _ = K.multilinear_many(f.ravel(), g.ravel(), start[None])
-    got = K.pair_exchange(f.ravel(), g.ravel(), start, level, 1e-9, 200)
-    v1, s1 = K.multilinear_many(f.ravel(), g.ravel(), got[None])
+    start = numpy_solver.coordinate_ascent(f, g, start, level, 50)
+    v0, _ = solver.evaluate_many(f, g, start[None])
+    got = solver.pair_exchange(f, g, start, level, 1e-9, 200)
+    v1, s1 = solver.evaluate_many(f, g, got[None])
     np.testing.assert_allclose(got.sum(axis=1), 1.0, atol=1e-12)
     assert (got >= 0.0).all()
     assert s1[0] >= level - 1e-9
@@ -121,30 +139,29 @@ STUCK_G = np.array([[0.02, 0.08, 0.22], [0.41, 0.46, 0.88], [0.32, 0.02, 0.83]])
 STUCK_LEVEL = 0.33
 
 
-def test_pair_exchange_reaches_the_kkt_point_block_ascent_misses():
+def test_pair_exchange_reaches_the_kkt_point_block_ascent_misses(solver):
     f, g, level = STUCK_F, STUCK_G, STUCK_LEVEL
     start = D.pure_gamma(np.unravel_index(int(np.argmax(np.where(g >= level, f, -np.inf))), f.shape), 3)
-    stuck = S._coordinate_ascent(f, g, start, level, 100)
+    stuck = solver.coordinate_ascent(f, g, start, level, 100)
     np.testing.assert_allclose(stuck, [[0, 1 / 9, 8 / 9], [1, 0, 0]], atol=1e-12)
-    assert not D.is_kkt_point(f, g, stuck, level)
-    got = K.pair_exchange(f.ravel(), g.ravel(), stuck, level, 1e-9, 200)
+    assert not solver.is_kkt_point(f, g, stuck, level)
+    got = solver.pair_exchange(f, g, stuck, level, 1e-9, 200)
     np.testing.assert_allclose(got, [[0, 0, 1], [50 / 51, 0, 1 / 51]], atol=1e-12)
-    assert D.is_kkt_point(f, g, got, level)
+    assert solver.is_kkt_point(f, g, got, level)
     assert D.multilinear(f, got) == pytest.approx((50 * 1.85 - 1.14) / 51, abs=1e-12)
     assert D.multilinear(g, got) == pytest.approx(level, abs=1e-12)
-    for backend in ("numpy", "numba") if K.AVAILABLE else ("numpy",):
-        d = D.solve_tables(f, g, 1.0 - level, D.SolverOptions(backend=backend, polish=False))
-        assert d.value == pytest.approx((50 * 1.85 - 1.14) / 51, abs=1e-12)
+    d = D.solve_tables(f, g, 1.0 - level, D.SolverOptions(backend=solver.NAME, polish=False))
+    assert d.value == pytest.approx((50 * 1.85 - 1.14) / 51, abs=1e-12)
 
 
 @fast(120)
 @given(sizes, st.floats(0.0, 1.0))
-def test_backends_decide_alike(size, epsilon):
+def test_backends_decide_alike(numba_solver, numpy_solver, size, epsilon):
     """On continuous random tables both backends take the same steps: the same decision to rounding."""
     a, n, seed = size
     f, g = _continuous(a, n, seed)
-    by_numpy = D.solve_tables(f, g, epsilon, D.SolverOptions(backend="numpy"))
-    compiled = D.solve_tables(f, g, epsilon, D.SolverOptions(backend="numba" if K.AVAILABLE else "numpy"))
+    by_numpy = D.solve_tables(f, g, epsilon, D.SolverOptions(backend=numpy_solver.NAME))
+    compiled = D.solve_tables(f, g, epsilon, D.SolverOptions(backend=numba_solver.NAME))
     assert compiled.feasible == by_numpy.feasible
     assert compiled.value == pytest.approx(by_numpy.value, abs=1e-9)
     assert compiled.safety == pytest.approx(by_numpy.safety, abs=1e-9)
@@ -154,25 +171,29 @@ def test_backends_decide_alike(size, epsilon):
 def test_backend_option_is_validated():
     with pytest.raises(ValueError, match="backend"):
         D.SolverOptions(backend="fortran")
-    if not K.AVAILABLE:
+    with pytest.raises(ValueError, match="backend"):
+        solver_backend("fortran")
+    if not AVAILABLE:
         with pytest.raises(ValueError, match="numba"):
             D.SolverOptions(backend="numba")
+        with pytest.raises(ValueError, match="numba"):
+            solver_backend("numba")
 
 
 @fast(150)
 @given(tables_fg(max_a=5, max_n=4), st.floats(0.0, 1.0), st.floats(0.0, 1e-6))
-def test_search_in_one_call_is_the_sequence_of_steps(fg, level, tol):
+def test_search_in_one_call_is_the_sequence_of_steps(numba_solver, numpy_solver, fg, level, tol):
     """The fused search kernel against the same steps called one by one from Python
-    (decision._search on the compiled kernels): bit for bit, ties included (binary and
+    (search_by_steps on the numba backend's steps): bit for bit, ties included (binary and
     coarse safety tables), and against the numpy steps' bounds."""
     f, g = fg
     level = min(level, float(g.max()))  # some pure sequence reaches it, as solve_tables ensures
-    fused = S._CompiledOps.search(f, g, level, tol, 100)
-    steps = S._CompiledOps.search_by_steps(f, g, level, tol, 100)
+    fused = numba_solver.search(f, g, level, tol, 100)
+    steps = search_by_steps(numba_solver, f, g, level, tol, 100)
     assert np.array_equal(fused[0], steps[0])
     assert fused[1:] == steps[1:]
     gamma, value, safety, upper, lower, _ = fused
-    by_numpy = S._NumpyOps.search(f, g, level, tol, 100)
+    by_numpy = numpy_solver.search(f, g, level, tol, 100)
     assert upper == pytest.approx(by_numpy[3], abs=1e-12) and lower == by_numpy[4]
     assert value == pytest.approx(D.multilinear(f, gamma), abs=1e-12)
     assert safety == pytest.approx(D.multilinear(g, gamma), abs=1e-12)
@@ -180,7 +201,7 @@ def test_search_in_one_call_is_the_sequence_of_steps(fg, level, tol):
     assert lower - 1e-12 <= value <= upper + 1e-12
 
 
-def test_pair_exchange_takes_a_free_move_at_an_active_constraint():
+def test_pair_exchange_takes_a_free_move_at_an_active_constraint(solver):
     """Active constraint, no move buys safety, but one move gains value at no first-order cost
     in safety (step 0: action 0 -> 1 while step 1 plays 0): not a KKT point, and the exchange
     takes that move alone."""
@@ -189,11 +210,11 @@ def test_pair_exchange_takes_a_free_move_at_an_active_constraint():
     level = 0.5
     start = np.array([[1.0, 0.0], [1.0, 0.0]])
     assert D.multilinear(g, start) == level
-    assert not D.is_kkt_point(f, g, start, level)
-    got = K.pair_exchange(f.ravel(), g.ravel(), start, level, 1e-9, 10)
+    assert not solver.is_kkt_point(f, g, start, level)
+    got = solver.pair_exchange(f, g, start, level, 1e-9, 10)
     np.testing.assert_allclose(got, [[0.0, 1.0], [1.0, 0.0]], atol=1e-12)
     assert D.multilinear(f, got) == pytest.approx(1.0, abs=1e-12)
-    assert D.is_kkt_point(f, g, got, level)
+    assert solver.is_kkt_point(f, g, got, level)
 
 
 def _dense_contraction(table: np.ndarray, gamma: np.ndarray) -> float:
@@ -208,14 +229,14 @@ def _dense_contraction(table: np.ndarray, gamma: np.ndarray) -> float:
 
 @fast(80)
 @given(sizes, st.integers(1, 8), st.sampled_from([0.0, 0.4, 0.8]))
-def test_multilinear_many_is_the_plain_loops(size, count, zeros):
+def test_compiled_evaluate_many_is_the_plain_loops(numba_solver, size, count, zeros):
     """The compiled contraction sums in the plain loops' order: the same numbers bit for bit."""
     a, n, seed = size
     f, g = _continuous(a, n, seed)
     rng = np.random.default_rng(seed + 2)
     gammas = rng.random((count, n, a))
     gammas[rng.random((count, n, a)) < zeros] = 0.0
-    values, safety = K.multilinear_many(f.ravel(), g.ravel(), gammas)
+    values, safety = numba_solver.evaluate_many(f, g, gammas)
     for k in range(count):
         assert values[k] == _dense_contraction(f, gammas[k])
         assert safety[k] == _dense_contraction(g, gammas[k])
@@ -223,17 +244,16 @@ def test_multilinear_many_is_the_plain_loops(size, count, zeros):
 
 @fast(80)
 @given(sizes, st.integers(0, 2**32 - 1))
-def test_segment_polynomials_are_the_rules_on_the_segment(size, seed):
-    """Value and safety along (1 - s) start + s end from the polynomials' coefficients, both
-    backends, against the multilinear forms evaluated at each rule."""
+def test_segment_values_are_the_rules_on_the_segment(solver, size, seed):
+    """Value and safety along (1 - s) start + s end from the polynomials' coefficients, each
+    backend, against the multilinear forms evaluated at each rule."""
     a, n, table_seed = size
     f, g = _continuous(a, n, table_seed)
     rng = np.random.default_rng(seed)
     start, end = _random_gamma(rng, n, a, sparse=True), _random_gamma(rng, n, a)
-    rules = (1.0 - S.SEGMENT_GRID[:, None, None]) * start + S.SEGMENT_GRID[:, None, None] * end
+    rules = (1.0 - SEGMENT_GRID[:, None, None]) * start + SEGMENT_GRID[:, None, None] * end
     expected_f = [D.multilinear(f, r) for r in rules]
     expected_g = [D.multilinear(g, r) for r in rules]
-    for ops in (S._NumpyOps, S._CompiledOps):
-        got_f, got_g = ops.segment(f, g, start, end)
-        np.testing.assert_allclose(got_f, expected_f, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(got_g, expected_g, rtol=1e-12, atol=1e-12)
+    got_f, got_g = solver.segment_values(f, g, start, end, SEGMENT_GRID)
+    np.testing.assert_allclose(got_f, expected_f, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got_g, expected_g, rtol=1e-12, atol=1e-12)

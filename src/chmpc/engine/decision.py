@@ -16,13 +16,14 @@ gamma_tau(s_tau), with F the value of pure sequence s (likewise safety with G). 
    point already, improves it by exact block-coordinate ascent (with the other gammas fixed,
    the problem in gamma_tau is an LP with one constraint, solved in closed form), then by
    pair exchange (two blocks at a time, where the blocks price safety differently:
-   :func:`chmpc.engine.solver.compiled.pair_exchange`), and only then, if still not at a KKT point,
+   :func:`chmpc.engine.solver.kernels.pair_exchange`), and only then, if still not at a KKT point,
    by SLSQP on exact gradients of the multilinear forms.
 
-The steps on the tables live in :mod:`chmpc.engine.solver.steps` (the multilinear forms in
-:mod:`chmpc.engine.solver.multilinear`); they run as compiled loops when numba is installed
-(``SolverOptions.backend``, :mod:`chmpc.engine.solver.compiled`), else in numpy; the tests hold the two
-to each other.
+Steps 2-4 are put together in :mod:`chmpc.engine.solver.search` from the steps of a backend
+(:func:`chmpc.engine.solver.backend.solver_backend` of ``SolverOptions.backend``): compiled loops
+when numba is installed (:mod:`chmpc.engine.solver.numba_backend`), else numpy
+(:mod:`chmpc.engine.solver.numpy_backend`); the tests hold the two to each other. The
+multilinear forms are in :mod:`chmpc.engine.solver.multilinear`, the LP in :mod:`chmpc.engine.solver.lp`.
 
 Where nothing is feasible (max_s G[s] < 1 - epsilon, which is also the largest safety any Gamma
 reaches), the result maximizes safety (and then value) and says feasible=False.
@@ -43,6 +44,7 @@ from chmpc.engine.backend import use_compiled
 from chmpc.core.game import FloatArray
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.solver.multilinear import (  # noqa: F401  (re-exported: the forms belong to DM_3)
+    clip_to_simplices,
     multilinear,
     multilinear_batch,
     multilinear_grad,
@@ -51,7 +53,9 @@ from chmpc.engine.solver.multilinear import (  # noqa: F401  (re-exported: the f
     pure_gamma,
 )
 from chmpc.engine.prediction.sparse import Prediction, predict, sequence_tables
-from chmpc.engine.solver.steps import KKT_TOL, _project, _slsqp, best_on_simplex, is_kkt_point, lp_bound, ops_for  # noqa: F401  (re-exported)
+from chmpc.engine.solver.backend import solver_backend
+from chmpc.engine.solver.lp import best_on_simplex, lp_bound  # noqa: F401  (re-exported: the bound belongs to DM_3)
+from chmpc.engine.solver.search import polish
 
 
 @dataclass(frozen=True)
@@ -59,8 +63,8 @@ class SolverOptions:
     """feasibility_tol: slack allowed on safety >= 1 - epsilon (floating point only);
     polish: run SLSQP on exact gradients after the coordinate ascent and pair exchange;
     max_sweeps: bound on the coordinate-ascent sweeps and pair-exchange steps;
-    backend: "numba" (the compiled loops of :mod:`chmpc.engine.prediction.compiled` and
-    :mod:`chmpc.engine.solver.compiled`, ``pip install 'chmpc[fast]'``), "numpy", or "auto" (numba
+    backend: "numba" (the compiled loops of :mod:`chmpc.engine.prediction.numba_walk` and
+    :mod:`chmpc.engine.solver.numba_backend`, ``pip install 'chmpc[fast]'``), "numpy", or "auto" (numba
     when it is installed). Both compute the same steps; their results can differ in the last
     bits of sums. (Games whose safe sets change with t are walked in numpy either way.)"""
 
@@ -119,12 +123,12 @@ def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
 
 def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
     """max value s.t. safety >= level - feasibility_tol, for a level some pure sequence reaches."""
-    ops = ops_for(options.backend)
-    best, value, safety, upper, lower, unsettled = ops.search(f, g, level, options.feasibility_tol,
-                                                              options.max_sweeps)
+    backend = solver_backend(options.backend)
+    best, value, safety, upper, lower, unsettled = backend.search(f, g, level, options.feasibility_tol,
+                                                                  options.max_sweeps)
     if unsettled and options.polish:
-        cand = _slsqp(ops, f, g, best, level)
-        cand_value, cand_safety = (float(x[0]) for x in ops.evaluate(f, g, cand[None]))
+        cand = polish(backend, f, g, best, level)
+        cand_value, cand_safety = (float(x[0]) for x in backend.evaluate_many(f, g, cand[None]))
         if cand_safety >= level - options.feasibility_tol and cand_value > value:
             best, value, safety = cand, cand_value, cand_safety
     return Decision(gamma=best, value=value, safety=safety, upper_bound=upper, lower_bound=lower,
@@ -160,7 +164,7 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
     @lru_cache(maxsize=4 * (n * a + 1))
     def pred_at(key: bytes) -> Prediction:
         z = np.frombuffer(key, dtype=np.float64)
-        return predict(models, state, belief, _project(z.reshape(n, a)), t, levels, backend)
+        return predict(models, state, belief, clip_to_simplices(z.reshape(n, a)), t, levels, backend)
 
     def pred(z: FloatArray) -> Prediction:
         # value and safety share one forward pass per point (SLSQP differentiates both there)
@@ -172,7 +176,7 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
         warnings.simplefilter("ignore")
         res = minimize(lambda z: -pred(z).value, np.full(n * a, 1.0 / a), bounds=[(0.0, 1.0)] * (n * a),
                        constraints=cons, method="SLSQP", options={"maxiter": maxiter})
-    gamma = _project(res.x.reshape(n, a))
+    gamma = clip_to_simplices(res.x.reshape(n, a))
     out = predict(models, state, belief, gamma, t, levels, backend)
     return Decision(gamma=gamma, value=out.value, safety=out.safety, upper_bound=None, lower_bound=None,
                     feasible=out.safety >= level - SolverOptions().feasibility_tol)

@@ -1,7 +1,7 @@
 """The multilinear forms of DM_3: value(Gamma) = sum_s F[s] prod_tau gamma_tau(s_tau) (likewise
 safety with G), for the tables F, G of every pure sequence s (:func:`chmpc.engine.prediction.sparse.sequence_tables`),
-and their gradients. The numpy forms here are the oracle of the compiled ones in
-:mod:`chmpc.engine.solver.compiled`.
+and their gradients; and two constructors of rules Gamma. The numpy forms here are the oracle of
+the compiled ones (:func:`chmpc.engine.solver.kernels.evaluate_many`, :func:`chmpc.engine.solver.kernels.gradients`).
 """
 
 from __future__ import annotations
@@ -66,3 +66,10 @@ def pure_gamma(seq: tuple[int, ...] | np.ndarray, n_actions: int) -> FloatArray:
     for tau, u in enumerate(seq):
         g[tau, u] = 1.0
     return g
+
+
+def clip_to_simplices(gamma: FloatArray) -> FloatArray:
+    """``gamma`` put back on the simplices: negative weights set to 0, then each row gamma_tau
+    divided by its sum (SLSQP's points satisfy the bounds and the row sums only to rounding)."""
+    gamma = np.clip(gamma, 0.0, None)
+    return gamma / gamma.sum(axis=1, keepdims=True)

@@ -1,12 +1,14 @@
-"""Compiled loops of the DM_3 solver, used by :mod:`chmpc.engine.solver.steps` when numba is installed
-(``pip install 'chmpc[fast]'``).
+"""The loops of the DM_3 solver, compiled by numba when it is installed (``pip install 'chmpc[fast]'``):
+the work of :mod:`chmpc.engine.solver.numba_backend`.
 
 The solver's work on the tables F and G of the pure sequences is many small steps (LPs on a
 simplex, multilinear forms and their gradients at a few dozen rules, a KKT test), each a handful
 of numpy calls on arrays of |U^1|^N numbers, where the calls' own overhead dominates. Each kernel
-here computes what its numpy counterpart in :mod:`chmpc.engine.solver.steps` computes, with the same
-tie-breaking (first index wins); the tests hold the two to each other on random tables. They can
-differ in the last bits of sums taken in another order.
+here computes what the step of the same name in :mod:`chmpc.engine.solver.numpy_backend` computes,
+with the same tie-breaking (first index wins) and the thresholds of
+:mod:`chmpc.engine.solver.thresholds`; the tests hold the two to each other on random tables.
+They can differ in the last bits of sums taken in another order. The numpy backend runs two of
+these loops itself, interpreted (:func:`block_lp` and :func:`pair_exchange`).
 
 Tables are passed flat (C order of shape (a,)*n: the first step is the most significant digit).
 """
@@ -15,14 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from chmpc.engine.backend import AVAILABLE, interpreted  # noqa: F401  (re-exported)
-from chmpc.engine.backend import jit as _jit
+from chmpc.engine.backend import jit
+from chmpc.engine.solver.thresholds import ASCENT_GAIN, BOUND_RTOL, SLOPE_TOL, SUPPORT_TOL
+
+#: |denominator| at most this: the pair step's line or quadratic is degenerate there.
+TINY_DENOMINATOR = 1e-300
 
 
-@_jit
+@jit
 def _pareto_order(idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The indices in ``idx`` (ascending) not dominated in (a, b), in the order a desc, b desc,
-    index asc (as :func:`chmpc.engine.solver.steps._pareto_maximal`)."""
+    index asc (the Pareto-maximal points of :func:`chmpc.engine.solver.lp.best_on_simplex`)."""
     order = idx[np.argsort(-a[idx], kind="mergesort")]  # stable: ties in a keep index order
     start = 0
     while start < len(order):  # within a run of equal a: b desc, then index asc (insertion sort)
@@ -46,7 +51,7 @@ def _pareto_order(idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out[:m]
 
 
-@_jit
+@jit
 def _select(mask: np.ndarray) -> np.ndarray:
     """np.flatnonzero(mask)."""
     out = np.empty(mask.sum(), dtype=np.int64)
@@ -58,9 +63,9 @@ def _select(mask: np.ndarray) -> np.ndarray:
     return out
 
 
-@_jit
-def simplex_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
-    """argmax_p a.p s.t. b.p >= level on the simplex (:func:`chmpc.engine.solver.steps.best_on_simplex`):
+@jit
+def lp_on_simplex(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
+    """argmax_p a.p s.t. b.p >= level on the simplex (:func:`chmpc.engine.solver.lp.best_on_simplex`):
     (value, i, j, theta) with p = theta e_i + (1 - theta) e_j; i = -1 when nothing is feasible."""
     n = len(a)
     i0 = -1
@@ -86,11 +91,11 @@ def simplex_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, 
     return best_v, best_r, best_l, best_t
 
 
-@_jit
+@jit
 def _row_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
-    """One row of :func:`chmpc.engine.solver.steps._rowwise_simplex_lp`: (value, i, j, theta), i = -1 if
-    no point is feasible; the pure optimum unless a mix of a feasible i and an infeasible j
-    (the first best pair) is strictly better."""
+    """One row of :func:`rowwise_lp`: (value, i, j, theta), i = -1 if no point is feasible; the
+    pure optimum unless a mix of a feasible i and an infeasible j (the first best pair) is
+    strictly better."""
     n = len(a)
     pure_v, pure_i = -np.inf, 0
     for i in range(n):
@@ -115,12 +120,27 @@ def _row_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int
     return pure_v, pure_i, pure_i, 1.0
 
 
-@_jit
+@jit
+def rowwise_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """The LP on the simplex of every row of (R, A) arrays: (values (R,), weights (R, A)); value
+    -inf and weights 0 where a row has no feasible point."""
+    rows, n = a.shape
+    values, weights = np.empty(rows), np.zeros((rows, n))
+    for r in range(rows):
+        v, i, j, t = _row_lp(a[r], b[r], level)
+        values[r] = v
+        if i >= 0:
+            weights[r, i] += t
+            weights[r, j] += 1.0 - t
+    return values, weights
+
+
+@jit
 def one_step_mixes(fv: np.ndarray, gv: np.ndarray, a: int, n: int,
                    level: float) -> tuple[np.ndarray, np.ndarray]:
     """(gammas (n, n, a), found (n,)): for each step tau the best rule mixing gamma_tau only, the
-    other steps pure (:func:`chmpc.engine.solver.steps._one_step_mixes`); found[tau] False when no row has
-    a feasible point."""
+    other steps pure (each row an LP of :func:`rowwise_lp`); found[tau] False when no row has a
+    feasible point."""
     gammas = np.zeros((n, n, a))
     found = np.zeros(n, dtype=np.bool_)
     rows = a ** (n - 1)
@@ -151,8 +171,8 @@ def one_step_mixes(fv: np.ndarray, gv: np.ndarray, a: int, n: int,
     return gammas, found
 
 
-@_jit
-def multilinear_many(fv: np.ndarray, gv: np.ndarray, gammas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@jit
+def evaluate_many(fv: np.ndarray, gv: np.ndarray, gammas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """value and safety (:func:`chmpc.engine.solver.multilinear.multilinear`) at each rule of ``gammas`` (K, n, a),
     each table contracted with gamma_{n-1}, then gamma_{n-2}, ... (the last step is the fastest
     index)."""
@@ -175,15 +195,15 @@ def multilinear_many(fv: np.ndarray, gv: np.ndarray, gammas: np.ndarray) -> tupl
     return vals, safs
 
 
-@_jit
+@jit
 def _values_at(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[float, float]:
-    """value and safety at one rule (:func:`multilinear_many` of one)."""
+    """value and safety at one rule (:func:`evaluate_many` of one)."""
     n, a = gamma.shape
-    vals, safs = multilinear_many(fv, gv, gamma.reshape(1, n, a))
+    vals, safs = evaluate_many(fv, gv, gamma.reshape(1, n, a))
     return vals[0], safs[0]
 
 
-@_jit
+@jit
 def gradients(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """d/d gamma[tau, u] of value and safety (:func:`chmpc.engine.solver.multilinear.multilinear_grad`), each (n, a)."""
     n, a = gamma.shape
@@ -210,33 +230,33 @@ def gradients(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray) -> tuple[np.nda
     return grad_f, grad_g
 
 
-@_jit
+@jit
 def is_kkt_point(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float, tol: float) -> bool:
-    """First-order optimality of ``gamma`` (:func:`chmpc.engine.solver.steps.is_kkt_point`)."""
+    """First-order optimality of ``gamma`` (:func:`chmpc.engine.solver.numpy_backend.is_kkt_point`)."""
     n, a = gamma.shape
     _, safety = _values_at(fv, gv, gamma)
     lo, hi = 0.0, (np.inf if safety <= level + tol else 0.0)
     grad_f, grad_g = gradients(fv, gv, gamma)
     for tau in range(n):
         for u in range(a):
-            if not gamma[tau, u] > 1e-12:
+            if not gamma[tau, u] > SUPPORT_TOL:
                 continue
             for v in range(a):  # need grad_f[v] - grad_f[u] <= mu (grad_g[u] - grad_g[v])
                 da = grad_f[tau, v] - grad_f[tau, u]
                 db = grad_g[tau, u] - grad_g[tau, v]
-                if db > 1e-15:
+                if db > SLOPE_TOL:
                     lo = max(lo, da / db)
-                elif db < -1e-15:
+                elif db < -SLOPE_TOL:
                     hi = min(hi, da / db)
                 elif da > tol:
                     return False
     return lo <= hi + tol
 
 
-@_jit
+@jit
 def coordinate_ascent(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float,
                       sweeps: int) -> np.ndarray:
-    """Exact block-coordinate ascent from a feasible gamma (:func:`chmpc.engine.solver.steps._coordinate_ascent`)."""
+    """Exact block-coordinate ascent from a feasible gamma (:func:`chmpc.engine.solver.numpy_backend.coordinate_ascent`)."""
     n, a = gamma.shape
     gamma = gamma.copy()
     current, _ = _values_at(fv, gv, gamma)
@@ -244,24 +264,25 @@ def coordinate_ascent(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: 
         before = current
         for tau in range(n):
             grad_f, grad_g = gradients(fv, gv, gamma)  # row tau: the LP in gamma_tau
-            v, i, j, t = small_simplex_lp(grad_f[tau], grad_g[tau], level)
+            v, i, j, t = block_lp(grad_f[tau], grad_g[tau], level)
             here = 0.0
             for u in range(a):
                 here += grad_f[tau, u] * gamma[tau, u]
-            if v > here + 1e-13:
+            if v > here + ASCENT_GAIN:
                 gamma[tau, :] = 0.0
                 gamma[tau, i] += t
                 gamma[tau, j] += 1.0 - t
         current, _ = _values_at(fv, gv, gamma)
-        if current <= before + 1e-13:
+        if current <= before + ASCENT_GAIN:
             break
     return gamma
 
 
-@_jit
-def small_simplex_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
-    """argmax_p a.p s.t. b.p >= level on the simplex for a handful of actions: (value, i, j, theta),
-    p = theta e_i + (1 - theta) e_j; value -inf (i = -1) if infeasible."""
+@jit
+def block_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float, int, int, float]:
+    """argmax_p a.p s.t. b.p >= level on the simplex for a handful of actions (one block of the
+    coordinate ascent): (value, i, j, theta), p = theta e_i + (1 - theta) e_j; value -inf (i = -1)
+    if infeasible."""
     n = len(a)
     best, bi, bj, theta = -np.inf, -1, -1, 1.0
     for i in range(n):
@@ -278,7 +299,7 @@ def small_simplex_lp(a: np.ndarray, b: np.ndarray, level: float) -> tuple[float,
     return best, bi, bj, theta
 
 
-@_jit
+@jit
 def _most_violating_pair(grad_f: np.ndarray, grad_g: np.ndarray, gamma: np.ndarray, slack: bool,
                          tol: float) -> tuple[int, int, int, int, int, int]:
     """The moves (mass shifted u -> v inside a block tau) that break the KKT conditions of
@@ -296,18 +317,18 @@ def _most_violating_pair(grad_f: np.ndarray, grad_g: np.ndarray, gamma: np.ndarr
     best2, t2, u2, v2 = np.inf, -1, -1, -1
     for tau in range(n):
         for u in range(a):
-            if not gamma[tau, u] > 1e-12:
+            if not gamma[tau, u] > SUPPORT_TOL:
                 continue
             for v in range(a):
                 if v == u:
                     continue
                 da = grad_f[tau, v] - grad_f[tau, u]
                 db = grad_g[tau, u] - grad_g[tau, v]  # safety lost by the move
-                if db < -1e-15:
+                if db < -SLOPE_TOL:
                     if da / db < best2:
                         best2, t2, u2, v2 = da / db, tau, u, v
                     continue
-                rate = da / db if db > 1e-15 else (np.inf if da > tol else -np.inf)
+                rate = da / db if db > SLOPE_TOL else (np.inf if da > tol else -np.inf)
                 if rate > best1:
                     best1, t1, u1, v1 = rate, tau, u, v
     if best2 < -tol:
@@ -321,7 +342,7 @@ def _most_violating_pair(grad_f: np.ndarray, grad_g: np.ndarray, gamma: np.ndarr
     return -1, -1, -1, -1, -1, -1
 
 
-@_jit
+@jit
 def pair_exchange(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float, tol: float,
                   max_iter: int) -> np.ndarray:
     """A local search to a KKT point of max value s.t. safety >= level from a feasible gamma.
@@ -354,7 +375,7 @@ def pair_exchange(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: floa
     return gamma
 
 
-@_jit
+@jit
 def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.ndarray,
                     d2: np.ndarray, cap1: float, cap2: float, level: float, tol: float) -> np.ndarray:
     """The best gamma + t1 d1 + t2 d2 over the box [0, cap1] x [0, cap2] with safety >= level
@@ -374,11 +395,11 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
     k = level - g00
     for s1 in (0.0, 1.0):  # edges: safety = level along s2
         den = g2 + g12 * s1
-        if abs(den) > 1e-300:
+        if abs(den) > TINY_DENOMINATOR:
             cands.append((s1, (k - g1 * s1) / den))
     for s2 in (0.0, 1.0):  # and along s1
         den = g1 + g12 * s2
-        if abs(den) > 1e-300:
+        if abs(den) > TINY_DENOMINATOR:
             cands.append(((k - g2 * s2) / den, s2))
     # on the curve s2 = (k - g1 s1) / D, D = g2 + g12 s1, the value is f00 + f1 s1 + N / D with
     # N = (f2 + f12 s1)(k - g1 s1) = n0 + n1 s1 + n2 s1^2; it is stationary where
@@ -388,17 +409,17 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
     qb = 2.0 * g2 * (f1 * g12 + n2)
     qc = f1 * g2 * g2 + n1 * g2 - n0 * g12
     roots = []
-    if abs(qa) > 1e-300:
+    if abs(qa) > TINY_DENOMINATOR:
         disc = qb * qb - 4.0 * qa * qc
         if disc >= 0.0:
             r = np.sqrt(disc)
             roots.append((-qb - r) / (2.0 * qa))
             roots.append((-qb + r) / (2.0 * qa))
-    elif abs(qb) > 1e-300:
+    elif abs(qb) > TINY_DENOMINATOR:
         roots.append(-qc / qb)
     for s1 in roots:
         den = g2 + g12 * s1
-        if abs(den) > 1e-300:
+        if abs(den) > TINY_DENOMINATOR:
             cands.append((s1, (k - g1 * s1) / den))
     best = gamma.copy()
     best_f = f00
@@ -416,9 +437,10 @@ def _best_pair_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, d1: np.nd
     return best
 
 
-@_jit
+@jit
 def _segment_polynomial(tv: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """:func:`chmpc.engine.solver.steps.segment_polynomials` for one flat table: c_0..c_N."""
+    """Coefficients c_0..c_N of the form of one flat table along start + s (end - start)
+    (as :func:`chmpc.engine.solver.numpy_backend.segment_values` computes them)."""
     n, a = start.shape
     p = np.zeros((len(tv), n + 1))
     p[:, 0] = tv
@@ -439,7 +461,7 @@ def _segment_polynomial(tv: np.ndarray, start: np.ndarray, end: np.ndarray) -> n
     return p[0].copy()
 
 
-@_jit
+@jit
 def _polyval(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
     out = np.empty(len(s))
     for i in range(len(s)):
@@ -450,7 +472,7 @@ def _polyval(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
-@_jit
+@jit
 def segment_values(fv: np.ndarray, gv: np.ndarray, start: np.ndarray, end: np.ndarray,
                    grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Value and safety at (1 - s) start + s end for s in ``grid``, from their polynomials in s."""
@@ -458,7 +480,7 @@ def segment_values(fv: np.ndarray, gv: np.ndarray, start: np.ndarray, end: np.nd
             _polyval(_segment_polynomial(gv, start, end), grid))
 
 
-@_jit
+@jit
 def _pure(s: int, a: int, n: int) -> np.ndarray:
     """The pure rule of flat sequence index ``s`` (C order: the first step most significant)."""
     gamma = np.zeros((n, a))
@@ -468,7 +490,7 @@ def _pure(s: int, a: int, n: int) -> np.ndarray:
     return gamma
 
 
-@_jit
+@jit
 def _lp_rules(i: int, j: int, theta: float, a: int, n: int) -> tuple[np.ndarray, bool, np.ndarray]:
     """For the LP optimum theta e_i + (1 - theta) e_j: (the product rule, whether it is one:
     the two sequences differ in one step and 0 < theta < 1; the per-step marginals)."""
@@ -492,11 +514,11 @@ def _lp_rules(i: int, j: int, theta: float, a: int, n: int) -> tuple[np.ndarray,
     return product, exact, marginals
 
 
-@_jit
+@jit
 def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: float, sweeps: int,
            kkt_tol: float, grid: np.ndarray) -> tuple[np.ndarray, float, float, float, float, bool]:
     """DM_3 on the tables up to the SLSQP polish, in one call (the steps of
-    :func:`chmpc.engine.solver.steps._search`): (gamma, value, safety, upper bound, lower bound,
+    :func:`chmpc.engine.solver.search.search_by_steps`): (gamma, value, safety, upper bound, lower bound,
     unsettled), unsettled when gamma is neither at the bound nor a KKT point (SLSQP may still
     improve it). ``level`` must be reached by some pure sequence (to ``tol``)."""
     first = -1
@@ -504,13 +526,13 @@ def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: fl
         if gv[s] >= level - tol and (first < 0 or fv[s] > fv[first]):
             first = s
     lower = fv[first]
-    value_lp, i_lp, _, _ = simplex_lp(fv, gv, level - tol)
+    value_lp, i_lp, _, _ = lp_on_simplex(fv, gv, level - tol)
     upper = lower if i_lp < 0 else max(value_lp, lower)
     best = _pure(first, a, n)
     if not upper > lower:
         return best, fv[first], gv[first], upper, lower, False
-    goal = upper - 1e-12 * (1.0 + abs(upper))
-    _, i, j, theta = simplex_lp(fv, gv, level)  # candidates aim at the constraint itself
+    goal = upper - BOUND_RTOL * (1.0 + abs(upper))
+    _, i, j, theta = lp_on_simplex(fv, gv, level)  # candidates aim at the constraint itself
     end = np.zeros((0, 0))
     if i >= 0:
         product, exact, end = _lp_rules(i, j, theta, a, n)
@@ -535,10 +557,10 @@ def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: fl
     return best, value, safety, upper, lower, unsettled
 
 
-@_jit
+@jit
 def _best_candidate(fv: np.ndarray, gv: np.ndarray, best: np.ndarray, end: np.ndarray, has_end: bool,
                     a: int, n: int, level: float, tol: float, grid: np.ndarray) -> tuple[np.ndarray, float]:
-    """:func:`chmpc.engine.solver.steps._best_candidate`: the best feasible of the best pure sequence, the
+    """:func:`chmpc.engine.solver.search.best_candidate`: the best feasible of the best pure sequence, the
     one-step mixes and the rules on the segment towards ``end``."""
     mixes, found = one_step_mixes(fv, gv, a, n, level)
     direct = np.empty((1 + found.sum(), n, a))
@@ -548,7 +570,7 @@ def _best_candidate(fv: np.ndarray, gv: np.ndarray, best: np.ndarray, end: np.nd
         if found[tau]:
             direct[k] = mixes[tau]
             k += 1
-    values, safety = multilinear_many(fv, gv, direct)
+    values, safety = evaluate_many(fv, gv, direct)
     pick, pick_value = -1, -np.inf
     for c in range(len(direct)):
         if safety[c] >= level - tol and (pick < 0 or values[c] > pick_value):
