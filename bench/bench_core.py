@@ -64,6 +64,7 @@ from chmpc.engine.prediction.sparse import predict, sequence_tables  # noqa: E40
 from chmpc.core.tabular import TabularGame  # noqa: E402
 
 import chmpc.engine.decision as DECIDE_MOD  # noqa: E402  (functions looked up on it at call time)
+import chmpc.engine.solver.search as SEARCH_MOD  # noqa: E402  (the SLSQP polish calls its minimize)
 
 LEVELS = (1, 2)
 PRIOR = (0.5, 0.5)
@@ -729,7 +730,7 @@ def profile_decide(seed: int, sizes: list[int], n_games: int, n_states: int) -> 
     out += [f"| {name} | {nc} | {cum:.3f} | {100 * cum / total:.0f}% |" for cum, nc, name in rows[:16]]
     # the polish runs: iterations and iteration-limit hits (one untimed pass)
     runs: list[tuple[int, int, float]] = []
-    orig = DECIDE_MOD.minimize
+    orig = SEARCH_MOD.minimize
 
     def recorded(*args, **kwargs):
         t0 = time.perf_counter()
@@ -737,12 +738,12 @@ def profile_decide(seed: int, sizes: list[int], n_games: int, n_states: int) -> 
         runs.append((int(res.nit), int(res.status), time.perf_counter() - t0))
         return res
 
-    DECIDE_MOD.minimize = recorded
+    SEARCH_MOD.minimize = recorded
     try:
         for call, _gap, _t in cases:
             call()
     finally:
-        DECIDE_MOD.minimize = orig
+        SEARCH_MOD.minimize = orig
     if runs:
         limit = [r for r in runs if r[1] == 9]
         t_all = sum(r[2] for r in runs)

@@ -7,6 +7,7 @@ level-k policies), and Monte Carlo sampling of trajectories with a seeded Genera
 
 from __future__ import annotations
 
+import inspect
 import itertools
 
 import numpy as np
@@ -34,6 +35,8 @@ from strategies import (
 
 from chmpc.engine.backend import AVAILABLE as COMPILED
 from chmpc.engine.decision import multilinear, pure_gamma
+from chmpc.engine.prediction import entries, numba_walk, numpy_walk
+from chmpc.engine.prediction.backend import walk_backend
 from chmpc.engine.prediction.dense import dense_safety, dense_value, dense_value_next_state
 from chmpc.core.game import Game, GameSpec
 from chmpc.engine.levelk import LevelKModels
@@ -299,21 +302,19 @@ def test_levels_override(sc, levels, data):
 def test_merging_duplicates_changes_nothing(backend, sc, t):
     """The merge of duplicate entries (used only on large trees) against no merge at all and
     against the dense formulas: the same value, safety and tables, whichever layers merge."""
-    from chmpc.engine.prediction import sparse as prediction
-
     case, x, b, g = sc
     models = models_of(case)
     row = case.game.row(x)
     model = dense_of(case, library_pi2(models, case))
-    saved = prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE
+    saved = entries.MERGE_ABOVE, entries.MERGE_BEFORE_LAST_ABOVE
     results = []
     try:
         for above in ((10**9, 10**9), (0, 10**9), (0, 0)):  # never / before the last step / always
-            prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = above
+            entries.MERGE_ABOVE, entries.MERGE_BEFORE_LAST_ABOVE = above
             results.append((predict(models, row, b, g, t, backend=backend),
                             sequence_tables(models, row, b, t, backend=backend)))
     finally:
-        prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = saved
+        entries.MERGE_ABOVE, entries.MERGE_BEFORE_LAST_ABOVE = saved
     for out, tables in results:
         assert out.value == pytest.approx(dense_value(model, x, b, g), abs=1e-10, rel=1e-10)
         assert out.safety == pytest.approx(dense_safety(model, x, b, g, t), abs=1e-10)
@@ -327,19 +328,18 @@ BACKENDS = ("numpy", "numba") if COMPILED else ("numpy",)
 @fast(100)
 @given(scenarios(max_horizon=4), st.integers(0, 3), st.booleans())
 def test_compiled_walk_equals_numpy_walk(sc, t, merge):
-    """The compiled walk (prediction_kernels) against the numpy walk, on cold models (the walk
+    """The compiled walk (numba_walk) against the numpy walk, on cold models (the walk
     reports the missing one-step data and is run again) and warm ones, with and without merges:
     the same value, safety and tables, and a warm walk repeats a cold one bit for bit."""
-    from chmpc.engine.prediction import sparse as prediction
-
     if not COMPILED:
         pytest.skip("numba is not installed")
     case, x, b, g = sc
     row = case.game.row(x)
-    saved = prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE
+    assert walk_backend(models_of(case), "numba") is numba_walk  # the two walks are compared
+    saved = entries.MERGE_ABOVE, entries.MERGE_BEFORE_LAST_ABOVE
     try:
         if merge:
-            prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = 0, 0
+            entries.MERGE_ABOVE, entries.MERGE_BEFORE_LAST_ABOVE = 0, 0
         by_numpy = models_of(case)
         expected = predict(by_numpy, row, b, g, t, backend="numpy")
         expected_tables = sequence_tables(by_numpy, row, b, t, backend="numpy")
@@ -349,7 +349,7 @@ def test_compiled_walk_equals_numpy_walk(sc, t, merge):
         warm = predict(cold, row, b, g, t, backend="numba")
         warm_tables = sequence_tables(cold_tables, row, b, t, backend="numba")
     finally:
-        prediction._MERGE_ABOVE, prediction._MERGE_BEFORE_LAST_ABOVE = saved
+        entries.MERGE_ABOVE, entries.MERGE_BEFORE_LAST_ABOVE = saved
     assert got.value == pytest.approx(expected.value, abs=1e-12, rel=1e-12)
     assert got.safety == pytest.approx(expected.safety, abs=1e-12)
     np.testing.assert_allclose(got_tables.value, expected_tables.value, rtol=1e-12, atol=1e-12)
@@ -384,3 +384,19 @@ def test_backend_is_validated():
         predict(models, game.row(0), np.array([0.5, 0.5]), np.full((2, 2), 0.5), backend="gpu")
     with pytest.raises(ValueError, match="backend"):
         sequence_tables(models, game.row(0), np.array([0.5, 0.5]), backend="gpu")
+
+
+def test_the_walks_are_twins():
+    """Both walks have the one entry ``walk`` with the same signature; the choice takes the
+    compiled one only where numba is chosen and the safe sets do not change with t."""
+    assert inspect.signature(numpy_walk.walk) == inspect.signature(numba_walk.walk)
+    tables = make_tables(np.random.default_rng(3), 4, 2, 2, integer_rewards=False, sparse=False, safe_kind="random")
+    game = TabularGame(**tables)
+    spec = GameSpec(horizon=2, discount=0.9, epsilon=0.1, levels=(0, 1), prior=(0.5, 0.5), temperature=1.0)
+    tabular = LevelKModels(game, spec)
+    assert walk_backend(tabular, "numpy") is numpy_walk
+    assert walk_backend(tabular, "auto") is (numba_walk if COMPILED else numpy_walk)
+    varying = LevelKModels(TimeVaryingTable(game, np.ones((4, 4), dtype=bool)), spec)
+    assert walk_backend(varying, "auto") is numpy_walk
+    with pytest.raises(ValueError, match="backend"):
+        walk_backend(tabular, "fortran")

@@ -199,7 +199,7 @@ class GameGraph:
         return store.view[ids]
 
     def walk_arrays(self) -> tuple[IntArray, BoolArray, np.ndarray]:
-        """Views for :func:`chmpc.engine.prediction.compiled.walk` of a game with time-invariant safety:
+        """Views for :func:`chmpc.engine.prediction.kernels.walk` of a game with time-invariant safety:
         successor ids (-1 where unknown), whether they are known, and the step-safety flags
         (int8, -1 where unknown; as many rows as have been asked for)."""
         store = self._safe.get(-1)

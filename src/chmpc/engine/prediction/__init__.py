@@ -1,9 +1,14 @@
 """Eq. ``state_prediction`` and Propositions 1 and 2: the predicted distributions of the
 augmented state, the value and the chance of staying safe of a decision rule.
 
-- :mod:`~chmpc.engine.prediction.sparse`: sparse distributions over (x, sigma, still-safe),
-  the reference walk in numpy and the driver of the compiled one;
-- :mod:`~chmpc.engine.prediction.compiled`: the same walk as one compiled loop (numba);
+- :mod:`~chmpc.engine.prediction.sparse`: :func:`predict` (one rule) and
+  :func:`sequence_tables` (every pure sequence) on sparse distributions over (x, sigma, still-safe);
+- :mod:`~chmpc.engine.prediction.entries`: those distributions, their start and when they are merged;
+- :mod:`~chmpc.engine.prediction.backend`: the choice of the walk
+  (:func:`~chmpc.engine.prediction.backend.walk_backend`) between two with the same entry ``walk``:
+  :mod:`~chmpc.engine.prediction.numpy_walk` (numpy, layer by layer: the reference) and
+  :mod:`~chmpc.engine.prediction.numba_walk` (the loop of :mod:`~chmpc.engine.prediction.kernels`,
+  compiled by numba);
 - :mod:`~chmpc.engine.prediction.dense`: the paper's literal matrix formulas (the oracle of
   the tests).
 """

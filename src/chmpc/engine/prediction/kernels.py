@@ -1,13 +1,15 @@
-"""The forward walk of Propositions 1 and 2 as one compiled loop (numba, the ``fast`` extra).
+"""The forward walk of Propositions 1 and 2 as one compiled loop (numba, the ``fast`` extra),
+driven by :mod:`chmpc.engine.prediction.numba_walk`.
 
-:mod:`chmpc.engine.prediction.sparse` walks the tree of (u^1, u^2) branches layer by layer in numpy; at the
-sizes of a receding-horizon decision (a few thousand entries) the calls' own overhead is most
-of its time. :func:`walk` does the same walk in one call on the memoized one-step data: the
-successor ids T(x, u1, u2), the step-safety flags and the rows [reward | survival | pi^{2,k}]
-of :meth:`chmpc.engine.levelk.LevelKModels.step_terms_ids`. Data it needs and does not find (states
-the graph has not expanded yet) is reported back as ids, the caller computes it and walks
-again, so the numbers always come from one complete walk. Duplicates are merged under the same
-rule as the numpy walk; sums may be taken in another order (last bits).
+:mod:`chmpc.engine.prediction.numpy_walk` walks the tree of (u^1, u^2) branches layer by layer in
+numpy; at the sizes of a receding-horizon decision (a few thousand entries) the calls' own
+overhead is most of its time. :func:`walk` does the same walk in one call on the memoized
+one-step data: the successor ids T(x, u1, u2), the step-safety flags and the rows
+[reward | survival | pi^{2,k}] of :meth:`chmpc.engine.levelk.LevelKModels.step_terms_ids`. Data it
+needs and does not find (states the graph has not expanded yet) is reported back as ids, the
+caller computes it and walks again, so the numbers always come from one complete walk.
+Duplicates are merged under the same rule as the numpy walk; sums may be taken in another order
+(last bits).
 
 Two modes: ``tables`` (every pure sequence, the prefix of each entry kept) and a single rule
 Gamma (the ego's action weights folded into the masses).
