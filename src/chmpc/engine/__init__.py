@@ -9,7 +9,9 @@
 - :mod:`~chmpc.engine.agent`, :mod:`~chmpc.engine.simulate`, :mod:`~chmpc.engine.baselines`:
   the receding-horizon agent, the closed loop, and the egos CH is compared with;
 - :mod:`~chmpc.engine.tables`: offline tables of the level-k models (an exact memo);
-- :mod:`~chmpc.engine.backend`: the choice between the numpy and the compiled (numba) kernels.
+- :mod:`~chmpc.engine.backend`: whether numba is there and what a ``backend`` string selects
+  (the solver's and the walk's choices, :mod:`~chmpc.engine.solver.backend` and
+  :mod:`~chmpc.engine.prediction.backend`, build on it).
 
 Imports: :mod:`chmpc.core` only; never the scenarios, the studies, eval, viz or the CLI.
 """
