@@ -116,9 +116,10 @@ class Decision:
 def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
                  options: SolverOptions = SolverOptions()) -> Decision:
     """DM_3 on precomputed tables F (values) and G (safety) of all pure sequences."""
-    if not float(g.max()) >= 1.0 - epsilon - options.feasibility_tol:
+    level = 1.0 - epsilon  # as GameSpec.safety_level
+    if not float(g.max()) >= level - options.feasibility_tol:
         return _most_safe(f, g, options)
-    return _solve_at_level(f, g, 1.0 - epsilon, options)
+    return _solve_at_level(f, g, level, options)
 
 
 def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
@@ -159,7 +160,7 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
     Returned for comparison; bounds are not computed (None).
     """
     n, a = models.spec.horizon, models.graph.n_actions[0]
-    level = 1.0 - models.spec.epsilon
+    level = models.spec.safety_level
 
     @lru_cache(maxsize=4 * (n * a + 1))
     def pred_at(key: bytes) -> Prediction:
