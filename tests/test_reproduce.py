@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner, Result
 
 from chmpc.cli import main
-from chmpc.scenarios import config_path
+from chmpc.scenarios import config_path, get_definition, register
 from chmpc.scenarios import PAPER_SCENARIOS as SCENARIO_NAMES
 from chmpc.studies.reproduce import HUMAN_LEVELS
 from chmpc.core.trace import Trace
@@ -69,6 +70,18 @@ def test_run_names_an_unknown_key(tmp_path: Path, after: str | None, line: str, 
     path = with_line("merging", after, line, tmp_path / "typo.toml")
     result = invoke("run", "merging", "--human-level", 1, "--config", path, "--out", tmp_path / "o")
     assert "unknown key" in assert_input_error(result, key)
+
+
+def test_run_reports_a_road_drawer_that_cannot_be_resolved(tmp_path: Path) -> None:
+    """A registered scenario naming a missing drawer fails before anything runs or is written."""
+    merging = get_definition("merging")
+    register(replace(merging, road_drawer="chmpc_no_such_module:Drawer"), replace=True)
+    try:
+        result = invoke("run", "merging", "--human-level", 1, "--out", tmp_path / "o")
+    finally:
+        register(merging, replace=True)
+    assert "chmpc_no_such_module" in assert_input_error(result, "scenario.road_drawer")
+    assert not (tmp_path / "o").exists()
 
 
 def test_run_reports_a_missing_config_file(tmp_path: Path) -> None:

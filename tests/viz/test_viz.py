@@ -1,4 +1,5 @@
-"""The pictures of chmpc.viz on small hand-built traces of each road kind."""
+"""The pictures of chmpc.viz on small hand-built traces of each road kind, drawn by each
+road's drawer (the paper's three and one defined here)."""
 
 from __future__ import annotations
 
@@ -6,23 +7,30 @@ import ast
 import math
 import subprocess
 import sys
+import tempfile
+import types
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 from PIL import Image
 
-from chmpc.scenarios.road import CAR_LENGTH, Highway, Intersection, MergeSection, MergingRoad
+from chmpc.core.errors import ConfigError
 from chmpc.core.trace import StepDecision, Trace
-from chmpc.viz import (car_patches, draw_scene, figure_for, first_confident_step, interpolate_poses,
-                       plot_belief, save_case, save_gif)
-from chmpc.viz.scene import CAR_WIDTH, MERGE_MARKING_COLOR, road_view
+from chmpc.scenarios import load_scenario
+from chmpc.scenarios.road import CAR_LENGTH, Highway, Intersection, MergeSection, MergingRoad
+from chmpc.viz import (HighwayDrawer, IntersectionDrawer, MergingDrawer, car_patches, draw_scene, drawer_for,
+                       figure_for, first_confident_step, interpolate_poses, plot_belief, save_case, save_gif)
+from chmpc.viz.roads import MAX_SPAN, MERGE_MARKING_COLOR, VIEW_MARGIN
+from chmpc.viz.scene import CAR_WIDTH, road_view
 
-INTERSECTION = Intersection(lane_width=3.6, approach=45.0)
-HIGHWAY = Highway(lane_width=3.6, x_min=-20.0, x_max=250.0)
-MERGING = MergingRoad(Highway(3.6, -20.0, 200.0), MergeSection(20.0, 100.0))
+INTERSECTION = IntersectionDrawer(Intersection(lane_width=3.6, approach=45.0))
+HIGHWAY = HighwayDrawer(Highway(lane_width=3.6, x_min=-20.0, x_max=250.0))
+MERGING = MergingDrawer(MergingRoad(Highway(3.6, -20.0, 200.0), MergeSection(20.0, 100.0)))
 RIGHT, LEFT = 1.8, 5.4
 
 
@@ -77,10 +85,10 @@ def extent(patch) -> tuple[float, float]:
     return float(np.ptp(xy[:, 0])), float(np.ptp(xy[:, 1]))
 
 
-@pytest.mark.parametrize(("name", "make", "road"), CASES, ids=IDS)
-def test_panels_one_labelled_snapshot_per_step(tmp_path: Path, name, make, road) -> None:
+@pytest.mark.parametrize(("name", "make", "drawer"), CASES, ids=IDS)
+def test_panels_one_labelled_snapshot_per_step(tmp_path: Path, name, make, drawer) -> None:
     trace = make()
-    fig = draw_scene(trace, road, steps=[0, 2, 4])
+    fig = draw_scene(trace, drawer, steps=[0, 2, 4])
     axes = [ax for ax in fig.axes if ax.get_visible()]
     assert len(axes) == 3
     assert len(car_patches(fig, "ego")) == 3 and len(car_patches(fig, "human")) == 3
@@ -95,12 +103,12 @@ def test_panels_one_labelled_snapshot_per_step(tmp_path: Path, name, make, road)
         assert im.format == "PNG" and min(im.size) > 50
 
 
-@pytest.mark.parametrize(("name", "make", "road"), CASES, ids=IDS)
-def test_overlay_in_given_axes(name, make, road) -> None:
+@pytest.mark.parametrize(("name", "make", "drawer"), CASES, ids=IDS)
+def test_overlay_in_given_axes(name, make, drawer) -> None:
     trace = make()
     fig = Figure()
     ax = fig.add_subplot()
-    assert draw_scene(trace, road, steps=[0, 1, 2], ax=ax) is fig
+    assert draw_scene(trace, drawer, steps=[0, 1, 2], ax=ax) is fig
     bodies = car_patches(ax)
     assert len(bodies) == 6
     alphas = sorted({round(p.get_alpha(), 3) for p in bodies})
@@ -177,10 +185,10 @@ def test_belief_plot_without_true_level() -> None:
     assert not any("(true)" in line.get_label() for line in fig.axes[0].lines)
 
 
-@pytest.mark.parametrize(("name", "make", "road"), CASES, ids=IDS)
-def test_gif_frames(tmp_path: Path, name, make, road) -> None:
+@pytest.mark.parametrize(("name", "make", "drawer"), CASES, ids=IDS)
+def test_gif_frames(tmp_path: Path, name, make, drawer) -> None:
     trace = make()
-    path = save_gif(trace, road, tmp_path / f"{name}.gif", frames_per_step=3, dpi=50)
+    path = save_gif(trace, drawer, tmp_path / f"{name}.gif", frames_per_step=3, dpi=50)
     assert path.stat().st_size > 1000 and path.stat().st_size < 2_000_000
     with Image.open(path) as im:
         assert im.format == "GIF"
@@ -188,7 +196,7 @@ def test_gif_frames(tmp_path: Path, name, make, road) -> None:
 
 
 def test_gif_follows_a_long_episode(tmp_path: Path) -> None:
-    long_road = Highway(3.6, 0.0, 2000.0)
+    long_road = HighwayDrawer(Highway(3.6, 0.0, 2000.0))
     trace = make_trace((0.0, RIGHT, 20.0, 0.0, LEFT, 20.0), [(0, 0, 0, 0)] * 12)   # 240 m
     path = save_gif(trace, long_road, tmp_path / "long.gif", frames_per_step=2, dpi=40)
     with Image.open(path) as im:
@@ -197,7 +205,7 @@ def test_gif_follows_a_long_episode(tmp_path: Path) -> None:
 
 def test_panels_follow_the_cars_of_a_long_episode() -> None:
     trace = make_trace((0.0, RIGHT, 25.0, 0.0, LEFT, 25.0), [(0, 0, 0, 0)] * 12)    # 300 m
-    fig = draw_scene(trace, Highway(3.6, 0.0, 2000.0), steps=[0, 6, 12])
+    fig = draw_scene(trace, HighwayDrawer(Highway(3.6, 0.0, 2000.0)), steps=[0, 6, 12])
     lows = [ax.get_xlim()[0] for ax in fig.axes]
     assert lows[0] < lows[1] < lows[2]
     for ax, k in zip(fig.axes, (0, 6, 12)):
@@ -254,6 +262,12 @@ def test_bad_inputs() -> None:
     trace = merging_trace()
     with pytest.raises(TypeError):
         draw_scene(trace, object())  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="drawer_for"):   # a road's geometry is not its drawer
+        draw_scene(trace, MERGING.road)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="view"):
+        save_gif(trace, object(), Path("never.gif"))  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="layout"):
+        draw_scene(trace, OneLaneDrawer(layout="diagonal"))  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         draw_scene(trace, MERGING, steps=[0, 99])
     with pytest.raises(ValueError):
@@ -265,18 +279,206 @@ def test_bad_inputs() -> None:
         draw_scene(short, MERGING)
 
 
+# -- a drawer that is not one of the paper's ----------------------------------------------
+@dataclass(frozen=True)
+class OneLaneDrawer:
+    """A straight one-lane road from 0 to ``length`` along x (``along`` = 0, east-bound) or
+    along y (``along`` = 1, north-bound), centred on the other axis; both cars drive on it.
+    It implements chmpc.viz.roads.RoadDrawer without importing anything from chmpc."""
+
+    length: float = 120.0
+    width: float = 3.0
+    along: int = 0
+    layout: str = "strip"
+    color: str = "#3cb371"
+
+    def headings(self) -> tuple[float, float]:
+        h = 0.0 if self.along == 0 else math.pi / 2
+        return (h, h)
+
+    def along_axes(self) -> tuple[int, int]:
+        return (self.along, self.along)
+
+    def draw(self, ax) -> None:
+        lo, size = (0.0, -0.5 * self.width), (self.length, self.width)
+        xy, (w, h) = (lo, size) if self.along == 0 else (lo[::-1], size[::-1])
+        ax.add_patch(Rectangle(xy, w, h, facecolor=self.color, edgecolor="none", zorder=0, gid="road:one-lane"))
+
+    def view(self, positions: np.ndarray, margin: float, max_span: float):
+        s = positions[:, self.along]
+        lon = (float(s.min()) - margin - 0.5 * CAR_LENGTH, float(s.max()) + margin + 0.5 * CAR_LENGTH)
+        lat = (-self.width, self.width)
+        return (lon, lat) if self.along == 0 else (lat, lon)
+
+    def label_spot(self, pose: np.ndarray) -> tuple[float, float, str, str]:
+        if self.along == 0:
+            return float(pose[0]), 0.5 * self.width + 0.3, "center", "bottom"
+        return 0.5 * self.width + 0.3, float(pose[1]), "left", "center"
+
+    def yticks(self) -> tuple[float, ...] | None:
+        return (-0.5 * self.width, 0.5 * self.width) if self.along == 0 else None
+
+
+def one_lane_from_highway(road: Highway) -> OneLaneDrawer:
+    """A factory a scenario's definition can name: one lane as long as the highway."""
+    return OneLaneDrawer(length=road.x_max - road.x_min, width=road.lane_width)
+
+
+ONE_LANE = [OneLaneDrawer(along=0, layout="strip"), OneLaneDrawer(along=1, layout="square")]
+ONE_LANE_IDS = ["east-strip", "north-square"]
+
+
+def one_lane_trace(along: int) -> Trace:
+    """The ego follows the human down the lane, braking then speeding up."""
+    x0 = [0.0, 0.0, 8.0, 0.0, 0.0, 6.0]
+    x0[along], x0[3 + along] = 10.0, 30.0
+    return make_trace(x0, [(-2, 0, 0, 0), (0, 0, 1, 0), (2, 0, 0, 0), (0, 0, 0, 0)], along=(along, along))
+
+
+def centre(patch) -> np.ndarray:
+    xy = patch.get_xy()
+    return 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+
+
+@pytest.mark.parametrize("drawer", ONE_LANE, ids=ONE_LANE_IDS)
+def test_a_drawer_of_ones_own_draws_the_panels(drawer: OneLaneDrawer) -> None:
+    trace = one_lane_trace(drawer.along)
+    steps = [0, 2, 4]
+    fig = draw_scene(trace, drawer, steps=steps)
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    s = np.asarray(trace.states)
+    xlim, ylim = drawer.view(np.concatenate([s[steps, 0:2], s[steps, 3:5]]), VIEW_MARGIN, MAX_SPAN)
+    assert len(axes) == 3 and sorted(step_labels(fig)) == ["t = 0", "t = 2", "t = 4"]
+    for ax, k in zip(axes, steps):
+        assert [p.get_gid() for p in ax.patches].count("road:one-lane") == 1     # its own road
+        assert ax.get_xlim() == pytest.approx(xlim) and ax.get_ylim() == pytest.approx(ylim)   # its own view
+        (ego,), (human,) = car_patches(ax, "ego"), car_patches(ax, "human")
+        assert centre(ego) == pytest.approx(s[k, 0:2]) and centre(human) == pytest.approx(s[k, 3:5])
+        for car in (ego, human):                                                  # along its own axis
+            assert extent(car)[drawer.along] == pytest.approx(CAR_LENGTH)
+            assert extent(car)[1 - drawer.along] == pytest.approx(CAR_WIDTH)
+        if drawer.yticks() is not None:
+            assert tuple(ax.get_yticks()) == pytest.approx(drawer.yticks())
+
+
+@pytest.mark.parametrize("drawer", ONE_LANE, ids=ONE_LANE_IDS)
+def test_a_drawer_of_ones_own_places_the_labels(drawer: OneLaneDrawer) -> None:
+    trace = one_lane_trace(drawer.along)
+    fig = Figure()
+    ax = fig.add_subplot()
+    draw_scene(trace, drawer, steps=[0, 1, 2], ax=ax)
+    s = np.asarray(trace.states)
+    h = drawer.headings()[0]
+    spots = {drawer.label_spot(np.array([s[k, b], s[k, b + 1], h]))[:2] for k in (0, 1, 2) for b in (0, 3)}
+    labels = {tuple(float(v) for v in t.get_position()) for t in ax.texts if t.get_text().startswith("t=")}
+    assert labels == spots                         # every car moved: one label per car and step
+
+
+@pytest.mark.parametrize("drawer", ONE_LANE, ids=ONE_LANE_IDS)
+def test_a_drawer_of_ones_own_animates(tmp_path: Path, drawer: OneLaneDrawer) -> None:
+    trace = one_lane_trace(drawer.along)
+    times, poses = interpolate_poses(trace, drawer, frames_per_step=4)
+    s = np.asarray(trace.states)
+    along = drawer.along
+    assert np.allclose(poses[::4, 0, :2], s[:, 0:2]) and np.allclose(poses[::4, 1, :2], s[:, 3:5])
+    assert np.allclose(poses[:, :, 2], drawer.headings()[0])          # no lane change: never turned
+    assert np.allclose(poses[:, :, 1 - along], 0.0)                   # on the lane's centre line
+    # Step 0: the ego from 10 m at 8 m/s braking at -2: 10 + 8 * 0.25 - 0.5 * 2 * 0.25^2 a quarter in.
+    assert poses[1, 0, along] == pytest.approx(10.0 + 8.0 * 0.25 - 0.5 * 2.0 * 0.25**2)
+    path = save_gif(trace, drawer, tmp_path / "one-lane.gif", frames_per_step=3, dpi=50)
+    with Image.open(path) as im:
+        assert im.n_frames == 3 * trace.n_steps + 1
+        first = np.asarray(im.convert("RGB")).reshape(-1, 3).astype(int)
+    road_rgb = np.array([0x3C, 0xB3, 0x71])
+    assert np.sum(np.all(np.abs(first - road_rgb) <= 6, axis=1)) > 100   # its road is in the picture
+
+
+def test_drawer_for_builds_each_paper_scenarios_drawer() -> None:
+    for name, cls in (("intersection", IntersectionDrawer), ("overtaking", HighwayDrawer), ("merging", MergingDrawer)):
+        sc = load_scenario(name)
+        drawer = drawer_for(sc)
+        assert type(drawer) is cls and drawer.road == sc.road
+        assert sc.definition.road_drawer == f"chmpc.viz.roads:{cls.__name__}"
+
+
+def with_drawer(name: str, path: str):
+    sc = load_scenario(name)
+    return replace(sc, definition=replace(sc.definition, road_drawer=path))
+
+
+def test_drawer_for_resolves_a_drawer_from_any_module(monkeypatch) -> None:
+    module = types.ModuleType("one_lane_roads")
+    module.one_lane = one_lane_from_highway   # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "one_lane_roads", module)
+    sc = with_drawer("overtaking", "one_lane_roads:one_lane")
+    drawer = drawer_for(sc)
+    assert drawer == OneLaneDrawer(length=sc.road.x_max - sc.road.x_min, width=sc.road.lane_width)
+    fig = draw_scene(one_lane_trace(0), drawer, steps=[0, 4])
+    assert len(car_patches(fig)) == 4
+    assert [p.get_gid() for ax in fig.axes for p in ax.patches].count("road:one-lane") == 2
+
+
+@pytest.mark.parametrize(("path", "problem"), [
+    ("chmpc_no_such_module:Drawer", "cannot import module"),
+    ("chmpc.viz.roads:NoSuchDrawer", "has no attribute"),
+    ("chmpc.viz.roads:MAX_SPAN", "not callable"),
+    ("chmpc.viz.roads:strip_view", "cannot be built from a Highway"),
+    ("builtins:str", "built no road drawer"),
+    ("chmpc.viz.roads:", "must be 'module:attribute'"),
+])
+def test_drawer_for_names_the_field_and_the_problem(path: str, problem: str) -> None:
+    with pytest.raises(ConfigError, match=problem) as err:
+        drawer_for(with_drawer("overtaking", path))
+    assert err.value.field == "scenario.road_drawer"
+
+
+VIZ = Path(__import__("chmpc.viz").viz.__file__).parent
+ROAD_CLASSES = {"Intersection", "Highway", "MergingRoad", "MergeSection"}
+
+
+def imports_of(src: Path) -> list[tuple[str, str]]:
+    """(module, name) of every ``from chmpc... import name`` and (module, "") of ``import chmpc...``."""
+    out = []
+    for node in ast.walk(ast.parse(src.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("chmpc"):
+            out += [(node.module, alias.name) for alias in node.names]
+        if isinstance(node, ast.Import):
+            out += [(alias.name, "") for alias in node.names if alias.name.startswith("chmpc")]
+    return out
+
+
+def test_pictures_never_dispatch_on_a_roads_type() -> None:
+    """Only the drawers know the road geometry classes; no module tests a road's type, and no
+    module imports another's private names."""
+    for src in VIZ.glob("*.py"):
+        tree = ast.parse(src.read_text())
+        names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} | {
+            n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        assert "road_kind" not in names, src.name
+        for call in (n for n in ast.walk(tree) if isinstance(n, ast.Call)):
+            if isinstance(call.func, ast.Name) and call.func.id in ("isinstance", "issubclass"):
+                tested = {n.id for n in ast.walk(call.args[1]) if isinstance(n, ast.Name)}
+                assert not tested & ROAD_CLASSES, (src.name, ast.unparse(call))
+        if src.name != "roads.py":
+            assert not names & ROAD_CLASSES, (src.name, names & ROAD_CLASSES)
+        for module, name in imports_of(src):
+            assert not name.startswith("_"), (src.name, module, name)
+
+
 def test_viz_imports_only_records_and_geometry() -> None:
-    """The pictures read traces, road geometry, case results and campaign summaries; never the math."""
-    viz = Path(__import__("chmpc.viz").viz.__file__).parent
-    allowed = {"chmpc.core.trace", "chmpc.scenarios.road", "chmpc.eval.summary", "chmpc.studies.reproduce"}
-    for src in viz.glob("*.py"):
+    """The pictures read traces, road geometry, scenario definitions, case results and campaign
+    summaries; never the engine or a scenario's game."""
+    allowed = {"chmpc.scenarios.road", "chmpc.scenarios.definition", "chmpc.scenarios.registry",
+               "chmpc.eval.summary", "chmpc.studies.reproduce"}
+    for src in VIZ.glob("*.py"):
+        for module, _ in imports_of(src):
+            ok = module in allowed or module.startswith(("chmpc.core.", "chmpc.viz"))
+            assert ok, (src.name, module)
         for node in ast.walk(ast.parse(src.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("chmpc"):
-                assert node.module in allowed or node.module.startswith("chmpc.viz"), (src.name, node.module)
             if isinstance(node, ast.Import):
-                for alias in node.names:
-                    assert not alias.name.startswith("chmpc") or alias.name in allowed, (src.name, alias.name)
-                    assert alias.name != "matplotlib.pyplot"
+                assert all(alias.name != "matplotlib.pyplot" for alias in node.names), src.name
+            if isinstance(node, ast.ImportFrom):
+                assert node.module != "matplotlib" or all(a.name != "pyplot" for a in node.names), src.name
 
 
 def test_headless_and_no_pyplot() -> None:
@@ -285,15 +487,16 @@ def test_headless_and_no_pyplot() -> None:
             "d = StepDecision(((1.0,),), 0.0, 1.0, None, True); "
             "t = Trace((1, 2), 1, 0, ((0., 1.8, 8., 10., 5.4, 8.), (8., 1.8, 8., 18., 5.4, 8.)), (0,), (0,), "
             "((.5, .5), (.6, .4)), (d,), (0.,)); "
-            "v.draw_scene(t, Highway(3.6, 0., 100.)).savefig(sys.argv[1]); "
+            "road = v.HighwayDrawer(Highway(3.6, 0., 100.)); "
+            "v.draw_scene(t, road).savefig(sys.argv[1]); v.save_gif(t, road, sys.argv[2], dpi=30); "
             "assert 'matplotlib.pyplot' not in sys.modules")
-    import tempfile
+    src = str(VIZ.parents[1])   # the same chmpc as this test imports
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "x.png"
-        res = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True,
-                             env={"PATH": "/usr/bin:/bin", "MPLBACKEND": ""})
+        out, gif = Path(tmp) / "x.png", Path(tmp) / "x.gif"
+        res = subprocess.run([sys.executable, "-c", code, str(out), str(gif)], capture_output=True, text=True,
+                             env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "", "PYTHONPATH": src})
         assert res.returncode == 0, res.stderr
-        assert out.stat().st_size > 500
+        assert out.stat().st_size > 500 and gif.stat().st_size > 500
 
 
 def test_success_vs_collision_markers_sit_at_the_exact_rates() -> None:

@@ -41,20 +41,22 @@ def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | 
     and summary.md with the six outcomes.
     """
     from chmpc.viz.report import write_case, write_comparison
+    from chmpc.viz.roads import drawer_for
 
     cache = (cache_dir or default_cache_dir()) if tables else None
     names = PAPER_SCENARIOS
-    roads = {name: load_scenario(name).road for name in names}
+    with user_errors("scenario"):
+        drawers = {name: drawer_for(load_scenario(name)) for name in names}
     total = sum(len(get_definition(name).levels) for name in names)
     with tqdm(total=total, desc="reproduce", unit="case") as bar:
         def done(result: CaseResult) -> None:
-            write_case(result, roads[result.scenario], out_dir)
+            write_case(result, drawers[result.scenario], out_dir)
             _print_case(result)
             bar.update(1)
 
         results = reproduce(names, seed=seed, on_case=done, cache_dir=cache)
     for name in names:
-        write_comparison([r for r in results if r.scenario == name], roads[name], out_dir / f"{name}-figure.png")
+        write_comparison([r for r in results if r.scenario == name], drawers[name], out_dir / f"{name}-figure.png")
     (out_dir / "summary.md").write_text(summary_markdown(results))
     click.echo(summary_markdown(results))
     click.echo(f"files in {out_dir}/ (summary.md, <scenario>-level<k>.json / -scene.png / -belief.png / .gif)")
@@ -76,6 +78,7 @@ def run_command(scenario: str, human_level: int, seed: int, config_file: Path | 
 
     SCENARIO is a registered scenario (the paper's: intersection, overtaking, merging)."""
     from chmpc.viz.report import write_case
+    from chmpc.viz.roads import drawer_for
 
     with user_errors("scenario"):
         get_definition(scenario)
@@ -83,9 +86,11 @@ def run_command(scenario: str, human_level: int, seed: int, config_file: Path | 
         sc = load_scenario(config_file if config_file is not None else scenario)
     if sc.name != scenario:
         raise InputError("config", f"{config_file} is a {sc.name!r} scenario, not {scenario!r}")
+    with user_errors("scenario"):
+        drawer = drawer_for(sc)
     with tqdm(total=1, desc=f"{scenario} vs level-{human_level}", unit="case") as bar:
         result = run_case(sc, human_level, seed)
-        files = write_case(result, sc.road, out_dir)
+        files = write_case(result, drawer, out_dir)
         bar.update(1)
     if human_level in sc.definition.claims:
         _print_case(result, files)

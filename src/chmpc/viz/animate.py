@@ -6,8 +6,9 @@ the position along the car's road at the fraction tau of the step is
 
     s(tau) = s_k + v_k tau + a tau^2 / 2   (+ tau * residual, so that s(1) = s_{k+1} exactly),
 
-the residual being zero for states produced by the model. A lane change (an instantaneous
-jump of y in the model) is drawn as a smooth sideways move over the step, the car turned
+the residual being zero for states produced by the model (the road's drawer says which
+coordinate is along each car's road, and its heading). A lane change (an instantaneous
+sideways jump in the model) is drawn as a smooth sideways move over the step, the car turned
 along its path. ``frames_per_step`` frames are drawn per 1 s step (plus the final state),
 so a trace of T steps gives ``T * frames_per_step + 1`` frames; by default the GIF plays in
 real time (fps = frames_per_step).
@@ -24,16 +25,16 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from chmpc.scenarios.road import Intersection
 from chmpc.core.trace import Trace
-from chmpc.viz.scene import (Road, _along_axis, _legend_handles, _setup_axes, add_car, car_outline,
-                             car_windshield, draw_road, headings, road_view, state_array)
+from chmpc.viz.roads import RoadDrawer, require_drawer
+from chmpc.viz.scene import (add_car, car_outline, car_windshield, legend_handles, road_view, setup_axes,
+                             state_array)
 
 #: Frames drawn per 1 s decision step.
 FRAMES_PER_STEP = 6
-#: Widest highway window of the GIF [m]; a longer episode is followed by a moving camera.
+#: Widest window of a strip road's GIF [m]; a longer episode is followed by a moving camera.
 GIF_SPAN = 150.0
-#: Narrowest highway window of the GIF [m] (a short episode is shown with some road around it).
+#: Narrowest window of a strip road's GIF [m] (a short episode is shown with some road around it).
 GIF_MIN_SPAN = 80.0
 #: How long the GIF shows the final state before it loops [ms].
 END_HOLD_MS = 1500
@@ -96,7 +97,7 @@ class _FastPillowWriter(PillowWriter):
                              duration=durations, loop=0)
 
 
-def interpolate_poses(trace: Trace, road: Road, frames_per_step: int = FRAMES_PER_STEP,
+def interpolate_poses(trace: Trace, drawer: RoadDrawer, frames_per_step: int = FRAMES_PER_STEP,
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(times, poses): times (F,) in steps, poses (F, 2, 3) of (x, y, heading) per car.
 
@@ -104,10 +105,11 @@ def interpolate_poses(trace: Trace, road: Road, frames_per_step: int = FRAMES_PE
     """
     if frames_per_step < 1:
         raise ValueError(f"frames_per_step must be at least 1, got {frames_per_step}")
+    require_drawer(drawer)
     s = state_array(trace)
     n_steps = len(s) - 1
-    base = headings(road)
-    along = _along_axis(road)
+    base = drawer.headings()
+    along = drawer.along_axes()
     taus = np.arange(frames_per_step) / frames_per_step
     times, out = [], []
     for k in range(n_steps + 1):
@@ -135,7 +137,7 @@ def interpolate_poses(trace: Trace, road: Road, frames_per_step: int = FRAMES_PE
             yaw = np.clip(np.arctan2(dlat, np.maximum(np.abs(dlon), 2.0)), -_MAX_YAW, _MAX_YAW)
             xy = np.empty((len(tt), 2))
             xy[:, i_lon], xy[:, i_lat] = lon, lat
-            # Turning towards +lat is a left turn for an east-bound car, a right turn for a north-bound one.
+            # Turning towards +lat is a left turn when (lon, lat) = (x, y), a right turn when it is (y, x).
             turn = yaw if i_lon == 0 else -yaw
             frame[:, car, 0:2] = xy
             frame[:, car, 2] = base[car] + turn
@@ -149,37 +151,37 @@ def _belief_text(trace: Trace, step: int) -> str:
     return "belief:  " + "   ".join(f"level {k}: {p:.2f}" for k, p in zip(trace.levels, b))
 
 
-def animate(trace: Trace, road: Road, frames_per_step: int = FRAMES_PER_STEP, dpi: int = 80,
+def animate(trace: Trace, drawer: RoadDrawer, frames_per_step: int = FRAMES_PER_STEP, dpi: int = 80,
             ) -> tuple[Figure, FuncAnimation]:
     """The figure and its FuncAnimation (not saved); see :func:`save_gif`."""
-    fig, anim, _, _ = _build(trace, road, frames_per_step, dpi)
+    fig, anim, _, _ = _build(trace, drawer, frames_per_step, dpi)
     return fig, anim
 
 
-def _build(trace: Trace, road: Road, frames_per_step: int, dpi: int,
+def _build(trace: Trace, drawer: RoadDrawer, frames_per_step: int, dpi: int,
            ) -> tuple[Figure, FuncAnimation, list, bool]:
     """The figure, its animation, the animated artists and whether the camera moves."""
-    times, poses = interpolate_poses(trace, road, frames_per_step)
+    times, poses = interpolate_poses(trace, drawer, frames_per_step)
     positions = poses[:, :, :2].reshape(-1, 2)
-    intersection = isinstance(road, Intersection)
-    (x_lo, x_hi), ylim = road_view(road, positions, max_span=math.inf)
-    if not intersection and x_hi - x_lo < GIF_MIN_SPAN:     # a short episode: keep the scale readable
+    strip = drawer.layout == "strip"
+    (x_lo, x_hi), ylim = road_view(drawer, positions, max_span=math.inf)
+    if strip and x_hi - x_lo < GIF_MIN_SPAN:     # a short episode: keep the scale readable
         pad = 0.5 * (GIF_MIN_SPAN - (x_hi - x_lo))
         x_lo, x_hi = x_lo - pad, x_hi + pad
     span = x_hi - x_lo
-    follow = not intersection and span > GIF_SPAN
+    follow = strip and span > GIF_SPAN
     if follow:
         span = GIF_SPAN
-    if intersection:
+    if not strip:
         fig = Figure(figsize=(5.0, 5.6), dpi=dpi, layout="constrained")
     else:
         width = 10.0
         fig = Figure(figsize=(width, width * (ylim[1] - ylim[0]) / span + 0.9), dpi=dpi, layout="constrained")
     _OfflineCanvas(fig)
     ax = fig.add_subplot()
-    draw_road(ax, road)
-    _setup_axes(ax, road, (x_lo, x_lo + span) if follow else (x_lo, x_hi), ylim)
-    fig.legend(handles=_legend_handles(trace), loc="outside upper center", ncol=2, fontsize=9, frameon=False)
+    drawer.draw(ax)
+    setup_axes(ax, drawer, (x_lo, x_lo + span) if follow else (x_lo, x_hi), ylim)
+    fig.legend(handles=legend_handles(trace), loc="outside upper center", ncol=2, fontsize=9, frameon=False)
     cars = [add_car(ax, poses[0, 0], "ego", "anim"), add_car(ax, poses[0, 1], "human", "anim")]
     clock = ax.text(0.01, 1.02, "", transform=ax.transAxes, ha="left", va="bottom", fontsize=9,
                     family="monospace")
@@ -212,7 +214,7 @@ def _build(trace: Trace, road: Road, frames_per_step: int, dpi: int,
     return fig, anim, animated, follow
 
 
-def save_gif(trace: Trace, road: Road, path: str | Path, fps: float | None = None,
+def save_gif(trace: Trace, drawer: RoadDrawer, path: str | Path, fps: float | None = None,
              frames_per_step: int = FRAMES_PER_STEP, dpi: int = 80) -> Path:
     """Write the episode as an animated GIF; returns the path.
 
@@ -220,7 +222,7 @@ def save_gif(trace: Trace, road: Road, path: str | Path, fps: float | None = Non
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, anim, animated, follow = _build(trace, road, frames_per_step, dpi)
+    fig, anim, animated, follow = _build(trace, drawer, frames_per_step, dpi)
     writer = _FastPillowWriter(fps=fps or frames_per_step, animated=animated, moving_camera=follow)
     anim.save(str(path), writer=writer, dpi=dpi)
     return path

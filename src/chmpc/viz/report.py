@@ -7,15 +7,15 @@ per case, and per scenario the paper-style comparison figure (Figs. 1-3).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from chmpc.core.trace import Trace
 from chmpc.studies.reproduce import CaseResult, summary_markdown
 from chmpc.viz import figure_for, save_case
+from chmpc.viz.roads import RoadDrawer
 
 
 def snapshot_steps(trace: Trace, n: int = 4) -> list[int]:
@@ -32,29 +32,29 @@ def write_trace(result: CaseResult, out_dir: Path) -> Path:
     return path
 
 
-def write_case(result: CaseResult, road: Any, out_dir: Path, gif: bool = True) -> dict[str, Path]:
+def write_case(result: CaseResult, drawer: RoadDrawer, out_dir: Path, gif: bool = True) -> dict[str, Path]:
     """The trace, scene figure, belief plot and (unless ``gif`` is False) GIF of one case."""
     trace_path = write_trace(result, out_dir)
-    files = save_case(result.trace, road, out_dir, result.stem, steps=snapshot_steps(result.trace), gif=gif)
+    files = save_case(result.trace, drawer, out_dir, result.stem, steps=snapshot_steps(result.trace), gif=gif)
     return {"trace": trace_path, **files}
 
 
-def write_comparison(cases: Sequence[CaseResult], road: Any, path: Path) -> Path:
+def write_comparison(cases: Sequence[CaseResult], drawer: RoadDrawer, path: Path) -> Path:
     """The paper-style figure of one scenario: the cases side by side, (a-1).. (b-1).., each step labelled."""
     titles = [f"({chr(ord('a') + i)}) level-{c.human_level} human" for i, c in enumerate(cases)]
-    figure_for([c.trace for c in cases], road, titles=titles).savefig(path, dpi=150)
+    figure_for([c.trace for c in cases], drawer, titles=titles).savefig(path, dpi=150)
     return path
 
 
-def write_reproduction(results: Sequence[CaseResult], roads: dict[str, Any], out_dir: Path) -> Path:
+def write_reproduction(results: Sequence[CaseResult], drawers: Mapping[str, RoadDrawer], out_dir: Path) -> Path:
     """Every case's files, one comparison figure per scenario (``<scenario>-figure.png``) and
-    ``summary.md``; ``roads`` maps each scenario to its road. Returns the summary's path."""
+    ``summary.md``; ``drawers`` maps each scenario to its road's drawer. Returns the summary's path."""
     out_dir.mkdir(parents=True, exist_ok=True)
     for result in results:
-        write_case(result, roads[result.scenario], out_dir)
+        write_case(result, drawers[result.scenario], out_dir)
     for name in dict.fromkeys(r.scenario for r in results):
         cases = [r for r in results if r.scenario == name]
-        write_comparison(cases, roads[name], out_dir / f"{name}-figure.png")
+        write_comparison(cases, drawers[name], out_dir / f"{name}-figure.png")
     summary = out_dir / "summary.md"
     summary.write_text(summary_markdown(results))
     return summary
