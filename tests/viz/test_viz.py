@@ -423,7 +423,7 @@ def test_drawer_for_resolves_a_drawer_from_any_module(monkeypatch) -> None:
     ("chmpc.viz.roads:NoSuchDrawer", "has no attribute"),
     ("chmpc.viz.roads:MAX_SPAN", "not callable"),
     ("chmpc.viz.roads:strip_view", "cannot be built from a Highway"),
-    ("builtins:str", "built no road drawer"),
+    ("builtins:str", "built a str, not a road drawer"),
     ("chmpc.viz.roads:", "must be 'module:attribute'"),
 ])
 def test_drawer_for_names_the_field_and_the_problem(path: str, problem: str) -> None:

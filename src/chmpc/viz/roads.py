@@ -26,7 +26,7 @@ import importlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, get_args
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from chmpc.scenarios.registry import Scenario
 
 Layout = Literal["square", "strip"]
-LAYOUTS: tuple[str, ...] = ("square", "strip")
+LAYOUTS: tuple[str, ...] = get_args(Layout)
 #: (xlim, ylim) of a view [m].
 Limits = tuple[tuple[float, float], tuple[float, float]]
 
@@ -91,10 +91,15 @@ class RoadDrawer(Protocol):
 DRAWER_MEMBERS = ("layout", "headings", "along_axes", "draw", "view", "label_spot", "yticks")
 
 
+def missing_members(drawer: Any) -> list[str]:
+    """The members of :class:`RoadDrawer` that ``drawer`` lacks."""
+    return [name for name in DRAWER_MEMBERS if not hasattr(drawer, name)]
+
+
 def require_drawer(drawer: Any) -> RoadDrawer:
     """``drawer`` itself if it has every member of :class:`RoadDrawer` and a known layout;
     TypeError naming what is missing."""
-    missing = [name for name in DRAWER_MEMBERS if not hasattr(drawer, name)]
+    missing = missing_members(drawer)
     if missing:
         raise TypeError(f"a road drawer (chmpc.viz.roads.RoadDrawer) is needed, got {type(drawer).__name__} "
                         f"without {', '.join(missing)}; build one with drawer_for(scenario)")
@@ -131,10 +136,11 @@ def drawer_for(scenario: Scenario) -> RoadDrawer:
     except TypeError as err:   # a callable that does not take one road geometry
         raise ConfigError("scenario.road_drawer",
                           f"{path!r} cannot be built from a {type(scenario.road).__name__}: {err}") from None
-    try:
-        return require_drawer(drawer)
-    except TypeError as err:
-        raise ConfigError("scenario.road_drawer", f"{path!r} built no road drawer: {err}") from None
+    missing = missing_members(drawer)
+    if missing:
+        raise ConfigError("scenario.road_drawer", f"{path!r} built a {type(drawer).__name__}, not a road drawer "
+                                                  f"(it lacks {', '.join(missing)})")
+    return require_drawer(drawer)
 
 
 # -- drawing helpers -----------------------------------------------------------------------
