@@ -550,6 +550,25 @@ def test_a_games_own_exact_methods_are_used(name: str, cls: type) -> None:
     assert 0 < pair.sum() < len(pair)
 
 
+class _OtherPairRule(type(GAMES["intersection"])):
+    def pair_safe(self, x1: np.ndarray, y1: np.ndarray, x2: np.ndarray, y2: np.ndarray) -> np.ndarray:
+        return np.abs(x1 - x2) + np.abs(y1 - y2) >= self.separation
+
+
+class _OtherRoadRule(type(GAMES["overtaking"])):
+    def road_safe(self, x1: np.ndarray, y1: np.ndarray) -> np.ndarray:
+        return x1 <= 100.0
+
+
+@pytest.mark.parametrize("name, cls, part", [("intersection", _OtherPairRule, "exact_pair_safe"),
+                                             ("overtaking", _OtherRoadRule, "exact_road_safe")])
+def test_a_rule_without_an_exact_form_is_refused(name: str, cls: type, part: str) -> None:
+    game = cls(load_scenario(name).config)
+    s, u1, u2 = random_steps(game, np.random.default_rng(5), 10)
+    with pytest.raises(ConfigError, match=f"^game: {cls.__name__} has no {part}"):
+        exact_step_safe(game, s, u1, u2)
+
+
 def _dense_intersection_min(game, s: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:  # noqa: ANN001
     out = np.empty(len(s))
     for start in range(0, len(s), 2000):

@@ -326,7 +326,10 @@ def merging_step_road_safe(p1: StepPath, x_start: float, x_end: float, lane_widt
     ok = np.where(p1.y_new > lane_width, lo_new > x_start, hi_new <= x_end)
     if c > 0.0:
         lo_old, hi_old = _x_range(p1, zero, c_a)
-        left_ok = (lo_old > x_start) | ((p1.x == x_start) & _leaves_start(p1, zero, c_a))
+        # starting on x_start and moving off is safe for t > 0; at c the position is also
+        # evaluated as the sampled check evaluates it (a tiny c may round x(c) to x_start)
+        left_ok = (lo_old > x_start) | ((p1.x == x_start) & _leaves_start(p1, zero, c_a)
+                                        & (p1.x_at(c_a) > x_start))
     else:
         lo_old = hi_old = p1.x
         left_ok = lo_old > x_start
@@ -347,31 +350,57 @@ def step_paths(game: DrivingGame, states: FloatArray, u1: IntArray, u2: IntArray
     return paths[0], paths[1]
 
 
-def step_pair_safe(game: DrivingGame, p1: StepPath, p2: StepPath) -> BoolArray:
-    """The pairwise safe set over the step: the game's ``exact_pair_safe`` if it has one,
-    else Eq. safety_overtake for a game on a highway and the distance rule otherwise."""
-    own = getattr(game, "exact_pair_safe", None)
+def _own_exact_form(game: DrivingGame, exact: str, sampled: str) -> Callable | None:
+    """game.<exact> if it is defined on the class that defines game.<sampled> or below it: a
+    subclass that changes the sampled rule without its exact form does not inherit the old one."""
+    mro = type(game).__mro__
+    where_exact = next((k for k in mro if exact in vars(k)), None)
+    where_sampled = next(k for k in mro if sampled in vars(k))
+    if where_exact is None or not issubclass(where_exact, where_sampled):
+        return None
+    return getattr(game, exact)
+
+
+def pair_safe_over_step(game: DrivingGame, p1: StepPath, p2: StepPath) -> BoolArray:
+    """The pairwise safe set over the step: the game's own ``exact_pair_safe`` (see
+    _own_exact_form), else the exact form of the packaged pair_safe it inherits unchanged (the
+    distance rule of IntersectionGame, Eq. safety_overtake of HighwayGame); else refused."""
+    own = _own_exact_form(game, "exact_pair_safe", "pair_safe")
     if own is not None:
         return own(p1, p2)
-    if hasattr(game, "highway"):  # HighwayGame (overtaking, merging)
-        from chmpc.scenarios.base import GEOMETRY_TOL
+    from chmpc.scenarios.base import GEOMETRY_TOL  # here, so that base may import this module
+    from chmpc.scenarios.highway import HighwayGame
+    from chmpc.scenarios.intersection import IntersectionGame
 
+    rule = type(game).pair_safe
+    if rule is IntersectionGame.pair_safe:
+        return intersection_step_pair_safe(p1, p2, game.separation)
+    if rule is HighwayGame.pair_safe:
         return highway_step_pair_safe(p1, p2, game.separation, game.highway.lane_width,
                                       GEOMETRY_TOL, game.safety.lane_change_at)
-    return intersection_step_pair_safe(p1, p2, game.separation)
+    raise ConfigError("game", f"{type(game).__name__} has no exact_pair_safe and its pair_safe "
+                              "is none this module knows the exact form of")
 
 
-def step_road_safe(game: DrivingGame, p1: StepPath) -> BoolArray:
-    """The ego's road constraint over the step: the game's ``exact_road_safe`` if it has one,
-    else Eq. safety_merge's road bracket for a road with a merge section, and none otherwise."""
-    own = getattr(game, "exact_road_safe", None)
+def road_safe_over_step(game: DrivingGame, p1: StepPath) -> BoolArray:
+    """The ego's road constraint over the step: the game's own ``exact_road_safe`` (see
+    _own_exact_form), else the exact form of the road_safe it inherits unchanged (none for
+    DrivingGame's, Eq. safety_merge's road bracket for MergingGame's); else refused."""
+    own = _own_exact_form(game, "exact_road_safe", "road_safe")
     if own is not None:
         return own(p1)
-    section = getattr(getattr(game, "road", None), "section", None)
-    if section is None:
+    from chmpc.scenarios.base import DrivingGame
+    from chmpc.scenarios.merging import MergingGame
+
+    rule = type(game).road_safe
+    if rule is DrivingGame.road_safe:
         return np.ones(p1.n, dtype=np.bool_)
-    return merging_step_road_safe(p1, section.x_start, section.x_end, game.highway.lane_width,
-                                  game.safety.lane_change_at)
+    if rule is MergingGame.road_safe:
+        sec = game.road.section
+        return merging_step_road_safe(p1, sec.x_start, sec.x_end, game.highway.lane_width,
+                                      game.safety.lane_change_at)
+    raise ConfigError("game", f"{type(game).__name__} has no exact_road_safe and its road_safe "
+                              "is none this module knows the exact form of")
 
 
 def exact_step_safe(game: DrivingGame, states: FloatArray, u1: IntArray, u2: IntArray
@@ -382,4 +411,4 @@ def exact_step_safe(game: DrivingGame, states: FloatArray, u1: IntArray, u2: Int
     than any sampling of the step.
     """
     p1, p2 = step_paths(game, states, u1, u2)
-    return step_pair_safe(game, p1, p2), step_road_safe(game, p1)
+    return pair_safe_over_step(game, p1, p2), road_safe_over_step(game, p1)
