@@ -41,7 +41,14 @@ chmpc.scenarios.base.CheckPoints: lanes are the old ones on (0, c), the new ones
 and at c every old/new combination counts; t = 0 is the previous step's end and is not
 re-checked (at c = 0 the pairs that involve a new lane are). The pairwise and the right-lane
 violation sets are open in t, so an open piece may be replaced by its closure; the left
-lane's (x <= x_start) is closed, so on (0, c] its start is treated exactly.
+lane's (x <= x_start) is closed, so on (0, c] its start is treated exactly. One consequence:
+a step that starts strictly outside an open safe-set condition is unsafe here (the violation
+lasts into t > 0), which a sampled check skipping t = 0 may not see.
+
+Games: :func:`exact_step_safe` (game, states, u1, u2) -> (pairwise, road), the counterpart of
+DrivingGame.step_is_safe's two parts, uses a game's ``exact_pair_safe`` / ``exact_road_safe``
+where it defines them alongside its sampled rules, and otherwise the exact forms of the
+packaged rules; a rule without a known exact form is refused.
 """
 
 from __future__ import annotations
