@@ -1,4 +1,10 @@
-"""Shared fixtures: the solver's backends, chosen the public way (``solver_backend``)."""
+"""Shared fixtures: the solver's backends, chosen the public way (``solver_backend``).
+
+This file also makes pytest put ``tests/`` on ``sys.path`` (rootdir-relative "prepend" import
+mode; ``tests/`` has no ``__init__.py``), so the modules shared by the tests -- ``helpers``
+(the command line, pictures, the examples), ``strategies`` (hypothesis strategies) and
+``oracles`` (slow, obviously correct references) -- import by name from every subdirectory.
+"""
 
 from __future__ import annotations
 

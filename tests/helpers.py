@@ -1,0 +1,52 @@
+"""Helpers the test modules share: driving the command line in-process, and loading an example.
+
+Imported as ``from helpers import ...`` (the root ``conftest.py`` puts this directory on
+``sys.path`` for the test modules in subdirectories too, as for ``strategies`` and ``oracles``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+from click.testing import CliRunner, Result
+
+from chmpc.cli import main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def invoke(*args: object) -> Result:
+    """``chmpc ARGS...`` in-process (arguments as strings); exceptions propagate."""
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def assert_input_error(result: Result, field: str) -> str:
+    """Exit code 2, one line ``error: <field>: ...`` on stderr, nothing on stdout, no
+    traceback; returns that line."""
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    assert result.stdout == ""
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"error: {field}: "), lines[0]
+    return lines[0]
+
+
+def assert_usage_error(result: Result) -> None:
+    """Click's usage error: exit code 2, its usage text on stderr, nothing on stdout, no traceback."""
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    assert result.stdout == ""
+    assert "Traceback" not in result.stderr
+    assert "Usage:" in result.stderr
+
+
+def load_example(name: str) -> ModuleType:
+    """The module ``examples/<name>.py``, imported by path (the examples are not a package)."""
+    path = EXAMPLES / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
