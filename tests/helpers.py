@@ -1,4 +1,5 @@
-"""Helpers the test modules share: driving the command line in-process, and loading an example.
+"""Helpers the test modules share: driving the command line in-process, checking a picture it
+wrote, and loading an example.
 
 Imported as ``from helpers import ...`` (the root ``conftest.py`` puts this directory on
 ``sys.path`` for the test modules in subdirectories too, as for ``strategies`` and ``oracles``).
@@ -11,6 +12,7 @@ from pathlib import Path
 from types import ModuleType
 
 from click.testing import CliRunner, Result
+from PIL import Image
 
 from chmpc.cli import main
 
@@ -40,6 +42,15 @@ def assert_usage_error(result: Result) -> None:
     assert result.stdout == ""
     assert "Traceback" not in result.stderr
     assert "Usage:" in result.stderr
+
+
+def assert_png(path: Path, min_side: int = 100) -> tuple[int, int]:
+    """``path`` is a PNG image that decodes, at least ``min_side`` pixels each way; returns its size."""
+    with Image.open(path) as image:
+        assert image.format == "PNG", (path, image.format)
+        image.load()  # decodes the whole image: a truncated file fails here
+        assert min(image.size) >= min_side, (path, image.size)
+        return image.size
 
 
 def load_example(name: str) -> ModuleType:

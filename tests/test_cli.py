@@ -12,11 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner, Result
+from helpers import assert_input_error, assert_usage_error, invoke
 
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.belief import belief_after
-from chmpc.cli import main
 from chmpc.core.jsonio import dumps, json_ready as json_safe
 from chmpc.engine.decision import decide
 from chmpc.core.game import GameSpec
@@ -83,10 +82,6 @@ def write_json(tmp_path: Path) -> Callable[[object], Path]:
     return write
 
 
-def invoke(*args: object) -> Result:
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
 def run_json(*args: object) -> dict:
     result = invoke("tabular", *args, "--json")
     assert result.exit_code == 0, result.stderr
@@ -96,16 +91,6 @@ def run_json(*args: object) -> dict:
 
 def _reject_constant(name: str) -> None:
     raise AssertionError(f"JSON output contains {name}")
-
-
-def assert_input_error(result: Result, field: str) -> None:
-    """Exit code 2, one line ``error: <field>: ...`` on stderr, nothing on stdout."""
-    assert result.exit_code == 2, (result.stdout, result.stderr)
-    assert result.stdout == ""
-    assert "Traceback" not in result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith(f"error: {field}: "), lines[0]
 
 
 # -- JSON output ---------------------------------------------------------------------------
@@ -419,11 +404,7 @@ def test_impossible_observation_in_episode(blind_game_file: Path) -> None:
     ("--no-such-option",),
 ])
 def test_click_usage_errors(game_file: Path, args: tuple) -> None:
-    result = invoke("tabular", game_file, *args)
-    assert result.exit_code == 2
-    assert result.stdout == ""
-    assert "Traceback" not in result.stderr
-    assert "Usage:" in result.stderr
+    assert_usage_error(invoke("tabular", game_file, *args))
 
 
 def test_help() -> None:

@@ -2,20 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
+from helpers import load_example
 
 from chmpc import CHAgent, GameSpec, LevelKHuman, LevelKModels, run_episode
-
-
-def load_example(name: str):  # noqa: ANN201
-    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def first_past(states: np.ndarray, column: int, cell: int) -> int:

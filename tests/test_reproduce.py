@@ -6,28 +6,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner, Result
+from helpers import assert_input_error, invoke
 
-from chmpc.cli import main
 from chmpc.scenarios import config_path, get_definition, register
 from chmpc.scenarios import PAPER_SCENARIOS as SCENARIO_NAMES
 from chmpc.studies.reproduce import HUMAN_LEVELS
 from chmpc.core.trace import Trace
-
-
-def invoke(*args: object) -> Result:
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-def assert_input_error(result: Result, field: str) -> str:
-    """Exit code 2, one line ``error: <field>: ...`` on stderr, nothing on stdout."""
-    assert result.exit_code == 2, (result.stdout, result.stderr)
-    assert result.stdout == ""
-    assert "Traceback" not in result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith(f"error: {field}: "), lines[0]
-    return lines[0]
 
 
 def with_line(name: str, after: str | None, line: str, path: Path) -> Path:

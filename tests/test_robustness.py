@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner, Result
+from helpers import assert_input_error, invoke
 
-from chmpc.cli import main
 from chmpc.scenarios import load_scenario
 from chmpc.core.errors import ConfigError
 from chmpc.scenarios import PAPER_SCENARIOS as SCENARIO_NAMES
@@ -39,17 +38,6 @@ HOLDING = {
 @pytest.fixture(scope="module")
 def small_results() -> dict[str, GridResult]:
     return {name: run_grid(grid, seed=0) for name, grid in SMALL.items()}
-
-
-def invoke(*args: object) -> Result:
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-def assert_input_error(result: Result, field: str) -> None:
-    assert result.exit_code == 2, (result.stdout, result.stderr)
-    assert result.stdout == ""
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"error: {field}: "), result.stderr
 
 
 # -- the grids -----------------------------------------------------------------------------

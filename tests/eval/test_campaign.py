@@ -12,9 +12,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from click.testing import CliRunner, Result
+from helpers import assert_input_error, assert_png, invoke
 
-from chmpc.cli import main
 from chmpc.core.errors import ConfigError
 from chmpc.eval.campaign import (EPISODES_FILE, SPEC_FILE, SUMMARY_JSON, SUMMARY_MD, CampaignResult,
                                  CampaignSpec, episode_seeds, identifiable_cells, pending_tasks,
@@ -131,8 +130,8 @@ def test_identified_by_step_is_the_fraction_identified_so_far() -> None:
 # -- a campaign ----------------------------------------------------------------------------
 def test_a_campaign_writes_its_files(serial: CampaignResult) -> None:
     out = serial.spec.out
-    for name in (SPEC_FILE, EPISODES_FILE, SUMMARY_MD, SUMMARY_JSON):
-        assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / SPEC_FILE).read_text()) == serial.spec.to_json()
+    assert (out / SUMMARY_MD).read_text() == summary_markdown(serial.summary)
     assert not (out / SUCCESS_PNG).exists()  # computation draws nothing: the CLI asks viz for the plots
     assert serial.ran == 9 and serial.resumed == 0 and len(csv_rows(out / EPISODES_FILE)) == 9
     payload = json.loads((out / SUMMARY_JSON).read_text())
@@ -229,10 +228,6 @@ def test_identification_is_defined_for_a_learning_ego_and_a_human_in_k(tmp_path:
 
 
 # -- the command line ----------------------------------------------------------------------
-def invoke(*args: object) -> Result:
-    return CliRunner().invoke(main, ["eval", *map(str, args)], catch_exceptions=False)
-
-
 @pytest.mark.parametrize("args, field", [
     (("intersection", "--egos", "ch,robot", "--humans", "1"), "egos"),
     (("intersection", "--egos", "ch", "--humans", "1,martian"), "humans"),
@@ -243,22 +238,18 @@ def invoke(*args: object) -> Result:
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, ...], field: str) -> None:
     extra = () if "--episodes" in args else ("--episodes", "2")
-    result = invoke(*args, *extra, "--out", tmp_path / "never")
-    assert result.exit_code == 2, (result.stdout, result.stderr)
-    assert result.stdout == ""
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"error: {field}: "), result.stderr
+    assert_input_error(invoke("eval", *args, *extra, "--out", tmp_path / "never"), field)
     assert not (tmp_path / "never").exists()
 
 
 def test_cli_runs_and_resumes_a_campaign(tmp_path: Path) -> None:
     args = ("intersection", "--egos", "levelk-2", "--humans", "1", "--episodes", 2, "--workers", 1,
             "--out", tmp_path / "cli")
-    first = invoke(*args)
+    first = invoke("eval", *args)
     assert first.exit_code == 0, first.stderr
     assert "| levelk-2 | 1 | 2 |" in first.stdout and "2 episodes run" in first.stdout
-    assert (tmp_path / "cli" / SUCCESS_PNG).exists()
-    again = invoke(*args)
+    assert_png(tmp_path / "cli" / SUCCESS_PNG)
+    again = invoke("eval", *args)
     assert again.exit_code == 0 and "0 episodes run" in again.stdout and "2 already in" in again.stdout
-    other = invoke(*args[:-2], "--seed", 5, "--out", tmp_path / "cli")
-    assert other.exit_code == 2 and other.stderr.startswith("error: out: ")
+    other = invoke("eval", *args[:-2], "--seed", 5, "--out", tmp_path / "cli")
+    assert "other arguments (seed 0)" in assert_input_error(other, "out")
