@@ -24,6 +24,13 @@ def invoke(*args: object) -> Result:
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
 
 
+def run_ok(*args: object) -> str:
+    """``chmpc ARGS...`` in-process, asserting it succeeds; returns its stdout."""
+    result = invoke(*args)
+    assert result.exit_code == 0, result.stderr
+    return result.stdout
+
+
 def assert_input_error(result: Result, field: str) -> str:
     """Exit code 2, one line ``error: <field>: ...`` on stderr, nothing on stdout, no
     traceback; returns that line."""

@@ -11,10 +11,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
 import pytest
-from click.testing import CliRunner
+from helpers import assert_png, run_ok
 
-from chmpc.cli import main
+from chmpc.core.check import check_game
 from chmpc.core.trace import Trace
 from chmpc.scenarios import PAPER_SCENARIOS, load_scenario, register, scenario_names, unregister
 from chmpc.studies.reproduce import reproduce, summary_markdown
@@ -38,12 +39,6 @@ def following() -> Iterator[ModuleType]:
     unregister(module.DEFINITION.name)
 
 
-def invoke(*args: object) -> str:
-    result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-    assert result.exit_code == 0, result.stderr
-    return result.stdout
-
-
 def test_it_is_registered_and_loads(following: ModuleType) -> None:
     assert scenario_names() == (*PAPER_SCENARIOS, "following")
     sc = load_scenario("following")
@@ -51,6 +46,14 @@ def test_it_is_registered_and_loads(following: ModuleType) -> None:
     assert sc.x0.tolist() == [-12.0, 1.8, 8.0, 0.0, 1.8, 8.0]
     # a TOML path names the scenario too, and overrides validate like the file
     assert load_scenario(HERE / "following.toml", {"initial": {"ego": {"speed": 6}}}).x0[2] == 6.0
+
+
+def test_it_keeps_the_game_contract(following: ModuleType) -> None:
+    sc = load_scenario("following")
+    rng = np.random.default_rng(0)
+    starts = np.stack([sc.x0, *(sc.definition.starts.sample(rng, sc) for _ in range(2))])
+    checked = check_game(sc.game, sc.spec, starts, rng=rng)
+    assert len(checked) > len(starts) and checked.shape[1] == sc.game.state_dim
 
 
 def test_reproduce(following: ModuleType) -> None:
@@ -63,7 +66,7 @@ def test_reproduce(following: ModuleType) -> None:
 
 def test_robustness_command(following: ModuleType, tmp_path: Path) -> None:
     out = tmp_path / "robustness.md"
-    stdout = invoke("robustness", "--scenario", "following", "--out", out)
+    stdout = run_ok("robustness", "--scenario", "following", "--out", out)
     report = out.read_text()
     assert report in stdout
     assert "| following | level-1 | 4 | 4/4 | 4/4 |" in report  # outcome, no collision
@@ -72,22 +75,22 @@ def test_robustness_command(following: ModuleType, tmp_path: Path) -> None:
 
 def test_eval_command(following: ModuleType, tmp_path: Path) -> None:
     out = tmp_path / "campaign"
-    invoke("eval", "following", "--egos", "ch,levelk-2", "--humans", "1,2", "--episodes", 2,
+    run_ok("eval", "following", "--egos", "ch,levelk-2", "--humans", "1,2", "--episodes", 2,
            "--workers", 1, "--out", out)
     with open(out / "episodes.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 8 and {r["scenario"] for r in rows} == {"following"}
     assert {(r["ego"], r["human"]) for r in rows} == {(e, h) for e in ("ch", "levelk-2") for h in ("1", "2")}
-    assert (out / "success_vs_collision.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert_png(out / "success_vs_collision.png")
     assert "| ch | 1 | 2 |" in (out / "summary.md").read_text()
 
 
 def test_run_command_draws_its_pictures(following: ModuleType, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    stdout = invoke("run", "following", "--human-level", 2, "--out", out)
+    stdout = run_ok("run", "following", "--human-level", 2, "--out", out)
     trace = Trace.load(out / "following-level2.json")
     assert trace.n_steps == 8 and trace.true_level == 2
     for name in ("following-level2-scene.png", "following-level2-belief.png"):
-        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert_png(out / name)
     assert (out / "following-level2.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
     assert "reached the goal" in stdout
