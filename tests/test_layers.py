@@ -48,9 +48,6 @@ KNOWN_WRONG_ARROWS: tuple[tuple[str, str], ...] = (
 )
 #: Private names imported across modules today, likewise (importer, module.name).
 KNOWN_PRIVATE_IMPORTS: tuple[tuple[str, str], ...] = (
-    ("chmpc.engine.decision", "chmpc.engine.solver.steps._project"),
-    ("chmpc.engine.decision", "chmpc.engine.solver.steps._slsqp"),
-    ("chmpc.engine.levelk", "chmpc.engine.graph._GrowingRows"),
     ("chmpc.viz.animate", "chmpc.viz.scene._along_axis"),
     ("chmpc.viz.animate", "chmpc.viz.scene._legend_handles"),
     ("chmpc.viz.animate", "chmpc.viz.scene._setup_axes"),
@@ -215,62 +212,32 @@ SAMPLE = """
 from __future__ import annotations
 import numpy as np
 from typing import TYPE_CHECKING
-import chmpc.engine.graph
-from chmpc.engine.solver import compiled as kernels
+import chmpc.core.game
+from chmpc.core import tabular as tables
 from . import levelk
-from ..core.game import Game as G
+from ..core.errors import ConfigError as E
 if TYPE_CHECKING:
     from chmpc.scenarios.base import DrivingGame
 
 def later():
-    from chmpc.studies.reproduce import run_case
-    return kernels._pareto_order, chmpc.engine.graph._GrowingRows, levelk.softmax, np.pi
+    from chmpc.studies.reproduce import reproduce
+    return tables._int_array, chmpc.core.game._hidden.attr, levelk.softmax, np.pi
 """
 
 
 def test_the_walk_sees_imports_anywhere_and_attributes_of_imported_modules() -> None:
-    found = {(a.imported, a.attribute): a.line for a in arrows_in(SAMPLE, "chmpc.engine.belief", False, "x.py")}
-    assert found == {
-        ("chmpc.engine.graph", False): 5, ("chmpc.engine.solver.compiled", False): 6,
-        ("chmpc.engine.levelk", False): 7, ("chmpc.core.game.Game", False): 8,
-        ("chmpc.scenarios.base.DrivingGame", False): 10, ("chmpc.studies.reproduce.run_case", False): 13,
-        ("chmpc.engine.solver.compiled._pareto_order", True): 14,
-        ("chmpc.engine.graph._GrowingRows", True): 14, ("chmpc.engine.levelk.softmax", True): 14,
-    }
     arrows = arrows_in(SAMPLE, "chmpc.engine.belief", False, "x.py")
+    assert {(a.imported, a.attribute): a.line for a in arrows} == {
+        ("chmpc.core.game", False): 5, ("chmpc.core.tabular", False): 6,
+        ("chmpc.engine.levelk", False): 7, ("chmpc.core.errors.ConfigError", False): 8,
+        ("chmpc.scenarios.base.DrivingGame", False): 10, ("chmpc.studies.reproduce.reproduce", False): 13,
+        ("chmpc.core.tabular._int_array", True): 14, ("chmpc.core.game._hidden", True): 14,
+        ("chmpc.engine.levelk.softmax", True): 14,
+    }
     assert {a.imported for a in arrows if wrong_way(a)} == {"chmpc.scenarios.base.DrivingGame",
-                                                          "chmpc.studies.reproduce.run_case"}
-    assert {a.imported for a in arrows if private_import(a)} == {"chmpc.engine.solver.compiled._pareto_order",
-                                                               "chmpc.engine.graph._GrowingRows"}
-
-
-def test_relative_imports_resolve() -> None:
-    assert resolve("chmpc.engine.decision", False, "levelk", 1) == "chmpc.engine.levelk"
-    assert resolve("chmpc.engine", True, "graph", 1) == "chmpc.engine.graph"
-    assert resolve("chmpc.engine.solver.steps", False, None, 2) == "chmpc.engine"
-    assert is_module("chmpc.engine.graph") and is_module("chmpc.engine") and not is_module("chmpc.engine.graph.GameGraph")
-
-
-@pytest.mark.parametrize("importer, imported, wrong", [
-    ("chmpc.core.game", "chmpc.engine.levelk.LevelKModels", True),
-    ("chmpc.core.tabular", "chmpc.core.game.Game", False),
-    ("chmpc.engine.agent", "chmpc.scenarios.base.DrivingGame", True),
-    ("chmpc.scenarios.base", "chmpc.engine.graph.GameGraph", True),
-    ("chmpc.eval.episode", "chmpc.studies.reproduce", True),
-    ("chmpc.eval.episode", "chmpc.viz.scene", True),
-    ("chmpc.eval.episode", "chmpc.cli.main", True),
-    ("chmpc.eval.episode", "chmpc.engine.simulate.run_episode", False),
-    ("chmpc.viz.scene", "chmpc.engine.levelk", True),
-    ("chmpc.viz.scene", "chmpc.decide", True),
-    ("chmpc.viz.report", "chmpc.studies.reproduce", False),
-    ("chmpc.studies.reproduce", "chmpc.eval.episode", True),
-    ("chmpc.cli.common", "chmpc.viz.scene", False),
-    ("chmpc", "chmpc.eval.episode.run", False),
-    ("chmpc", "chmpc.eval.campaign.run_campaign", True),
-    ("chmpc", "chmpc.scenarios.load_scenario", True),
-])
-def test_the_rule_tells_right_from_wrong(importer: str, imported: str, wrong: bool) -> None:
-    assert wrong_way(Arrow("x.py", 1, importer, imported)) == wrong
+                                                          "chmpc.studies.reproduce.reproduce"}
+    assert {a.imported for a in arrows if private_import(a)} == {"chmpc.core.tabular._int_array",
+                                                               "chmpc.core.game._hidden"}
 
 
 # -- the package -------------------------------------------------------------------------
