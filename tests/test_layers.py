@@ -46,12 +46,6 @@ FACADE_EXTRA = ("chmpc.eval", "chmpc.eval.episode")
 KNOWN_WRONG_ARROWS: tuple[tuple[str, str], ...] = (
     ("chmpc.engine.tables", "chmpc"),  # reads chmpc.__version__ through the facade
 )
-#: Private names imported across modules today, likewise (importer, module.name).
-KNOWN_PRIVATE_IMPORTS: tuple[tuple[str, str], ...] = (
-    ("chmpc.viz.animate", "chmpc.viz.scene._along_axis"),
-    ("chmpc.viz.animate", "chmpc.viz.scene._legend_handles"),
-    ("chmpc.viz.animate", "chmpc.viz.scene._setup_axes"),
-)
 
 
 @dataclass(frozen=True)
@@ -247,7 +241,7 @@ def test_every_import_runs_down_the_layers() -> None:
 
 
 def test_no_module_imports_a_private_name_of_another() -> None:
-    bad = unexpected(offending(private_import), KNOWN_PRIVATE_IMPORTS)
+    bad = offending(private_import)
     assert not bad, report("private names imported across modules (file:line importer -> imported):", bad)
 
 
@@ -255,11 +249,4 @@ def test_no_module_imports_a_private_name_of_another() -> None:
 @pytest.mark.xfail(strict=True, reason="a known wrong-way import, owned outside the tests")
 def test_known_wrong_arrow_is_gone(importer: str, imported: str) -> None:
     found = [a for a in offending(wrong_way) if (a.importer, a.imported) == (importer, imported)]
-    assert not found, report("still there:", found)
-
-
-@pytest.mark.parametrize("importer, imported", KNOWN_PRIVATE_IMPORTS)
-@pytest.mark.xfail(strict=True, reason="a known private import across modules, owned outside the tests")
-def test_known_private_import_is_gone(importer: str, imported: str) -> None:
-    found = [a for a in offending(private_import) if (a.importer, a.imported) == (importer, imported)]
     assert not found, report("still there:", found)
