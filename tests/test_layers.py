@@ -41,11 +41,6 @@ ALLOWED: dict[str, frozenset[str]] = {
 #: Modules outside those layers that the facade may import too: eval's episode API.
 FACADE_EXTRA = ("chmpc.eval", "chmpc.eval.episode")
 
-#: Arrows that run the wrong way today, in modules this suite does not own: each must go (its
-#: xfail below is strict, so removing the import makes that test fail until it leaves this list).
-KNOWN_WRONG_ARROWS: tuple[tuple[str, str], ...] = (
-    ("chmpc.engine.tables", "chmpc"),  # reads chmpc.__version__ through the facade
-)
 
 
 @dataclass(frozen=True)
@@ -185,10 +180,6 @@ def offending(predicate) -> list[Arrow]:  # noqa: ANN001
     return [a for a in all_arrows() if predicate(a)]
 
 
-def unexpected(found: list[Arrow], known: tuple[tuple[str, str], ...]) -> list[Arrow]:
-    return [a for a in found if (a.importer, a.imported) not in known]
-
-
 def report(title: str, arrows: list[Arrow]) -> str:
     return "\n".join([title, *(f"  {a}" for a in arrows)])
 
@@ -236,7 +227,7 @@ def test_the_walk_sees_imports_anywhere_and_attributes_of_imported_modules() -> 
 
 # -- the package -------------------------------------------------------------------------
 def test_every_import_runs_down_the_layers() -> None:
-    bad = unexpected(offending(wrong_way), KNOWN_WRONG_ARROWS)
+    bad = offending(wrong_way)
     assert not bad, report("imports that run the wrong way (file:line importer -> imported):", bad)
 
 
@@ -244,9 +235,3 @@ def test_no_module_imports_a_private_name_of_another() -> None:
     bad = offending(private_import)
     assert not bad, report("private names imported across modules (file:line importer -> imported):", bad)
 
-
-@pytest.mark.parametrize("importer, imported", KNOWN_WRONG_ARROWS)
-@pytest.mark.xfail(strict=True, reason="a known wrong-way import, owned outside the tests")
-def test_known_wrong_arrow_is_gone(importer: str, imported: str) -> None:
-    found = [a for a in offending(wrong_way) if (a.importer, a.imported) == (importer, imported)]
-    assert not found, report("still there:", found)

@@ -6,7 +6,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from helpers import assert_input_error, invoke
+from helpers import assert_input_error, assert_png, invoke
 
 from chmpc.scenarios import config_path, get_definition, register
 from chmpc.scenarios import PAPER_SCENARIOS as SCENARIO_NAMES
@@ -84,7 +84,7 @@ def test_reproduce_writes_every_case_and_a_summary_of_six_holding_rows(tmp_path:
     assert [(c[0], c[1]) for c in cells] == [(n, f"level-{k}") for n in SCENARIO_NAMES for k in HUMAN_LEVELS]
     assert all(c[4] == "yes" for c in cells), rows
     for name in SCENARIO_NAMES:
-        assert (out / f"{name}-figure.png").stat().st_size > 0
+        assert_png(out / f"{name}-figure.png")
         for k in HUMAN_LEVELS:
             assert Trace.load(out / f"{name}-level{k}.json").true_level == k
     assert "note:" not in result.stderr

@@ -14,7 +14,7 @@ import inspect
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from strategies import fast, tables_fg
 
@@ -116,8 +116,7 @@ def test_pair_exchange_improves_to_a_kkt_point(solver, numpy_solver, fg, level, 
     f, g = fg
     a = f.shape[0]
     feasible = np.flatnonzero(g.ravel() >= level)
-    if len(feasible) == 0:
-        return
+    assume(len(feasible) > 0)  # a feasible start exists; otherwise draw again
     rng = np.random.default_rng(seed)
     start = D.pure_gamma(np.unravel_index(int(rng.choice(feasible)), f.shape), a)
     start = numpy_solver.coordinate_ascent(f, g, start, level, 50)

@@ -16,11 +16,12 @@ from chmpc.engine.prediction.sparse import Prediction, SequenceTables, predict, 
 from chmpc.engine.simulate import LevelKHuman, run_episode
 from chmpc.core.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
 from chmpc.core.trace import StepDecision, Trace
+from chmpc.core.version import __version__
+from chmpc.core.check import GameCheckError, check_game
 
-__version__ = "0.1.0"
 
 __all__ = [
-    "AgentOptions", "CHAgent", "ChmpcError", "ConfigError", "Decision", "Game", "GameSpec",
+    "AgentOptions", "CHAgent", "GameCheckError", "check_game", "ChmpcError", "ConfigError", "Decision", "Game", "GameSpec",
     "ImpossibleObservationError", "LevelKHuman", "LevelKModels", "Prediction", "SequenceTables",
     "SolverOptions", "StepDecision", "TabularGame", "Trace", "belief_after", "decide",
     "decide_paper", "level_likelihoods", "load_tabular", "predict", "prior_belief",

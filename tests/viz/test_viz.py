@@ -19,6 +19,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from PIL import Image
 
+from helpers import assert_png
+
 from chmpc.core.errors import ConfigError
 from chmpc.core.trace import StepDecision, Trace
 from chmpc.scenarios import load_scenario
@@ -98,7 +100,6 @@ def test_panels_one_labelled_snapshot_per_step(tmp_path: Path, name, make, drawe
         assert len(car_patches(ax)) == 2
     out = tmp_path / f"{name}.png"
     fig.savefig(out, dpi=60)
-    assert out.stat().st_size > 1000
     with Image.open(out) as im:
         assert im.format == "PNG" and min(im.size) > 50
 
@@ -161,7 +162,7 @@ def test_comparison_figure_like_the_paper(tmp_path: Path) -> None:
     xlims = {ax.get_xlim() for ax in fig.axes}
     assert len(xlims) == 1                     # one scale for every panel
     fig.savefig(tmp_path / "compare.png", dpi=50)
-    assert (tmp_path / "compare.png").stat().st_size > 1000
+    assert_png(tmp_path / "compare.png")
 
 
 def test_belief_plot() -> None:
@@ -189,7 +190,7 @@ def test_belief_plot_without_true_level() -> None:
 def test_gif_frames(tmp_path: Path, name, make, drawer) -> None:
     trace = make()
     path = save_gif(trace, drawer, tmp_path / f"{name}.gif", frames_per_step=3, dpi=50)
-    assert path.stat().st_size > 1000 and path.stat().st_size < 2_000_000
+    assert path.stat().st_size < 2_000_000  # small enough for a README
     with Image.open(path) as im:
         assert im.format == "GIF"
         assert im.n_frames == 3 * trace.n_steps + 1
@@ -246,8 +247,10 @@ def test_intersection_interpolation_headings() -> None:
 def test_save_case_writes_everything(tmp_path: Path) -> None:
     paths = save_case(overtaking_trace(), HIGHWAY, tmp_path / "out", "overtaking-level2", dpi=50, gif_dpi=40)
     assert set(paths) == {"scene", "belief", "gif"}
-    for p in paths.values():
-        assert p.exists() and p.stat().st_size > 500
+    assert_png(paths["scene"])
+    assert_png(paths["belief"])
+    with Image.open(paths["gif"]) as im:
+        assert im.format == "GIF" and im.n_frames > 1
     assert paths["gif"].name == "overtaking-level2.gif"
 
 
@@ -496,7 +499,9 @@ def test_headless_and_no_pyplot() -> None:
         res = subprocess.run([sys.executable, "-c", code, str(out), str(gif)], capture_output=True, text=True,
                              env={"PATH": "/usr/bin:/bin", "MPLBACKEND": "", "PYTHONPATH": src})
         assert res.returncode == 0, res.stderr
-        assert out.stat().st_size > 500 and gif.stat().st_size > 500
+        assert_png(out)
+        with Image.open(gif) as im:
+            assert im.format == "GIF" and im.n_frames > 1
 
 
 def test_success_vs_collision_markers_sit_at_the_exact_rates() -> None:

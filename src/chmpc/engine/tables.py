@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-import chmpc
+from chmpc.core.version import __version__
 from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
 from chmpc.engine.levelk import LevelKModels
 
@@ -77,7 +77,7 @@ def tabulate(models: LevelKModels, starts: FloatArray, depth: int,
 def fingerprint(config: object, spec: GameSpec) -> str:
     """A key for saved tables: the game's configuration, the model settings, the package version."""
     blob = json.dumps({"config": repr(config), "horizon": spec.horizon, "discount": spec.discount,
-                       "temperature": spec.temperature, "version": chmpc.__version__}, sort_keys=True)
+                       "temperature": spec.temperature, "version": __version__}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
