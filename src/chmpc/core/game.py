@@ -74,6 +74,26 @@ class Game(ABC):
         """
         return self.is_safe(self.step(states, u1, u2), t + 1)
 
+    def available_actions(self, player: int, states: FloatArray) -> BoolArray:
+        """Which of player's actions may be taken at each state, shape (M, |U^player|).
+
+        Every action by default. A game that masks actions (the driving games: an
+        acceleration that would leave the speed bounds) returns False for those; a decision
+        never puts probability on them.
+        """
+        s = np.asarray(states, dtype=np.float64).reshape(-1, self.state_dim)
+        return np.ones((len(s), self.n_actions[player - 1]), dtype=np.bool_)
+
+    def ego_sequences_available(self, state: FloatArray, horizon: int) -> BoolArray | None:
+        """Which of the ego's |U^1|^N open-loop sequences (lexicographic, u_0 most
+        significant) avoid a masked action at every step from ``state`` whatever the other
+        player does; None when every sequence does (the default).
+
+        A game whose masks depend on the other player's actions too must return the
+        sequences that are available in every branch.
+        """
+        return None
+
 
 @dataclass(frozen=True)
 class GameSpec:

@@ -265,6 +265,31 @@ class DrivingGame(Game):
         pair_ok, road_ok, _, _ = self._step_parts(states, u1, u2)
         return pair_ok & road_ok
 
+    def available_actions(self, player: int, states: FloatArray) -> BoolArray:
+        """The unmasked actions: v + a dt stays within the car's [v_min, v_max] (lane
+        changes are always available)."""
+        s = np.asarray(states, dtype=np.float64).reshape(-1, 6)
+        car = self.cars[player - 1]
+        v = s[:, 3 * (player - 1) + 2]
+        return feasible(v[:, None], car.actions.accel_array[None, :], car.v_min, car.v_max)
+
+    def ego_sequences_available(self, state: FloatArray, horizon: int) -> BoolArray | None:
+        """The ego's sequences with no masked acceleration: the ego's speed along a sequence
+        depends on its own actions only, so availability is read off the level-0 plan
+        tables (per start speed, per prefix node)."""
+        if horizon != self.spec.horizon:
+            raise ValueError(f"the plan tables cover horizon {self.spec.horizon}, asked for {horizon}")
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        tab = self._plans[1]
+        car = self.cars[0]
+        vidx = int(np.rint(s[2] - car.v_min))
+        if not (0 <= vidx < len(tab.speeds) and tab.speeds[vidx] == s[2]):
+            raise ValueError(f"the ego's speed must be an integer in [{car.v_min}, {car.v_max}], got {s[2]}")
+        ok = np.ones(tab.n_sequences, dtype=np.bool_)
+        for tau in range(horizon):
+            ok &= tab.available[tau][vidx][tab.node_of_sequence[tau]]
+        return ok
+
     def step_pair_safe(self, states: FloatArray, u1: IntArray, u2: IntArray) -> BoolArray:
         """Whether the pairwise part of Omega (the two cars apart) holds at every check
         instant of the step: the collision check of the metrics."""
