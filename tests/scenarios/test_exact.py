@@ -207,8 +207,12 @@ def merging_ego(draw: st.DrawFn, lattice: bool) -> tuple[StepPath, float]:
                     (1.0, 0.0)), c
 
 
+#: The packaged games with today's sampled check (4 sub-steps), to hold the exact check against.
+SAMPLED = {"safety": {"check": "between_samples"}}
+
+
 def _games() -> dict[str, object]:
-    return {name: load_scenario(name).game for name in ("intersection", "overtaking", "merging")}
+    return {name: load_scenario(name, SAMPLED).game for name in ("intersection", "overtaking", "merging")}
 
 
 GAMES = _games()
@@ -492,7 +496,7 @@ def test_step_paths_follow_the_game(name: str) -> None:
 def test_documented_intersection_miss_is_flagged() -> None:
     """From ego (x=-17.5, v=8), human (y=-16, v=6), every action pair of intersection.toml over
     the horizon N = 3: the steps that dip below 6 m while all four sub-step samples are >= 6 m."""
-    sc = load_scenario("intersection")
+    sc = load_scenario("intersection", SAMPLED)
     game = sc.game
     n1, n2 = game.n_actions
     states = np.array([[-17.5, 0.0, 8.0, 0.0, -16.0, 6.0]])
@@ -541,7 +545,7 @@ class _ExactMerging(type(GAMES["merging"])):
 @pytest.mark.parametrize("name, cls", [("intersection", _ExactIntersection), ("overtaking", _ExactOvertaking),
                                        ("merging", _ExactMerging)])
 def test_a_games_own_exact_methods_are_used(name: str, cls: type) -> None:
-    game, own = GAMES[name], cls(load_scenario(name).config)
+    game, own = GAMES[name], cls(load_scenario(name, {"safety": {"check": "exact"}}).config)
     s, u1, u2 = random_steps(game, np.random.default_rng(11), 2000)
     pair, road = exact_step_safe(game, s, u1, u2)  # rules read from the geometry
     own_pair, own_road = exact_step_safe(own, s, u1, u2)
@@ -563,9 +567,11 @@ class _OtherRoadRule(type(GAMES["overtaking"])):
 @pytest.mark.parametrize("name, cls, part", [("intersection", _OtherPairRule, "exact_pair_safe"),
                                              ("overtaking", _OtherRoadRule, "exact_road_safe")])
 def test_a_rule_without_an_exact_form_is_refused(name: str, cls: type, part: str) -> None:
-    game = cls(load_scenario(name).config)
+    with pytest.raises(ConfigError, match=f"^safety.check: 'exact' needs {cls.__name__}"):
+        cls(load_scenario(name, {"safety": {"check": "exact"}}).config)  # refused on construction
+    game = cls(load_scenario(name, SAMPLED).config)
     s, u1, u2 = random_steps(game, np.random.default_rng(5), 10)
-    with pytest.raises(ConfigError, match=f"^game: {cls.__name__} has no {part}"):
+    with pytest.raises(ConfigError, match=f"^safety.check: {cls.__name__} states no {part}"):
         exact_step_safe(game, s, u1, u2)
 
 

@@ -31,7 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from chmpc.core.errors import ConfigError
 from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
+from chmpc.scenarios.exact import StepPath, has_exact_forms, pair_safe_over_step, road_safe_over_step
 from chmpc.scenarios.vehicle import (ActionSet, action_sequences, displacement,
                                    effective_acceleration, feasible, toggle_lane)
 from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
@@ -52,7 +54,8 @@ class CheckPoints:
     before c a car is in its old lane, after c in its new lane, and at c itself every
     combination of old and new lanes is checked (the car straddles the lane marking). The
     start of the step (tau = 0, old lanes) is not re-checked: it is the previous step's end.
-    "sample_instants" is the paper's check: tau = 1 only, in the new lanes.
+    "sample_instants" is the paper's check: tau = 1 only, in the new lanes. "exact" checks
+    the whole step in closed form (:mod:`chmpc.scenarios.exact`) and needs no instants.
     """
 
     tau: FloatArray
@@ -61,7 +64,10 @@ class CheckPoints:
 
     @classmethod
     def from_config(cls, safety: SafetyConfig, lane_changes: bool = True) -> CheckPoints:
-        """The check instants; without lane changes only tau = j / n (j = 1..n) are needed."""
+        """The check instants; without lane changes only tau = j / n (j = 1..n) are needed.
+
+        For "exact" these are the instants of "between_samples": the plan tables keep them,
+        though the exact check itself evaluates the closed form."""
         if safety.check == "sample_instants":
             return cls(np.array([1.0]), np.array([True]), np.array([True]))
         n = safety.substeps
@@ -145,7 +151,10 @@ class PlanTables:
     start, at the check instants of step tau; disp_end[tau]: (n_speeds, nodes) at its end;
     available[tau]: (n_speeds, nodes) whether the node's acceleration is unmasked;
     parity_points[tau] / parity_end[tau]: the number of lane changes so far, mod 2, at the
-    check instants / end of step tau; effort: (S,) total effort of each sequence.
+    check instants / end of step tau; effort: (S,) total effort of each sequence. For the
+    exact check, each node's step itself: start_disp[tau] and start_speed[tau] (n_speeds,
+    nodes) where the step begins, accel[tau] its effective acceleration, parity_start[tau]
+    (nodes,) the lane parity before it.
     """
 
     speeds: FloatArray
@@ -157,6 +166,10 @@ class PlanTables:
     node_of_sequence: tuple[IntArray, ...]
     first_action: IntArray
     effort: FloatArray
+    start_disp: tuple[FloatArray, ...]
+    start_speed: tuple[FloatArray, ...]
+    accel: tuple[FloatArray, ...]
+    parity_start: tuple[IntArray, ...]
 
     @property
     def n_sequences(self) -> int:
@@ -181,6 +194,7 @@ class PlanTables:
         v = speeds[:, None].copy()
         parity = np.zeros(1, dtype=np.int64)
         disp_p, disp_e, avail, par_p, par_e, nodes = [], [], [], [], [], []
+        d_start, v_start, accel, par_start = [], [], [], []
         for tau in range(horizon):
             # children: node j of depth tau-1 -> nodes j * n + u
             d = np.repeat(d, n, axis=1)
@@ -190,6 +204,10 @@ class PlanTables:
             a = effective_acceleration(v, acc[u][None, :], car.v_min, car.v_max)
             avail.append(feasible(v, acc[u][None, :], car.v_min, car.v_max))
             disp_p.append(d[..., None] + displacement(v[..., None], a[..., None], tau_k))
+            d_start.append(d.copy())
+            v_start.append(v.copy())
+            accel.append(a)
+            par_start.append(parity.copy())
             new_par = parity ^ chg[u]
             par_p.append(np.where(new_k[None, :], new_par[:, None], parity[:, None]))
             d = d + displacement(v, a, 1.0)
@@ -200,7 +218,8 @@ class PlanTables:
             nodes.append(np.arange(len(seqs)) // n ** (horizon - 1 - tau))
         effort = car.actions.effort[seqs].sum(axis=1)
         return cls(speeds, tuple(disp_p), tuple(disp_e), tuple(avail), tuple(par_p), tuple(par_e),
-                   tuple(nodes), np.ascontiguousarray(seqs[:, 0]), effort)
+                   tuple(nodes), np.ascontiguousarray(seqs[:, 0]), effort,
+                   tuple(d_start), tuple(v_start), tuple(accel), tuple(par_start))
 
 
 class DrivingGame(Game):
@@ -218,6 +237,10 @@ class DrivingGame(Game):
         self.mask_penalty = float(reward.mask_penalty)
         self.level0 = level0
         self.spec = spec  # the one owner of N and lambda, which level-0's plans use too
+        self.exact = safety.check == "exact"
+        if self.exact and not has_exact_forms(self):
+            raise ConfigError("safety.check", f"'exact' needs {type(self).__name__}.exact_pair_safe and "
+                                              "exact_road_safe; use 'between_samples'")
         self._plans = {p: PlanTables.build(c, spec.horizon, self.checks, p) for p, c in zip((1, 2), self.cars)}
 
     # -- the paper's ingredients, per scenario ------------------------------------------
@@ -232,6 +255,15 @@ class DrivingGame(Game):
     def road_safe(self, x1: FloatArray, y1: FloatArray) -> BoolArray:
         """The ego's road constraint (the rest of Omega); none by default."""
         return np.ones(np.broadcast(x1, y1).shape, dtype=np.bool_)
+
+    def exact_pair_safe(self, p1: StepPath, p2: StepPath) -> BoolArray:  # pragma: no cover
+        """The pairwise safe set at every instant of the steps ``p1``, ``p2`` (closed form);
+        a scenario with check = "exact" defines it beside its ``pair_safe``."""
+        raise NotImplementedError
+
+    def exact_road_safe(self, p1: StepPath) -> BoolArray:
+        """The ego's road constraint at every instant of the step: none by default."""
+        return np.ones(p1.n, dtype=np.bool_)
 
     # -- Game interface ---------------------------------------------------------------
     @property
@@ -329,6 +361,10 @@ class DrivingGame(Game):
         ego, human = self.cars
         m1 = Motion.of(ego, s[:, 1], s[:, 2], np.asarray(u1, dtype=np.int64))
         m2 = Motion.of(human, s[:, 4], s[:, 5], np.asarray(u2, dtype=np.int64))
+        if self.exact:
+            p1 = StepPath(s[:, 0], s[:, 1], s[:, 2], m1.a, m1.y_new, ego.heading)
+            p2 = StepPath(s[:, 3], s[:, 4], s[:, 5], m2.a, m2.y_new, human.heading)
+            return pair_safe_over_step(self, p1, p2), road_safe_over_step(self, p1), m1, m2
         x1, y1 = car_points(ego, s[:, 0], s[:, 1], s[:, 2], m1, self.checks, self.checks.new1)
         x2, y2 = car_points(human, s[:, 3], s[:, 4], s[:, 5], m2, self.checks, self.checks.new2)
         pair_ok = self.pair_safe(x1, y1, x2, y2).all(axis=-1)
@@ -363,14 +399,43 @@ class DrivingGame(Game):
             else:
                 ys = lane_y[lane0[:, None, None] ^ tab.parity_points[tau][None]]
                 ye = lane_y[lane0[:, None] ^ tab.parity_end[tau][None]]
-            if player == 1:
-                ok = self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)
+            if self.exact:
+                step_ok = self._frozen_step_safe(player, tab, tau, vidx, x0, y0, lane0, s[:, o], s[:, o + 1])
+            elif player == 1:
+                step_ok = (self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)).all(axis=-1)
             else:
-                ok = self.pair_safe(xo, yo, xs, ys)
-            r = (self.progress(player, xe, ye) - self.collision_penalty * ~ok.all(axis=-1)
+                step_ok = self.pair_safe(xo, yo, xs, ys).all(axis=-1)
+            r = (self.progress(player, xe, ye) - self.collision_penalty * ~step_ok
                  - self.mask_penalty * ~tab.available[tau][vidx])
             total += self.spec.discount**tau * r[:, tab.node_of_sequence[tau]]
         return total
+
+    def _frozen_step_safe(self, player: int, tab: PlanTables, tau: int, vidx: IntArray, x0: FloatArray,
+                          y0: FloatArray, lane0: IntArray | None, xo: FloatArray, yo: FloatArray) -> BoolArray:
+        """Whether step tau of every plan keeps Omega at every instant (closed form) against
+        the other car frozen at (xo, yo): shape (M, nodes)."""
+        car = self.cars[player - 1]
+        other = self.cars[2 - player]
+        hx, hy = car.heading
+        ds, vs, a = tab.start_disp[tau][vidx], tab.start_speed[tau][vidx], tab.accel[tau][vidx]
+        shape = ds.shape
+        if lane0 is None:
+            y_start = y0[:, None] + hy * ds
+            y_new = y_start
+        else:
+            lane_y = np.asarray(car.lanes, dtype=np.float64)
+            y_start = np.broadcast_to(lane_y[lane0[:, None] ^ tab.parity_start[tau][None]], shape)
+            y_new = np.broadcast_to(lane_y[lane0[:, None] ^ tab.parity_end[tau][None]], shape)
+        own = StepPath(np.ravel(x0[:, None] + hx * ds), np.ravel(y_start), np.ravel(vs), np.ravel(a),
+                       np.ravel(y_new), car.heading)
+        zeros = np.zeros(own.n)
+        fx, fy = np.ravel(np.broadcast_to(xo[:, None], shape)), np.ravel(np.broadcast_to(yo[:, None], shape))
+        frozen = StepPath(fx, fy, zeros, zeros, fy, other.heading)
+        if player == 1:
+            ok = pair_safe_over_step(self, own, frozen) & road_safe_over_step(self, own)
+        else:
+            ok = pair_safe_over_step(self, frozen, own)
+        return ok.reshape(shape)
 
     def _break_ties(self, player: int, total: FloatArray) -> IntArray:
         best = total.max(axis=1, keepdims=True)

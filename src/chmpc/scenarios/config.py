@@ -22,7 +22,7 @@ from chmpc.scenarios.vehicle import POSITION_LATTICE
 
 T = TypeVar("T")
 
-CHECK_MODES = ("between_samples", "sample_instants")
+CHECK_MODES = ("exact", "between_samples", "sample_instants")
 TIE_RULES = ("least_effort", "first")
 
 
@@ -133,9 +133,12 @@ class CarConfig:
 class SafetyConfig:
     """How the safe set is checked along a step (see chmpc.scenarios.base.CheckPoints).
 
-    check: "between_samples" evaluates the safe set at ``substeps`` equally spaced instants
-    of each step along the exact double-integrator path (and at the lane-change instant in
-    both lanes); "sample_instants" is the paper's check at the end of the step only.
+    check: "exact" holds the safe set at every instant of each step, in closed form
+    (:mod:`chmpc.scenarios.exact`); "between_samples" evaluates it at ``substeps`` equally
+    spaced instants of each step along the exact double-integrator path (and at the
+    lane-change instant in both lanes), which can miss a brief dip between them;
+    "sample_instants" is the paper's check at the end of the step only. ``substeps`` is used by
+    "between_samples" (and by "exact" for nothing).
     lane_change_at: the fraction of the step at which a lane change happens.
     car_length, separation_factor: the safe set's distance is separation_factor * l_car
     (1.2 l_car at the intersection, 1.6 l_car longitudinally on the highway).

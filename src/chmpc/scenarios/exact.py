@@ -46,9 +46,9 @@ a step that starts strictly outside an open safe-set condition is unsafe here (t
 lasts into t > 0), which a sampled check skipping t = 0 may not see.
 
 Games: :func:`exact_step_safe` (game, states, u1, u2) -> (pairwise, road), the counterpart of
-DrivingGame.step_is_safe's two parts, uses a game's ``exact_pair_safe`` / ``exact_road_safe``
-where it defines them alongside its sampled rules, and otherwise the exact forms of the
-packaged rules; a rule without a known exact form is refused.
+DrivingGame.step_is_safe's two parts, uses the game's ``exact_pair_safe`` / ``exact_road_safe``
+(defined alongside the sampled rules they replace: a subclass that changes ``pair_safe``
+without its exact form is refused, never given the parent's).
 """
 
 from __future__ import annotations
@@ -368,46 +368,31 @@ def _own_exact_form(game: DrivingGame, exact: str, sampled: str) -> Callable | N
     return getattr(game, exact)
 
 
-def pair_safe_over_step(game: DrivingGame, p1: StepPath, p2: StepPath) -> BoolArray:
-    """The pairwise safe set over the step: the game's own ``exact_pair_safe`` (see
-    _own_exact_form), else the exact form of the packaged pair_safe it inherits unchanged (the
-    distance rule of IntersectionGame, Eq. safety_overtake of HighwayGame); else refused."""
-    own = _own_exact_form(game, "exact_pair_safe", "pair_safe")
-    if own is not None:
-        return own(p1, p2)
-    from chmpc.scenarios.base import GEOMETRY_TOL  # here, so that base may import this module
-    from chmpc.scenarios.highway import HighwayGame
-    from chmpc.scenarios.intersection import IntersectionGame
+def has_exact_forms(game: DrivingGame) -> bool:
+    """Whether the game states its safe set over a whole step exactly (``exact_pair_safe``
+    and ``exact_road_safe`` defined alongside the sampled rules they replace)."""
+    return (_own_exact_form(game, "exact_pair_safe", "pair_safe") is not None
+            and _own_exact_form(game, "exact_road_safe", "road_safe") is not None)
 
-    rule = type(game).pair_safe
-    if rule is IntersectionGame.pair_safe:
-        return intersection_step_pair_safe(p1, p2, game.separation)
-    if rule is HighwayGame.pair_safe:
-        return highway_step_pair_safe(p1, p2, game.separation, game.highway.lane_width,
-                                      GEOMETRY_TOL, game.safety.lane_change_at)
-    raise ConfigError("game", f"{type(game).__name__} has no exact_pair_safe and its pair_safe "
-                              "is none this module knows the exact form of")
+
+def pair_safe_over_step(game: DrivingGame, p1: StepPath, p2: StepPath) -> BoolArray:
+    """The pairwise safe set over the step, by the game's own ``exact_pair_safe`` (see
+    _own_exact_form); a game without one is refused."""
+    own = _own_exact_form(game, "exact_pair_safe", "pair_safe")
+    if own is None:
+        raise ConfigError("safety.check", f"{type(game).__name__} states no exact_pair_safe for its pair_safe; "
+                                          "use 'between_samples'")
+    return own(p1, p2)
 
 
 def road_safe_over_step(game: DrivingGame, p1: StepPath) -> BoolArray:
-    """The ego's road constraint over the step: the game's own ``exact_road_safe`` (see
-    _own_exact_form), else the exact form of the road_safe it inherits unchanged (none for
-    DrivingGame's, Eq. safety_merge's road bracket for MergingGame's); else refused."""
+    """The ego's road constraint over the step, by the game's own ``exact_road_safe``; a game
+    without one is refused."""
     own = _own_exact_form(game, "exact_road_safe", "road_safe")
-    if own is not None:
-        return own(p1)
-    from chmpc.scenarios.base import DrivingGame
-    from chmpc.scenarios.merging import MergingGame
-
-    rule = type(game).road_safe
-    if rule is DrivingGame.road_safe:
-        return np.ones(p1.n, dtype=np.bool_)
-    if rule is MergingGame.road_safe:
-        sec = game.road.section
-        return merging_step_road_safe(p1, sec.x_start, sec.x_end, game.highway.lane_width,
-                                      game.safety.lane_change_at)
-    raise ConfigError("game", f"{type(game).__name__} has no exact_road_safe and its road_safe "
-                              "is none this module knows the exact form of")
+    if own is None:
+        raise ConfigError("safety.check", f"{type(game).__name__} states no exact_road_safe for its road_safe; "
+                                          "use 'between_samples'")
+    return own(p1)
 
 
 def exact_step_safe(game: DrivingGame, states: FloatArray, u1: IntArray, u2: IntArray

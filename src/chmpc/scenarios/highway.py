@@ -17,6 +17,7 @@ import numpy as np
 
 from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame
 from chmpc.scenarios.config import (CarConfig, Level0Config, LaneStart, RewardConfig, SafetyConfig)
+from chmpc.scenarios.exact import StepPath, highway_step_pair_safe
 from chmpc.scenarios.road import Highway
 from chmpc.scenarios.vehicle import ActionSet
 from chmpc.core.errors import ConfigError
@@ -77,6 +78,11 @@ class HighwayGame(DrivingGame):
         far = np.abs(x1 - x2) >= self.separation
         apart = np.abs(y1 - y2) >= self.highway.lane_width - GEOMETRY_TOL
         return far | apart
+
+    def exact_pair_safe(self, p1: StepPath, p2: StepPath) -> BoolArray:
+        """Eq. safety_overtake at every t of the step, lane changes at lane_change_at (closed form)."""
+        return highway_step_pair_safe(p1, p2, self.separation, self.highway.lane_width,
+                                      GEOMETRY_TOL, self.safety.lane_change_at)
 
     def in_lane(self, y: FloatArray, lane: str) -> BoolArray:
         """Whether y is the centre of the named lane ("right" or "left")."""

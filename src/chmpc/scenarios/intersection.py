@@ -24,6 +24,7 @@ from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, Rewa
                                   SafetyConfig, SolverConfig, check_mask_vs_temperature,
                                   check_speed)
 from chmpc.scenarios.definition import Claim, ScenarioDef
+from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.road import Intersection
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
@@ -109,6 +110,10 @@ class IntersectionGame(DrivingGame):
         dx = x1 - x2
         dy = y1 - y2
         return dx * dx + dy * dy >= self.separation * self.separation
+
+    def exact_pair_safe(self, p1: StepPath, p2: StepPath) -> BoolArray:
+        """||s^1(t) - s^2(t)|| >= separation at every t of the step (closed form)."""
+        return intersection_step_pair_safe(p1, p2, self.separation)
 
     def initial_state(self, start: IntersectionStart) -> FloatArray:
         return np.array([start.ego.position, self.road.ego_lane_y, float(start.ego.speed),

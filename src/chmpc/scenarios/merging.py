@@ -24,6 +24,7 @@ from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, Rewa
                                   SafetyConfig, SolverConfig, check_mask_vs_temperature,
                                   check_speed)
 from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
+from chmpc.scenarios.exact import StepPath, merging_step_road_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
                                    check_start_on_highway, check_start_on_road, idm_leader,
@@ -110,6 +111,12 @@ class MergingGame(HighwayGame):
         sec = self.road.section
         left = y1 > self.highway.lane_width
         return np.where(x1 <= sec.x_start, ~left, (x1 <= sec.x_end) | left)
+
+    def exact_road_safe(self, p1: StepPath) -> BoolArray:
+        """The road bracket of Eq. safety_merge at every t of the step (closed form)."""
+        sec = self.road.section
+        return merging_step_road_safe(p1, sec.x_start, sec.x_end, self.highway.lane_width,
+                                      self.lane_change_at)
 
 
 @dataclass(frozen=True)
