@@ -14,6 +14,7 @@ from chmpc.core.game import Game, GameSpec
 from chmpc.engine.levelk import LevelKModels, softmax
 from chmpc.engine.prediction.sparse import Prediction, SequenceTables, predict, sequence_tables
 from chmpc.engine.simulate import LevelKHuman, run_episode
+from chmpc.eval.run import ScenarioRun, run_scenario
 from chmpc.core.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
 from chmpc.core.trace import StepDecision, Trace
 from chmpc.core.version import __version__
@@ -23,8 +24,8 @@ from chmpc.core.check import GameCheckError, check_game
 __all__ = [
     "AgentOptions", "CHAgent", "GameCheckError", "check_game", "ChmpcError", "ConfigError", "Decision", "Game", "GameSpec",
     "ImpossibleObservationError", "LevelKHuman", "LevelKModels", "Prediction", "SequenceTables",
-    "SolverOptions", "StepDecision", "TabularGame", "Trace", "belief_after", "decide",
+    "ScenarioRun", "SolverOptions", "StepDecision", "TabularGame", "Trace", "belief_after", "decide",
     "decide_paper", "level_likelihoods", "load_tabular", "predict", "prior_belief",
-    "run_episode", "save_tabular", "sequence_tables", "softmax", "solve_tables",
+    "run_episode", "run_scenario", "save_tabular", "sequence_tables", "softmax", "solve_tables",
     "tabular_from_arrays", "update_belief",
 ]

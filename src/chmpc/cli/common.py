@@ -9,8 +9,10 @@ sibling modules and report bad input by raising :class:`InputError` (or a
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import IO, Any
 
 import click
@@ -63,8 +65,25 @@ def main() -> None:
 
 
 # -- output --------------------------------------------------------------------------------
-
-
+def prepare_out_dir(path: Path, field: str = "out") -> Path:
+    """Create the output directory ``path`` (and its parents) and check that a file can be
+    written in it, before anything runs: InputError ``out: ...`` when it cannot (an existing
+    file, a path under a file, a read-only location), leaving nothing behind."""
+    if path.exists() and not path.is_dir():
+        raise InputError(field, f"{path} exists and is not a directory")
+    created = [p for p in (path, *path.parents) if not p.exists()]
+    verb = "create"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        verb = "write in"
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        for made in created:  # deepest first: remove what this check made
+            if made.is_dir():
+                made.rmdir()
+        raise InputError(field, f"cannot {verb} {path}: {err.strerror or err}") from None
+    return path
 
 
 def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: int = 2) -> list[str]:

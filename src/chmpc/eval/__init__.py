@@ -10,16 +10,20 @@ The parts the campaign runner builds on:
 - the start distributions are the scenarios' own (:mod:`chmpc.scenarios.starts`,
   ``ScenarioDef.starts``);
 - :mod:`chmpc.eval.episode`: :func:`run_record`, one seeded episode to an
-  :class:`EpisodeRecord` (its metrics, ``to_row`` / ``from_row``), and :class:`ModelCache`.
+  :class:`EpisodeRecord` (its metrics, ``to_row`` / ``from_row``), and :class:`ModelCache`;
+- :mod:`chmpc.eval.run`: :func:`run_scenario`, one episode of any ego against any human from
+  a chosen start, to a :class:`ScenarioRun`; :func:`replay_episode`, a campaign's episode again.
 """
 
 from chmpc.eval.egos import EGO_NAMES, UndefinedEgoError, ego_defined, make_ego, parse_egos
 from chmpc.eval.episode import (EpisodeRecord, ModelCache, ROW_COLUMNS, pair_defined, run_record,
                                 simulate_record)
 from chmpc.eval.humans import HUMAN_NAMES, human_true_level, make_human, parse_humans
+from chmpc.eval.run import SAMPLE_START, Replay, ScenarioRun, replay_episode, run_scenario
 
 __all__ = [
-    "EGO_NAMES", "EpisodeRecord", "HUMAN_NAMES", "ModelCache", "ROW_COLUMNS",
-    "UndefinedEgoError", "ego_defined", "human_true_level", "make_ego", "make_human", "pair_defined",
-    "parse_egos", "parse_humans", "run_record", "simulate_record",
+    "EGO_NAMES", "EpisodeRecord", "HUMAN_NAMES", "ModelCache", "ROW_COLUMNS", "Replay",
+    "SAMPLE_START", "ScenarioRun", "UndefinedEgoError", "ego_defined", "human_true_level", "make_ego",
+    "make_human", "pair_defined", "parse_egos", "parse_humans", "replay_episode", "run_record",
+    "run_scenario", "simulate_record",
 ]
