@@ -34,7 +34,19 @@ def test_run_writes_trace_pictures_and_gif(tmp_path: Path) -> None:
     for name in ("intersection-level1-scene.png", "intersection-level1-belief.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "intersection-level1.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
-    assert "ego crossed first" in result.stdout
+    assert result.stdout.startswith("intersection: ch vs level-1: ego crossed first")
+    for kind, name in (("trace", "level1.json"), ("scene", "level1-scene.png"), ("belief", "level1-belief.png"),
+                       ("gif", "level1.gif")):
+        assert f"{kind}: {out / f'intersection-{name}'}" in result.stdout
+
+
+def test_run_draws_any_ego_and_human_under_their_names(tmp_path: Path) -> None:
+    result = invoke("run", "merging", "--ego", "level0", "--human", "idm", "--out", tmp_path)
+    assert result.exit_code == 0, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "merging-level0-idm-belief.png", "merging-level0-idm-scene.png", "merging-level0-idm.gif",
+        "merging-level0-idm.json"]
+    assert Trace.load(tmp_path / "merging-level0-idm.json").true_level is None
 
 
 def test_run_rejects_a_config_of_another_scenario(tmp_path: Path) -> None:

@@ -140,7 +140,8 @@ def _run_line(run: run_api.ScenarioRun) -> str:
     if run.holds is not None and level is not None:
         line += f" [paper: {definition.expected(level)}: {'holds' if run.holds else 'DOES NOT HOLD'}]"
     if run.learns and level in run.trace.levels:
-        line += f"; belief > 0.9 at {'never' if run.identified_at is None else f'step {run.identified_at}'}"
+        line += ("; belief never > 0.9" if run.identified_at is None
+                 else f"; belief > 0.9 at step {run.identified_at}")
     return line + f"; median decision {run.median_decision_ms:.1f} ms"
 
 

@@ -40,7 +40,7 @@ from chmpc.eval.egos import ego_learns, make_ego
 from chmpc.eval.episode import EpisodeRecord, record_from_trace
 from chmpc.eval.humans import (HUMAN_NAMES, LEVEL_HUMANS, check_compatible, make_human,
                                variant_overrides)
-from chmpc.scenarios import Scenario, load_scenario, merge_tables
+from chmpc.scenarios import Scenario, get_definition, load_scenario, merge_tables, scenario_names
 from chmpc.scenarios.registry import scenario_from_table
 from chmpc.scenarios.starts import check_start, sample_start
 
@@ -168,6 +168,10 @@ def _loaded(scenario: str | Path | Scenario, overrides: Mapping[str, Any] | None
         return with_tables(scenario, overrides) if overrides else scenario
     if not isinstance(scenario, (str, Path)):
         raise ConfigError("scenario", f"must be a name, a TOML path or a Scenario, got {type(scenario).__name__}")
+    text = str(scenario)
+    if isinstance(scenario, str) and text not in scenario_names() and Path(text).suffix != ".toml" \
+            and not Path(text).exists():
+        get_definition(text)  # neither a scenario nor a file: ConfigError naming the scenarios
     return load_scenario(scenario, overrides)
 
 
@@ -286,10 +290,6 @@ def replay_episode(directory: str | Path, episode: int, *, ego: str = "ch", huma
     directory = Path(directory)
     spec = campaign_spec(directory)
     stored = stored_record(directory, episode, ego, human)
-    seeds = episode_seeds(spec["seed"], spec["episodes"])
-    if stored.episode >= len(seeds) or stored.seed != seeds[stored.episode]:
-        raise ConfigError("replay", f"{directory / EPISODES_FILE}: episode {episode} has seed {stored.seed}, "
-                                    "not the campaign's seed of that episode")
     run = run_scenario(str(spec["scenario"]), ego=ego, human=human, start=SAMPLE_START, seed=stored.seed)
     if run.record is None:  # not reached: a row names a campaign human, whose record is defined
         raise ConfigError("replay", f"human {human!r} is not a campaign human")
@@ -317,16 +317,26 @@ def campaign_spec(directory: str | Path) -> dict[str, Any]:
 
 
 def stored_record(directory: str | Path, episode: int, ego: str, human: str) -> EpisodeRecord:
-    """The row (ego, human, episode) of a campaign's episodes.csv as a record."""
-    path = Path(directory) / EPISODES_FILE
+    """The row (ego, human, episode) of a campaign's episodes.csv as a record, checked to hold
+    the campaign's seed of that episode (ConfigError("replay", ...) otherwise)."""
+    directory = Path(directory)
+    spec, path = campaign_spec(directory), directory / EPISODES_FILE
     for line, row in read_rows(path)[1]:
         if (row.get("ego"), row.get("human"), row.get("episode")) == (ego, human, str(episode)):
             try:
-                return EpisodeRecord.from_row(row)
+                stored = EpisodeRecord.from_row(row)
             except (ConfigError, KeyError, TypeError, ValueError) as err:
                 raise ConfigError("replay", f"{path} line {line}: cannot read the row: {err}") from None
+            seeds = episode_seeds(spec["seed"], spec["episodes"])
+            if stored.scenario != spec["scenario"]:
+                raise ConfigError("replay", f"{path} line {line}: a {stored.scenario!r} row in a "
+                                            f"{spec['scenario']!r} campaign")
+            if stored.episode >= len(seeds) or stored.seed != seeds[stored.episode]:
+                raise ConfigError("replay", f"{path} line {line}: episode {episode} has seed {stored.seed}, "
+                                            "not the campaign's seed of that episode")
+            return stored
     raise ConfigError("replay", f"{path} has no row for ego {ego}, human {human}, episode {episode}")
 
 
-__all__ = ["Replay", "SAMPLE_START", "ScenarioRun", "ScenarioVariants", "campaign_spec", "config_table", "human_level", "replay_episode",
-           "run_scenario", "stored_record", "with_tables"]
+__all__ = ["Replay", "SAMPLE_START", "ScenarioRun", "ScenarioVariants", "campaign_spec", "config_table",
+           "human_level", "replay_episode", "run_scenario", "stored_record", "with_tables"]
