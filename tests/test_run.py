@@ -65,6 +65,15 @@ def test_defaults_are_ch_against_level2_from_the_config_start_seed_0(default_run
     assert run.stem == "intersection-level2"
 
 
+@pytest.mark.parametrize("change, field", [({"ego": "nope"}, "ego"), ({"human": "nope"}, "human"),
+                                           ({"seed": -1}, "seed"), ({"trace": None}, "trace"),
+                                           ({"holds": "yes"}, "holds"), ({"record": None}, "record")])
+def test_a_scenario_run_is_validated_on_construction(default_run: ScenarioRun, change: dict, field: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        dataclasses.replace(default_run, **change)
+    assert err.value.field == field
+
+
 @pytest.mark.parametrize("scenario, level", [("intersection", 1), ("intersection", 2), ("merging", 2)])
 def test_a_level_k_human_from_the_default_start_is_reproduce_s_case(scenario: str, level: int) -> None:
     sc = load_scenario(scenario)
@@ -156,7 +165,8 @@ def test_config_table_rebuilds_the_scenario(scenario: str) -> None:
     sc = load_scenario(scenario)
     table = config_table(sc)
     assert scenario_from_table(table).config == sc.config == scenario_from_table(load_table(scenario)).config
-    assert with_tables(sc, {"solver": {"horizon": 4}}).config == load_scenario(scenario, {"solver": {"horizon": 4}}).config
+    horizon = {"solver": {"horizon": 4}}
+    assert with_tables(sc, horizon).config == load_scenario(scenario, horizon).config
 
 
 def test_variant_humans_play_on_the_scenario_as_run() -> None:

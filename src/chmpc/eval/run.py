@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,20 +32,22 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.trace import Trace, identification_step
-from chmpc.core.validation import is_int
+from chmpc.core.validation import is_int, require
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import LevelKHuman, run_episode
 from chmpc.eval.campaign import EPISODES_FILE, SPEC_FILE, episode_seeds, read_rows
-from chmpc.eval.egos import ego_learns, make_ego
+from chmpc.eval.egos import EGO_NAMES, ego_learns, make_ego
 from chmpc.eval.episode import EpisodeRecord, record_from_trace
-from chmpc.eval.humans import (HUMAN_NAMES, LEVEL_HUMANS, check_compatible, make_human,
-                               variant_overrides)
+from chmpc.eval.humans import HUMAN_NAMES, check_compatible, make_human, variant_overrides
 from chmpc.scenarios import Scenario, get_definition, load_scenario, merge_tables, scenario_names
 from chmpc.scenarios.registry import scenario_from_table
 from chmpc.scenarios.starts import check_start, sample_start
 
 #: ``start=SAMPLE_START``: draw the start from the scenario's campaign distribution.
 SAMPLE_START = "sample"
+
+#: What ``start`` takes: None, SAMPLE_START, a mapping over the ``initial`` table, a state row.
+Start = None | str | Mapping[str, Any] | Sequence[float] | FloatArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +74,18 @@ class ScenarioRun:
     record: EpisodeRecord | None
     identified_at: int | None
     learns: bool
+
+    def __post_init__(self) -> None:
+        require(isinstance(self.scenario, Scenario), "scenario", "must be a Scenario")
+        require(self.ego in EGO_NAMES, "ego", f"must be one of {list(EGO_NAMES)}, got {self.ego!r}")
+        require(human_level(self.human) is not None or self.human in HUMAN_NAMES, "human",
+                f"unknown human {self.human!r}")
+        require(is_int(self.seed) and self.seed >= 0, "seed", f"must be an integer >= 0, got {self.seed!r}")
+        require(isinstance(self.trace, Trace), "trace", f"must be a Trace, got {type(self.trace).__name__}")
+        require(self.holds is None or isinstance(self.holds, bool), "holds",
+                f"must be None or a bool, got {self.holds!r}")
+        require((self.record is None) == (self.human not in HUMAN_NAMES), "record",
+                "must be the campaign record exactly when the human is a campaign human")
 
     @property
     def start(self) -> FloatArray:
@@ -102,7 +116,7 @@ class ScenarioRun:
 
 
 def run_scenario(scenario: str | Path | Scenario, *, ego: str = "ch", human: str | int = "2",
-                 start: None | str | Mapping[str, Any] | Any = None, seed: int = 0,
+                 start: Start = None, seed: int = 0,
                  overrides: Mapping[str, Any] | None = None,
                  models: LevelKModels | None = None) -> ScenarioRun:
     """Run one episode of ``scenario`` and measure it.
@@ -192,7 +206,7 @@ def with_tables(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
     return scenario_from_table(merge_tables(config_table(scenario), overrides))
 
 
-def _with_start(scenario: Scenario, start: Any, rng: np.random.Generator) -> tuple[Scenario, FloatArray]:
+def _with_start(scenario: Scenario, start: Start, rng: np.random.Generator) -> tuple[Scenario, FloatArray]:
     """(the Scenario as run, x_0) for a start (see :func:`run_scenario`); a sampled start
     draws from ``rng`` (first, as a campaign episode does)."""
     if start is None:
