@@ -31,7 +31,7 @@ from chmpc.scenarios.registry import scenario_from_table
 from chmpc.scenarios.starts import sample_start
 from chmpc.studies.reproduce import run_case
 
-from test_reproduce import assert_input_error, invoke
+from helpers import assert_input_error, invoke
 
 
 def same_run(a: ScenarioRun, b: ScenarioRun) -> bool:

@@ -14,7 +14,7 @@ from chmpc.core.game import Game, GameSpec
 from chmpc.engine.levelk import LevelKModels, softmax
 from chmpc.engine.prediction.sparse import Prediction, SequenceTables, predict, sequence_tables
 from chmpc.engine.simulate import LevelKHuman, run_episode
-from chmpc.eval.run import ScenarioRun, run_scenario
+from chmpc.eval import ScenarioRun, run_scenario
 from chmpc.core.tabular import TabularGame, load_tabular, save_tabular, tabular_from_arrays
 from chmpc.core.trace import StepDecision, Trace
 from chmpc.core.version import __version__
