@@ -13,6 +13,10 @@ The parts the campaign runner builds on:
   :class:`EpisodeRecord` (its metrics, ``to_row`` / ``from_row``), and :class:`ModelCache`;
 - :mod:`chmpc.eval.run`: :func:`run_scenario`, one episode of any ego against any human from
   a chosen start, to a :class:`ScenarioRun`; :func:`replay_episode`, a campaign's episode again.
+
+Campaigns return results and write their data files; they draw nothing (the CLI asks
+:mod:`chmpc.viz.campaign` for the plots). Imports: core, engine and scenarios; never the
+studies, viz or the CLI.
 """
 
 from chmpc.eval.egos import EGO_NAMES, UndefinedEgoError, ego_defined, make_ego, parse_egos
