@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -38,6 +39,9 @@ def _opt(value: object, kind: type) -> object:
     return None if value is None else kind(value)
 
 
+#: The sampling period [s] of a trace that records none (one written before traces held it).
+DEFAULT_DT = 1.0
+
 #: The belief in a level above which the level counts as identified (the metrics, the
 #: reports and the belief plots all use this one threshold).
 IDENTIFY_THRESHOLD = 0.9
@@ -49,7 +53,9 @@ class Trace:
 
     states: x_0..x_T; ego_actions, env_actions: u^1_0..u^1_{T-1}, u^2_0..u^2_{T-1};
     beliefs: b_0..b_T over ``levels``; decisions and decision_times (seconds): one per step.
-    ``true_level`` is the environment's level, ``seed`` the root seed (None if not seeded).
+    ``true_level`` is the environment's level, ``seed`` the root seed (None if not seeded);
+    ``dt`` the sampling period [s] between consecutive states (what the pictures' clock and
+    the GIF's interpolation along the double integrator need).
     """
 
     levels: tuple[int, ...]
@@ -61,8 +67,11 @@ class Trace:
     beliefs: tuple[tuple[float, ...], ...]
     decisions: tuple[StepDecision, ...]
     decision_times: tuple[float, ...]
+    dt: float = DEFAULT_DT
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0.0):
+            raise ValueError(f"trace field dt must be a finite number > 0, got {self.dt!r}")
         steps = len(self.ego_actions)
         lengths = {"states": len(self.states) - 1, "env_actions": len(self.env_actions),
                    "beliefs": len(self.beliefs) - 1, "decisions": len(self.decisions),
@@ -97,7 +106,8 @@ class Trace:
                    seed=None if d["seed"] is None else int(d["seed"]),
                    states=tup(d["states"]), ego_actions=tuple(int(u) for u in d["ego_actions"]),
                    env_actions=tuple(int(u) for u in d["env_actions"]), beliefs=tup(d["beliefs"]),
-                   decisions=decisions, decision_times=tuple(float(x) for x in d["decision_times"]))
+                   decisions=decisions, decision_times=tuple(float(x) for x in d["decision_times"]),
+                   dt=float(d.get("dt", DEFAULT_DT)))
 
     @classmethod
     def from_json(cls, text: str) -> Trace:

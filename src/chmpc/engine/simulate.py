@@ -14,7 +14,7 @@ import numpy as np
 
 from chmpc.core.game import FloatArray, Game
 from chmpc.engine.levelk import LevelKModels
-from chmpc.core.trace import StepDecision, Trace
+from chmpc.core.trace import DEFAULT_DT, StepDecision, Trace
 
 
 class EnvironmentPlayer(Protocol):
@@ -52,7 +52,10 @@ class EgoAgent(Protocol):
 def run_episode(game: Game, agent: EgoAgent, human: EnvironmentPlayer, x0: FloatArray, steps: int,
                 rng: np.random.Generator, t0: int = 0, belief0: FloatArray | None = None,
                 done: Callable[[FloatArray], bool] | None = None, seed: int | None = None) -> Trace:
-    """Run up to ``steps`` steps from x0 (stopping early once ``done(state)``) and record them."""
+    """Run up to ``steps`` steps from x0 (stopping early once ``done(state)``) and record them.
+
+    The trace records the game's sampling period ``game.dt`` when it has one (the driving
+    games), else the trace's default of 1 s per step."""
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
     agent.reset(x0, t0, belief0)
@@ -77,4 +80,5 @@ def run_episode(game: Game, agent: EgoAgent, human: EnvironmentPlayer, x0: Float
     true_level = getattr(human, "level", None)
     return Trace(levels=agent.levels, true_level=true_level, seed=seed,
                  states=tuple(states), ego_actions=tuple(ego), env_actions=tuple(env),
-                 beliefs=tuple(beliefs), decisions=tuple(decisions), decision_times=tuple(times))
+                 beliefs=tuple(beliefs), decisions=tuple(decisions), decision_times=tuple(times),
+                 dt=float(getattr(game, "dt", DEFAULT_DT)))

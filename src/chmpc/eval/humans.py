@@ -193,12 +193,14 @@ def snap_action(car: CarModel, v: float, accel: float) -> int:
     """The admissible action nearest to a continuous acceleration.
 
     Admissible: keeps the lane (no lane change) and its acceleration is not masked at speed
-    v (v + a in [v_min, v_max], so the next state stays on the lattice). Nearest: least
+    v (v + a dt in [v_min, v_max], so the next state stays on the lattice). The IDM's law is
+    continuous [m/s^2]; the snapped acceleration is held for the car's step of dt seconds
+    (``car.dt``), as every action of the game is. Nearest: least
     |a_u - accel|; ties go to the smaller acceleration (the more cautious). The set is never
     empty: every action set holds a = 0 and v lies within the bounds.
     """
     acc = car.actions.accel_array
-    ok = feasible(np.full_like(acc, float(v)), acc, car.v_min, car.v_max) & ~car.actions.change_array
+    ok = feasible(np.full_like(acc, float(v)), acc, car.v_min, car.v_max, car.dt) & ~car.actions.change_array
     idx = np.flatnonzero(ok)
     if not len(idx):
         raise ValueError(f"no admissible action at speed {v} (is it within [{car.v_min}, {car.v_max}]?)")

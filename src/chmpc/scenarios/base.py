@@ -34,8 +34,8 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
 from chmpc.scenarios.exact import StepPath, has_exact_forms, pair_safe_over_step, road_safe_over_step
-from chmpc.scenarios.vehicle import (ActionSet, action_sequences, displacement,
-                                   effective_acceleration, feasible, toggle_lane)
+from chmpc.scenarios.vehicle import (PAPER_DT, ActionSet, action_sequences, displacement,
+                                   effective_acceleration, feasible, time_step_problem, toggle_lane)
 from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
 
 #: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
@@ -94,13 +94,21 @@ class CheckPoints:
 
 @dataclass(frozen=True)
 class CarModel:
-    """One car: its action set U^i, speed bounds, road heading and (highway) lane centres."""
+    """One car: its action set U^i, speed bounds, road heading, (highway) lane centres and
+    the sampling period dt [s] of its double integrator (the scenario's ``episode.dt``),
+    validated against the state lattice (chmpc.scenarios.vehicle.time_step_problem)."""
 
     actions: ActionSet
     v_min: float
     v_max: float
     heading: tuple[float, float]
     lanes: tuple[float, float] | None = None  # (right y, left y) when it may change lanes
+    dt: float = PAPER_DT
+
+    def __post_init__(self) -> None:
+        problem = time_step_problem(self.dt, self.actions.accelerations, self.v_min, self.v_max)
+        if problem is not None:
+            raise ConfigError("episode.dt", f"dt = {self.dt!r} s does not keep the car on the state lattice: {problem}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,8 +122,8 @@ class Motion:
     @staticmethod
     def of(car: CarModel, y: FloatArray, v: FloatArray, u: IntArray) -> Motion:
         a_req = car.actions.accel_array[u]
-        avail = feasible(v, a_req, car.v_min, car.v_max)
-        a = effective_acceleration(v, a_req, car.v_min, car.v_max)
+        avail = feasible(v, a_req, car.v_min, car.v_max, car.dt)
+        a = effective_acceleration(v, a_req, car.v_min, car.v_max, car.dt)
         if car.lanes is None:
             y_new = y
         else:
@@ -128,9 +136,9 @@ def car_points(car: CarModel, x: FloatArray, y: FloatArray, v: FloatArray, m: Mo
                checks: CheckPoints, new: BoolArray) -> tuple[FloatArray, FloatArray]:
     """Positions at the check instants, shape x.shape + (K,).
 
-    s(tau) = s + h (v tau + a tau^2 / 2), with y taken in the old or new lane per ``new``.
+    s(tau) = s + h (v dt tau + a dt^2 tau^2 / 2), with y taken in the old or new lane per ``new``.
     """
-    d = displacement(v[..., None], m.a[..., None], checks.tau)
+    d = displacement(v[..., None], m.a[..., None], checks.tau, car.dt)
     hx, hy = car.heading
     xs = x[..., None] + hx * d
     ys = np.where(new, m.y_new[..., None], y[..., None]) + hy * d
@@ -201,17 +209,17 @@ class PlanTables:
             v = np.repeat(v, n, axis=1)
             parity = np.repeat(parity, n)
             u = np.tile(np.arange(n), d.shape[1] // n)
-            a = effective_acceleration(v, acc[u][None, :], car.v_min, car.v_max)
-            avail.append(feasible(v, acc[u][None, :], car.v_min, car.v_max))
-            disp_p.append(d[..., None] + displacement(v[..., None], a[..., None], tau_k))
+            a = effective_acceleration(v, acc[u][None, :], car.v_min, car.v_max, car.dt)
+            avail.append(feasible(v, acc[u][None, :], car.v_min, car.v_max, car.dt))
+            disp_p.append(d[..., None] + displacement(v[..., None], a[..., None], tau_k, car.dt))
             d_start.append(d.copy())
             v_start.append(v.copy())
             accel.append(a)
             par_start.append(parity.copy())
             new_par = parity ^ chg[u]
             par_p.append(np.where(new_k[None, :], new_par[:, None], parity[:, None]))
-            d = d + displacement(v, a, 1.0)
-            v = v + a
+            d = d + displacement(v, a, 1.0, car.dt)
+            v = v + a * car.dt
             parity = new_par
             disp_e.append(d.copy())
             par_e.append(parity.copy())
@@ -229,6 +237,8 @@ class DrivingGame(Game):
 
     def __init__(self, ego: CarModel, human: CarModel, safety: SafetyConfig,
                  reward: RewardConfig, level0: Level0Config, spec: GameSpec) -> None:
+        if ego.dt != human.dt:
+            raise ConfigError("episode.dt", f"both cars must share one sampling period, got {ego.dt} and {human.dt}")
         self.cars = (ego, human)
         self.safety = safety
         changes = any(c.lanes is not None and any(c.actions.lane_change) for c in self.cars)
@@ -267,6 +277,11 @@ class DrivingGame(Game):
 
     # -- Game interface ---------------------------------------------------------------
     @property
+    def dt(self) -> float:
+        """The sampling period [s], one for both cars (their CarModel.dt)."""
+        return self.cars[0].dt
+
+    @property
     def n_actions(self) -> tuple[int, int]:
         return (self.cars[0].actions.n, self.cars[1].actions.n)
 
@@ -281,10 +296,10 @@ class DrivingGame(Game):
         for i, (car, u) in enumerate(zip(self.cars, (u1, u2))):
             x, y, v = states[:, 3 * i], states[:, 3 * i + 1], states[:, 3 * i + 2]
             m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64))
-            d = displacement(v, m.a, 1.0)
+            d = displacement(v, m.a, 1.0, car.dt)
             out[:, 3 * i] = x + car.heading[0] * d
             out[:, 3 * i + 1] = m.y_new + car.heading[1] * d
-            out[:, 3 * i + 2] = v + m.a
+            out[:, 3 * i + 2] = v + m.a * car.dt
         return out
 
     def is_safe(self, states: FloatArray, t: int) -> BoolArray:
@@ -303,7 +318,7 @@ class DrivingGame(Game):
         s = np.asarray(states, dtype=np.float64).reshape(-1, 6)
         car = self.cars[player - 1]
         v = s[:, 3 * (player - 1) + 2]
-        return feasible(v[:, None], car.actions.accel_array[None, :], car.v_min, car.v_max)
+        return feasible(v[:, None], car.actions.accel_array[None, :], car.v_min, car.v_max, car.dt)
 
     def ego_sequences_available(self, state: FloatArray, horizon: int) -> BoolArray | None:
         """The ego's sequences with no masked acceleration: the ego's speed along a sequence
@@ -362,8 +377,8 @@ class DrivingGame(Game):
         m1 = Motion.of(ego, s[:, 1], s[:, 2], np.asarray(u1, dtype=np.int64))
         m2 = Motion.of(human, s[:, 4], s[:, 5], np.asarray(u2, dtype=np.int64))
         if self.exact:
-            p1 = StepPath(s[:, 0], s[:, 1], s[:, 2], m1.a, m1.y_new, ego.heading)
-            p2 = StepPath(s[:, 3], s[:, 4], s[:, 5], m2.a, m2.y_new, human.heading)
+            p1 = StepPath.of_motion(s[:, 0], s[:, 1], s[:, 2], m1.a, m1.y_new, ego.heading, ego.dt)
+            p2 = StepPath.of_motion(s[:, 3], s[:, 4], s[:, 5], m2.a, m2.y_new, human.heading, human.dt)
             return pair_safe_over_step(self, p1, p2), road_safe_over_step(self, p1), m1, m2
         x1, y1 = car_points(ego, s[:, 0], s[:, 1], s[:, 2], m1, self.checks, self.checks.new1)
         x2, y2 = car_points(human, s[:, 3], s[:, 4], s[:, 5], m2, self.checks, self.checks.new2)
@@ -426,8 +441,8 @@ class DrivingGame(Game):
             lane_y = np.asarray(car.lanes, dtype=np.float64)
             y_start = np.broadcast_to(lane_y[lane0[:, None] ^ tab.parity_start[tau][None]], shape)
             y_new = np.broadcast_to(lane_y[lane0[:, None] ^ tab.parity_end[tau][None]], shape)
-        own = StepPath(np.ravel(x0[:, None] + hx * ds), np.ravel(y_start), np.ravel(vs), np.ravel(a),
-                       np.ravel(y_new), car.heading)
+        own = StepPath.of_motion(np.ravel(x0[:, None] + hx * ds), np.ravel(y_start), np.ravel(vs), np.ravel(a),
+                                 np.ravel(y_new), car.heading, car.dt)
         zeros = np.zeros(own.n)
         fx, fy = np.ravel(np.broadcast_to(xo[:, None], shape)), np.ravel(np.broadcast_to(yo[:, None], shape))
         frozen = StepPath(fx, fy, zeros, zeros, fy, other.heading)

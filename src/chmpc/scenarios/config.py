@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 from chmpc.core.errors import ConfigError
 from chmpc.core.validation import require
 from chmpc.core.game import GameSpec
-from chmpc.scenarios.vehicle import POSITION_LATTICE
+from chmpc.scenarios.vehicle import POSITION_LATTICE, time_step_problem
 
 T = TypeVar("T")
 
@@ -244,9 +244,20 @@ def check_mask_vs_temperature(reward: RewardConfig, solver: SolverConfig) -> Non
 
 @dataclass(frozen=True)
 class EpisodeConfig:
-    """Closed-loop length: at most ``steps`` decisions (an episode also ends when done)."""
+    """Closed-loop length: at most ``steps`` decisions (an episode also ends when done), one
+    every ``dt`` seconds (the sampling period of the double integrator, chmpc.scenarios.vehicle)."""
 
     steps: int
+    dt: float
 
     def __post_init__(self) -> None:
         require(1 <= self.steps <= 1000, "steps", f"must lie in [1, 1000], got {self.steps}")
+        require(math.isfinite(self.dt) and self.dt > 0.0, "dt", f"must be a finite number > 0 [s], got {self.dt!r}")
+
+
+def check_time_step(episode: EpisodeConfig, ego: CarConfig, human: CarConfig) -> None:
+    """episode.dt keeps both cars on the state lattice (:func:`chmpc.scenarios.vehicle.time_step_problem`):
+    every a dt an integer, every step's position change a multiple of POSITION_LATTICE."""
+    for who, car in (("ego", ego), ("human", human)):
+        problem = time_step_problem(episode.dt, car.accelerations, car.v_min, car.v_max)
+        require(problem is None, "episode.dt", f"dt = {episode.dt:g} s does not keep the {who} on the state lattice: {problem}")

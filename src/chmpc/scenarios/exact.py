@@ -1,7 +1,9 @@
 """The safe set over the whole step, in closed form (Eq. AV_chance between the samples).
 
-Within a step (dt = 1, t in [0, 1]) car i moves at its effective acceleration a_i along its
-heading h_i (chmpc.scenarios.vehicle):  s_i(t) = s_i + h_i (v_i t + a_i t^2 / 2).
+Within a step, t in [0, 1] the fraction of it, car i moves at its effective acceleration along
+its heading h_i (chmpc.scenarios.vehicle):  s_i(t) = s_i + h_i (v_i t + a_i t^2 / 2), with v_i
+and a_i in step units (speed [m/s] times dt, acceleration [m/s^2] times dt^2; see
+:meth:`StepPath.of_motion`), so that nothing below depends on the sampling period.
 
 Distance (the intersection's ||s^1 - s^2|| >= 1.2 l_car). The relative position is the
 quadratic curve r(t) = r0 + w t + q t^2 / 2 with r0 = s_1 - s_2, w = h_1 v_1 - h_2 v_2,
@@ -23,9 +25,10 @@ minimum by more than one evaluation's rounding. Above it: D is flat at an interi
 t*, so any t in the final bracket (width delta <= 2^-BISECTIONS) has D(t) - D(t*) <=
 max|D''| delta^2 / 2, and where rounding misjudges the sign of f (|f| <= eta) the bracket
 can drift by at most 2 eta in D; misplaced piece ends are candidates themselves. For
-positions within +-300 m, speeds within +-30 m/s and accelerations within +-10 m/s^2 all of
-this stays below MIN_DISTANCE_SQ_BOUND = 1e-9 m^2 (tests check it against an exact rational
-branch and bound; the excess seen there is below 1e-12 m^2).
+positions within +-300 m, speeds within +-30 m and accelerations within +-10 m per step (step
+units: m/s and m/s^2 at dt = 1 s) all of this stays below MIN_DISTANCE_SQ_BOUND = 1e-9 m^2
+(tests check it against an exact rational branch and bound; the excess seen there is below
+1e-12 m^2).
 
 Highway (Eq. safety_overtake, first bracket of Eq. safety_merge). Both cars head east; the gap
 g(t) = x_1(t) - x_2(t) is a quadratic, and the pair is unsafe at t iff |g(t)| < 1.6 l_car and
@@ -61,7 +64,7 @@ import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray, IntArray
-from chmpc.scenarios.vehicle import displacement
+from chmpc.scenarios.vehicle import path_along, step_units
 
 if TYPE_CHECKING:  # base may import this module to wire the exact check in: no import cycle
     from chmpc.scenarios.base import DrivingGame
@@ -76,8 +79,12 @@ MIN_DISTANCE_SQ_BOUND = 1e-9
 class StepPath:
     """One car over one step: s(t) = (x, y) + h (v t + a t^2 / 2), y -> y_new at the change.
 
-    Arrays of one shape (n,), one row per step; ``a`` is the effective acceleration and
-    ``y_new`` the lateral position after a lane change (equal to y without one).
+    t in [0, 1] is the FRACTION of the step, so ``v`` and ``a`` are in step units: for a step
+    of dt seconds at speed v' [m/s] and effective acceleration a' [m/s^2], v = v' dt [m per
+    step] and a = a' dt^2, which makes s(t) the double integrator's position at time t dt
+    (build it with :meth:`of_motion`; with dt = 1 the physical values themselves). Arrays of
+    one shape (n,), one row per step; ``y_new`` is the lateral position after a lane change
+    (equal to y without one).
     """
 
     x: FloatArray
@@ -104,6 +111,15 @@ class StepPath:
             raise ConfigError("heading", f"must be finite, got {self.heading!r}")
         object.__setattr__(self, "heading", (hx, hy))
 
+    @classmethod
+    def of_motion(cls, x: FloatArray, y: FloatArray, v: FloatArray, a: FloatArray, y_new: FloatArray,
+                  heading: tuple[float, float], dt: float) -> StepPath:
+        """The step of dt seconds from speed v [m/s] at effective acceleration a [m/s^2]:
+        v and a scaled to step units (v dt, a dt^2), as chmpc.scenarios.vehicle.step_units does
+        for the motion itself, so that x_at / y_at are bit for bit the sampled check's positions."""
+        v_step, a_step = step_units(np.asarray(v, dtype=np.float64), np.asarray(a, dtype=np.float64), dt)
+        return cls(x, y, v_step, a_step, y_new, heading)
+
     @property
     def n(self) -> int:
         return len(self.x)
@@ -116,13 +132,13 @@ class StepPath:
     def x_at(self, t: FloatArray) -> FloatArray:
         """x(t) = x + h_x (v t + a t^2 / 2), t of shape (n,) or (n, K), as car_points computes it."""
         t = np.asarray(t, dtype=np.float64)
-        return _lift(self.x, t) + self.heading[0] * displacement(_lift(self.v, t), _lift(self.a, t), t)
+        return _lift(self.x, t) + self.heading[0] * path_along(_lift(self.v, t), _lift(self.a, t), t)
 
     def y_at(self, t: FloatArray, new: bool = False) -> FloatArray:
         """y(t) = y + h_y (v t + a t^2 / 2) in the old (or new) lane."""
         t = np.asarray(t, dtype=np.float64)
         base = self.y_new if new else self.y
-        return _lift(base, t) + self.heading[1] * displacement(_lift(self.v, t), _lift(self.a, t), t)
+        return _lift(base, t) + self.heading[1] * path_along(_lift(self.v, t), _lift(self.a, t), t)
 
 
 def _lift(arr: FloatArray, t: FloatArray) -> FloatArray:
@@ -353,7 +369,7 @@ def step_paths(game: DrivingGame, states: FloatArray, u1: IntArray, u2: IntArray
     for i, (car, u) in enumerate(zip(game.cars, (u1, u2))):
         x, y, v = s[:, 3 * i], s[:, 3 * i + 1], s[:, 3 * i + 2]
         m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64).reshape(-1))
-        paths.append(StepPath(x, y, v, m.a, m.y_new, car.heading))
+        paths.append(StepPath.of_motion(x, y, v, m.a, m.y_new, car.heading, car.dt))
     return paths[0], paths[1]
 
 

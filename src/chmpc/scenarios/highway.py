@@ -63,12 +63,12 @@ class HighwayGame(DrivingGame):
     """Two cars on a highway; the pairwise safe set of Eq. safety_overtake."""
 
     def __init__(self, road: Highway, ego: CarConfig, human: CarConfig, safety: SafetyConfig,
-                 reward: RewardConfig, level0: Level0Config, spec: GameSpec) -> None:
+                 reward: RewardConfig, level0: Level0Config, spec: GameSpec, dt: float) -> None:
         lanes = road.lane_centres
         ego_car = CarModel(ActionSet.build(ego.accelerations, lane_changes=True),
-                           ego.v_min, ego.v_max, (1.0, 0.0), lanes)
+                           ego.v_min, ego.v_max, (1.0, 0.0), lanes, dt)
         human_car = CarModel(ActionSet.build(human.accelerations, lane_changes=False),
-                             human.v_min, human.v_max, (1.0, 0.0), None)
+                             human.v_min, human.v_max, (1.0, 0.0), None, dt)
         super().__init__(ego_car, human_car, safety, reward, level0, spec)
         self.highway = road
         self.separation = safety.separation

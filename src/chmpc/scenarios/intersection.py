@@ -22,7 +22,7 @@ import numpy as np
 from chmpc.scenarios.base import CarModel, DrivingGame, trajectory_safety
 from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig, RoadStart,
                                   SafetyConfig, SolverConfig, check_mask_vs_temperature,
-                                  check_speed)
+                                  check_speed, check_time_step)
 from chmpc.scenarios.definition import Claim, ScenarioDef
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
@@ -78,6 +78,7 @@ class IntersectionConfig:
                 raise ConfigError(f"initial.{who}.position",
                                   f"must lie on the road, within +-{road.approach} m, got {pos}")
         check_mask_vs_temperature(self.reward, self.solver)
+        check_time_step(self.episode, self.ego, self.human)
 
     @property
     def roadway(self) -> Intersection:
@@ -92,10 +93,11 @@ class IntersectionGame(DrivingGame):
 
     def __init__(self, config: IntersectionConfig) -> None:
         road = config.roadway
+        dt = config.episode.dt
         ego = CarModel(ActionSet.build(config.ego.accelerations, lane_changes=False),
-                       config.ego.v_min, config.ego.v_max, road.ego_heading)
+                       config.ego.v_min, config.ego.v_max, road.ego_heading, dt=dt)
         human = CarModel(ActionSet.build(config.human.accelerations, lane_changes=False),
-                         config.human.v_min, config.human.v_max, road.human_heading)
+                         config.human.v_min, config.human.v_max, road.human_heading, dt=dt)
         super().__init__(ego, human, config.safety, config.reward, config.level0,
                          config.solver.to_spec())
         self.road = road
@@ -259,7 +261,7 @@ def idm_leader(game: IntersectionGame, state: FloatArray, params: Any) -> tuple[
     x1, v1, y2, v2 = float(s[0]), float(s[2]), float(s[4]), float(s[5])
     gap = -sep - y2
     decel = -float(game.cars[1].actions.accel_array.min())
-    can_stop = gap > 0.0 and braking_distance(v2, decel) <= gap
+    can_stop = gap > 0.0 and braking_distance(v2, decel, game.dt) <= gap
     if not can_stop:
         return None, 0.0
     ego_in_zone = -sep <= x1 <= sep

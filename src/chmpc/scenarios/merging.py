@@ -22,7 +22,7 @@ import numpy as np
 from chmpc.scenarios.base import trajectory_safety
 from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig,
                                   SafetyConfig, SolverConfig, check_mask_vs_temperature,
-                                  check_speed)
+                                  check_speed, check_time_step)
 from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
 from chmpc.scenarios.exact import StepPath, merging_step_road_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
@@ -77,6 +77,7 @@ class MergingConfig:
         check_speed(self.initial.human.speed, self.human, "initial.human.speed")
         check_start_on_road(self.initial, road.highway)
         check_mask_vs_temperature(self.reward, self.solver)
+        check_time_step(self.episode, self.ego, self.human)
 
     @property
     def roadway(self) -> MergingRoad:
@@ -94,7 +95,7 @@ class MergingGame(HighwayGame):
     def __init__(self, config: MergingConfig) -> None:
         road = config.roadway
         super().__init__(road.highway, config.ego, config.human, config.safety, config.reward,
-                         config.level0, config.solver.to_spec())
+                         config.level0, config.solver.to_spec(), config.episode.dt)
         self.road = road
         self.lane_change_at = config.safety.lane_change_at
 
@@ -157,8 +158,9 @@ class MergingTask:
             return MergingOutcome(False, None, None, None, False, safe, at_samples)
         k = int(left[0])
         prev = s[k - 1]
-        a = s[k, 2] - prev[2]  # the acceleration taken (dt = 1)
-        x_change = float(prev[0] + displacement(prev[2], a, self.game.lane_change_at))
+        dt = self.game.dt
+        a = (s[k, 2] - prev[2]) / dt  # the (effective) acceleration taken: v' = v + a dt
+        x_change = float(prev[0] + displacement(prev[2], a, self.game.lane_change_at, dt))
         ahead = bool(s[k, 0] > s[k, 3])
         inside = self.game.road.section.contains(x_change)
         return MergingOutcome(True, k, x_change, ahead, inside, safe, at_samples)

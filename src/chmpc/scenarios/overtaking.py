@@ -21,7 +21,7 @@ import numpy as np
 from chmpc.scenarios.base import trajectory_safety
 from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig,
                                   SafetyConfig, SolverConfig, check_mask_vs_temperature,
-                                  check_speed)
+                                  check_speed, check_time_step)
 from chmpc.scenarios.definition import Claim, LevelComparison, ScenarioDef
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
@@ -63,6 +63,7 @@ class OvertakingConfig:
         check_speed(self.initial.human.speed, self.human, "initial.human.speed")
         check_start_on_road(self.initial, road)
         check_mask_vs_temperature(self.reward, self.solver)
+        check_time_step(self.episode, self.ego, self.human)
 
     @property
     def roadway(self) -> Highway:
@@ -74,7 +75,7 @@ class OvertakingGame(HighwayGame):
 
     def __init__(self, config: OvertakingConfig) -> None:
         super().__init__(config.roadway, config.ego, config.human, config.safety, config.reward,
-                         config.level0, config.solver.to_spec())
+                         config.level0, config.solver.to_spec(), config.episode.dt)
 
     def progress(self, player: int, x: FloatArray, y: FloatArray) -> FloatArray:
         """R^i = 8 s^{i,x} - s^{i,y}."""

@@ -147,6 +147,9 @@ def scenario_from_table(table: Mapping[str, Any]) -> Scenario:
     definition = get_definition(name)
     config = build(definition.config_class, table, "")
     game, x0, task = definition.make(config)
+    if getattr(game, "dt", config.episode.dt) != config.episode.dt:  # a make() that ignores episode.dt
+        raise ConfigError("episode.dt", f"the {name} game steps by {game.dt} s, not the configured "
+                                        f"{config.episode.dt} s: its make() must build the cars with episode.dt")
     x0 = np.asarray(x0, dtype=np.float64)
     x0.setflags(write=False)
     return Scenario(name, config, game, game.spec, x0, task, config.episode.steps, definition)

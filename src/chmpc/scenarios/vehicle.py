@@ -1,17 +1,33 @@
-"""Vehicle kinematics of Section V: a discrete-time double integrator per axis, dt = 1 s.
+"""Vehicle kinematics of Section V: a discrete-time double integrator per axis, sampled every dt.
 
     s_{t+1} = s_t + v_t dt + a_t dt^2 / 2,    v_{t+1} = v_t + a_t dt,
 
-with a_t from a finite set A of integer accelerations [m/s^2] and integer speeds [m/s]. With
-dt = 1 every position stays on the 0.5 m lattice reached from its start (exact in binary
-floating point), so equal states are equal bit for bit and the engine's caching is exact.
+with a_t from a finite set A of integer accelerations [m/s^2], integer speeds [m/s] and dt the
+sampling period [s] (``episode.dt``; the paper's is :data:`PAPER_DT` = 1 s, Section V).
 
-Speed bounds are enforced by *masking*: an acceleration with v + a outside [v_min, v_max] is
+The lattice. The engine caches by the bytes of a state, so equal states must be equal bit for
+bit; they are when every state stays on an exact binary lattice. Two conditions on dt keep it
+(:func:`time_step_problem` checks them on construction): every a dt (a in A) is an integer, so
+speeds stay on the integer grid that level-0's plan tables enumerate; and every position change
+v dt + a dt^2 / 2 from an integer speed v in [v_min, v_max] is a multiple of
+:data:`POSITION_LATTICE`, so positions stay on the 0.25 m lattice of the starts. With dt = 1
+and integer accelerations a step moves by v + a / 2, a multiple of 0.5 m; dt = 2 moves by
+2 v + 2 a; dt = 0.5 needs even accelerations (0.5 v + a / 8); dt = 0.3 breaks both. Such a dt is
+a multiple of 0.25 s (every action set holds a = 0, which moves two consecutive speeds by v dt
+and v dt + dt), and the check confirms that each step's arithmetic is exact in floating point.
+
+Speed bounds are enforced by *masking*: an acceleration with v + a dt outside [v_min, v_max] is
 not available in that state. The games give it zero probability at level 0 and a penalty
 that makes its softmax probability underflow to exactly zero at the higher levels. So that
 ``step`` stays a total function on the lattice, a masked acceleration is mapped to its
-documented equivalent, the acceleration that brings the speed exactly to the violated bound
-(an integer, so the lattice is kept); it is never taken with positive probability.
+documented equivalent, the acceleration (v' - v) / dt that brings the speed exactly to the
+violated bound v'; it is never taken with positive probability. Its position change is
+dt (v + v') / 2, which the lattice check covers too.
+
+Within a step the path is followed at the fraction tau in [0, 1] of the step: in step units
+(speed v dt, acceleration a dt^2, :func:`step_units`) the position is s + v dt tau + a dt^2
+tau^2 / 2, one formula (:func:`path_along`) for the motion, the sampled checks and the exact
+check (chmpc.scenarios.exact), so they agree bit for bit.
 
 Lane changes (highway only) are instantaneous: the car's y jumps to the other lane's centre
 within the step, at the fraction ``lane_change_at`` of the step (see chmpc.scenarios.base).
@@ -19,54 +35,103 @@ within the step, at the fraction ``lane_change_at`` of the step (see chmpc.scena
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray, IntArray
 
-#: The paper's sampling period [s]; the lattice argument above relies on it being 1.
-DT = 1.0
-#: Initial positions in a config must be multiples of this [m]: from such a start every
-#: position reached stays on it (a step moves by v + a / 2, a multiple of 0.5 m).
+#: The paper's sampling period [s] (Section V); the packaged scenarios use it.
+PAPER_DT = 1.0
+#: Initial positions in a config must be multiples of this [m]; a dt that passes
+#: :func:`time_step_problem` keeps every position reached on it.
 POSITION_LATTICE = 0.25
 #: The campaigns draw their starts on this coarser grid [m], the one the default starts lie
 #: on, so that sampled episodes share the default's states (and the level-k memo).
 START_LATTICE = 0.5
 
 
-def feasible(v: FloatArray, a: FloatArray, v_min: float, v_max: float) -> BoolArray:
+def feasible(v: FloatArray, a: FloatArray, v_min: float, v_max: float, dt: float) -> BoolArray:
     """Whether v + a dt stays in [v_min, v_max] (the mask), elementwise."""
-    nxt = v + a * DT
+    nxt = v + a * dt
     return (nxt >= v_min) & (nxt <= v_max)
 
 
-def effective_acceleration(v: FloatArray, a: FloatArray, v_min: float, v_max: float) -> FloatArray:
-    """a where available, else the acceleration reaching the violated bound exactly."""
-    return (np.clip(v + a * DT, v_min, v_max) - v) / DT
+def effective_acceleration(v: FloatArray, a: FloatArray, v_min: float, v_max: float,
+                           dt: float) -> FloatArray:
+    """a where available, else the acceleration reaching the violated bound exactly:
+    (clip(v + a dt, v_min, v_max) - v) / dt."""
+    return (np.clip(v + a * dt, v_min, v_max) - v) / dt
 
 
-def displacement(v: FloatArray, a: FloatArray, tau: FloatArray | float) -> FloatArray:
-    """Distance covered after tau in [0, 1] of a step: v tau dt + a (tau dt)^2 / 2."""
-    s = np.asarray(tau) * DT
-    return v * s + 0.5 * a * s * s
+def step_units(v: FloatArray, a: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """(v dt, a dt^2): speed and acceleration per step, so that the path within a step is
+    s + v dt tau + a dt^2 tau^2 / 2 for the fraction tau of the step."""
+    return v * dt, a * dt * dt
 
 
-def advance(s: FloatArray, v: FloatArray, a: FloatArray) -> tuple[FloatArray, FloatArray]:
+def path_along(v_step: FloatArray, a_step: FloatArray, tau: FloatArray | float) -> FloatArray:
+    """Distance covered after the fraction tau of a step, in step units: v_step tau + a_step tau^2 / 2."""
+    tau = np.asarray(tau)
+    return v_step * tau + 0.5 * a_step * tau * tau
+
+
+def displacement(v: FloatArray, a: FloatArray, tau: FloatArray | float, dt: float) -> FloatArray:
+    """Distance covered after the fraction tau in [0, 1] of a step of dt: v tau dt + a (tau dt)^2 / 2."""
+    return path_along(*step_units(v, a, dt), tau)
+
+
+def advance(s: FloatArray, v: FloatArray, a: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
     """One step of the double integrator: (s + v dt + a dt^2 / 2, v + a dt)."""
-    return s + displacement(v, a, 1.0), v + a * DT
+    return s + displacement(v, a, 1.0, dt), v + a * dt
 
 
-def braking_distance(v: float, decel: float) -> float:
-    """Distance covered while braking at ``decel`` from v to standstill on the lattice:
-    per step a = -min(decel, v), d += v + a / 2 (the double integrator, dt = 1 s)."""
+def braking_distance(v: float, decel: float, dt: float) -> float:
+    """Distance covered while braking at ``decel`` from v to standstill on the lattice: per
+    step a = -min(decel, v / dt) (the last step stops exactly), d += v dt + a dt^2 / 2, v += a dt."""
     d, v = 0.0, float(v)
     while v > 0.0:
-        a = -min(decel, v)
-        d += v + 0.5 * a
-        v += a
+        a = -min(decel, v / dt)
+        d += float(displacement(v, a, 1.0, dt))
+        v += a * dt
     return d
+
+
+def time_step_problem(dt: float, accelerations: Sequence[float], v_min: float, v_max: float) -> str | None:
+    """Why the sampling period dt takes a car off the state lattice, or None if it does not.
+
+    Checked exactly (rational arithmetic on the floats' values): dt > 0; a dt an integer for
+    every a in A; and for every integer speed v in [v_min, v_max] and every a in A the step's
+    position change (v dt + a dt^2 / 2, or dt (v + v') / 2 when a is masked and mapped to the
+    bound v') a multiple of POSITION_LATTICE, computed exactly in floating point too.
+    """
+    if not (math.isfinite(dt) and dt > 0.0):
+        return f"must be a finite number > 0 [s], got {dt!r}"
+    step, lattice = Fraction(dt), Fraction(POSITION_LATTICE)
+    for a in accelerations:
+        change = Fraction(a) * step
+        if change.denominator != 1:
+            return (f"acceleration {a:g} m/s^2 changes the speed by a dt = {float(change):g} m/s per "
+                    f"step, not an integer: speeds must stay on the integer grid level 0 enumerates")
+    for v in range(math.ceil(v_min), math.floor(v_max) + 1):
+        for a in accelerations:
+            v_next = min(max(Fraction(v) + Fraction(a) * step, Fraction(v_min)), Fraction(v_max))
+            exact = step * (v + v_next) / 2  # = v dt + a dt^2 / 2 when a is available
+            a_eff = effective_acceleration(np.float64(v), np.float64(a), v_min, v_max, dt)
+            computed = float(displacement(np.float64(v), a_eff, 1.0, dt))
+            masked = "" if v_next == v + Fraction(a) * step else f" (masked, mapped to the bound {float(v_next):g} m/s)"
+            if (exact / lattice).denominator != 1:
+                return (f"speed {v} m/s with acceleration {a:g} m/s^2{masked} moves the car "
+                        f"{float(exact):g} m in a step, not a multiple of the {POSITION_LATTICE} m "
+                        f"position lattice")
+            if not math.isfinite(computed) or Fraction(computed) != exact:
+                return (f"speed {v} m/s with acceleration {a:g} m/s^2{masked}: the step's position "
+                        f"change {float(exact):g} m is not exact in floating point")
+    return None
 
 
 def toggle_lane(y: FloatArray, change: BoolArray, right_y: float, left_y: float) -> FloatArray:

@@ -1,17 +1,17 @@
 """An animated GIF of a driving episode (matplotlib FuncAnimation + PillowWriter, no ffmpeg).
 
-Between two decision steps each car moves along its exact double-integrator path: with
-dt = 1 s, speed v_k at step k and v_{k+1} at k + 1, the acceleration is a = v_{k+1} - v_k and
-the position along the car's road at the fraction tau of the step is
+Between two decision steps each car moves along its exact double-integrator path: with the
+trace's sampling period dt, speed v_k at step k and v_{k+1} at k + 1, the acceleration is
+a = (v_{k+1} - v_k) / dt and the position along the car's road at the fraction tau of the step is
 
-    s(tau) = s_k + v_k tau + a tau^2 / 2   (+ tau * residual, so that s(1) = s_{k+1} exactly),
+    s(tau) = s_k + v_k dt tau + a dt^2 tau^2 / 2   (+ tau * residual, so that s(1) = s_{k+1} exactly),
 
 the residual being zero for states produced by the model (the road's drawer says which
 coordinate is along each car's road, and its heading). A lane change (an instantaneous
 sideways jump in the model) is drawn as a smooth sideways move over the step, the car turned
-along its path. ``frames_per_step`` frames are drawn per 1 s step (plus the final state),
-so a trace of T steps gives ``T * frames_per_step + 1`` frames; by default the GIF plays in
-real time (fps = frames_per_step).
+along its path. ``frames_per_step`` frames are drawn per step of dt seconds (plus the final
+state), so a trace of T steps gives ``T * frames_per_step + 1`` frames; by default the GIF plays
+in real time (fps = frames_per_step / dt) and its clock shows the time t = step * dt.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from chmpc.viz.roads import RoadDrawer, require_drawer
 from chmpc.viz.scene import (add_car, car_outline, car_windshield, legend_handles, road_view, setup_axes,
                              state_array)
 
-#: Frames drawn per 1 s decision step.
+#: Frames drawn per decision step.
 FRAMES_PER_STEP = 6
 #: Widest window of a strip road's GIF [m]; a longer episode is followed by a moving camera.
 GIF_SPAN = 150.0
@@ -99,7 +99,7 @@ class _FastPillowWriter(PillowWriter):
 
 def interpolate_poses(trace: Trace, drawer: RoadDrawer, frames_per_step: int = FRAMES_PER_STEP,
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """(times, poses): times (F,) in steps, poses (F, 2, 3) of (x, y, heading) per car.
+    """(times, poses): times (F,) in steps (seconds / trace.dt), poses (F, 2, 3) of (x, y, heading) per car.
 
     F = T * frames_per_step + 1; the poses at integer times are the trace's states exactly.
     """
@@ -111,6 +111,7 @@ def interpolate_poses(trace: Trace, drawer: RoadDrawer, frames_per_step: int = F
     base = drawer.headings()
     along = drawer.along_axes()
     taus = np.arange(frames_per_step) / frames_per_step
+    dt = trace.dt
     times, out = [], []
     for k in range(n_steps + 1):
         last = k == n_steps
@@ -127,10 +128,11 @@ def interpolate_poses(trace: Trace, drawer: RoadDrawer, frames_per_step: int = F
                 dlon, dlat = np.ones(1), np.zeros(1)
             else:
                 p1, v1 = s[k + 1, off:off + 2], s[k + 1, off + 2]
-                a = v1 - v0
-                resid = p1[i_lon] - (p0[i_lon] + v0 + 0.5 * a)
-                lon = p0[i_lon] + v0 * tt + 0.5 * a * tt**2 + resid * tt
-                dlon = v0 + a * tt + resid
+                # in step units (per fraction of the step): speed v0 dt, acceleration a dt^2 = (v1 - v0) dt
+                v_step, a_step = v0 * dt, (v1 - v0) * dt
+                resid = p1[i_lon] - (p0[i_lon] + v_step + 0.5 * a_step)
+                lon = p0[i_lon] + v_step * tt + 0.5 * a_step * tt**2 + resid * tt
+                dlon = v_step + a_step * tt + resid
                 jump = p1[i_lat] - p0[i_lat]
                 lat = p0[i_lat] + jump * (3 * tt**2 - 2 * tt**3)
                 dlat = jump * 6 * tt * (1 - tt)
@@ -194,7 +196,7 @@ def _build(trace: Trace, drawer: RoadDrawer, frames_per_step: int, dpi: int,
             glass.set_xy(car_windshield(x, y, h))
         t = times[i]
         step = int(math.floor(t + 1e-9))
-        clock.set_text(f"t = {t:4.1f} s  (step {step})")
+        clock.set_text(f"t = {t * trace.dt:4.1f} s  (step {step})")
         belief.set_text(_belief_text(trace, step))
         if follow:
             mid = 0.5 * (poses[i, 0, 0] + poses[i, 1, 0])
@@ -209,7 +211,7 @@ def _build(trace: Trace, drawer: RoadDrawer, frames_per_step: int, dpi: int,
     fig.canvas.draw()
     fig.set_layout_engine(None)   # None, not "none": a placeholder engine still costs a draw per frame
     update(0)
-    anim = FuncAnimation(fig, update, frames=len(times), interval=1000.0 / frames_per_step,
+    anim = FuncAnimation(fig, update, frames=len(times), interval=1000.0 * trace.dt / frames_per_step,
                          blit=False, repeat=False, cache_frame_data=False)
     return fig, anim, animated, follow
 
@@ -218,11 +220,11 @@ def save_gif(trace: Trace, drawer: RoadDrawer, path: str | Path, fps: float | No
              frames_per_step: int = FRAMES_PER_STEP, dpi: int = 80) -> Path:
     """Write the episode as an animated GIF; returns the path.
 
-    ``fps`` defaults to ``frames_per_step`` (real time: one decision step per second).
+    ``fps`` defaults to ``frames_per_step / trace.dt`` (real time: one decision step per dt seconds).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, anim, animated, follow = _build(trace, drawer, frames_per_step, dpi)
-    writer = _FastPillowWriter(fps=fps or frames_per_step, animated=animated, moving_camera=follow)
+    writer = _FastPillowWriter(fps=fps or frames_per_step / trace.dt, animated=animated, moving_camera=follow)
     anim.save(str(path), writer=writer, dpi=dpi)
     return path
