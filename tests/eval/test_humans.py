@@ -162,7 +162,7 @@ def test_idm_gap_acceptance_at_the_intersection() -> None:
     assert human.acceleration(committed) == pytest.approx(0.0)
     far = np.array([-70.0, 0.0, 8.0, 0.0, -25.0, 4.0])  # 8 s away: gap accepted
     assert human.acceleration(far) > 0.0
-    assert braking_distance(8.0, 4.0) == 8.0 and braking_distance(6.0, 4.0) == 5.0
+    assert braking_distance(8.0, 4.0, 1.0) == 8.0 and braking_distance(6.0, 4.0, 1.0) == 5.0
 
 
 def test_idm_human_stops_before_the_conflict_zone() -> None:

@@ -13,21 +13,23 @@ from chmpc.scenarios.vehicle import (ActionSet, action_sequences, advance, effec
                                    feasible, toggle_lane)
 
 
-@given(s4=st.integers(-400, 400), v=st.integers(0, 14), a=st.sampled_from([-4, -2, -1, 0, 1, 2, 4]))
-def test_advance_is_exact_rational_arithmetic(s4: int, v: int, a: int) -> None:
+@given(s4=st.integers(-400, 400), v=st.integers(0, 14), a=st.sampled_from([-4, -2, -1, 0, 1, 2, 4]),
+       dt=st.sampled_from([1.0, 2.0, 0.5]))
+def test_advance_is_exact_rational_arithmetic(s4: int, v: int, a: int, dt: float) -> None:
     s = s4 / 4
-    s_next, v_next = advance(np.array([s]), np.array([float(v)]), np.array([float(a)]))
-    exact = Fraction(s4, 4) + v + Fraction(a, 2)
+    s_next, v_next = advance(np.array([s]), np.array([float(v)]), np.array([float(a)]), dt)
+    step = Fraction(dt)
+    exact = Fraction(s4, 4) + v * step + a * step * step / 2
     assert Fraction(float(s_next[0])) == exact
-    assert v_next[0] == v + a
+    assert Fraction(float(v_next[0])) == v + a * step
 
 
-@given(v=st.integers(0, 8), a=st.sampled_from([-4, -2, 0, 2, 4]))
-def test_mask_and_equivalent(v: int, a: int) -> None:
-    ok = feasible(np.array([float(v)]), np.array([float(a)]), 0, 8)[0]
-    assert ok == (0 <= v + a <= 8)
-    a_eff = effective_acceleration(np.array([float(v)]), np.array([float(a)]), 0, 8)[0]
-    assert a_eff == (a if ok else min(max(v + a, 0), 8) - v)
+@given(v=st.integers(0, 8), a=st.sampled_from([-4, -2, 0, 2, 4]), dt=st.sampled_from([1.0, 2.0, 0.5]))
+def test_mask_and_equivalent(v: int, a: int, dt: float) -> None:
+    ok = feasible(np.array([float(v)]), np.array([float(a)]), 0, 8, dt)[0]
+    assert ok == (0 <= v + a * dt <= 8)
+    a_eff = effective_acceleration(np.array([float(v)]), np.array([float(a)]), 0, 8, dt)[0]
+    assert a_eff == (a if ok else (min(max(v + a * dt, 0), 8) - v) / dt)
 
 
 def test_toggle_lane_swaps_exactly() -> None:
@@ -46,12 +48,12 @@ def test_action_set_numbering() -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1))
-def test_random_rollouts_stay_on_the_lattice(seed: int) -> None:
+@given(seed=st.integers(0, 2**32 - 1), dt=st.sampled_from([1.0, 2.0, 0.5]))
+def test_random_rollouts_stay_on_the_lattice(seed: int, dt: float) -> None:
     rng = np.random.default_rng(seed)
     for name in ("intersection", "overtaking", "merging"):
-        game = load_scenario(name).game
-        sc = load_scenario(name)
+        sc = load_scenario(name, {"episode": {"dt": dt}})
+        game = sc.game
         x = np.repeat(sc.x0[None, :], 16, axis=0)
         for _ in range(6):
             u1 = rng.integers(0, game.n_actions[0], len(x))

@@ -237,6 +237,59 @@ def test_interpolation_follows_the_double_integrator() -> None:
     assert at_steps[:, :, 2] == pytest.approx(0.0)
 
 
+def two_second_merge() -> Trace:
+    """The merging game at dt = 2 s, rolled by its own step: the ego brakes, then speeds up and
+    changes lane; the human speeds up, then keeps its speed."""
+    game = load_scenario("merging", {"episode": {"dt": 2.0}}).game
+    ego, human = game.cars[0].actions, game.cars[1].actions
+    plan = [((-2.0, False), 2.0), ((2.0, True), 0.0), ((0.0, False), 0.0)]
+    s = np.array([[0.0, RIGHT, 8.0, 0.0, LEFT, 8.0]])
+    states, u1s, u2s = [tuple(s[0])], [], []
+    for (a1, change), a2 in plan:
+        u1 = next(u for u in range(ego.n) if ego.accelerations[u] == a1 and ego.lane_change[u] == change)
+        u2 = human.accelerations.index(a2)
+        s = game.step(s, np.array([u1]), np.array([u2]))
+        states.append(tuple(s[0]))
+        u1s.append(u1)
+        u2s.append(u2)
+    n = len(plan)
+    dec = StepDecision(gamma=((1.0,),), value=0.0, safety=1.0, upper_bound=None, feasible=True)
+    return Trace(levels=(1, 2), true_level=2, seed=0, states=tuple(states), ego_actions=tuple(u1s),
+                 env_actions=tuple(u2s), beliefs=((0.5, 0.5),) * (n + 1), decisions=(dec,) * n,
+                 decision_times=(0.0,) * n, dt=game.dt)
+
+
+def test_interpolation_follows_the_double_integrator_at_the_traces_dt(tmp_path: Path) -> None:
+    """Each frame is the car at time tau dt of its step: s + v tau dt + a (tau dt)^2 / 2 with
+    a = (v' - v) / dt (a dt = 1 reading would put the ego 0.5 m off half-way through a step)."""
+    trace = two_second_merge()
+    frames = 4
+    times, poses = interpolate_poses(trace, MERGING, frames_per_step=frames)
+    s = np.asarray(trace.states)
+    assert len(times) == frames * trace.n_steps + 1
+    for k in range(trace.n_steps):
+        for j in range(frames):
+            t = (j / frames) * trace.dt
+            for car in (0, 1):
+                v0, v1 = s[k, 3 * car + 2], s[k + 1, 3 * car + 2]
+                a = (v1 - v0) / trace.dt
+                assert poses[k * frames + j, car, 0] == pytest.approx(s[k, 3 * car] + v0 * t + 0.5 * a * t * t, abs=1e-12)
+    assert np.array_equal(poses[::frames, :, :2], s[:, [[0, 1], [3, 4]]])
+    path = save_gif(trace, MERGING, tmp_path / "two-seconds.gif", frames_per_step=frames, dpi=30)
+    with Image.open(path) as im:  # real time: a 2 s step over 4 frames is 500 ms a frame
+        assert im.n_frames == frames * trace.n_steps + 1 and im.info["duration"] == 500
+
+
+def test_a_trace_keeps_its_dt_and_an_older_one_reads_as_one_second() -> None:
+    trace = two_second_merge()
+    assert Trace.from_json(trace.to_json()) == trace and Trace.from_json(trace.to_json()).dt == 2.0
+    older = trace.to_dict()
+    del older["dt"]
+    assert Trace.from_dict(older).dt == 1.0
+    with pytest.raises(ValueError, match="dt"):
+        replace(trace, dt=0.0)
+
+
 def test_intersection_interpolation_headings() -> None:
     times, poses = interpolate_poses(intersection_trace(), INTERSECTION, frames_per_step=2)
     assert np.allclose(poses[:, 0, 2], 0.0) and np.allclose(poses[:, 1, 2], math.pi / 2)
