@@ -272,7 +272,8 @@ def at_two_seconds() -> dict[str, Scenario]:
 @pytest.mark.parametrize("player", [1, 2])
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
-def test_level0_matches_brute_force_at_two_seconds(at_two_seconds, name: str, player: int, seed: int) -> None:  # noqa: ANN001
+def test_level0_matches_brute_force_at_two_seconds(at_two_seconds, name: str, player: int,  # noqa: ANN001
+                                                    seed: int) -> None:
     sc = at_two_seconds[name]
     state = random_state(sc, np.random.default_rng(seed))
     pi0 = sc.game.level0_policy(player, state[None, :])[0]

@@ -273,7 +273,8 @@ def test_interpolation_follows_the_double_integrator_at_the_traces_dt(tmp_path: 
             for car in (0, 1):
                 v0, v1 = s[k, 3 * car + 2], s[k + 1, 3 * car + 2]
                 a = (v1 - v0) / trace.dt
-                assert poses[k * frames + j, car, 0] == pytest.approx(s[k, 3 * car] + v0 * t + 0.5 * a * t * t, abs=1e-12)
+                true = s[k, 3 * car] + v0 * t + 0.5 * a * t * t
+                assert poses[k * frames + j, car, 0] == pytest.approx(true, abs=1e-12)
     assert np.array_equal(poses[::frames, :, :2], s[:, [[0, 1], [3, 4]]])
     path = save_gif(trace, MERGING, tmp_path / "two-seconds.gif", frames_per_step=frames, dpi=30)
     with Image.open(path) as im:  # real time: a 2 s step over 4 frames is 500 ms a frame

@@ -108,7 +108,7 @@ class CarModel:
     def __post_init__(self) -> None:
         problem = time_step_problem(self.dt, self.actions.accelerations, self.v_min, self.v_max)
         if problem is not None:
-            raise ConfigError("episode.dt", f"dt = {self.dt!r} s does not keep the car on the state lattice: {problem}")
+            raise ConfigError("episode.dt", f"dt = {self.dt:g} s does not keep the car on the state lattice: {problem}")
 
 
 @dataclass(frozen=True, eq=False)

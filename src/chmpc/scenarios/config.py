@@ -260,4 +260,5 @@ def check_time_step(episode: EpisodeConfig, ego: CarConfig, human: CarConfig) ->
     every a dt an integer, every step's position change a multiple of POSITION_LATTICE."""
     for who, car in (("ego", ego), ("human", human)):
         problem = time_step_problem(episode.dt, car.accelerations, car.v_min, car.v_max)
-        require(problem is None, "episode.dt", f"dt = {episode.dt:g} s does not keep the {who} on the state lattice: {problem}")
+        require(problem is None, "episode.dt",
+                f"dt = {episode.dt:g} s does not keep the {who} on the state lattice: {problem}")

@@ -240,7 +240,8 @@ def min_distance_sq(p1: StepPath, p2: StepPath, lo: FloatArray | float = 0.0,
 def intersection_min_distance_sq(x1: FloatArray, v1: FloatArray, a1: FloatArray, y2: FloatArray,
                                  v2: FloatArray, a2: FloatArray, y1: FloatArray | float = 0.0,
                                  x2: FloatArray | float = 0.0) -> tuple[FloatArray, FloatArray]:
-    """min_distance_sq for the ego heading east along y = y1 and the human north along x = x2."""
+    """min_distance_sq for the ego heading east along y = y1 and the human north along x = x2
+    (speeds and accelerations in step units, as StepPath holds them)."""
     x1, v1, a1, y2, v2, a2, y1, x2 = (np.atleast_1d(b) for b in np.broadcast_arrays(
         *(np.asarray(z, dtype=np.float64) for z in (x1, v1, a1, y2, v2, a2, y1, x2))))
     return min_distance_sq(StepPath(x1, y1, v1, a1, y1, (1.0, 0.0)), StepPath(x2, y2, v2, a2, y2, (0.0, 1.0)))

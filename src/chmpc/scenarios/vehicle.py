@@ -111,12 +111,22 @@ def time_step_problem(dt: float, accelerations: Sequence[float], v_min: float, v
     """
     if not (math.isfinite(dt) and dt > 0.0):
         return f"must be a finite number > 0 [s], got {dt!r}"
-    step, lattice = Fraction(dt), Fraction(POSITION_LATTICE)
+    return _speed_grid_problem(dt, accelerations) or _position_lattice_problem(dt, accelerations, v_min, v_max)
+
+
+def _speed_grid_problem(dt: float, accelerations: Sequence[float]) -> str | None:
+    """The first a in A whose speed change a dt is not an integer."""
     for a in accelerations:
-        change = Fraction(a) * step
+        change = Fraction(a) * Fraction(dt)
         if change.denominator != 1:
             return (f"acceleration {a:g} m/s^2 changes the speed by a dt = {float(change):g} m/s per "
                     f"step, not an integer: speeds must stay on the integer grid level 0 enumerates")
+    return None
+
+
+def _position_lattice_problem(dt: float, accelerations: Sequence[float], v_min: float, v_max: float) -> str | None:
+    """The first (v, a) whose step moves the car off the lattice, or not exactly in floats."""
+    step, lattice = Fraction(dt), Fraction(POSITION_LATTICE)
     for v in range(math.ceil(v_min), math.floor(v_max) + 1):
         for a in accelerations:
             v_next = min(max(Fraction(v) + Fraction(a) * step, Fraction(v_min)), Fraction(v_max))
