@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from chmpc.cli.common import InputError, main, prepare_out_dir, user_errors
 from chmpc.core.errors import ConfigError
-from chmpc.core.trace import Trace
+from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace
 from chmpc.engine.tables import default_cache_dir
 from chmpc.eval import run as run_api
 from chmpc.eval.campaign import EPISODES_FILE
@@ -32,7 +32,7 @@ def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> Non
     definition = get_definition(result.scenario)
     tqdm.write(f"{result.scenario:>12} vs level-{result.human_level}: {definition.describe(result.outcome)}"
                f" [paper: {definition.expected(result.human_level)}: {mark}];"
-               f" belief > 0.9 at {ident}; median decision {result.median_decision_ms:.1f} ms")
+               f" belief > {IDENTIFY_THRESHOLD:g} at {ident}; median decision {result.median_decision_ms:.1f} ms")
     for kind, path in (files or {}).items():
         tqdm.write(f"{'':>14}{kind}: {path}")
 
@@ -140,8 +140,8 @@ def _run_line(run: run_api.ScenarioRun) -> str:
     if run.holds is not None and level is not None:
         line += f" [paper: {definition.expected(level)}: {'holds' if run.holds else 'DOES NOT HOLD'}]"
     if run.learns and level in run.trace.levels:
-        line += ("; belief never > 0.9" if run.identified_at is None
-                 else f"; belief > 0.9 at step {run.identified_at}")
+        line += (f"; belief never > {IDENTIFY_THRESHOLD:g}" if run.identified_at is None
+                 else f"; belief > {IDENTIFY_THRESHOLD:g} at step {run.identified_at}")
     return line + f"; median decision {run.median_decision_ms:.1f} ms"
 
 

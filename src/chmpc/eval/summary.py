@@ -30,6 +30,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from chmpc.core.errors import ConfigError
+from chmpc.core.trace import IDENTIFY_THRESHOLD
 
 #: The standard normal quantile of a two-sided 95% interval.
 Z95 = 1.959963984540054
@@ -302,7 +303,7 @@ def summary_markdown(summary: CampaignSummary) -> str:
     legend = ("Rates with Wilson 95% intervals; means and medians with percentile-bootstrap 95% "
               f"intervals ({BOOTSTRAP_RESAMPLES} resamples of the episodes). Time to complete (steps) is "
               "over the episodes that completed the task; the identify step is the first step with "
-              "belief > 0.9 in the human's true level, over the episodes where that happened "
+              f"belief > {IDENTIFY_THRESHOLD:g} in the human's true level, over the episodes where that happened "
               "(— where undefined: an ego that does not infer the level, or a human outside its K). "
               "Every cell starts from the same episode seeds (common random numbers).")
     lines += ["", legend, ""]

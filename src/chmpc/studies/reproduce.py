@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from chmpc.core.trace import Trace, identification_step
+from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
 from chmpc.engine.agent import CHAgent
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import LevelKHuman, run_episode
@@ -109,7 +109,7 @@ def reproduce(scenarios: Sequence[str] = PAPER_SCENARIOS, levels: Sequence[int] 
 
 def summary_markdown(results: Sequence[CaseResult]) -> str:
     """The six outcomes as a markdown table."""
-    lines = ["| scenario | human | paper's outcome | this run | holds | belief > 0.9 at step | steps | median decision [ms] |",
+    lines = [f"| scenario | human | paper's outcome | this run | holds | belief > {IDENTIFY_THRESHOLD:g} at step | steps | median decision [ms] |",
              "|---|---|---|---|---|---|---|---|"]
     for r in results:
         definition = get_definition(r.scenario)

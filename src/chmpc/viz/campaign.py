@@ -27,6 +27,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from chmpc.eval.summary import CampaignSummary, CellSummary
+from chmpc.core.trace import IDENTIFY_THRESHOLD
 
 #: Colours and markers per ego, in the campaign's order.
 EGO_COLORS = ("#264653", "#e76f51", "#2a9d8f", "#e9c46a", "#6a4c93", "#8ab17d", "#d62828", "#457b9d")
@@ -151,7 +152,7 @@ def plot_identification(summary: CampaignSummary, records: Sequence[Any]) -> Fig
         cells = sorted((c for c in summary.cells if c.human == human), key=lambda c: egos.index(c.ego))
         draw_identification(ax, human, cells, records, last_step)
     axes[0].set_ylabel("episodes identified by step t [%]")
-    fig.suptitle(f"{summary.scenario}: belief > 0.9 in the human's true level "
+    fig.suptitle(f"{summary.scenario}: belief > {IDENTIFY_THRESHOLD:g} in the human's true level "
                  "(where defined: an ego that infers it, a level in K)", fontsize=10)
     fig.tight_layout()
     return fig
