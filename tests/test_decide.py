@@ -37,6 +37,7 @@ from chmpc.engine.decision import (
     best_on_simplex,
     decide,
     decide_paper,
+    fallback_inputs,
     lp_bound,
     multilinear,
     multilinear_grad,
@@ -130,7 +131,9 @@ def test_lp_bound_equals_linprog(fg, level):
 
 # -- the solver on tables --------------------------------------------------------------------
 def _check_decision(d: Decision, f, g, epsilon: float) -> None:
-    """Everything DM_3 promises, checked against brute force and our own linprog."""
+    """Everything DM_3 promises, checked against brute force and our own linprog (the
+    infeasible case: for the safest-then-value fallback, or the lexicographic one where the
+    horizon's safety is all it knows)."""
     level = 1.0 - epsilon
     n, a = f.ndim, f.shape[0]
     assert d.gamma.shape == (n, a)
@@ -231,16 +234,20 @@ def test_solver_at_least_the_best_one_step_mix(fg, epsilon):
         assert d.feasible and d.value >= mix - 1e-7
 
 
-def test_infeasible_returns_the_safest_rule():
+@pytest.mark.parametrize("fallback", ["lexicographic", "safest_then_value"])
+def test_infeasible_returns_the_safest_rule(fallback):
+    """Tables alone (no per-step survival): both fallbacks take the safest, then the best value."""
     f = np.array([[5.0, 1.0], [2.0, 0.0]])
     g = np.array([[0.1, 0.6], [0.6, 0.3]])
-    d = solve_tables(f, g, 0.2)   # needs safety >= 0.8; the best any Gamma reaches is 0.6
+    d = solve_tables(f, g, 0.2, SolverOptions(fallback=fallback))   # needs safety >= 0.8; the best any Gamma reaches is 0.6
     assert d.feasible is False and d.upper_bound is None and d.lower_bound is None
+    assert d.fallback == fallback
     assert d.safety == pytest.approx(0.6, abs=TOL + 1e-12)
     assert d.value == pytest.approx(2.0, abs=1e-7)   # the better of the two safest sequences
     np.testing.assert_allclose(d.gamma, [[0.0, 1.0], [1.0, 0.0]], atol=1e-7)
     assert set(d.to_dict()) == {"gamma", "value", "safety", "upper_bound", "lower_bound", "feasible",
-                                "action"}
+                                "fallback", "action"}
+    assert d.to_dict()["fallback"] == fallback
 
 
 def test_randomization_beats_every_pure_sequence():
@@ -254,7 +261,7 @@ def test_randomization_beats_every_pure_sequence():
 
 
 def test_solver_options_are_validated():
-    for bad in ({"feasibility_tol": -1.0}, {"feasibility_tol": 0.1}, {"max_sweeps": -1}):
+    for bad in ({"feasibility_tol": -1.0}, {"feasibility_tol": 0.1}, {"max_sweeps": -1}, {"fallback": "pray"}):
         with pytest.raises(ValueError):
             SolverOptions(**bad)
 
@@ -278,7 +285,7 @@ def _enumerated_tables(case, x, b):
 def test_decide_on_games_against_brute_force(sc):
     case, x, b, _ = sc
     models = models_of(case)
-    d = decide(models, case.game.row(x), b)
+    d = decide(models, case.game.row(x), b, options=SolverOptions(fallback="safest_then_value"))
     f, g = _enumerated_tables(case, x, b)
     _check_decision(d, f, g, case.spec.epsilon)
     # and the reported numbers are the prediction of the returned Gamma
@@ -294,7 +301,8 @@ def test_decide_is_solve_tables_on_sequence_tables(sc, t):
     models = models_of(case)
     d = decide(models, case.game.row(x), b, t)
     tab = sequence_tables(models, case.game.row(x), b, t)
-    ref = solve_tables(tab.value, tab.safety, case.spec.epsilon)
+    ref = solve_tables(tab.value, tab.safety, case.spec.epsilon,
+                       fallback_inputs=lambda: fallback_inputs(models, case.game.row(x), b, t))
     np.testing.assert_allclose(d.gamma, ref.gamma, atol=1e-12)
     assert d.value == pytest.approx(ref.value, abs=1e-12) and d.feasible == ref.feasible
 
@@ -335,14 +343,22 @@ def test_decision_respects_the_chance_constraint_on_the_fast_prediction(case, da
     models = models_of(case)
     x = data.draw(st.integers(0, case.S - 1))
     b = data.draw(beliefs(len(case.spec.levels)))
-    d = decide(models, case.game.row(x), b)
+    fallback = data.draw(st.sampled_from(["lexicographic", "safest_then_value"]))
+    d = decide(models, case.game.row(x), b, options=SolverOptions(fallback=fallback))
     out = predict(models, case.game.row(x), b, d.gamma)
     tab = sequence_tables(models, case.game.row(x), b)
     if d.feasible:
         assert out.safety >= 1.0 - case.spec.epsilon - TOL - 1e-12
+        assert d.fallback is None
     else:
+        assert d.fallback == fallback
         assert float(tab.safety.max()) < 1.0 - case.spec.epsilon - TOL
-        assert out.safety == pytest.approx(float(tab.safety.max()), abs=TOL + 1e-12)
+        if fallback == "safest_then_value":
+            assert out.safety == pytest.approx(float(tab.safety.max()), abs=TOL + 1e-12)
+        else:  # the lexicographic fallback is pure, and its safety is that of its sequence
+            seq = tuple(int(u) for u in np.argmax(d.gamma, axis=1))
+            assert np.all(d.gamma.max(axis=1) == 1.0)
+            assert out.safety == pytest.approx(float(tab.safety[seq]), abs=1e-12)
     # no rule in a random sample does better than the decision while meeting the constraint
     for _ in range(5):
         g = data.draw(gammas(case.spec.horizon, case.A1))

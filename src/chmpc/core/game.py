@@ -94,6 +94,15 @@ class Game(ABC):
         """
         return None
 
+    def risk_order(self, state: FloatArray, sequences: IntArray) -> FloatArray | None:
+        """Keys ranking the ego's open-loop ``sequences`` (shape (S, N), one row of actions
+        each) from least to most risky at ``state``: shape (S, K), compared lexicographically,
+        smaller first. Where no decision rule meets the chance constraint, the decision's
+        fallback breaks ties in predicted safety with it (then by value). None (the
+        default): no order, the value decides.
+        """
+        return None
+
 
 @dataclass(frozen=True)
 class GameSpec:

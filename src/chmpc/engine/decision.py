@@ -25,8 +25,16 @@ when numba is installed (:mod:`chmpc.engine.solver.numba_backend`), else numpy
 (:mod:`chmpc.engine.solver.numpy_backend`); the tests hold the two to each other. The
 multilinear forms are in :mod:`chmpc.engine.solver.multilinear`, the LP in :mod:`chmpc.engine.solver.lp`.
 
-Where nothing is feasible (max_s G[s] < 1 - epsilon, which is also the largest safety any Gamma
-reaches), the result maximizes safety (and then value) and says feasible=False.
+Masked actions (:meth:`chmpc.core.game.Game.ego_sequences_available`) are excluded from the
+problem, not priced: the rules searched are those whose support holds allowed sequences only
+(:mod:`chmpc.engine.solver.masks`; the bounds are those over the allowed sequences).
+
+Where nothing is feasible (max_s G[s] < 1 - epsilon over the allowed s, which is also the
+largest safety any Gamma reaches), the result says feasible=False and is the fallback of
+``SolverOptions.fallback``: "lexicographic" (the default; :mod:`chmpc.engine.solver.fallback`)
+maximizes P(safe through step 1), then through step 2, ..., through step N, then takes the
+game's least risky sequence (:meth:`chmpc.core.game.Game.risk_order`), then the best value;
+"safest_then_value" maximizes safety, then value.
 :func:`decide_paper` is the paper's own method: SLSQP with finite-difference derivatives from a
 uniform start, each evaluation a forward prediction (Props. 1 and 2).
 """
@@ -34,6 +42,7 @@ uniform start, each evaluation a forward prediction (Props. 1 and 2).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -41,7 +50,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from chmpc.engine.backend import use_compiled
-from chmpc.core.game import FloatArray
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import BoolArray, FloatArray
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.solver.multilinear import (  # noqa: F401  (re-exported: the forms belong to DM_3)
     clip_to_simplices,
@@ -52,8 +62,10 @@ from chmpc.engine.solver.multilinear import (  # noqa: F401  (re-exported: the f
     multilinear_partial,
     pure_gamma,
 )
-from chmpc.engine.prediction.sparse import Prediction, predict, sequence_tables
+from chmpc.engine.prediction.sparse import Prediction, predict, sequence_tables, survival_tables
 from chmpc.engine.solver.backend import solver_backend
+from chmpc.engine.solver.fallback import FALLBACKS, FallbackInputs, lexicographic_sequence
+from chmpc.engine.solver.masks import allowed_table, penalized_tables, repair, support_is_allowed
 from chmpc.engine.solver.lp import best_on_simplex, lp_bound  # noqa: F401  (re-exported: the bound belongs to DM_3)
 from chmpc.engine.solver.search import polish
 
@@ -66,15 +78,21 @@ class SolverOptions:
     backend: "numba" (the compiled loops of :mod:`chmpc.engine.prediction.numba_walk` and
     :mod:`chmpc.engine.solver.numba_backend`, ``pip install 'chmpc[fast]'``), "numpy", or "auto" (numba
     when it is installed). Both compute the same steps; their results can differ in the last
-    bits of sums. (Games whose safe sets change with t are walked in numpy either way.)"""
+    bits of sums. (Games whose safe sets change with t are walked in numpy either way.)
+    fallback: the rule where none is feasible: "lexicographic" (max P(safe through step 1),
+    then through step 2, ..., N, then the game's risk order, then value:
+    :mod:`chmpc.engine.solver.fallback`) or "safest_then_value" (max safety, then value)."""
 
     feasibility_tol: float = 1e-9
     polish: bool = True
     max_sweeps: int = 100
     backend: str = "auto"
+    fallback: str = "lexicographic"
 
     def __post_init__(self) -> None:
         use_compiled(self.backend)  # validates it
+        if self.fallback not in FALLBACKS:
+            raise ConfigError("fallback", f"must be one of {list(FALLBACKS)}, got {self.fallback!r}")
         if not 0.0 <= self.feasibility_tol < 1e-3:
             raise ValueError(f"feasibility_tol must be in [0, 1e-3), got {self.feasibility_tol}")
         if self.max_sweeps < 0:
@@ -88,7 +106,9 @@ class Decision:
     gamma: (N, |U^1|) rows in the simplex; value and safety: of gamma (Props. 1 and 2);
     upper_bound: the LP bound over all distributions on sequences (None when infeasible);
     lower_bound: the best feasible pure sequence's value (None when infeasible);
-    feasible: safety >= 1 - epsilon (to feasibility_tol); action: the most likely action of gamma_0.
+    feasible: safety >= 1 - epsilon (to feasibility_tol); fallback: the ``SolverOptions.fallback``
+    that chose gamma where nothing is feasible (None when feasible); action: the most likely
+    action of gamma_0.
     """
 
     gamma: FloatArray
@@ -97,6 +117,7 @@ class Decision:
     upper_bound: float | None
     lower_bound: float | None
     feasible: bool
+    fallback: str | None = None
     action: int = field(init=False)
 
     def __post_init__(self) -> None:
@@ -110,16 +131,27 @@ class Decision:
     def to_dict(self) -> dict:
         return {"gamma": self.gamma.tolist(), "value": self.value, "safety": self.safety,
                 "upper_bound": self.upper_bound, "lower_bound": self.lower_bound,
-                "feasible": self.feasible, "action": self.action}
+                "feasible": self.feasible, "fallback": self.fallback, "action": self.action}
 
 
-def solve_tables(f: FloatArray, g: FloatArray, epsilon: float,
-                 options: SolverOptions = SolverOptions()) -> Decision:
-    """DM_3 on precomputed tables F (values) and G (safety) of all pure sequences."""
+def solve_tables(f: FloatArray, g: FloatArray, epsilon: float, options: SolverOptions = SolverOptions(),
+                 allowed: BoolArray | None = None,
+                 fallback_inputs: Callable[[], FallbackInputs] | None = None) -> Decision:
+    """DM_3 on precomputed tables F (values) and G (safety) of all pure sequences.
+
+    ``allowed``: which sequences the rule's support may hold (F's shape, or flat in C order;
+    None: all), as :meth:`chmpc.core.game.Game.ego_sequences_available`. ``fallback_inputs``:
+    called only where nothing is feasible and the fallback is "lexicographic", for the
+    per-step survival tables and the risk order; None: only G is known, so the chain is
+    P_N alone (then value decides)."""
     level = 1.0 - epsilon  # as GameSpec.safety_level
-    if not float(g.max()) >= level - options.feasibility_tol:
-        return _most_safe(f, g, options)
-    return _solve_at_level(f, g, level, options)
+    mask = allowed_table(allowed, f.shape)
+    reach = float(g.max() if mask is None else g[mask].max())
+    if not reach >= level - options.feasibility_tol:
+        return _fallback(f, g, mask, reach, options, fallback_inputs)
+    if mask is None:
+        return _solve_at_level(f, g, level, options)
+    return _solve_allowed(f, g, mask, level, options)
 
 
 def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverOptions) -> Decision:
@@ -136,20 +168,66 @@ def _solve_at_level(f: FloatArray, g: FloatArray, level: float, options: SolverO
                     feasible=True)
 
 
-def _most_safe(f: FloatArray, g: FloatArray, options: SolverOptions) -> Decision:
-    """Nothing is feasible: the safest rule (max_s G[s] is the best any Gamma reaches), best value among those."""
-    exact = SolverOptions(feasibility_tol=0.0, polish=options.polish,
-                          max_sweeps=options.max_sweeps, backend=options.backend)
-    inner = _solve_at_level(f, g, float(g.max()), exact)
-    return Decision(gamma=inner.gamma, value=inner.value, safety=inner.safety,
-                    upper_bound=None, lower_bound=None, feasible=False)
+def _solve_allowed(f: FloatArray, g: FloatArray, allowed: BoolArray, level: float,
+                   options: SolverOptions) -> Decision:
+    """:func:`_solve_at_level` over the rules whose support holds allowed sequences only: the
+    search on the penalized tables (whose LP bound and best pure sequence are those of the
+    allowed sequences), its rule verified and, if its support holds a disallowed sequence,
+    repaired (:mod:`chmpc.engine.solver.masks`)."""
+    f_pen, g_pen = penalized_tables(f, g, allowed)
+    found = _solve_at_level(f_pen, g_pen, level, options)
+    gamma = found.gamma
+    if not support_is_allowed(gamma, allowed):
+        gamma = repair(f, g, allowed, gamma, level, options.feasibility_tol, options.max_sweeps)
+    if not support_is_allowed(gamma, allowed):
+        raise AssertionError("the decision's support holds a masked sequence")
+    value, safety = (float(x[0]) for x in solver_backend(options.backend).evaluate_many(f, g, gamma[None]))
+    return Decision(gamma=gamma, value=value, safety=safety, upper_bound=found.upper_bound,
+                    lower_bound=found.lower_bound, feasible=True)
+
+
+def _fallback(f: FloatArray, g: FloatArray, allowed: BoolArray | None, reach: float, options: SolverOptions,
+              inputs: Callable[[], FallbackInputs] | None) -> Decision:
+    """Nothing is feasible (``reach``: the largest safety of an allowed sequence, also the
+    largest any allowed Gamma reaches): the rule of ``options.fallback``, feasible=False."""
+    if options.fallback == "safest_then_value":
+        exact = SolverOptions(feasibility_tol=0.0, polish=options.polish, max_sweeps=options.max_sweeps,
+                              backend=options.backend, fallback=options.fallback)
+        inner = (_solve_at_level(f, g, reach, exact) if allowed is None
+                 else _solve_allowed(f, g, allowed, reach, exact))
+        gamma, value, safety = inner.gamma, inner.value, inner.safety
+    else:
+        known = FallbackInputs(survival=(g,)) if inputs is None else inputs()
+        best = lexicographic_sequence(f, known, allowed, options.feasibility_tol)
+        gamma = pure_gamma(np.unravel_index(best, f.shape), f.shape[0])
+        value, safety = float(f.ravel()[best]), float(g.ravel()[best])
+    return Decision(gamma=gamma, value=value, safety=safety, upper_bound=None, lower_bound=None,
+                    feasible=False, fallback=options.fallback)
+
+
+def fallback_inputs(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
+                    levels: tuple[int, ...] | None = None) -> FallbackInputs:
+    """The lexicographic fallback's inputs at ``state``: the survival tables S_1..S_N
+    (:func:`chmpc.engine.prediction.sparse.survival_tables`) and the game's risk order of every
+    ego sequence (:meth:`chmpc.core.game.Game.risk_order`)."""
+    a1, n = models.graph.n_actions[0], models.spec.horizon
+    sequences = np.indices((a1,) * n).reshape(n, -1).T  # C order: u_0 most significant
+    row = np.asarray(state, dtype=np.float64).reshape(-1)
+    risk = models.game.risk_order(row, np.ascontiguousarray(sequences, dtype=np.int64))
+    return FallbackInputs(survival=survival_tables(models, state, belief, t, levels),
+                          risk=None if risk is None else np.asarray(risk, dtype=np.float64))
 
 
 def decide(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
            options: SolverOptions = SolverOptions(), levels: tuple[int, ...] | None = None) -> Decision:
-    """Solve DM_3 at ``state`` at time t with ``belief`` over ``levels`` (the spec's K by default)."""
+    """Solve DM_3 at ``state`` at time t with ``belief`` over ``levels`` (the spec's K by default),
+    over the rules that use the ego's available sequences only
+    (:meth:`chmpc.core.game.Game.ego_sequences_available`)."""
     tables = sequence_tables(models, state, belief, t, levels, backend=options.backend)
-    return solve_tables(tables.value, tables.safety, models.spec.epsilon, options)
+    row = np.asarray(state, dtype=np.float64).reshape(-1)
+    allowed = models.game.ego_sequences_available(row, models.spec.horizon)
+    return solve_tables(tables.value, tables.safety, models.spec.epsilon, options, allowed,
+                        lambda: fallback_inputs(models, state, belief, t, levels))
 
 
 def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,

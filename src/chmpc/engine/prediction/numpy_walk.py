@@ -62,6 +62,21 @@ def _tables_walk(models: LevelKModels, e: Entries, t: int) -> tuple[FloatArray, 
     raise AssertionError("unreachable")
 
 
+def survival_walk(models: LevelKModels, e: Entries, t: int) -> tuple[FloatArray, ...]:
+    """P(safe at steps 1..k) of every pure ego prefix of length k, for k = 1..N (Prop. 2 cut
+    at step k): the k-th array flat in C order (|U^1|^k numbers). The walk of
+    :func:`_tables_walk`, read at every step; its last array is that walk's safety."""
+    n_h = models.spec.horizon
+    a1 = models.graph.n_actions[0]
+    out = []
+    for tau in range(n_h):
+        _, survive, pi2 = _step_terms(models, e, t + tau)
+        out.append(_sum_by_prefix(e.prefix, (e.p * e.alive)[:, None] * survive, a1**tau).ravel())
+        if tau < n_h - 1:
+            e = _branch(models, e, pi2, t + tau, None, merge_above(tau, n_h))
+    return tuple(out)
+
+
 def _step_terms(models: LevelKModels, e: Entries, t: int) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Per entry: the expected one-step reward and the chance the step stays safe, per ego
     action, and pi^{2,sigma}(x, .), each against the entry's own level."""

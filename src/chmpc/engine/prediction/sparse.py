@@ -32,6 +32,7 @@ import numpy as np
 
 from chmpc.core.game import FloatArray
 from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.prediction import numpy_walk
 from chmpc.engine.prediction.backend import walk_backend
 from chmpc.engine.prediction.entries import initial_entries
 
@@ -78,3 +79,16 @@ def sequence_tables(models: LevelKModels, state: FloatArray, belief: FloatArray,
     start = initial_entries(models, state, belief, levels)
     value, safety = walk_backend(models, backend).walk(models, start, t, None)
     return SequenceTables(value=value.reshape(shape), safety=safety.reshape(shape))
+
+
+def survival_tables(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
+                    levels: tuple[int, ...] | None = None) -> tuple[FloatArray, ...]:
+    """S_1..S_N: S_k[s] = P(safe at steps 1..k | pure ego sequence s) (Prop. 2 cut at step k),
+    each of shape (|U^1|,)*N (constant in s_k..s_{N-1}); S_N is the safety of
+    :func:`sequence_tables`. Always the numpy walk (:func:`chmpc.engine.prediction.numpy_walk.survival_walk`):
+    it is needed only where no rule is feasible."""
+    a1, n_h = models.graph.n_actions[0], models.spec.horizon
+    start = initial_entries(models, state, belief, levels)
+    by_prefix = numpy_walk.survival_walk(models, start, t)
+    return tuple(np.broadcast_to(s.reshape((a1,) * k + (1,) * (n_h - k)), (a1,) * n_h).copy()
+                 for k, s in enumerate(by_prefix, start=1))
