@@ -100,20 +100,24 @@ class MaximinAgent(_FixedRuleAgent):
     sum_tau lambda^tau R^1, among the ego sequences that stay safe against every environment
     sequence (the hard constraint, Eq. constraint_1, held robustly). When no ego sequence is
     robustly safe, the one safe against the most environment sequences is chosen (then the
-    best worst-case value), and feasible is False."""
+    best worst-case value), and feasible is False. Only the ego's available sequences
+    (:meth:`chmpc.core.game.Game.ego_sequences_available`) take part."""
 
     def decide(self) -> PlanDecision:
         if self.state is None:
             raise RuntimeError("call reset(state) before decide()")
         value, safe = open_loop_tables(self.models, self.state, self.t)
+        n, a1 = self.models.spec.horizon, self.models.graph.n_actions[0]
+        available = self.models.game.ego_sequences_available(self.state, n)
+        ok = np.ones(len(value), dtype=np.bool_) if available is None else np.asarray(available).reshape(-1)
         worst = value.min(axis=1)
         safe_count = safe.sum(axis=1)
-        robust = safe_count == safe.shape[1]
+        robust = (safe_count == safe.shape[1]) & ok
         if robust.any():
             best = int(np.flatnonzero(robust)[np.argmax(worst[robust])])
         else:
-            best = int(np.lexsort((-worst, -safe_count))[0])
-        n, a1 = self.models.spec.horizon, self.models.graph.n_actions[0]
+            candidates = np.flatnonzero(ok)
+            best = int(candidates[np.lexsort((-worst[candidates], -safe_count[candidates]))[0]])
         gamma = np.zeros((n, a1))
         gamma[np.arange(n), np.unravel_index(best, (a1,) * n)] = 1.0
         self.last_decision = PlanDecision(gamma=gamma, value=float(worst[best]),
