@@ -95,8 +95,13 @@ def test_reproduce_writes_every_case_and_a_summary_of_six_holding_rows(tmp_path:
     cells = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
     assert [(c[0], c[1]) for c in cells] == [(n, f"level-{k}") for n in SCENARIO_NAMES for k in HUMAN_LEVELS]
     assert all(c[4] == "yes" for c in cells), rows
+    header = [c.strip() for c in (out / "summary.md").read_text().splitlines()[0].strip("|").split("|")]
+    infeasible = header.index("infeasible decisions")
     for name in SCENARIO_NAMES:
         assert_png(out / f"{name}-figure.png")
         for k in HUMAN_LEVELS:
-            assert Trace.load(out / f"{name}-level{k}.json").true_level == k
+            trace = Trace.load(out / f"{name}-level{k}.json")
+            assert trace.true_level == k
+            row = cells[[(c[0], c[1]) for c in cells].index((name, f"level-{k}"))]
+            assert row[infeasible] == str(trace.infeasible_decisions)
     assert "note:" not in result.stderr

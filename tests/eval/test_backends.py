@@ -38,6 +38,8 @@ class StubRecord:
     time_to_complete: int | None
     cumulative_reward: float
     identify_step: int | None
+    infeasible_decisions: int
+    masked_actions: int
     decision_times_ms: tuple[float, ...]
 
     def to_row(self) -> dict[str, Any]:
@@ -55,7 +57,8 @@ class StubRecord:
         return cls(row["scenario"], row["ego"], row["human"], int(row["episode"]), int(row["seed"]),
                    int(row["steps"]), row["collision"] == "True", float(row["violation_rate"]),
                    row["success"] == "True", opt(row["time_to_complete"]), float(row["cumulative_reward"]),
-                   opt(row["identify_step"]), tuple(json.loads(row["decision_times_ms"])))
+                   opt(row["identify_step"]), int(row["infeasible_decisions"]), int(row["masked_actions"]),
+                   tuple(json.loads(row["decision_times_ms"])))
 
 
 class StubCache:
@@ -75,6 +78,7 @@ def stub_record(scenario: str, ego: str, human: str, episode: int, seed: int, ca
                       float(rng.integers(0, steps + 1)) / steps, success,
                       int(rng.integers(1, steps + 1)) if success else None, float(rng.normal(10.0, 3.0)),
                       int(rng.integers(0, steps)) if rng.random() < 0.6 else None,
+                      int(rng.integers(0, steps + 1)) if rng.random() < 0.3 else 0, 0,
                       tuple(1000.0 * (time.perf_counter() % 1e-3) for _ in range(steps)))
 
 

@@ -18,6 +18,7 @@ from chmpc.core.errors import ConfigError
 from chmpc.eval.campaign import (EPISODES_FILE, SPEC_FILE, SUMMARY_JSON, SUMMARY_MD, CampaignResult,
                                  CampaignSpec, episode_seeds, identifiable_cells, pending_tasks,
                                  run_campaign)
+from chmpc.eval.episode import EpisodeRecord
 from chmpc.eval.summary import (Estimate, bootstrap_estimate, cell_rng, row_mean, summarize,
                                 summary_markdown, wilson_interval)
 from chmpc.viz.campaign import IDENTIFICATION_PNG, SUCCESS_PNG, identified_by_step
@@ -211,6 +212,46 @@ def test_a_corrupt_row_is_refused(serial: CampaignResult, tmp_path: Path) -> Non
     (out / EPISODES_FILE).write_text("".join(lines))
     with pytest.raises(ConfigError, match="line 4"):
         run_campaign(tiny(out))
+
+
+def test_summaries_count_infeasible_decisions_and_masked_actions() -> None:
+    """Per cell: infeasible decisions per episode (mean), the fraction of episodes with any
+    (Wilson), the masked actions in all; in the table and the JSON."""
+    base = dict(scenario="intersection", ego="ch", human="1", seed=5, steps=4, collision=False,
+                violation_rate=0.0, success=False, time_to_complete=None, cumulative_reward=1.0,
+                identify_step=None, decision_times_ms=(1.0,) * 4)
+    counts = [(0, 0), (2, 0), (0, 1), (3, 0)]
+    records = [EpisodeRecord(**base, episode=i, infeasible_decisions=k, masked_actions=m)
+               for i, (k, m) in enumerate(counts)]
+    summary = summarize(records, "intersection", [("ch", "1")], 4, 0)
+    cell = summary.cell("ch", "1")
+    assert cell.infeasible_per_episode.value == 1.25 and cell.infeasible_episodes == 2
+    assert (cell.infeasible_fraction.low, cell.infeasible_fraction.high) == wilson_interval(2, 4)
+    assert cell.infeasible_fraction.value == 0.5 and cell.masked_actions == 1
+    row = next(line for line in summary.markdown().splitlines() if line.startswith("| ch "))
+    columns = [c.strip() for c in row.strip("|").split("|")]
+    header = [c.strip() for c in summary.markdown().splitlines()[2].strip("|").split("|")]
+    at = {name: columns[i] for i, name in enumerate(header)}
+    assert at["infeasible decisions / episode [95% CI]"].startswith("1.25 [")
+    assert at["episodes with infeasible % [95% CI]"].startswith("50.0 [") and at["masked actions"] == "1"
+    assert header[-1].startswith("decision ms")  # the timing column stays last
+    payload = summary.to_dict()["cells"][0]
+    assert payload["infeasible_episodes"] == 2 and payload["masked_actions"] == 1
+    assert payload["infeasible_per_episode"]["value"] == 1.25
+
+
+def test_an_episodes_file_of_the_older_format_is_refused(serial: CampaignResult, tmp_path: Path) -> None:
+    out = tmp_path / "older"
+    shutil.copytree(serial.spec.out, out)
+    rows = csv_rows(out / EPISODES_FILE)
+    header = [c for c in rows[0] if c not in ("infeasible_decisions", "masked_actions")]
+    with (out / EPISODES_FILE).open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    with pytest.raises(ConfigError, match="missing columns infeasible_decisions, masked_actions") as err:
+        run_campaign(tiny(out))
+    assert err.value.field == "out"
 
 
 def test_summaries_ignore_the_order_of_records(serial: CampaignResult) -> None:

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,8 +14,9 @@ import pytest
 from chmpc import ConfigError
 from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
 from chmpc.eval.egos import UndefinedEgoError
-from chmpc.eval.episode import (ROW_COLUMNS, EpisodeRecord, ModelCache, completion_step, pair_defined,
-                                paper_return, record_from_trace, run_record, simulate_record,
+from chmpc.eval.campaign import episode_seeds
+from chmpc.eval.episode import (ROW_COLUMNS, EpisodeRecord, ModelCache, completion_step, masked_actions,
+                                pair_defined, paper_return, record_from_trace, run_record, simulate_record,
                                 step_safety)
 from chmpc.scenarios import get_definition
 from chmpc.scenarios.intersection import IntersectionStarts
@@ -121,6 +123,26 @@ def test_metrics_detect_a_collision_at_the_intersection() -> None:
     assert rec.time_to_complete == 3 and not rec.success  # crossed (x = 8 >= 6), but collided
     assert rec.cumulative_reward == -8.0 + 0.0 + 8.0  # R^1 = s^{1,x} at x_1..x_3
     assert rec.decision_times_ms == (1.0, 1.0, 1.0) and rec.episode == 4 and rec.seed == 99
+    assert rec.infeasible_decisions == 0 and rec.masked_actions == 0  # decisions that do not say
+
+
+def test_infeasible_decisions_and_masked_actions_are_counted() -> None:
+    """At the top speed 8 m/s accelerating is masked: +2 applied there is counted, as are the
+    decisions that say they found no feasible rule."""
+    sc = load_scenario("intersection")
+    game = sc.game
+    up, keep, hold = _action(game.cars[0], 2.0), _action(game.cars[0], 0.0), _action(game.cars[1], 0.0)
+    plain = _trace(game, [-40.0, 0.0, 8.0, 0.0, -40.0, 6.0], [keep, up, up, keep], [hold] * 4)
+    said = [StepDecision(gamma=((1.0,),), value=0.0, safety=s, upper_bound=None, feasible=f)
+            for s, f in ((1.0, True), (0.2, False), (0.0, False), (None, None))]
+    trace = replace(plain, decisions=tuple(said))
+    assert trace.infeasible_decisions == 2 and plain.infeasible_decisions == 0
+    rec = record_from_trace(sc, "ch", "1", 0, 0, trace, learns=True)
+    assert rec.infeasible_decisions == 2 and rec.masked_actions == 2
+    assert masked_actions(game, trace.states, trace.ego_actions) == 2
+    assert masked_actions(game, trace.states[:1], ()) == 0
+    slow = _trace(game, [-40.0, 0.0, 4.0, 0.0, -40.0, 6.0], [up, up, keep], [hold] * 3)
+    assert masked_actions(game, slow.states, slow.ego_actions) == 0  # 4 -> 6 -> 8 m/s: within the bounds
 
 
 def test_a_collision_between_samples_is_detected() -> None:
@@ -182,6 +204,22 @@ def test_step_safety_matches_the_game(scenario: str) -> None:
 
 
 # -- run_record ----------------------------------------------------------------------------------
+def test_the_documented_episode_applies_no_masked_action(cache: ModelCache) -> None:
+    """The intersection episode 54 of a campaign of root seed 0, CH vs level-1, once took
+    +4 m/s^2 at 5 m/s (masked by the speed bound) to meet the chance constraint. Every
+    applied action is available now, and the record counts no masked action."""
+    seed = episode_seeds(0, 55)[54]
+    rec, trace = simulate_record("intersection", "ch", "1", 54, seed, cache)
+    game = load_scenario("intersection").game
+    states = np.asarray(trace.states)
+    for x, u in zip(states, trace.ego_actions):
+        assert game.available_actions(1, x[None])[0, u], (x, u)
+    for x, d in zip(states, trace.decisions):
+        assert np.all(np.asarray(d.gamma)[0][~game.available_actions(1, x[None])[0]] == 0.0)
+    assert rec.masked_actions == 0 and rec.infeasible_decisions == trace.infeasible_decisions
+
+
+
 def test_run_record_is_a_function_of_its_arguments(cache: ModelCache) -> None:
     first = run_record("intersection", "ch", "2", 3, 1234, cache)
     again = run_record("intersection", "ch", "2", 3, 1234, cache)
@@ -235,14 +273,15 @@ def test_model_cache_shares_and_trims() -> None:
 def _record(**changes) -> EpisodeRecord:
     base = dict(scenario="merging", ego="ch", human="lk2-cold", episode=17, seed=2**40 + 3, steps=3,
                 collision=False, violation_rate=1 / 3, success=True, time_to_complete=3,
-                cumulative_reward=160.1 + 1e-13, identify_step=None,
+                cumulative_reward=160.1 + 1e-13, identify_step=None, infeasible_decisions=1, masked_actions=0,
                 decision_times_ms=(12.345678901234567, 0.1, 3e-5))
     return EpisodeRecord(**{**base, **changes})
 
 
 def test_row_round_trip() -> None:
     for rec in (_record(), _record(success=False, time_to_complete=None, identify_step=2, collision=True),
-                _record(steps=0, decision_times_ms=(), time_to_complete=0, violation_rate=0.0)):
+                _record(steps=0, decision_times_ms=(), time_to_complete=0, violation_rate=0.0,
+                        infeasible_decisions=0)):
         row = rec.to_row()
         assert tuple(row) == ROW_COLUMNS
         assert all(v is None or isinstance(v, (str, int, float, bool)) for v in row.values())
@@ -255,9 +294,19 @@ def test_row_round_trip() -> None:
         writer.writerow(row)
         read = next(csv.DictReader(io.StringIO(buf.getvalue())))
         assert EpisodeRecord.from_row(read) == rec
-        framed = {k: (math.nan if v is None else float(v) if k in ("episode", "steps") else v)
+        framed = {k: (math.nan if v is None else float(v) if k in ("episode", "steps", "masked_actions") else v)
                   for k, v in row.items()}  # as a data frame gives it back
         assert EpisodeRecord.from_row(framed) == rec
+
+
+def test_a_row_of_the_older_format_names_the_missing_column() -> None:
+    """A CSV written before the infeasible and masked counts existed is refused clearly."""
+    row = _record().to_row()
+    for gone in (("infeasible_decisions",), ("masked_actions",), ("infeasible_decisions", "masked_actions")):
+        old = {k: v for k, v in row.items() if k not in gone}
+        with pytest.raises(ConfigError, match="missing column") as err:
+            EpisodeRecord.from_row(old)
+        assert err.value.field == f"record.{gone[0]}" and all(g in err.value.problem for g in gone)
 
 
 def test_record_validation() -> None:
@@ -273,6 +322,11 @@ def test_record_validation() -> None:
         _record(ego="nobody")
     with pytest.raises(ConfigError, match="missing"):
         EpisodeRecord.from_row({"scenario": "merging"})
+    for name in ("infeasible_decisions", "masked_actions"):
+        with pytest.raises(ConfigError, match=name):
+            _record(**{name: 4})  # more than the 3 steps
+        with pytest.raises(ConfigError, match=name):
+            _record(**{name: -1})
     coerced = _record(seed=np.uint64(2**63 + 5), steps=np.int64(3), violation_rate=0, cumulative_reward=np.float32(2.5),
                       decision_times_ms=[1, 2.0, np.float64(3.0)])
     assert coerced.seed == 2**63 + 5 and type(coerced.seed) is int and type(coerced.steps) is int

@@ -75,6 +75,12 @@ class Trace:
     def n_steps(self) -> int:
         return len(self.ego_actions)
 
+    @property
+    def infeasible_decisions(self) -> int:
+        """How many decisions met no rule satisfying the chance constraint (feasible False;
+        a decision that does not say, feasible None, is not counted)."""
+        return sum(d.feasible is False for d in self.decisions)
+
     def without_times(self) -> Trace:
         """The same trace with decision times zeroed: what a seed determines bit for bit."""
         return Trace(**{**self._fields(), "decision_times": tuple(0.0 for _ in self.decision_times)})

@@ -26,7 +26,12 @@ The metrics (see :class:`EpisodeRecord`) are computed from the trace:
   collision and mask penalties. It grows with the episode's length (an episode ends when
   the task is over), so compare it between controllers with care;
 - identify_step: the first step t with b_t(sigma) > 0.9 for the human's true level sigma,
-  for an ego that infers the level (the CH ego) when sigma is in its K; else None.
+  for an ego that infers the level (the CH ego) when sigma is in its K; else None;
+- infeasible_decisions: the decisions where no rule met the chance constraint (the
+  decision's fallback chose the action; :attr:`chmpc.core.trace.Trace.infeasible_decisions`);
+- masked_actions: the applied ego actions that ``game.available_actions(1, state)`` masks (an
+  acceleration leaving the speed bounds). The decisions exclude them, so this must be 0: any
+  other count is a defect.
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ from chmpc.scenarios.starts import sample_start
 from chmpc.core.errors import ConfigError
 from chmpc.eval.egos import EGO_NAMES, ego_defined, ego_learns, make_ego
 from chmpc.eval.humans import HUMAN_NAMES, VARIANTS, human_true_level, load_variant, make_human
-from chmpc.core.game import BoolArray, FloatArray
+from chmpc.core.game import BoolArray, FloatArray, Game
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import run_episode
 from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
@@ -130,8 +135,9 @@ class EpisodeRecord:
     step; violation_rate: fraction of steps with Omega violated; success: task done and no
     collision; time_to_complete: step the task was done (None: never); cumulative_reward:
     sum of the paper's R^1 over the steps; identify_step: first step with belief > 0.9 in the
-    true level (None: never, not in K, or an ego that does not infer it); decision_times_ms:
-    one wall-clock time per decision [ms].
+    true level (None: never, not in K, or an ego that does not infer it);
+    infeasible_decisions: decisions with no feasible rule; masked_actions: applied ego actions
+    the game masks (a defect: must be 0); decision_times_ms: one wall-clock time per decision [ms].
     """
 
     scenario: str
@@ -146,6 +152,8 @@ class EpisodeRecord:
     time_to_complete: int | None
     cumulative_reward: float
     identify_step: int | None
+    infeasible_decisions: int
+    masked_actions: int
     decision_times_ms: tuple[float, ...]
 
     def __post_init__(self) -> None:
@@ -157,6 +165,10 @@ class EpisodeRecord:
         for name in ("episode", "seed", "steps"):
             value = getattr(self, name)
             _require(is_int(value) and value >= 0, name, f"must be an integer >= 0, got {value!r}")
+        for name in ("infeasible_decisions", "masked_actions"):
+            value = getattr(self, name)
+            _require(is_int(value) and 0 <= value <= self.steps, name,
+                     f"must be an integer in [0, {self.steps}], got {value!r}")
         for name in ("collision", "success"):
             _require(isinstance(getattr(self, name), bool), name, f"must be a bool, got {getattr(self, name)!r}")
         _require(isinstance(self.violation_rate, float) and 0.0 <= self.violation_rate <= 1.0,
@@ -176,7 +188,8 @@ class EpisodeRecord:
 
     def _coerce(self) -> None:
         """numpy scalars to Python ones, integers to floats where a float is meant."""
-        for name in ("episode", "seed", "steps", "time_to_complete", "identify_step"):
+        for name in ("episode", "seed", "steps", "time_to_complete", "identify_step", "infeasible_decisions",
+                     "masked_actions"):
             value = getattr(self, name)
             if isinstance(value, np.integer):
                 object.__setattr__(self, name, int(value))
@@ -207,7 +220,9 @@ class EpisodeRecord:
         """The inverse of :meth:`to_row`; also reads the same row back from a CSV file (every
         value a string, "" for None) or a data frame (NaN for None, integers as floats)."""
         missing = [c for c in ROW_COLUMNS if c not in row]
-        _require(not missing, "row", f"missing columns {missing}")
+        _require(not missing, missing[0] if missing else "row",
+                 f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} (a row of an older "
+                 f"format?); expected the columns {list(ROW_COLUMNS)}")
         times = row["decision_times_ms"]
         parsed = json.loads(times) if isinstance(times, str) else list(times)
         return cls(scenario=str(row["scenario"]), ego=str(row["ego"]), human=str(row["human"]),
@@ -219,6 +234,8 @@ class EpisodeRecord:
                    time_to_complete=_to_opt_int(row["time_to_complete"], "time_to_complete"),
                    cumulative_reward=_to_float(row["cumulative_reward"], "cumulative_reward"),
                    identify_step=_to_opt_int(row["identify_step"], "identify_step"),
+                   infeasible_decisions=_to_int(row["infeasible_decisions"], "infeasible_decisions"),
+                   masked_actions=_to_int(row["masked_actions"], "masked_actions"),
                    decision_times_ms=tuple(_to_float(v, "decision_times_ms") for v in parsed))
 
 
@@ -306,6 +323,17 @@ def paper_return(game: DrivingGame, states: FloatArray) -> float:
     return float(np.sum(game.progress(1, s[1:, 0], s[1:, 1]))) if len(s) > 1 else 0.0
 
 
+def masked_actions(game: Game, states: FloatArray, ego_actions: Any) -> int:
+    """How many of the applied ego actions ``game.available_actions(1, x_t)`` masks at their
+    states (``states`` has one row more than there are actions)."""
+    u1 = np.asarray(ego_actions, dtype=np.int64).reshape(-1)
+    if not len(u1):
+        return 0
+    s = np.asarray(states, dtype=np.float64).reshape(-1, game.state_dim)[: len(u1)]
+    available = game.available_actions(1, s)
+    return int(np.count_nonzero(~available[np.arange(len(u1)), u1]))
+
+
 def record_from_trace(scenario: Scenario, ego: str, human: str, episode: int, seed: int,
                       trace: Trace, learns: bool) -> EpisodeRecord:
     """The record of a finished episode (``learns``: the ego infers the human's level)."""
@@ -320,6 +348,8 @@ def record_from_trace(scenario: Scenario, ego: str, human: str, episode: int, se
         collision=collision, violation_rate=float((~omega_ok).sum() / steps) if steps else 0.0,
         success=done_at is not None and not collision, time_to_complete=done_at,
         cumulative_reward=paper_return(scenario.game, trace.states), identify_step=identify,
+        infeasible_decisions=trace.infeasible_decisions,
+        masked_actions=masked_actions(scenario.game, trace.states, trace.ego_actions),
         decision_times_ms=tuple(1000.0 * float(t) for t in trace.decision_times))
 
 
@@ -368,6 +398,6 @@ def _check_names(scenario: str, ego: str, human: str) -> None:
         raise ConfigError("human", f"unknown human {human!r}; expected one of {list(HUMAN_NAMES)}")
 
 
-__all__ = ["EpisodeRecord", "ModelCache", "ROW_COLUMNS", "completion_step",
+__all__ = ["EpisodeRecord", "ModelCache", "ROW_COLUMNS", "completion_step", "masked_actions",
            "pair_defined", "paper_return", "record_from_trace", "run_record", "simulate_record",
            "step_safety"]

@@ -11,7 +11,12 @@ Per cell, over its n episodes:
 - **time to identify**: the median first step with belief > 0.9 in the human's true level,
   over the episodes where that happened (bootstrap interval), and the fraction identified;
   only where it is defined (an ego that infers the level, a human whose level is in its K);
-- **decision time**: the median and the 99th percentile over every decision of the cell.
+- **decision time**: the median and the 99th percentile over every decision of the cell;
+- **infeasible decisions**: per episode, the decisions where no rule met the chance
+  constraint (the fallback chose): their mean (bootstrap interval) and the fraction of
+  episodes with any (Wilson interval);
+- **masked actions**: the total of applied ego actions the game masks, a defect (the
+  decisions exclude them: it must be 0).
 
 The bootstrap is the percentile bootstrap with :data:`BOOTSTRAP_RESAMPLES` resamples of the
 episodes, seeded from the campaign's root seed and the cell's names (:func:`cell_rng`), with
@@ -52,6 +57,8 @@ class EpisodeLike(Protocol):
     time_to_complete: int | None
     cumulative_reward: float
     identify_step: int | None
+    infeasible_decisions: int
+    masked_actions: int
     decision_times_ms: tuple[float, ...]
 
 
@@ -174,10 +181,16 @@ class CellSummary:
     decisions: int
     decision_ms_median: float
     decision_ms_p99: float
+    infeasible_per_episode: Estimate = Estimate.undefined()
+    infeasible_episodes: int = 0
+    infeasible_fraction: Estimate = Estimate.undefined()
+    masked_actions: int = 0
 
     def __post_init__(self) -> None:
         if self.n < 0 or not 0 <= self.collisions <= self.n or not 0 <= self.successes <= self.n:
             raise ConfigError("cell", f"inconsistent counts in {self.ego} vs {self.human}")
+        if not 0 <= self.infeasible_episodes <= self.n or self.masked_actions < 0:
+            raise ConfigError("cell", f"inconsistent infeasible or masked counts in {self.ego} vs {self.human}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -214,6 +227,10 @@ def summarize_cell(ego: str, human: str, records: Sequence[EpisodeLike], seed: i
         decisions=int(decisions.size),
         decision_ms_median=float(np.median(decisions)) if decisions.size else math.nan,
         decision_ms_p99=float(np.percentile(decisions, 99)) if decisions.size else math.nan,
+        infeasible_per_episode=bootstrap_estimate([float(r.infeasible_decisions) for r in recs], row_mean, rng),
+        infeasible_episodes=sum(r.infeasible_decisions > 0 for r in recs),
+        infeasible_fraction=rate_estimate([r.infeasible_decisions > 0 for r in recs]),
+        masked_actions=sum(int(r.masked_actions) for r in recs),
     )
 
 
@@ -267,7 +284,8 @@ def summarize(records: Iterable[EpisodeLike], scenario: str, cells: Sequence[tup
 # -- the markdown table --------------------------------------------------------------------
 HEADER = ("ego", "human", "n", "collision % [95% CI]", "violation steps % [95% CI]",
           "success % [95% CI]", "time to complete [95% CI]", "cumulative reward [95% CI]",
-          "identified %", "identify step, median [95% CI]", "decision ms, median / p99")
+          "identified %", "identify step, median [95% CI]", "infeasible decisions / episode [95% CI]",
+          "episodes with infeasible % [95% CI]", "masked actions", "decision ms, median / p99")
 
 
 def fmt_estimate(e: Estimate, scale: float = 1.0, digits: int = 1) -> str:
@@ -288,7 +306,8 @@ def cell_row(c: CellSummary) -> list[str]:
             fmt_estimate(c.violation_step_rate, 100, 2), fmt_estimate(c.success_rate, 100),
             fmt_estimate(c.time_to_complete), fmt_estimate(c.cumulative_reward, digits=2),
             fmt_number(100 * c.identified_fraction.value), fmt_estimate(c.identify_step),
-            f"{fmt_number(c.decision_ms_median, 2)} / {fmt_number(c.decision_ms_p99, 2)}"]
+            fmt_estimate(c.infeasible_per_episode, digits=2), fmt_estimate(c.infeasible_fraction, 100),
+            str(c.masked_actions), f"{fmt_number(c.decision_ms_median, 2)} / {fmt_number(c.decision_ms_p99, 2)}"]
 
 
 def summary_markdown(summary: CampaignSummary) -> str:
@@ -304,6 +323,9 @@ def summary_markdown(summary: CampaignSummary) -> str:
               "over the episodes that completed the task; the identify step is the first step with "
               "belief > 0.9 in the human's true level, over the episodes where that happened "
               "(— where undefined: an ego that does not infer the level, or a human outside its K). "
+              "An infeasible decision is one where no rule met the chance constraint and the decision's "
+              "fallback chose; masked actions (accelerations outside the speed bounds) are excluded from "
+              "every decision, so their count must be 0. "
               "Every cell starts from the same episode seeds (common random numbers).")
     lines += ["", legend, ""]
     return "\n".join(lines)

@@ -108,13 +108,14 @@ def reproduce(scenarios: Sequence[str] = PAPER_SCENARIOS, levels: Sequence[int] 
 
 
 def summary_markdown(results: Sequence[CaseResult]) -> str:
-    """The six outcomes as a markdown table."""
-    lines = ["| scenario | human | paper's outcome | this run | holds | belief > 0.9 at step | steps | median decision [ms] |",
-             "|---|---|---|---|---|---|---|---|"]
+    """The six outcomes as a markdown table (with the decisions where no rule was feasible)."""
+    lines = ["| scenario | human | paper's outcome | this run | holds | belief > 0.9 at step | steps | "
+             "infeasible decisions | median decision [ms] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         definition = get_definition(r.scenario)
         lines.append(f"| {r.scenario} | level-{r.human_level} | {definition.expected(r.human_level)} | "
                      f"{definition.describe(r.outcome)} | {'yes' if r.holds else 'NO'} | "
                      f"{'-' if r.identified_at is None else r.identified_at} | {r.trace.n_steps} | "
-                     f"{r.median_decision_ms:.1f} |")
+                     f"{r.trace.infeasible_decisions} | {r.median_decision_ms:.1f} |")
     return "\n".join(lines) + "\n"
