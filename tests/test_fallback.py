@@ -227,7 +227,7 @@ def _unsafe_everywhere(name: str) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", ["intersection", "overtaking", "merging"])
-def test_with_every_sequence_unsafe_the_fallback_brakes(name):
+def test_with_every_sequence_unsafe_the_fallback_brakes(solver, name):
     sc = load_scenario(name)
     models = LevelKModels(sc.game, sc.spec)
     x, b = _unsafe_everywhere(name), np.asarray(sc.spec.prior)
@@ -237,13 +237,13 @@ def test_with_every_sequence_unsafe_the_fallback_brakes(name):
     actions = sc.game.cars[0].actions
     acc, change = actions.accel_array, actions.change_array
     available = sc.game.available_actions(1, x[None])[0]
-    lex = decide(models, x, b)
+    lex = decide(models, x, b, options=SolverOptions(backend=solver.NAME))
     assert not lex.feasible and lex.fallback == "lexicographic"
     assert acc[lex.action] == acc[available].min() and not change[lex.action]  # the hardest braking
     brake = np.argmax(lex.gamma, axis=1)
     keys = sc.game.risk_order(x, brake[None])[0]
     all_keys = sc.game.risk_order(x, np.argwhere(np.ones((len(acc),) * sc.spec.horizon)))[allowed]
     assert tuple(keys) == min(map(tuple, all_keys))
-    value_first = decide(models, x, b, options=SolverOptions(fallback="safest_then_value"))
+    value_first = decide(models, x, b, options=SolverOptions(backend=solver.NAME, fallback="safest_then_value"))
     assert not value_first.feasible and value_first.fallback == "safest_then_value"
     assert acc[value_first.action] > 0.0  # the paper-literal fallback speeds on
