@@ -341,7 +341,7 @@ class DrivingGame(Game):
         """Brake hardest first: keys (the ego's total speed v_1 + ... + v_N along the
         sequence, its number of lane changes), smaller first. The least total speed is the
         most deceleration, and the earliest; it never prefers a faster approach to a conflict.
-        Speeds follow the ego's own actions only (the speed bounds applied, dt = 1 s)."""
+        Speeds follow the ego's own actions only (the speed bounds applied)."""
         s = np.asarray(state, dtype=np.float64).reshape(-1)
         car = self.cars[0]
         seqs = np.asarray(sequences, dtype=np.int64).reshape(len(sequences), -1)
@@ -349,7 +349,7 @@ class DrivingGame(Game):
         v = np.full(len(seqs), s[2])
         total = np.zeros(len(seqs))
         for tau in range(seqs.shape[1]):
-            v = v + effective_acceleration(v, acc[seqs[:, tau]], car.v_min, car.v_max)
+            v = v + car.dt * effective_acceleration(v, acc[seqs[:, tau]], car.v_min, car.v_max, car.dt)
             total += v
         changes = car.actions.change_array[seqs].sum(axis=1).astype(np.float64)
         return np.stack([total, changes], axis=1)
