@@ -58,6 +58,10 @@ class SolverBackend(Protocol):
                       steps: int) -> FloatArray:
         """Two blocks at a time towards a KKT point from a feasible ``gamma``, at most ``steps`` steps."""
 
+    def two_block_step(self, f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
+                       tol: float) -> tuple[FloatArray, bool]:
+        """The exact two-block step from a feasible ``gamma``: (a strictly better feasible rule, True) or (gamma, False)."""
+
     def search(self, f: FloatArray, g: FloatArray, level: float, tol: float,
                sweeps: int) -> tuple[FloatArray, float, float, float, float, bool]:
         """DM_3 up to the SLSQP polish: (gamma, value, safety, upper, lower, unsettled)."""

@@ -18,7 +18,14 @@ from __future__ import annotations
 import numpy as np
 
 from chmpc.engine.backend import jit
-from chmpc.engine.solver.thresholds import ASCENT_GAIN, BOUND_RTOL, SLOPE_TOL, SUPPORT_TOL
+from chmpc.engine.solver.thresholds import (
+    ASCENT_GAIN,
+    BOUND_RTOL,
+    CHECKED_SQUARES,
+    SLOPE_TOL,
+    SUPPORT_TOL,
+    TWO_BLOCK_GAIN,
+)
 
 #: |denominator| at most this: the pair step's line or quadratic is degenerate there.
 TINY_DENOMINATOR = 1e-300
@@ -521,6 +528,18 @@ def search(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: fl
     :func:`chmpc.engine.solver.search.search_by_steps`): (gamma, value, safety, upper bound, lower bound,
     unsettled), unsettled when gamma is neither at the bound nor a KKT point (SLSQP may still
     improve it). ``level`` must be reached by some pure sequence (to ``tol``)."""
+    best, value, safety, upper, lower, unsettled = _search_steps(fv, gv, a, n, level, tol, sweeps, kkt_tol, grid)
+    best, unsettled, moved = escape_by_two_blocks(fv, gv, best, upper, unsettled, level, tol, sweeps, kkt_tol)
+    if moved:
+        value, safety = _values_at(fv, gv, best)
+    return best, value, safety, upper, lower, unsettled
+
+
+@jit
+def _search_steps(fv: np.ndarray, gv: np.ndarray, a: int, n: int, level: float, tol: float, sweeps: int,
+                  kkt_tol: float, grid: np.ndarray) -> tuple[np.ndarray, float, float, float, float, bool]:
+    """:func:`search` before the escape by two blocks (:func:`chmpc.engine.solver.search.search_by_steps`
+    before :func:`chmpc.engine.solver.two_block.escape_by_two_blocks`)."""
     first = -1
     for s in range(len(fv)):  # the best feasible pure sequence (ties: the first)
         if gv[s] >= level - tol and (first < 0 or fv[s] > fv[first]):
@@ -587,3 +606,229 @@ def _best_candidate(fv: np.ndarray, gv: np.ndarray, best: np.ndarray, end: np.nd
             if safety_at >= level - tol:
                 return gamma, value
     return direct[pick].copy(), values[pick]
+
+
+# -- the two-block step (chmpc.engine.solver.two_block) --------------------------------------
+@jit
+def best_on_square(vc: np.ndarray, sc: np.ndarray, level: float, slack: float) -> tuple[float, float, float]:
+    """max V s.t. S >= level - slack over [0, 1]^2 for bilinear V, S with corners vc[i, j] = V(i, j)
+    (sc likewise): (value, p, q), value -inf if no candidate is feasible. One square of
+    :func:`chmpc.engine.solver.two_block.best_on_squares`: the same ten candidates in the same
+    order and arithmetic (a zero denominator skips the candidate that numpy rejects as inf/nan)."""
+    v00, v1, v2, v12 = vc[0, 0], vc[1, 0] - vc[0, 0], vc[0, 1] - vc[0, 0], vc[1, 1] - vc[1, 0] - vc[0, 1] + vc[0, 0]
+    s00, s1, s2, s12 = sc[0, 0], sc[1, 0] - sc[0, 0], sc[0, 1] - sc[0, 0], sc[1, 1] - sc[1, 0] - sc[0, 1] + sc[0, 0]
+    k, floor = level - s00, level - slack
+    best_v, best_p, best_q = -np.inf, 0.0, 0.0
+    for j in range(2):  # the corners (0, 0), (1, 0), (0, 1), (1, 1): exact, their own values
+        for i in range(2):
+            if sc[i, j] >= floor and vc[i, j] > best_v:
+                best_v, best_p, best_q = vc[i, j], float(i), float(j)
+    t, qa, qc, real = _curve_quadratic(v1, v2, v12, k, s1, s2, s12)
+    for c in range(6):  # the crossings on p = 0, p = 1, q = 0, q = 1, then the stationary points
+        if c == 0:
+            ok, p, q = s2 != 0.0, 0.0, k / s2 if s2 != 0.0 else 0.0
+        elif c == 1:
+            ok, p, q = s2 + s12 != 0.0, 1.0, (k - s1) / (s2 + s12) if s2 + s12 != 0.0 else 0.0
+        elif c == 2:
+            ok, p, q = s1 != 0.0, k / s1 if s1 != 0.0 else 0.0, 0.0
+        elif c == 3:
+            ok, p, q = s1 + s12 != 0.0, (k - s2) / (s1 + s12) if s1 + s12 != 0.0 else 0.0, 1.0
+        else:  # the roots t / qa and qc / t, mapped to the curve q(p) = (k - s1 p) / (s2 + s12 p)
+            num, den = (t, qa) if c == 4 else (qc, t)
+            ok, p = real and den != 0.0, num / den if real and den != 0.0 else 0.0
+            ok = ok and s2 + s12 * p != 0.0
+            q = (k - s1 * p) / (s2 + s12 * p) if ok else 0.0
+        if not (ok and 0.0 <= p <= 1.0 and 0.0 <= q <= 1.0):
+            continue
+        v = v00 + v1 * p + v2 * q + v12 * p * q
+        s = s00 + s1 * p + s2 * q + s12 * p * q
+        if s >= floor and v > best_v:
+            best_v, best_p, best_q = v, p, q
+    return best_v, best_p, best_q
+
+
+@jit
+def _curve_quadratic(v1: float, v2: float, v12: float, k: float, s1: float, s2: float,
+                     s12: float) -> tuple[float, float, float, bool]:
+    """(t, qa, qc, real) of the quadratic qa p^2 + qb p + qc whose roots t / qa and qc / t are the
+    stationary points of V on the curve S = level (:mod:`chmpc.engine.solver.two_block`);
+    real: its discriminant is >= 0."""
+    n0, n1, n2 = v2 * k, v12 * k - v2 * s1, -v12 * s1
+    qa = v1 * s12 * s12 + n2 * s12
+    qb = 2.0 * s2 * (v1 * s12 + n2)
+    qc = v1 * s2 * s2 + n1 * s2 - n0 * s12
+    disc = qb * qb - 4.0 * qa * qc
+    if not disc >= 0.0:
+        return 0.0, qa, qc, False
+    return -0.5 * (qb + np.copysign(np.sqrt(disc), qb)), qa, qc, True
+
+
+@jit
+def _two_block_tables(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, tau1: int,
+                      tau2: int) -> tuple[np.ndarray, np.ndarray]:
+    """The flat tables contracted with every gamma but gamma_tau1 and gamma_tau2: two (a, a)."""
+    n, a = gamma.shape
+    fm, gm = np.zeros((a, a)), np.zeros((a, a))
+    digits = np.zeros(n, dtype=np.int64)
+    for s in range(len(fv)):
+        if s > 0:  # the next sequence in C order
+            step = n - 1
+            digits[step] += 1
+            while digits[step] == a:
+                digits[step] = 0
+                step -= 1
+                digits[step] += 1
+        w = 1.0
+        for step in range(n):
+            if step != tau1 and step != tau2:
+                w *= gamma[step, digits[step]]
+        if w != 0.0:
+            fm[digits[tau1], digits[tau2]] += fv[s] * w
+            gm[digits[tau1], digits[tau2]] += gv[s] * w
+    return fm, gm
+
+
+@jit
+def _pair_ends(row: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """(P, 2, a): ``row`` with the mass of each action pair (first, second) all on first (end 0)
+    or all on second (end 1)."""
+    ends = np.empty((len(first), 2, len(row)))
+    for x in range(len(first)):
+        mass = row[first[x]] + row[second[x]]
+        for end in range(2):
+            ends[x, end] = row
+            ends[x, end, first[x]] = mass if end == 0 else 0.0
+            ends[x, end, second[x]] = 0.0 if end == 0 else mass
+    return ends
+
+
+@jit
+def _ends_through(table: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """(P, 2, a): table . ends[y, j] for every pair y and end j."""
+    n_pairs, _, a = ends.shape
+    out = np.zeros((n_pairs, 2, a))
+    for y in range(n_pairs):
+        for j in range(2):
+            for u in range(a):
+                acc = 0.0
+                for v in range(a):
+                    acc += table[u, v] * ends[y, j, v]
+                out[y, j, u] = acc
+    return out
+
+
+@jit
+def _corners_into(out: np.ndarray, x_ends: np.ndarray, x: int, through: np.ndarray, y: int) -> None:
+    """out[i, j] = x_ends[x, i] . through[y, j]: the form at the square's four corners."""
+    for i in range(2):
+        for j in range(2):
+            acc = 0.0
+            for u in range(x_ends.shape[2]):
+                acc += x_ends[x, i, u] * through[y, j, u]
+            out[i, j] = acc
+
+
+@jit
+def two_block_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: float,
+                   tol: float) -> tuple[np.ndarray, bool]:
+    """The exact two-block step from a feasible gamma (:func:`chmpc.engine.solver.numpy_backend.two_block_step`,
+    the squares in the same order: pairs of blocks, then the action pairs a < b of tau1, then c < d of tau2):
+    (the rule of the first of the best squares that is, evaluated directly, feasible and strictly
+    better, True) or (a copy of gamma, False)."""
+    n, a = gamma.shape
+    n_pairs = a * (a - 1) // 2
+    first, second = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
+    m = 0
+    for u in range(a):
+        for v in range(u + 1, a):
+            first[m], second[m] = u, v
+            m += 1
+    count = n * (n - 1) // 2 * n_pairs * n_pairs
+    values, ps, qs = np.full(count, -np.inf), np.zeros(count), np.zeros(count)
+    taus = np.empty((count, 2), dtype=np.int64)
+    vc, sc = np.empty((2, 2)), np.empty((2, 2))
+    value0, _ = _values_at(fv, gv, gamma)
+    threshold = value0 + TWO_BLOCK_GAIN * (1.0 + abs(value0))
+    slot = 0
+    for tau1 in range(n):
+        for tau2 in range(tau1 + 1, n):
+            fm, gm = _two_block_tables(fv, gv, gamma, tau1, tau2)
+            x_ends = _pair_ends(gamma[tau1], first, second)
+            y_ends = _pair_ends(gamma[tau2], first, second)
+            f_through, g_through = _ends_through(fm, y_ends), _ends_through(gm, y_ends)
+            for x in range(n_pairs):
+                held_x = gamma[tau1, first[x]] + gamma[tau1, second[x]] > 0.0
+                for y in range(n_pairs):
+                    taus[slot, 0], taus[slot, 1] = tau1, tau2
+                    if held_x and gamma[tau2, first[y]] + gamma[tau2, second[y]] > 0.0:
+                        _corners_into(vc, x_ends, x, f_through, y)
+                        # V is bilinear: its largest corner bounds the square, a square no better is skipped
+                        if max(vc[0, 0], vc[1, 0], vc[0, 1], vc[1, 1]) > threshold:
+                            _corners_into(sc, x_ends, x, g_through, y)
+                            values[slot], ps[slot], qs[slot] = best_on_square(vc, sc, level, tol)
+                    slot += 1
+    for _ in range(min(CHECKED_SQUARES, count)):  # the best squares in turn (ties: the first)
+        slot = int(np.argmax(values))
+        if not values[slot] > threshold:
+            break
+        values[slot] = -np.inf
+        rule = gamma.copy()
+        x, y = slot // n_pairs % n_pairs, slot % n_pairs
+        for tau, pair, t in ((taus[slot, 0], x, ps[slot]), (taus[slot, 1], y, qs[slot])):
+            mass = gamma[tau, first[pair]] + gamma[tau, second[pair]]
+            rule[tau, second[pair]] = mass * t
+            rule[tau, first[pair]] = mass - mass * t
+        v, s = _values_at(fv, gv, rule)
+        if s >= level - tol and v > threshold:
+            return rule, True
+    return gamma.copy(), False
+    value0, _ = _values_at(fv, gv, gamma)
+    threshold = value0 + TWO_BLOCK_GAIN * (1.0 + abs(value0))
+    best_v = -np.inf
+    for _ in range(min(CHECKED_SQUARES, count)):  # the best squares in turn, ties: the first
+        slot = int(np.argmax(values))
+        if not np.isfinite(values[slot]):
+            break
+        values[slot] = -np.inf
+        rule = gamma.copy()
+        x, y = slot // n_pairs % n_pairs, slot % n_pairs
+        for tau, pair, t in ((taus[slot, 0], x, ps[slot]), (taus[slot, 1], y, qs[slot])):
+            mass = gamma[tau, first[pair]] + gamma[tau, second[pair]]
+            rule[tau, second[pair]] = mass * t
+            rule[tau, first[pair]] = mass - mass * t
+        v, s = _values_at(fv, gv, rule)
+        if s >= level - tol and v > threshold and v > best_v:
+            best, best_v, found = rule, v, True
+    return best, found
+
+
+@jit
+def escape_by_two_blocks(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, upper: float, unsettled: bool,
+                         level: float, tol: float, sweeps: int, kkt_tol: float) -> tuple[np.ndarray, bool, bool]:
+    """:func:`chmpc.engine.solver.two_block.escape_by_two_blocks` on these kernels' steps, the same
+    calls in the same order: (gamma, unsettled, moved); nothing runs when the result is certified."""
+    value, _ = _values_at(fv, gv, gamma)
+    goal = upper - BOUND_RTOL * (1.0 + abs(upper))
+    at_level = lp_on_simplex(fv, gv, level)[0]
+    if value >= goal or (at_level > -np.inf and value >= at_level - BOUND_RTOL * (1.0 + abs(at_level))):
+        return gamma, unsettled, False
+    moved = False
+    for _ in range(sweeps):
+        cand, improved = two_block_step(fv, gv, gamma, level, tol)
+        if not improved:
+            break
+        gamma, moved = cand, True
+        value, _ = _values_at(fv, gv, gamma)
+        for step in range(2):  # coordinate ascent, then pair exchange
+            if step == 0:
+                cand = coordinate_ascent(fv, gv, gamma, level, sweeps)
+            else:
+                cand = pair_exchange(fv, gv, gamma, level, tol, sweeps)
+            cand_value, cand_safety = _values_at(fv, gv, cand)
+            if cand_safety >= level - tol and cand_value > value:
+                gamma, value = cand, cand_value
+        if value >= goal:
+            break
+    if not moved:
+        return gamma, unsettled, False
+    return gamma, not (value >= goal or is_kkt_point(fv, gv, gamma, level, kkt_tol)), True

@@ -17,7 +17,7 @@ from chmpc.engine.solver import kernels
 from chmpc.engine.solver.thresholds import KKT_TOL, SEGMENT_GRID
 
 __all__ = ["NAME", "block_lp", "coordinate_ascent", "evaluate_many", "gradients", "is_kkt_point", "lp_on_simplex",
-           "one_step_mixes", "pair_exchange", "rowwise_lp", "search", "segment_values"]
+           "one_step_mixes", "pair_exchange", "rowwise_lp", "search", "segment_values", "two_block_step"]
 
 #: The ``backend`` string (``SolverOptions.backend``) that chooses this module.
 NAME = "numba"
@@ -90,6 +90,15 @@ def pair_exchange(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
                   steps: int) -> FloatArray:
     """A local search to a KKT point, two blocks at a time (:func:`chmpc.engine.solver.kernels.pair_exchange`)."""
     return kernels.pair_exchange(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, tol, steps)
+
+
+def two_block_step(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
+                   tol: float) -> tuple[FloatArray, bool]:
+    """The exact two-block step from a feasible gamma (:mod:`chmpc.engine.solver.two_block`):
+    (the best strictly better feasible rule changing two actions in each of two blocks, True),
+    or (a copy of gamma, False)."""
+    rule, improved = kernels.two_block_step(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, tol)
+    return rule, bool(improved)
 
 
 def search(f: FloatArray, g: FloatArray, level: float, tol: float,

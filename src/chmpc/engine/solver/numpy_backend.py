@@ -20,10 +20,18 @@ from chmpc.engine.solver import kernels
 from chmpc.engine.solver.lp import best_on_simplex
 from chmpc.engine.solver.multilinear import multilinear, multilinear_batch, multilinear_grads, multilinear_partial, pure_gamma
 from chmpc.engine.solver.search import search_by_steps
-from chmpc.engine.solver.thresholds import ASCENT_GAIN, KKT_TOL, SLOPE_TOL, SUPPORT_TOL
+from chmpc.engine.solver.thresholds import (
+    ASCENT_GAIN,
+    CHECKED_SQUARES,
+    KKT_TOL,
+    SLOPE_TOL,
+    SUPPORT_TOL,
+    TWO_BLOCK_GAIN,
+)
+from chmpc.engine.solver.two_block import action_pairs, best_on_squares, block_pairs
 
 __all__ = ["NAME", "block_lp", "coordinate_ascent", "evaluate_many", "gradients", "is_kkt_point", "lp_on_simplex",
-           "one_step_mixes", "pair_exchange", "rowwise_lp", "search", "segment_values"]
+           "one_step_mixes", "pair_exchange", "rowwise_lp", "search", "segment_values", "two_block_step"]
 
 #: The ``backend`` string (``SolverOptions.backend``) that chooses this module.
 NAME = "numpy"
@@ -210,6 +218,73 @@ def pair_exchange(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
     :func:`chmpc.engine.solver.kernels.pair_exchange`, run by the interpreter: slow, but the same steps)."""
     exchange = interpreted(kernels.pair_exchange)
     return exchange(f.ravel(), g.ravel(), np.array(gamma, dtype=np.float64), level, tol, steps)
+
+
+def two_block_step(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
+                   tol: float) -> tuple[FloatArray, bool]:
+    """The exact two-block step (:mod:`chmpc.engine.solver.two_block`) from a feasible gamma:
+    (a strictly better feasible rule changing two actions in each of two blocks, True), or (a copy
+    of gamma, False). All squares at once: per pair of blocks, the two-block tables of f and g
+    contracted with the ends of every action pair of both blocks give the corners; then the best
+    squares in turn, the first whose rule, evaluated directly, is feasible and strictly better."""
+    n, a = gamma.shape
+    pairs, blocks = action_pairs(a), block_pairs(n)
+    if not blocks or not len(pairs):
+        return gamma.copy(), False
+    ends = _pair_ends(gamma, pairs)
+    corners = np.stack([np.einsum("pia,tab,qjb->tpqij", ends[t1], _two_block_tables(f, g, gamma, t1, t2), ends[t2])
+                        for t1, t2 in blocks])                       # (blocks, 2, P, P, 2, 2)
+    values, p, q = best_on_squares(corners[:, 0], corners[:, 1], level, tol)
+    mass = gamma[:, pairs].sum(axis=-1)                               # (N, P)
+    first, second = (np.array([blk[i] for blk in blocks]) for i in (0, 1))
+    held = (mass[first][:, :, None] > 0.0) & (mass[second][:, None, :] > 0.0)
+    values = np.where(held, values, -np.inf).ravel()
+    value0 = float(evaluate_many(f, g, gamma[None])[0][0])
+    threshold = value0 + TWO_BLOCK_GAIN * (1.0 + abs(value0))
+    for slot in np.argsort(-values, kind="stable")[:CHECKED_SQUARES].tolist():  # ties: the first square
+        if not values[slot] > threshold:
+            break
+        rule = _square_rule(gamma, blocks, pairs, mass, slot, float(p.flat[slot]), float(q.flat[slot]))
+        got, safety = (float(x[0]) for x in evaluate_many(f, g, rule[None]))
+        if safety >= level - tol and got > threshold:
+            return rule, True
+    return gamma.copy(), False
+
+
+def _two_block_tables(f: FloatArray, g: FloatArray, gamma: FloatArray, tau1: int, tau2: int) -> FloatArray:
+    """f and g contracted with every gamma but gamma_tau1 and gamma_tau2: shape (2, |U^1|, |U^1|)."""
+    n, a = gamma.shape
+    others = np.ones(1)
+    for j in range(n):
+        if j not in (tau1, tau2):  # the outer product of the other gammas, in the tables' axis order
+            others = (others[:, None] * gamma[j][None, :]).ravel()
+    return np.moveaxis(np.stack([f, g]), (tau1 + 1, tau2 + 1), (1, 2)).reshape(2, a, a, -1) @ others
+
+
+def _pair_ends(gamma: FloatArray, pairs: np.ndarray) -> FloatArray:
+    """(N, P, 2, |U^1|): block tau's rule with the mass of action pair (a, b) all on a (end 0)
+    or all on b (end 1), the square's sides p = 0 and p = 1."""
+    n, a = gamma.shape
+    ends = np.repeat(np.repeat(gamma[:, None, None, :], len(pairs), axis=1), 2, axis=2)
+    rows, cols = np.arange(len(pairs)), pairs
+    mass = gamma[:, pairs].sum(axis=-1)
+    for end in (0, 1):
+        ends[:, rows, end, cols[:, end]] = mass
+        ends[:, rows, end, cols[:, 1 - end]] = 0.0
+    return ends
+
+
+def _square_rule(gamma: FloatArray, blocks: tuple[tuple[int, int], ...], pairs: np.ndarray,
+                 mass: FloatArray, slot: int, p: float, q: float) -> FloatArray:
+    """The rule at (p, q) of square ``slot`` (C order over (block pair, pair of tau1, pair of tau2))."""
+    blk, x, y = np.unravel_index(slot, (len(blocks), len(pairs), len(pairs)))
+    rule = gamma.copy()
+    for tau, pair, t in ((blocks[blk][0], x, p), (blocks[blk][1], y, q)):
+        a, b = pairs[pair]
+        m = mass[tau, pair]
+        rule[tau, b] = m * t
+        rule[tau, a] = m - m * t
+    return rule
 
 
 def search(f: FloatArray, g: FloatArray, level: float, tol: float,

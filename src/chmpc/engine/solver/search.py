@@ -26,6 +26,7 @@ from chmpc.core.game import FloatArray
 from chmpc.engine.solver.lp import LPPair
 from chmpc.engine.solver.multilinear import clip_to_simplices, pure_gamma
 from chmpc.engine.solver.thresholds import BOUND_RTOL, SEGMENT_GRID
+from chmpc.engine.solver.two_block import escape_by_two_blocks
 
 if TYPE_CHECKING:  # the backends import this module; the protocol module imports the backends
     from chmpc.engine.solver.backend import SolverBackend
@@ -38,6 +39,7 @@ def search_by_steps(backend: SolverBackend, f: FloatArray, g: FloatArray, level:
     sequence (to ``tol``); unsettled: gamma is neither at the bound nor a KKT point, so
     :func:`polish` may still improve it."""
     best, upper, lower, unsettled = _bounds_and_search(backend, f, g, level, tol, sweeps)
+    best, unsettled = escape_by_two_blocks(backend, f, g, best, upper, unsettled, level, tol, sweeps)
     value, safety = (float(x[0]) for x in backend.evaluate_many(f, g, best[None]))
     return best, value, safety, upper, lower, unsettled
 

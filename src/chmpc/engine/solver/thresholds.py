@@ -28,3 +28,11 @@ BOUND_RTOL = 1e-12
 
 #: The rules (1 - s) start + s end tried on the segment towards the LP optimum's marginals.
 SEGMENT_GRID = np.linspace(0.0, 1.0, 65)[1:]
+
+#: The two-block step takes a rule only for a gain above TWO_BLOCK_GAIN (1 + |value|): less is
+#: rounding (the current rule lies in every square it tries).
+TWO_BLOCK_GAIN = 1e-12
+
+#: The two-block step evaluates the rules of at most this many best squares directly and takes the
+#: first that is feasible and better (a closed-form point on safety = level can miss by rounding).
+CHECKED_SQUARES = 4
