@@ -276,3 +276,29 @@ def grid_optimum_2x2(f: np.ndarray, g: np.ndarray, level: float, m: int = 401) -
 
     ok = form(g) >= level
     return float(form(f)[ok].max()) if ok.any() else None
+
+
+def bilinear_square_scan(vc: np.ndarray, sc: np.ndarray, level: float, m: int = 401,
+                         curve_m: int = 20001) -> float | None:
+    """max of the bilinear V(p, q) over [0, 1]^2 subject to the bilinear S(p, q) >= level, where
+    V(i, j) = vc[i, j] and S(i, j) = sc[i, j] at the corners, by brute force: an m x m grid of the
+    square, plus the curve S = level scanned densely (q solved from p on a grid of p, and p from
+    q). Every point counted meets S >= level - 1e-12 (a point solved onto the curve meets it to
+    rounding), so this is a lower bound on the optimum, close to it; None if no point qualifies."""
+    def form(c, p, q):
+        return c[0, 0] * (1 - p) * (1 - q) + c[1, 0] * p * (1 - q) + c[0, 1] * (1 - p) * q + c[1, 1] * p * q
+
+    x, y = np.meshgrid(np.linspace(0.0, 1.0, m), np.linspace(0.0, 1.0, m), indexing="ij")
+    ps, qs = [x.ravel()], [y.ravel()]
+    t = np.linspace(0.0, 1.0, curve_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for solve_q in (True, False):
+            base = form(sc, t, 0.0) if solve_q else form(sc, 0.0, t)
+            slope = (form(sc, t, 1.0) if solve_q else form(sc, 1.0, t)) - base
+            other = (level - base) / slope          # S is linear in the other variable
+            keep = np.isfinite(other) & (other >= 0.0) & (other <= 1.0)
+            ps.append(t[keep] if solve_q else other[keep])
+            qs.append(other[keep] if solve_q else t[keep])
+    p, q = np.concatenate(ps), np.concatenate(qs)
+    ok = form(sc, p, q) >= level - 1e-12
+    return float(form(vc, p, q)[ok].max()) if ok.any() else None

@@ -47,6 +47,7 @@ from chmpc.engine.decision import (
 from chmpc.core.game import GameSpec
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.prediction.sparse import predict, sequence_tables
+from chmpc.engine.solver.two_block import best_on_squares
 from chmpc.core.tabular import TabularGame
 
 TOL = 1e-9  # the solver's feasibility slack (SolverOptions.feasibility_tol)
@@ -203,6 +204,32 @@ def test_two_by_two_is_globally_optimal(seed, kind, epsilon):
     grid = grid_optimum_2x2(f, g, 1.0 - epsilon)
     if grid is not None:
         assert d.feasible and d.value >= grid - 1e-9
+    if d.feasible:
+        # the square (p, q) = (gamma_0(1), gamma_1(1)) is the whole problem, so its closed form
+        # is the optimum: at the level itself (below) and with the feasibility slack (above)
+        at_level, _, _ = best_on_squares(f[None], g[None], 1.0 - epsilon, 0.0)
+        with_slack, _, _ = best_on_squares(f[None], g[None], 1.0 - epsilon - TOL, 1e-12)
+        assert at_level[0] - 2e-12 * (1.0 + abs(d.value)) <= d.value <= with_slack[0] + 1e-12
+
+
+# Regression: coordinate ascent and pair exchange stop at the pure (0, 1), a KKT point worth
+# -1.58659 (no single-block or pair move leaves it); the optimum is interior with the constraint
+# active, p = P(u_0 = 1) = 0.419237, q = P(u_1 = 1) = 0.383683, worth -1.3193873 (a scan of the
+# curve safety = level at 2e6 points and SLSQP from 20 starts agree to 1e-11). The two-block step
+# finds it from (0, 1), without SLSQP.
+STUCK_SEED, STUCK_EPS = 22656140, 0.3125
+
+
+def test_two_block_step_escapes_the_kkt_point_of_the_pure_sequences(solver):
+    rng = np.random.default_rng(STUCK_SEED)
+    f, g = rng.uniform(-5, 5, (2, 2)), rng.random((2, 2))
+    level = 1.0 - STUCK_EPS
+    assert solver.is_kkt_point(f, g, pure_gamma((0, 1), 2), level)
+    d = solve_tables(f, g, STUCK_EPS, SolverOptions(backend=solver.NAME, polish=False))
+    assert d.value >= grid_optimum_2x2(f, g, level) - 1e-9
+    assert d.value == pytest.approx(-1.3193873328610, abs=1e-9)
+    assert d.safety == pytest.approx(level, abs=1e-12)
+    np.testing.assert_allclose(d.gamma[:, 1], [0.4192371357, 0.3836830098], atol=1e-9)
 
 
 # Regression: a product rule that mixes ONE step between a feasible and an infeasible pure

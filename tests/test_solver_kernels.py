@@ -16,14 +16,17 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from oracles import bilinear_square_scan
+from scipy.optimize import minimize
 from strategies import fast, tables_fg
 
 import chmpc.engine.decision as D
 from chmpc.engine.backend import AVAILABLE
-from chmpc.engine.solver import numba_backend, numpy_backend
+from chmpc.engine.solver import kernels, numba_backend, numpy_backend
 from chmpc.engine.solver.backend import SolverBackend, solver_backend
 from chmpc.engine.solver.search import search_by_steps
-from chmpc.engine.solver.thresholds import SEGMENT_GRID
+from chmpc.engine.solver.thresholds import SEGMENT_GRID, TWO_BLOCK_GAIN
+from chmpc.engine.solver.two_block import best_on_squares
 
 
 def _random_gamma(rng: np.random.Generator, n: int, a: int, sparse: bool = False) -> np.ndarray:
@@ -256,3 +259,102 @@ def test_segment_values_are_the_rules_on_the_segment(solver, size, seed):
     got_f, got_g = solver.segment_values(f, g, start, end, SEGMENT_GRID)
     np.testing.assert_allclose(got_f, expected_f, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(got_g, expected_g, rtol=1e-12, atol=1e-12)
+
+
+# -- the two-block step ----------------------------------------------------------------------
+def _bilinear(corners: np.ndarray, p: float, q: float) -> float:
+    """The bilinear form with corners[i, j] at (p, q) = (i, j)."""
+    return float(corners[0, 0] * (1 - p) * (1 - q) + corners[1, 0] * p * (1 - q)
+                 + corners[0, 1] * (1 - p) * q + corners[1, 1] * p * q)
+
+
+def _random_square(seed: int, kind: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """Corners of V and S and a level; "coarse" corners (quarters, a level among them) make the
+    degenerate squares: S constant along an edge, linear S, the curve as two lines."""
+    rng = np.random.default_rng(seed)
+    if kind == "uniform":
+        return rng.uniform(-5, 5, (2, 2)), rng.random((2, 2)), float(rng.random())
+    return rng.integers(-4, 5, (2, 2)) / 2.0, rng.integers(0, 5, (2, 2)) / 4.0, float(rng.integers(0, 5)) / 4.0
+
+
+@fast(300)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["uniform", "coarse"]))
+def test_two_block_closed_form_is_the_optimum_of_the_square(seed, kind):
+    """max V s.t. S >= level on [0, 1]^2 (V, S bilinear): the closed form's point is feasible and
+    worth what it says, at least the dense grid and curve scan, and at least every feasible
+    SLSQP solution from several starts; the compiled closed form is the numpy one bit for bit
+    (the same arithmetic on the same corners)."""
+    vc, sc, level = _random_square(seed, kind)
+    slack = 1e-12
+    value, p, q = (float(x[0]) for x in best_on_squares(vc[None], sc[None], level, slack))
+    assert kernels.best_on_square(vc, sc, level, slack) == (value, p, q)
+    scan = bilinear_square_scan(vc, sc, level)
+    if value == -np.inf:
+        assert scan is None and sc.max() < level - slack  # no corner, so no point, is feasible
+        return
+    assert 0.0 <= p <= 1.0 and 0.0 <= q <= 1.0
+    assert _bilinear(sc, p, q) >= level - slack - 1e-12
+    assert _bilinear(vc, p, q) == pytest.approx(value, abs=1e-12)
+    assert scan is not None and value >= scan - 1e-12
+    rng = np.random.default_rng(seed + 1)
+    cons = [{"type": "ineq", "fun": lambda z: _bilinear(sc, *z) - level}]
+    for start in [(0.5, 0.5), *rng.random((5, 2))]:
+        res = minimize(lambda z: -_bilinear(vc, *z), np.array(start), bounds=[(0.0, 1.0)] * 2,
+                       constraints=cons, method="SLSQP", options={"ftol": 1e-14, "maxiter": 300})
+        if _bilinear(sc, *res.x) >= level - 1e-12:
+            assert value >= _bilinear(vc, *res.x) - 1e-9
+
+
+def _feasible_start(f: np.ndarray, g: np.ndarray, seed: int, kind: str) -> tuple[np.ndarray, float]:
+    """A rule and a level it meets: a random sparse mixed rule below its own safety, or a
+    feasible pure sequence refined by coordinate ascent (a point the block LPs cannot leave)."""
+    n, a = f.ndim, f.shape[0]
+    rng = np.random.default_rng(seed)
+    gamma = _random_gamma(rng, n, a, sparse=True)
+    if kind == "mixed":
+        return gamma, float(D.multilinear(g, gamma)) * float(rng.uniform(0.5, 1.0))
+    level = float(rng.uniform(0.0, g.max()))
+    feasible = np.flatnonzero(g.ravel() >= level)
+    start = D.pure_gamma(np.unravel_index(int(rng.choice(feasible)), f.shape), a)
+    return numpy_backend.coordinate_ascent(f, g, start, level, 50), level
+
+
+@fast(120)
+@given(sizes, st.integers(0, 2**32 - 1), st.sampled_from(["mixed", "ascent"]))
+def test_two_block_step_never_loses_value_or_feasibility(solver, size, seed, kind):
+    """Each backend: the step's rule is on the simplices, feasible (to tol), and strictly better
+    by more than the gain threshold when it says it improved; otherwise it is the start itself."""
+    a, n, table_seed = size
+    f, g = _continuous(a, n, table_seed)
+    gamma, level = _feasible_start(f, g, seed, kind)
+    tol = 1e-9
+    v0, s0 = (float(x[0]) for x in solver.evaluate_many(f, g, gamma[None]))
+    assume(s0 >= level - tol)
+    rule, improved = solver.two_block_step(f, g, gamma, level, tol)
+    v1, s1 = (float(x[0]) for x in solver.evaluate_many(f, g, rule[None]))
+    assert (rule >= 0.0).all()
+    np.testing.assert_allclose(rule.sum(axis=1), 1.0, atol=1e-12)
+    assert s1 >= level - tol
+    if improved:
+        assert v1 > v0 + TWO_BLOCK_GAIN * (1.0 + abs(v0))
+        assert v1 <= D.lp_bound(f.ravel(), g.ravel(), level - tol)[0] + 1e-9
+    else:
+        assert np.array_equal(rule, gamma) and rule is not gamma
+
+
+@fast(120)
+@given(sizes, st.integers(0, 2**32 - 1), st.sampled_from(["mixed", "ascent"]))
+def test_two_block_step_twins_agree(numba_solver, numpy_solver, size, seed, kind):
+    """The compiled step against the numpy one: the same decision to improve and the same value
+    to 1e-12 (not bit for bit: the two-block tables and corners are sums taken in another order,
+    though the closed form on equal corners is the same bit for bit); the rules to 1e-6 (a
+    stationary point near a double root of the quadratic is fixed only to sqrt(eps) where the
+    value is flat)."""
+    a, n, table_seed = size
+    f, g = _continuous(a, n, table_seed)
+    gamma, level = _feasible_start(f, g, seed, kind)
+    compiled, compiled_improved = numba_solver.two_block_step(f, g, gamma, level, 1e-9)
+    by_numpy, numpy_improved = numpy_solver.two_block_step(f, g, gamma, level, 1e-9)
+    assert compiled_improved == numpy_improved
+    assert D.multilinear(f, compiled) == pytest.approx(D.multilinear(f, by_numpy), abs=1e-12, rel=1e-12)
+    np.testing.assert_allclose(compiled, by_numpy, atol=1e-6)
