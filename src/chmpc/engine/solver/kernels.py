@@ -664,12 +664,14 @@ def _curve_quadratic(v1: float, v2: float, v12: float, k: float, s1: float, s2: 
 
 
 @jit
-def _two_block_tables(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, tau1: int,
-                      tau2: int) -> tuple[np.ndarray, np.ndarray]:
-    """The flat tables contracted with every gamma but gamma_tau1 and gamma_tau2: two (a, a)."""
+def _two_block_tables(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, tau1: int, tau2: int,
+                      fm: np.ndarray, gm: np.ndarray, digits: np.ndarray) -> None:
+    """fm, gm (a, a) := the flat tables contracted with every gamma but gamma_tau1 and gamma_tau2
+    (``digits``: a buffer of n)."""
     n, a = gamma.shape
-    fm, gm = np.zeros((a, a)), np.zeros((a, a))
-    digits = np.zeros(n, dtype=np.int64)
+    fm[:, :] = 0.0
+    gm[:, :] = 0.0
+    digits[:] = 0
     for s in range(len(fv)):
         if s > 0:  # the next sequence in C order
             step = n - 1
@@ -685,28 +687,24 @@ def _two_block_tables(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, tau1: i
         if w != 0.0:
             fm[digits[tau1], digits[tau2]] += fv[s] * w
             gm[digits[tau1], digits[tau2]] += gv[s] * w
-    return fm, gm
 
 
 @jit
-def _pair_ends(row: np.ndarray, first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """(P, 2, a): ``row`` with the mass of each action pair (first, second) all on first (end 0)
-    or all on second (end 1)."""
-    ends = np.empty((len(first), 2, len(row)))
+def _pair_ends(row: np.ndarray, first: np.ndarray, second: np.ndarray, ends: np.ndarray) -> None:
+    """ends (P, 2, a) := ``row`` with the mass of each action pair (first, second) all on first
+    (end 0) or all on second (end 1)."""
     for x in range(len(first)):
         mass = row[first[x]] + row[second[x]]
         for end in range(2):
             ends[x, end] = row
             ends[x, end, first[x]] = mass if end == 0 else 0.0
             ends[x, end, second[x]] = 0.0 if end == 0 else mass
-    return ends
 
 
 @jit
-def _ends_through(table: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """(P, 2, a): table . ends[y, j] for every pair y and end j."""
+def _ends_through(table: np.ndarray, ends: np.ndarray, out: np.ndarray) -> None:
+    """out (P, 2, a) := table . ends[y, j] for every pair y and end j."""
     n_pairs, _, a = ends.shape
-    out = np.zeros((n_pairs, 2, a))
     for y in range(n_pairs):
         for j in range(2):
             for u in range(a):
@@ -714,7 +712,6 @@ def _ends_through(table: np.ndarray, ends: np.ndarray) -> np.ndarray:
                 for v in range(a):
                     acc += table[u, v] * ends[y, j, v]
                 out[y, j, u] = acc
-    return out
 
 
 @jit
@@ -746,16 +743,20 @@ def two_block_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: flo
     count = n * (n - 1) // 2 * n_pairs * n_pairs
     values, ps, qs = np.full(count, -np.inf), np.zeros(count), np.zeros(count)
     taus = np.empty((count, 2), dtype=np.int64)
-    vc, sc = np.empty((2, 2)), np.empty((2, 2))
+    vc, sc, fm, gm = np.empty((2, 2)), np.empty((2, 2)), np.empty((a, a)), np.empty((a, a))
+    digits = np.empty(n, dtype=np.int64)
+    x_ends, y_ends = np.empty((n_pairs, 2, a)), np.empty((n_pairs, 2, a))
+    f_through, g_through = np.empty((n_pairs, 2, a)), np.empty((n_pairs, 2, a))
     value0, _ = _values_at(fv, gv, gamma)
     threshold = value0 + TWO_BLOCK_GAIN * (1.0 + abs(value0))
     slot = 0
     for tau1 in range(n):
         for tau2 in range(tau1 + 1, n):
-            fm, gm = _two_block_tables(fv, gv, gamma, tau1, tau2)
-            x_ends = _pair_ends(gamma[tau1], first, second)
-            y_ends = _pair_ends(gamma[tau2], first, second)
-            f_through, g_through = _ends_through(fm, y_ends), _ends_through(gm, y_ends)
+            _two_block_tables(fv, gv, gamma, tau1, tau2, fm, gm, digits)
+            _pair_ends(gamma[tau1], first, second, x_ends)
+            _pair_ends(gamma[tau2], first, second, y_ends)
+            _ends_through(fm, y_ends, f_through)
+            _ends_through(gm, y_ends, g_through)
             for x in range(n_pairs):
                 held_x = gamma[tau1, first[x]] + gamma[tau1, second[x]] > 0.0
                 for y in range(n_pairs):

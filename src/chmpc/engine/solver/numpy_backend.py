@@ -225,40 +225,64 @@ def two_block_step(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float
     """The exact two-block step (:mod:`chmpc.engine.solver.two_block`) from a feasible gamma:
     (a strictly better feasible rule changing two actions in each of two blocks, True), or (a copy
     of gamma, False). All squares at once: per pair of blocks, the two-block tables of f and g
-    contracted with the ends of every action pair of both blocks give the corners; then the best
+    contracted with the ends of every action pair of both blocks give the corners (squares
+    whose pairs hold no mass, or whose best corner is no better, are skipped); then the best
     squares in turn, the first whose rule, evaluated directly, is feasible and strictly better."""
     n, a = gamma.shape
     pairs, blocks = action_pairs(a), block_pairs(n)
     if not blocks or not len(pairs):
         return gamma.copy(), False
-    ends = _pair_ends(gamma, pairs)
-    corners = np.stack([np.einsum("pia,tab,qjb->tpqij", ends[t1], _two_block_tables(f, g, gamma, t1, t2), ends[t2])
-                        for t1, t2 in blocks])                       # (blocks, 2, P, P, 2, 2)
-    values, p, q = best_on_squares(corners[:, 0], corners[:, 1], level, tol)
-    mass = gamma[:, pairs].sum(axis=-1)                               # (N, P)
     first, second = (np.array([blk[i] for blk in blocks]) for i in (0, 1))
-    held = (mass[first][:, :, None] > 0.0) & (mass[second][:, None, :] > 0.0)
-    values = np.where(held, values, -np.inf).ravel()
+    ends = _pair_ends(gamma, pairs).reshape(n, -1, a)                  # rows (pair, end)
+    tables = _two_block_tables(f, g, gamma)                            # (B, 2, a, a)
+    corners = ends[first][:, None] @ tables @ np.swapaxes(ends[second], 1, 2)[:, None]
+    b, k = len(blocks), len(pairs)
+    corners = corners.reshape(b, 2, k, 2, k, 2).transpose(1, 0, 2, 4, 3, 5).reshape(2, -1, 2, 2)
+    mass = gamma[:, pairs].sum(axis=-1)                               # (N, P)
+    held = ((mass[first][:, :, None] > 0.0) & (mass[second][:, None, :] > 0.0)).ravel()
     value0 = float(evaluate_many(f, g, gamma[None])[0][0])
     threshold = value0 + TWO_BLOCK_GAIN * (1.0 + abs(value0))
+    # V is bilinear: its largest corner bounds the square, a square no better is skipped
+    live = np.flatnonzero(held & (corners[0].reshape(-1, 4).max(axis=1) > threshold))
+    values, p, q = np.full(len(held), -np.inf), np.zeros(len(held)), np.zeros(len(held))
+    values[live], p[live], q[live] = best_on_squares(corners[0, live], corners[1, live], level, tol)
     for slot in np.argsort(-values, kind="stable")[:CHECKED_SQUARES].tolist():  # ties: the first square
         if not values[slot] > threshold:
             break
-        rule = _square_rule(gamma, blocks, pairs, mass, slot, float(p.flat[slot]), float(q.flat[slot]))
+        rule = _square_rule(gamma, blocks, pairs, mass, slot, float(p[slot]), float(q[slot]))
         got, safety = (float(x[0]) for x in evaluate_many(f, g, rule[None]))
         if safety >= level - tol and got > threshold:
             return rule, True
     return gamma.copy(), False
 
 
-def _two_block_tables(f: FloatArray, g: FloatArray, gamma: FloatArray, tau1: int, tau2: int) -> FloatArray:
-    """f and g contracted with every gamma but gamma_tau1 and gamma_tau2: shape (2, |U^1|, |U^1|)."""
+def _two_block_tables(f: FloatArray, g: FloatArray, gamma: FloatArray) -> FloatArray:
+    """For every pair of blocks tau1 < tau2 (:func:`chmpc.engine.solver.two_block.block_pairs`),
+    f and g contracted with every gamma but gamma_tau1 and gamma_tau2: shape (B, 2, |U^1|, |U^1|).
+    Each sequence s weighs prod_{j != tau1, tau2} gamma_j(s_j) and adds to cell (s_tau1, s_tau2)."""
     n, a = gamma.shape
-    others = np.ones(1)
-    for j in range(n):
-        if j not in (tau1, tau2):  # the outer product of the other gammas, in the tables' axis order
-            others = (others[:, None] * gamma[j][None, :]).ravel()
-    return np.moveaxis(np.stack([f, g]), (tau1 + 1, tau2 + 1), (1, 2)).reshape(2, a, a, -1) @ others
+    digits, in_pair, cells = _two_block_layout(a, n)
+    weights = gamma[np.arange(n), digits]                              # (a^N, N): gamma_j(s_j)
+    others = np.where(in_pair[:, None, :], 1.0, weights[None]).prod(axis=2)  # (B, a^N)
+    b = len(in_pair)
+    sums = [np.bincount(cells, weights=(table.ravel()[None] * others).ravel(), minlength=b * a * a)
+            for table in (f, g)]
+    return np.stack(sums, axis=1).reshape(b, a, a, 2).transpose(0, 3, 1, 2)
+
+
+@lru_cache(maxsize=16)
+def _two_block_layout(a: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(digits (a^n, n) of every sequence in C order, in_pair (B, n): whether step j is tau1 or
+    tau2 of block pair b, cells (B a^n,): the flat index b a^2 + s_tau1 a + s_tau2 of each
+    (pair, sequence))."""
+    digits = np.indices((a,) * n).reshape(n, -1).T
+    blocks = block_pairs(n)
+    in_pair = np.zeros((len(blocks), n), dtype=bool)
+    cells = np.empty((len(blocks), a**n), dtype=np.int64)
+    for b, (t1, t2) in enumerate(blocks):
+        in_pair[b, [t1, t2]] = True
+        cells[b] = b * a * a + digits[:, t1] * a + digits[:, t2]
+    return digits, in_pair, cells.ravel()
 
 
 def _pair_ends(gamma: FloatArray, pairs: np.ndarray) -> FloatArray:
