@@ -783,24 +783,6 @@ def two_block_step(fv: np.ndarray, gv: np.ndarray, gamma: np.ndarray, level: flo
         if s >= level - tol and v > threshold:
             return rule, True
     return gamma.copy(), False
-    value0, _ = _values_at(fv, gv, gamma)
-    threshold = value0 + TWO_BLOCK_GAIN * (1.0 + abs(value0))
-    best_v = -np.inf
-    for _ in range(min(CHECKED_SQUARES, count)):  # the best squares in turn, ties: the first
-        slot = int(np.argmax(values))
-        if not np.isfinite(values[slot]):
-            break
-        values[slot] = -np.inf
-        rule = gamma.copy()
-        x, y = slot // n_pairs % n_pairs, slot % n_pairs
-        for tau, pair, t in ((taus[slot, 0], x, ps[slot]), (taus[slot, 1], y, qs[slot])):
-            mass = gamma[tau, first[pair]] + gamma[tau, second[pair]]
-            rule[tau, second[pair]] = mass * t
-            rule[tau, first[pair]] = mass - mass * t
-        v, s = _values_at(fv, gv, rule)
-        if s >= level - tol and v > threshold and v > best_v:
-            best, best_v, found = rule, v, True
-    return best, found
 
 
 @jit

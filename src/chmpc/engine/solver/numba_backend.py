@@ -95,8 +95,8 @@ def pair_exchange(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
 def two_block_step(f: FloatArray, g: FloatArray, gamma: FloatArray, level: float,
                    tol: float) -> tuple[FloatArray, bool]:
     """The exact two-block step from a feasible gamma (:mod:`chmpc.engine.solver.two_block`):
-    (the best strictly better feasible rule changing two actions in each of two blocks, True),
-    or (a copy of gamma, False)."""
+    (a strictly better feasible rule changing two actions in each of two blocks, True), or (a
+    copy of gamma, False)."""
     rule, improved = kernels.two_block_step(f.ravel(), g.ravel(), np.ascontiguousarray(gamma), level, tol)
     return rule, bool(improved)
 
