@@ -26,7 +26,7 @@ from chmpc.engine.solver import kernels, numba_backend, numpy_backend
 from chmpc.engine.solver.backend import SolverBackend, solver_backend
 from chmpc.engine.solver.search import search_by_steps
 from chmpc.engine.solver.thresholds import SEGMENT_GRID, TWO_BLOCK_GAIN
-from chmpc.engine.solver.two_block import best_on_squares
+from chmpc.engine.solver.two_block import best_on_squares, escape_by_two_blocks
 
 
 def _random_gamma(rng: np.random.Generator, n: int, a: int, sparse: bool = False) -> np.ndarray:
@@ -358,3 +358,17 @@ def test_two_block_step_twins_agree(numba_solver, numpy_solver, size, seed, kind
     assert compiled_improved == numpy_improved
     assert D.multilinear(f, compiled) == pytest.approx(D.multilinear(f, by_numpy), abs=1e-12, rel=1e-12)
     np.testing.assert_allclose(compiled, by_numpy, atol=1e-6)
+
+
+def test_the_escape_leaves_a_certified_result_alone(solver):
+    """The LP optimum mixes (0, 0) and (0, 1), which differ in step 1 only: a product rule,
+    optimal at the level itself although below the bound at level - tol. The search returns it
+    and the escape returns that very array, running nothing; from a worse feasible rule it moves."""
+    f, g, level, tol = np.array([[0.0, 1.0], [-5.0, -5.0]]), np.array([[1.0, 0.0], [0.0, 0.0]]), 0.7, 1e-9
+    gamma, value, _, upper, _, unsettled = solver.search(f, g, level, tol, 100)
+    np.testing.assert_allclose(gamma, [[1.0, 0.0], [0.7, 0.3]], atol=1e-12)
+    assert upper - value > 1e-12 * (1.0 + abs(upper))  # not at the bound: the slack is worth 1e-9
+    assert escape_by_two_blocks(solver, f, g, gamma, upper, unsettled, level, tol, 100)[0] is gamma
+    start = D.pure_gamma((0, 0), 2)
+    moved, _ = escape_by_two_blocks(solver, f, g, start, upper, False, level, tol, 100)
+    assert D.multilinear(f, moved) == pytest.approx(value, abs=1e-12)
