@@ -16,10 +16,8 @@ from pathlib import Path
 from typing import IO, Any
 
 import click
-import numpy as np
 
 from chmpc.core.errors import ChmpcError, ConfigError
-from chmpc.core.jsonio import dumps, json_ready
 
 #: Exit code of every input error (the same as click's usage errors).
 INPUT_ERROR_EXIT = 2

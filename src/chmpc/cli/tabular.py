@@ -11,7 +11,8 @@ from pathlib import Path
 
 import click
 
-from chmpc.cli.common import InputError, dumps, format_table, main, user_errors
+from chmpc.cli.common import InputError, format_table, main, user_errors
+from chmpc.core.jsonio import dumps
 from chmpc.core.tabular import load_tabular
 from chmpc.core.trace import Trace
 from chmpc.engine.decision import decide

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from chmpc.core.errors import ConfigError
 from chmpc.core.validation import is_int, is_real, require
 
 FloatArray = NDArray[np.float64]

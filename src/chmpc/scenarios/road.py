@@ -7,10 +7,8 @@ in metres; x points along the highway, y to its left.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from chmpc.core.errors import ConfigError
 from chmpc.core.validation import is_finite_number, require
 
 #: The paper's car length l_car [m] (Section V).

@@ -34,7 +34,7 @@ from typing import Any
 from chmpc.core.errors import ConfigError
 from chmpc.core.trace import IDENTIFY_THRESHOLD
 from chmpc.engine.levelk import LevelKModels
-from chmpc.scenarios import PAPER_SCENARIOS, Scenario, get_definition, load_scenario
+from chmpc.scenarios import Scenario, get_definition, load_scenario
 from chmpc.scenarios.grid import Start, StartGrid
 from chmpc.studies.reproduce import HUMAN_LEVELS, run_case
 

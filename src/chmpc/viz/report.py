@@ -7,13 +7,13 @@ per case, and per scenario the paper-style comparison figure (Figs. 1-3).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from chmpc.core.trace import Trace
-from chmpc.studies.reproduce import CaseResult, summary_markdown
+from chmpc.studies.reproduce import CaseResult
 from chmpc.viz import figure_for, save_case
 from chmpc.viz.roads import RoadDrawer
 
@@ -44,17 +44,3 @@ def write_comparison(cases: Sequence[CaseResult], drawer: RoadDrawer, path: Path
     titles = [f"({chr(ord('a') + i)}) level-{c.human_level} human" for i, c in enumerate(cases)]
     figure_for([c.trace for c in cases], drawer, titles=titles).savefig(path, dpi=150)
     return path
-
-
-def write_reproduction(results: Sequence[CaseResult], drawers: Mapping[str, RoadDrawer], out_dir: Path) -> Path:
-    """Every case's files, one comparison figure per scenario (``<scenario>-figure.png``) and
-    ``summary.md``; ``drawers`` maps each scenario to its road's drawer. Returns the summary's path."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for result in results:
-        write_case(result, drawers[result.scenario], out_dir)
-    for name in dict.fromkeys(r.scenario for r in results):
-        cases = [r for r in results if r.scenario == name]
-        write_comparison(cases, drawers[name], out_dir / f"{name}-figure.png")
-    summary = out_dir / "summary.md"
-    summary.write_text(summary_markdown(results))
-    return summary
