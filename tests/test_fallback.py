@@ -198,21 +198,20 @@ def test_decide_falls_back_to_the_lexicographic_sequence_of_the_game(sc):
 
 # -- the driving games ---------------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["intersection", "overtaking", "merging"])
-def test_risk_order_is_total_speed_then_lane_changes(name):
+def test_risk_order_is_the_total_speed(name):
     """Against the game's own step: the ego's speeds summed along each sequence (the human
-    frozen at its first action), and its lane changes counted."""
+    frozen at its first action)."""
     sc = load_scenario(name)
     game, n = sc.game, sc.spec.horizon
     a1 = game.n_actions[0]
     sequences = np.array(list(itertools.product(range(a1), repeat=n)))
     keys = game.risk_order(sc.x0, sequences)
-    changes = np.asarray(game.cars[0].actions.lane_change)
     for seq, key in zip(sequences, keys):
         x, total = sc.x0[None].copy(), 0.0
         for u in seq:
             x = game.step(x, np.array([u]), np.array([0]))
             total += float(x[0, 2])
-        assert tuple(key) == (total, float(changes[seq].sum()))
+        assert tuple(key) == (total,)
 
 
 def _unsafe_everywhere(name: str) -> np.ndarray:
@@ -235,11 +234,11 @@ def test_with_every_sequence_unsafe_the_fallback_brakes(solver, name):
     survival = survival_tables(models, x, b)
     assert np.all(survival[0].ravel()[allowed] == 0.0)  # the premise: nothing survives step 1
     actions = sc.game.cars[0].actions
-    acc, change = actions.accel_array, actions.change_array
+    acc = actions.accel_array
     available = sc.game.available_actions(1, x[None])[0]
     lex = decide(models, x, b, options=SolverOptions(backend=solver.NAME))
     assert not lex.feasible and lex.fallback == "lexicographic"
-    assert acc[lex.action] == acc[available].min() and not change[lex.action]  # the hardest braking
+    assert acc[lex.action] == acc[available].min()  # the hardest braking (a lane change is the value's call)
     brake = np.argmax(lex.gamma, axis=1)
     keys = sc.game.risk_order(x, brake[None])[0]
     all_keys = sc.game.risk_order(x, np.argwhere(np.ones((len(acc),) * sc.spec.horizon)))[allowed]
@@ -247,3 +246,17 @@ def test_with_every_sequence_unsafe_the_fallback_brakes(solver, name):
     value_first = decide(models, x, b, options=SolverOptions(backend=solver.NAME, fallback="safest_then_value"))
     assert not value_first.feasible and value_first.fallback == "safest_then_value"
     assert acc[value_first.action] > 0.0  # the paper-literal fallback speeds on
+
+
+def test_an_ego_stopped_past_the_end_of_its_lane_still_merges(solver):
+    """Past x = 100 in the ending lane every sequence violates Eq. safety_merge in step 1, so
+    survival cannot choose; braking hardest then leaves the lane change to the value, and the
+    ego merges behind the human instead of waiting there for good."""
+    sc = load_scenario("merging")
+    models = LevelKModels(sc.game, sc.spec)
+    right, left = sc.game.highway.lane_centres
+    x = np.array([116.0, right, 0.0, 146.0, left, 12.0])  # stopped; the human 30 m ahead
+    d = decide(models, x, np.asarray(sc.spec.prior), options=SolverOptions(backend=solver.NAME))
+    actions = sc.game.cars[0].actions
+    assert not d.feasible and d.fallback == "lexicographic"
+    assert actions.accel_array[d.action] == 0.0 and actions.change_array[d.action]

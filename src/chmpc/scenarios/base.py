@@ -338,10 +338,12 @@ class DrivingGame(Game):
         return ok
 
     def risk_order(self, state: FloatArray, sequences: IntArray) -> FloatArray:
-        """Brake hardest first: keys (the ego's total speed v_1 + ... + v_N along the
-        sequence, its number of lane changes), smaller first. The least total speed is the
-        most deceleration, and the earliest; it never prefers a faster approach to a conflict.
-        Speeds follow the ego's own actions only (the speed bounds applied)."""
+        """Brake hardest first: one key per sequence, the ego's total speed v_1 + ... + v_N
+        along it, smaller first. The least total speed is the most deceleration, and the
+        earliest; it never prefers a faster approach to a conflict. Lane changes are left to
+        the value: an ego stopped past the end of its lane (where every sequence is unsafe)
+        still changes lane once that pays, instead of waiting there for good. Speeds follow the
+        ego's own actions only (the speed bounds applied)."""
         s = np.asarray(state, dtype=np.float64).reshape(-1)
         car = self.cars[0]
         seqs = np.asarray(sequences, dtype=np.int64).reshape(len(sequences), -1)
@@ -351,8 +353,7 @@ class DrivingGame(Game):
         for tau in range(seqs.shape[1]):
             v = v + car.dt * effective_acceleration(v, acc[seqs[:, tau]], car.v_min, car.v_max, car.dt)
             total += v
-        changes = car.actions.change_array[seqs].sum(axis=1).astype(np.float64)
-        return np.stack([total, changes], axis=1)
+        return total[:, None]
 
     def step_pair_safe(self, states: FloatArray, u1: IntArray, u2: IntArray) -> BoolArray:
         """Whether the pairwise part of Omega (the two cars apart) holds at every check
