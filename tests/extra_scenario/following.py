@@ -118,7 +118,8 @@ class FollowingStarts(StartDistribution):
     def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
         y = scenario.game.highway.right_lane_y
         g = draw_position(rng, *self.gap)
-        return np.array([-g, y, draw_speed(rng, *self.ego_speed), 0.0, y, draw_speed(rng, *self.human_speed)])
+        ego, human = scenario.game.cars
+        return np.array([-g, y, draw_speed(rng, *self.ego_speed, ego), 0.0, y, draw_speed(rng, *self.human_speed, human)])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:
         return positions_along(state)

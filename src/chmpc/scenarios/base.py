@@ -26,6 +26,7 @@ the first action of the best sequence, deterministically (ties: :class:`Level0Co
 
 from __future__ import annotations
 
+import functools
 from abc import abstractmethod
 from dataclasses import dataclass
 
@@ -105,10 +106,32 @@ class CarModel:
     lanes: tuple[float, float] | None = None  # (right y, left y) when it may change lanes
     dt: float = PAPER_DT
 
+    def can_stop(self, v: float) -> bool:
+        """Whether some sequence of unmasked accelerations takes speed v to v_min exactly
+        (e.g. with accelerations +-2, +-4 and v_min = 0: the even speeds)."""
+        return float(v) in stoppable_speeds(self)
+
     def __post_init__(self) -> None:
         problem = time_step_problem(self.dt, self.actions.accelerations, self.v_min, self.v_max)
         if problem is not None:
             raise ConfigError("episode.dt", f"dt = {self.dt:g} s does not keep the car on the state lattice: {problem}")
+
+
+@functools.lru_cache(maxsize=64)
+def stoppable_speeds(car: CarModel) -> frozenset[float]:
+    """The lattice speeds of [v_min, v_max] from which the car reaches v_min through unmasked
+    accelerations only: a backward search from v_min over the speed lattice."""
+    steps = [a * car.dt for a in car.actions.accelerations]
+    speeds = np.arange(car.v_min, car.v_max + 1, dtype=np.float64)
+    reach = {float(car.v_min)}
+    grew = True
+    while grew:
+        grew = False
+        for v in speeds:
+            if float(v) not in reach and any(car.v_min <= v + d <= car.v_max and float(v + d) in reach for d in steps):
+                reach.add(float(v))
+                grew = True
+    return frozenset(reach)
 
 
 @dataclass(frozen=True, eq=False)

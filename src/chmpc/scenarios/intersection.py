@@ -190,7 +190,8 @@ def make(config: IntersectionConfig) -> tuple[IntersectionGame, FloatArray, Inte
 @dataclass(frozen=True)
 class IntersectionStarts(StartDistribution):
     """The ego ``ego_distance`` in [18, 32] m before the conflict point, the human
-    ``ego_distance + human_offset`` (offset in [-4, 4] m), speeds in [5, 8] m/s each (default
+    ``ego_distance + human_offset`` (offset in [-4, 4] m), speeds in [5, 8] m/s each, those
+    the car can brake to 0 from (6 and 8 with accelerations of +-2 and +-4) (default
     25 m, offset 0, 8 and 8 m/s): every start a genuine conflict (both reach the crossing
     together within a few seconds) from which the ego can still brake to a stop (4 m/s^2 from
     8 m/s takes 8 m), spanning the robustness grid with some room."""
@@ -204,8 +205,8 @@ class IntersectionStarts(StartDistribution):
     def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
         d1 = draw_position(rng, *self.ego_distance)
         d2 = d1 + draw_position(rng, *self.human_offset)
-        v1 = draw_speed(rng, *self.ego_speed)
-        v2 = draw_speed(rng, *self.human_speed)
+        v1 = draw_speed(rng, *self.ego_speed, scenario.game.cars[0])
+        v2 = draw_speed(rng, *self.human_speed, scenario.game.cars[1])
         return np.array([-d1, 0.0, v1, 0.0, -d2, v2])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:

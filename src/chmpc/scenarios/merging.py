@@ -180,7 +180,8 @@ def make(config: MergingConfig) -> tuple[MergingGame, FloatArray, MergingTask]:
 @dataclass(frozen=True)
 class MergingStarts(StartDistribution):
     """The ego at ``ego_x`` in [-4, 4] m in the right lane, the human at ``ego_x +
-    human_offset`` (offset in [-6, 6] m) in the left lane; speeds in [6, 10] m/s each (default
+    human_offset`` (offset in [-6, 6] m) in the left lane; speeds in [6, 10] m/s each, those the
+    car can brake to 0 from (6, 8, 10 with accelerations of +-2) (default
     x = 0, offset 0, 8 and 8 m/s)."""
 
     scenario: ClassVar[str] = NAME
@@ -193,8 +194,8 @@ class MergingStarts(StartDistribution):
         right, left = scenario.game.highway.lane_centres
         x1 = draw_position(rng, *self.ego_x)
         x2 = x1 + draw_position(rng, *self.human_offset)
-        v1 = draw_speed(rng, *self.ego_speed)
-        v2 = draw_speed(rng, *self.human_speed)
+        v1 = draw_speed(rng, *self.ego_speed, scenario.game.cars[0])
+        v2 = draw_speed(rng, *self.human_speed, scenario.game.cars[1])
         return np.array([x1, right, v1, x2, left, v2])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:

@@ -137,7 +137,8 @@ def make(config: OvertakingConfig) -> tuple[OvertakingGame, FloatArray, Overtaki
 @dataclass(frozen=True)
 class OvertakingStarts(StartDistribution):
     """The human at x = 0 in the right lane, the ego ``gap`` in [2, 12] m behind it in the
-    passing lane; ego speed in [9, 12] m/s, human speed in [6, 9] m/s (default gap 6 m, 10 and
+    passing lane; ego speed in [9, 12] m/s, human speed in [6, 9] m/s, those the car can brake
+    to 0 from (10, 12 and 6, 8 with accelerations of +-2) (default gap 6 m, 10 and
     8 m/s)."""
 
     scenario: ClassVar[str] = NAME
@@ -148,8 +149,8 @@ class OvertakingStarts(StartDistribution):
     def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
         right, left = scenario.game.highway.lane_centres
         g = draw_position(rng, *self.gap)
-        v1 = draw_speed(rng, *self.ego_speed)
-        v2 = draw_speed(rng, *self.human_speed)
+        v1 = draw_speed(rng, *self.ego_speed, scenario.game.cars[0])
+        v2 = draw_speed(rng, *self.human_speed, scenario.game.cars[1])
         return np.array([-g, left, v1, 0.0, right, v2])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:

@@ -4,7 +4,9 @@ A scenario's start distribution is a frozen dataclass of closed ranges (lo, hi) 
 packaged default start (which is one of its points), defined in the scenario's own module and
 held by its :class:`chmpc.scenarios.definition.ScenarioDef`. Positions are drawn uniformly on
 the :data:`chmpc.scenarios.vehicle.START_LATTICE` grid and speeds uniformly among the integers
-of their range, each coordinate independently, in the order the fields are listed.
+of their range from which the car can brake to its lowest speed exactly (a multiple of its
+acceleration grid away: with accelerations +-2, +-4 and v_min = 0, the even speeds), each
+coordinate independently, in the order the fields are listed.
 
 Why the grid: with dt = 1 s and integer speeds and accelerations a position moves by v + a / 2
 per step, a multiple of 0.5 m, so every state reached from a start on the 0.5 m grid stays on
@@ -28,6 +30,7 @@ from chmpc.core.game import FloatArray
 from chmpc.scenarios.vehicle import START_LATTICE
 
 if TYPE_CHECKING:
+    from chmpc.scenarios.base import CarModel
     from chmpc.scenarios.registry import Scenario
 
 
@@ -51,9 +54,15 @@ def draw_position(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(lo + START_LATTICE * int(rng.integers(0, n + 1)))
 
 
-def draw_speed(rng: np.random.Generator, lo: int, hi: int) -> float:
-    """Uniform on the integers {lo, ..., hi}."""
-    return float(int(rng.integers(lo, hi + 1)))
+def draw_speed(rng: np.random.Generator, lo: int, hi: int, car: CarModel | None = None) -> float:
+    """Uniform on the integers {lo, ..., hi} from which ``car`` can brake to v_min exactly
+    (:meth:`CarModel.can_stop`: with masked accelerations excluded from every decision, a car
+    at a speed off its acceleration grid could never stop); every integer when ``car`` is None."""
+    speeds = [v for v in range(lo, hi + 1) if car is None or car.can_stop(v)]
+    if not speeds:
+        raise ConfigError("starts", f"no speed in [{lo}, {hi}] from which the car can brake to "
+                                    f"v_min = {car.v_min:g} with its unmasked accelerations")
+    return float(speeds[int(rng.integers(0, len(speeds)))])
 
 
 class StartDistribution:
@@ -113,6 +122,9 @@ def check_start(scenario: Scenario, state: FloatArray, distribution: StartDistri
         if not (float(v).is_integer() and car.v_min <= v <= car.v_max):
             raise ConfigError(f"start.{('ego', 'human')[i]}.speed",
                               f"must be an integer in [{car.v_min}, {car.v_max}], got {v}")
+        if not car.can_stop(v):
+            raise ConfigError(f"start.{('ego', 'human')[i]}.speed",
+                              f"{v:g} m/s cannot brake to {car.v_min:g} m/s with the car's unmasked accelerations")
     along = dist.positions_along(s)
     if not all(float(p / START_LATTICE).is_integer() for p in along):
         raise ConfigError("start", f"positions along the roads {along} are not on the {START_LATTICE} m lattice")
