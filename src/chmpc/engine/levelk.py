@@ -220,14 +220,15 @@ class LevelKModels:
         graph = self.graph
         other = 3 - player
         pi_o = self.policy_ids(other, k - 1, ids)  # (n, A_oth)
-        nxt = graph.successors(ids)
         rew = graph.rewards(player, ids)
         if player == 2:  # index as [state, own action, other's action]
-            nxt = nxt.transpose(0, 2, 1)
             rew = rew.transpose(0, 2, 1)
-        n, a_own, a_oth = nxt.shape
-        if m == 1:
+        if m == 1:  # the last step reads rewards only: no successors at the leaves
             return np.einsum("no,nao->na", pi_o, rew)
+        nxt = graph.successors(ids)
+        if player == 2:
+            nxt = nxt.transpose(0, 2, 1)
+        n, a_own, a_oth = nxt.shape
         taken = np.broadcast_to(pi_o[:, None, :] > 0.0, nxt.shape)
         w_next = np.zeros((n, a_own, a_oth, a_own ** (m - 1)))
         succ = nxt[taken]
