@@ -11,6 +11,25 @@ from __future__ import annotations
 import numpy as np
 
 from chmpc.core.game import BoolArray, FloatArray, Game, IntArray
+from chmpc.engine.intern import StateIndex
+
+
+def distinct_ids(values: IntArray, bound: int) -> IntArray:
+    """The distinct values of ``values`` (integers in [0, bound)), sorted: ``np.unique(values)``,
+    by marking a [0, bound) table when ``values`` fills a good part of it, else by a plain sort
+    (both far cheaper than the hashing np.unique does on integers)."""
+    values = np.asarray(values, dtype=np.int64).ravel()
+    if len(values) <= 1:
+        return values.copy()
+    if bound <= 4 * len(values):
+        mark = np.zeros(bound, dtype=np.bool_)
+        mark[values] = True
+        return np.flatnonzero(mark)
+    v = np.sort(values)
+    keep = np.empty(len(v), dtype=np.bool_)
+    keep[0] = True
+    np.not_equal(v[1:], v[:-1], out=keep[1:])
+    return v[keep]
 
 
 class GrowingRows:
@@ -43,15 +62,18 @@ class GameGraph:
 
     Each kind of data (successors, rewards of either player, level-0 policy of either player,
     safety at a time) is computed the first time it is asked for at an id, and only then:
-    the states at the leaves of a tree need their rewards but not their successors.
+    the states at the leaves of a tree need their rewards but not their successors. Successors
+    and rewards are kept per entry (x, u1, u2), so a caller that weighs the other player's
+    actions by a policy with zeros asks only for the pairs it weighs.
     """
 
-    def __init__(self, game: Game) -> None:
+    def __init__(self, game: Game, backend: str = "auto") -> None:
+        """``backend``: the state index's ("auto", "numba" or "numpy": :class:`StateIndex`)."""
         self.game = game
         self.n_actions: tuple[int, int] = tuple(int(a) for a in game.n_actions)  # type: ignore[assignment]
         a1, a2 = self.n_actions
         self._dim = int(game.state_dim)
-        self._index: dict[bytes, int] = {}
+        self._index = StateIndex(self._dim, backend)
         self._rows = GrowingRows((self._dim,), np.float64)
         self._has_next = GrowingRows((), np.bool_)
         self._has_r1 = GrowingRows((), np.bool_)
@@ -60,6 +82,8 @@ class GameGraph:
         self._next = GrowingRows((a1, a2), np.int64)
         self._r1 = GrowingRows((a1, a2), np.float64)
         self._r2 = GrowingRows((a1, a2), np.float64)
+        self._known_r1 = GrowingRows((a1, a2), np.bool_)  # entries of rows filled in part
+        self._known_r2 = GrowingRows((a1, a2), np.bool_)
         self._pi0 = {1: GrowingRows((a1,), np.float64), 2: GrowingRows((a2,), np.float64)}
         self._safe: dict[int, GrowingRows] = {}  # by time t (or -1 when time-invariant)
 
@@ -69,9 +93,9 @@ class GameGraph:
         just what the ego's prediction reads (states, successors, R^1, safety): the rest is
         recomputed on demand after a restore."""
         out = {"rows": self._rows.view, "next": self._next.view, "r1": self._r1.view,
-               "has_next": self._has_next.view, "has_r1": self._has_r1.view}
+               "has_next": self._has_next.view, "has_r1": self._has_r1.view, "known_r1": self._known_r1.view}
         if not ego_only:
-            out |= {"r2": self._r2.view, "has_r2": self._has_r2.view}
+            out |= {"r2": self._r2.view, "has_r2": self._has_r2.view, "known_r2": self._known_r2.view}
             for p in (1, 2):
                 out[f"pi0_{p}"] = self._pi0[p].view
                 out[f"has_pi0_{p}"] = self._has_pi0[p].view
@@ -88,13 +112,18 @@ class GameGraph:
             raise ValueError(f"saved states have shape {rows.shape}, the game's rows have {self._dim} numbers")
         if arrays["next"].shape[1:] != self.n_actions:
             raise ValueError("saved tables are for another number of actions")
-        keys = rows.view(np.dtype((np.void, 8 * self._dim))).ravel()
-        self._index = {key: i for i, key in enumerate(keys.tolist())}
-        if len(self._index) != len(rows):
+        _, new = self._index.add(rows)
+        if len(new) != len(rows):
             raise ValueError("saved states repeat a row")
         self._append_rows(rows)
         stores = {"next": self._next, "r1": self._r1, "r2": self._r2, "has_next": self._has_next,
                   "has_r1": self._has_r1, "has_r2": self._has_r2}
+        for p in (1, 2):
+            known = self._reward_stores(p)[2]
+            if f"known_r{p}" in arrays:
+                stores[f"known_r{p}"] = known
+            elif f"has_r{p}" in arrays:  # saved when rows were filled whole
+                known.view[:] = np.asarray(arrays[f"has_r{p}"])[:, None, None]
         for p in (1, 2):
             stores[f"pi0_{p}"], stores[f"has_pi0_{p}"] = self._pi0[p], self._has_pi0[p]
         for name, store in stores.items():
@@ -114,28 +143,17 @@ class GameGraph:
         return self._rows.view[ids]
 
     def intern(self, states: FloatArray) -> IntArray:
-        """Ids of the state rows (M, state_dim), adding the new ones."""
+        """Ids of the state rows (M, state_dim), adding the new ones (in order of first appearance)."""
         states = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, self._dim)
         states = states + 0.0  # -0.0 and 0.0 are the same state
         if len(states) == 1:  # the common single-state query, without the batch machinery
-            got = self._index.get(states.tobytes())
+            got = self._index.get_one(states[0])
             if got is not None:
                 return np.array([got], dtype=np.int64)
-        keys = states.view(np.dtype((np.void, 8 * self._dim))).ravel()
-        uniq, inverse = np.unique(keys, return_inverse=True)
-        uniq_ids = np.empty(len(uniq), dtype=np.int64)
-        new_rows = []
-        index = self._index
-        for j, key in enumerate(uniq.tolist()):
-            got = index.get(key)
-            if got is None:
-                got = len(index)
-                index[key] = got
-                new_rows.append(j)
-            uniq_ids[j] = got
-        if new_rows:
-            self._append_rows(uniq[np.asarray(new_rows)].view(np.float64).reshape(-1, self._dim))
-        return uniq_ids[inverse.ravel()]
+        ids, new = self._index.add(states)
+        if len(new):
+            self._append_rows(states[new])
+        return ids
 
     def _append_rows(self, rows: FloatArray) -> None:
         """Store new state rows (ids in order) with empty per-id data, filled when asked for."""
@@ -147,6 +165,8 @@ class GameGraph:
         self._next.extend(np.full((n, a1, a2), -1, dtype=np.int64))
         self._r1.extend(np.zeros((n, a1, a2)))
         self._r2.extend(np.zeros((n, a1, a2)))
+        self._known_r1.extend(np.zeros((n, a1, a2), dtype=np.bool_))
+        self._known_r2.extend(np.zeros((n, a1, a2), dtype=np.bool_))
         self._pi0[1].extend(np.zeros((n, a1)))
         self._pi0[2].extend(np.zeros((n, a2)))
 
@@ -154,38 +174,61 @@ class GameGraph:
     def _todo(self, done: GrowingRows, ids: IntArray) -> IntArray:
         """The distinct ids among ``ids`` whose entry in ``done`` is still False."""
         fresh = ~done.view[ids]
-        return np.unique(ids[fresh]) if fresh.any() else ids[:0]
+        return distinct_ids(ids[fresh], self.n_states) if fresh.any() else ids[:0]
 
-    def _all_pairs(self, todo: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
-        """Each state row of ``todo`` repeated for every (u1, u2), with those actions."""
+    def _pending(self, ids: IntArray, known: np.ndarray, pairs: BoolArray | None) -> IntArray:
+        """Flat codes id * |U^1||U^2| + u1 |U^2| + u2 of the distinct entries among ``ids`` (all
+        pairs, or those where ``pairs`` holds) that ``known`` (M, |U^1|, |U^2|) lacks."""
+        need = ~known if pairs is None else pairs & ~known
+        if not need.any():
+            return ids[:0]
         a1, a2 = self.n_actions
-        m = len(todo)
-        rows = np.repeat(self._rows.view[todo], a1 * a2, axis=0)
-        return rows, np.tile(np.repeat(np.arange(a1), a2), m), np.tile(np.arange(a2), m * a1)
+        codes = ids[:, None] * (a1 * a2) + np.arange(a1 * a2)[None, :]
+        return distinct_ids(codes[need.reshape(len(ids), -1)], self.n_states * a1 * a2)
 
-    def successors(self, ids: IntArray) -> IntArray:
-        """T as ids, shape (M, |U^1|, |U^2|)."""
+    def _pair_rows(self, codes: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
+        """The state rows and actions (u1, u2) of flat pair codes (see :meth:`_pending`)."""
+        a1, a2 = self.n_actions
+        ids, pair = np.divmod(codes, a1 * a2)
+        return self._rows.view[ids], pair // a2, pair % a2
+
+    def successors(self, ids: IntArray, pairs: BoolArray | None = None) -> IntArray:
+        """T as ids, shape (M, |U^1|, |U^2|): every entry, or (with ``pairs``, a mask of that shape)
+        at least those where ``pairs`` holds; an entry not computed yet reads -1."""
         ids = np.asarray(ids, dtype=np.int64)
-        todo = self._todo(self._has_next, ids)
-        if len(todo):
-            rows, u1, u2 = self._all_pairs(todo)
+        if pairs is None and (len(ids) == 0 or self._has_next.view[ids].all()):
+            return self._next.view[ids]
+        codes = self._pending(ids, self._next.view[ids] >= 0, pairs)
+        if len(codes):
+            rows, u1, u2 = self._pair_rows(codes)
             nxt_rows = np.asarray(self.game.step(rows, u1, u2), dtype=np.float64)
-            nxt = self.intern(nxt_rows).reshape(len(todo), *self.n_actions)  # may grow the arrays
-            self._next.view[todo] = nxt
-            self._has_next.view[todo] = True
+            got = self.intern(nxt_rows)  # may grow the arrays: index the stores after it
+            self._next.view.reshape(-1)[codes] = got
+            touched = distinct_ids(codes // (self.n_actions[0] * self.n_actions[1]), self.n_states)
+            self._has_next.view[touched] = (self._next.view[touched] >= 0).all(axis=(1, 2))
         return self._next.view[ids]
 
-    def rewards(self, player: int, ids: IntArray) -> FloatArray:
-        """R^player(x, u1, u2), shape (M, |U^1|, |U^2|)."""
+    def rewards(self, player: int, ids: IntArray, pairs: BoolArray | None = None) -> FloatArray:
+        """R^player(x, u1, u2), shape (M, |U^1|, |U^2|): every entry, or (with ``pairs``) at
+        least those where ``pairs`` holds; an entry not computed yet reads 0."""
         ids = np.asarray(ids, dtype=np.int64)
-        store, done = (self._r1, self._has_r1) if player == 1 else (self._r2, self._has_r2)
-        todo = self._todo(done, ids)
-        if len(todo):
-            rows, u1, u2 = self._all_pairs(todo)
-            r = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
-            store.view[todo] = r.reshape(len(todo), *self.n_actions)
-            done.view[todo] = True
+        store, done, known = self._reward_stores(player)
+        if pairs is None and (len(ids) == 0 or done.view[ids].all()):
+            return store.view[ids]
+        codes = self._pending(ids, known.view[ids], pairs)
+        if len(codes):
+            rows, u1, u2 = self._pair_rows(codes)
+            store.view.reshape(-1)[codes] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
+            known.view.reshape(-1)[codes] = True
+            touched = distinct_ids(codes // (self.n_actions[0] * self.n_actions[1]), self.n_states)
+            done.view[touched] = known.view[touched].all(axis=(1, 2))
         return store.view[ids]
+
+    def _reward_stores(self, player: int) -> tuple[GrowingRows, GrowingRows, GrowingRows]:
+        """R^player's values, whether each id's row is complete, and which entries are known."""
+        if player == 1:
+            return self._r1, self._has_r1, self._known_r1
+        return self._r2, self._has_r2, self._known_r2
 
     def level0(self, player: int, ids: IntArray) -> FloatArray:
         """pi^{player,0}(x, .), shape (M, |U^player|)."""
@@ -219,7 +262,7 @@ class GameGraph:
         got = store.view[ids]
         unknown = got[:, 0, 0] < 0  # a row is filled whole or not at all
         if unknown.any():
-            missing = np.unique(ids[unknown])
+            missing = distinct_ids(ids[unknown], self.n_states)
             m = len(missing)
             rows = np.repeat(self._rows.view[missing], a1 * a2, axis=0)
             u1 = np.tile(np.repeat(np.arange(a1), a2), m)

@@ -16,7 +16,9 @@ reward-to-go satisfies the backward recursion
 so W_m(x, .) is a vector over |U^i|^m sequences, shared by every start state whose tree
 passes through x. Q^{i,k}(x, u) = max over the continuation of W_N(x, u ...). Both W_m (m < N)
 and the policies are memoized per state id, across decisions and time steps, and computed in
-batches; branches the other player takes with probability exactly zero are skipped (exact).
+batches (one step of the recursion for a block of states: :mod:`chmpc.engine.levelk_kernels`);
+branches the other player takes with probability exactly zero are skipped, their successors
+and rewards never computed (exact), and the last step computes no successors at all.
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
-from chmpc.engine.graph import GameGraph, GrowingRows
+from chmpc.engine import levelk_kernels as kernels
+from chmpc.engine.backend import use_compiled
+from chmpc.engine.graph import GameGraph, GrowingRows, distinct_ids
 
 #: Largest number of floats one batch of the W recursion may hold at once.
 _CHUNK_FLOATS = 4_000_000
@@ -59,7 +63,7 @@ class _MemoRows:
             return ids
         self.grow_to(int(ids.max()) + 1)
         unknown = ~self.known.view[ids]
-        return np.unique(ids[unknown]) if unknown.any() else ids[:0]
+        return distinct_ids(ids[unknown], self.known.n) if unknown.any() else ids[:0]
 
     def store(self, ids: IntArray, values: FloatArray) -> None:
         self.grow_to(int(ids.max()) + 1)
@@ -74,10 +78,16 @@ class LevelKModels:
     same on the ids of ``self.graph``. Everything computed is kept for later calls.
     """
 
-    def __init__(self, game: Game, spec: GameSpec, graph: GameGraph | None = None) -> None:
+    def __init__(self, game: Game, spec: GameSpec, graph: GameGraph | None = None,
+                 backend: str = "auto") -> None:
+        """``backend``: "auto" (the compiled loops of :mod:`chmpc.engine.levelk_kernels` and of the
+        graph's state index when numba is installed), "numba" or "numpy" (the references)."""
         self.game = game
         self.spec = spec
-        self.graph = graph if graph is not None else GameGraph(game)
+        self.graph = graph if graph is not None else GameGraph(game, backend)
+        compiled = use_compiled(backend)
+        self._last_step = kernels.last_step_compiled if compiled else kernels.last_step_numpy
+        self._step = kernels.step_compiled if compiled else kernels.step_numpy
         self._policy: dict[tuple[int, int], _MemoRows] = {}
         self._q: dict[tuple[int, int], _MemoRows] = {}
         self._w: dict[tuple[int, int, int], _MemoRows] = {}
@@ -194,15 +204,16 @@ class LevelKModels:
         return memo
 
     # -- the W recursion ---------------------------------------------------------------
-    def _w_memo(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
-        """W_m of player ``player`` against pi^{-player,k-1}, memoized (m < N)."""
+    def _w_memo_rows(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        """The rows (by id) of the memo of W_m of player ``player`` against pi^{-player,k-1}
+        (m < N), with every id of ``ids`` filled in."""
         memo = self._w.get((player, k, m))
         if memo is None:
             memo = self._w[(player, k, m)] = _MemoRows(self.graph.n_actions[player - 1] ** m)
         todo = memo.missing(ids)
         if len(todo):
             memo.store(todo, self._w_compute(player, k, m, todo))
-        return memo.rows.view[ids]
+        return memo.rows.view
 
     def _w_compute(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
         """W_m(x, .) for the given ids, shape (len(ids), |U^player|^m), in batches."""
@@ -220,22 +231,22 @@ class LevelKModels:
         graph = self.graph
         other = 3 - player
         pi_o = self.policy_ids(other, k - 1, ids)  # (n, A_oth)
-        rew = graph.rewards(player, ids)
+        n, a_oth = pi_o.shape
+        a_own = graph.n_actions[player - 1]
+        # only the pairs the other player takes with positive probability are weighed: the
+        # rest are neither stepped nor rewarded (their terms are 0 * (anything finite))
+        taken = np.broadcast_to(pi_o[:, None, :] > 0.0, (n, a_own, a_oth))
+        pairs = taken if player == 1 else taken.transpose(0, 2, 1)
+        rew = graph.rewards(player, ids, pairs)
         if player == 2:  # index as [state, own action, other's action]
             rew = rew.transpose(0, 2, 1)
         if m == 1:  # the last step reads rewards only: no successors at the leaves
-            return np.einsum("no,nao->na", pi_o, rew)
-        nxt = graph.successors(ids)
+            return self._last_step(pi_o, rew)
+        nxt = graph.successors(ids, pairs)
         if player == 2:
             nxt = nxt.transpose(0, 2, 1)
-        n, a_own, a_oth = nxt.shape
-        taken = np.broadcast_to(pi_o[:, None, :] > 0.0, nxt.shape)
-        w_next = np.zeros((n, a_own, a_oth, a_own ** (m - 1)))
-        succ = nxt[taken]
-        w_next[taken] = self._w_memo(player, k, m - 1, succ)
-        lam = self.spec.discount
-        w = np.einsum("no,naor->nar", pi_o, rew[..., None] + lam * w_next)
-        return w.reshape(n, a_own**m)
+        w_rows = self._w_memo_rows(player, k, m - 1, nxt[taken])
+        return self._step(pi_o, rew, nxt, w_rows, self.spec.discount)
 
 
 def _check_player_level(player: int, k: int) -> None:

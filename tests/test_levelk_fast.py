@@ -1,0 +1,190 @@
+"""The level-k models' fast paths held to their references.
+
+- :class:`chmpc.engine.intern.StateIndex`: the compiled hash table gives the dict's ids;
+- :func:`chmpc.engine.graph.distinct_ids` is ``np.unique``;
+- the graph's entries filled in part (only the pairs a policy weighs) equal the game's own
+  step and reward, and completing a row later gives the whole row;
+- the compiled steps of the W recursion (:mod:`chmpc.engine.levelk_kernels`) equal the numpy
+  ones, and models built on either (backend "numba" / "numpy") have the same graph, the same
+  Q and policies (to 1e-12) and the same decisions, on random tabular games and on states of
+  every driving scenario.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+from strategies import cases, fast
+
+from chmpc import LevelKModels, decide
+from chmpc.engine import levelk_kernels as kernels
+from chmpc.engine.backend import AVAILABLE
+from chmpc.engine.graph import GameGraph, distinct_ids
+from chmpc.engine.intern import StateIndex
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
+from chmpc.scenarios.starts import sample_start
+
+needs_numba = pytest.mark.skipif(not AVAILABLE, reason="numba is not installed")
+TOL = 1e-12
+
+
+@fast(60)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 700), st.integers(1, 5), st.integers(1, 6))
+def test_distinct_ids_is_np_unique(seed, n, batches, bound_scale):
+    rng = np.random.default_rng(seed)
+    bound = n * bound_scale
+    for _ in range(batches):
+        values = rng.integers(0, bound, rng.integers(0, 3 * n))
+        np.testing.assert_array_equal(distinct_ids(values, bound), np.unique(values))
+
+
+@needs_numba
+@fast(60)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 600), st.integers(1, 8), st.integers(1, 4))
+def test_state_index_compiled_gives_the_dicts_ids(seed, pool_size, batches, dim):
+    """Rows drawn with repeats from a pool (more than the tables' first sizes, so they grow):
+    the same ids and new positions from both indexes, numbered by first appearance."""
+    rng = np.random.default_rng(seed)
+    pool = rng.integers(-3, 4, (pool_size, dim)) / 2.0
+    compiled, reference = StateIndex(dim, "numba"), StateIndex(dim, "numpy")
+    seen: dict[bytes, int] = {}
+    for _ in range(batches):
+        rows = pool[rng.integers(0, pool_size, rng.integers(0, 2 * pool_size))] + 0.0
+        ids_c, new_c = compiled.add(rows)
+        ids_r, new_r = reference.add(rows)
+        np.testing.assert_array_equal(ids_c, ids_r)
+        np.testing.assert_array_equal(new_c, new_r)
+        for i, row in enumerate(rows):  # the definition: ids in order of first appearance
+            expect = seen.setdefault(row.tobytes(), len(seen))
+            assert ids_c[i] == expect
+        assert compiled.n == reference.n == len(seen)
+    for row in pool:
+        got = seen.get((row + 0.0).tobytes())
+        assert compiled.get_one(row + 0.0) == reference.get_one(row + 0.0) == got
+
+
+@fast(60)
+@given(cases(max_states=8), st.integers(0, 2**32 - 1))
+def test_graph_entries_filled_in_part_are_the_games(case, seed):
+    """successors / rewards asked for some pairs hold T and R^i there (and -1 / 0 elsewhere
+    until asked); the rows asked for whole afterwards are the whole rows."""
+    rng = np.random.default_rng(seed)
+    game = case.game
+    graph = GameGraph(game)
+    ids = graph.intern(game.all_states()[rng.integers(0, case.S, rng.integers(1, 2 * case.S))])
+    pairs = rng.random((len(ids), case.A1, case.A2)) < 0.4
+    nxt = graph.successors(ids, pairs)
+    r1, r2 = graph.rewards(1, ids, pairs), graph.rewards(2, ids, pairs)
+    states = graph.rows(ids)[:, 0].astype(np.int64)
+    true_next = graph.intern(game.all_states())[np.asarray(game.next_state)[states]]
+    asked = np.zeros((case.S, case.A1, case.A2), dtype=bool)
+    np.logical_or.at(asked, states, pairs)  # an id may repeat in ids
+    got = asked[states]
+    np.testing.assert_array_equal(nxt[got], true_next[got])
+    assert np.all(nxt[~got] == -1)
+    for r, table in ((r1, game.reward1), (r2, game.reward2)):
+        np.testing.assert_array_equal(r[got], np.asarray(table)[states][got])
+        assert np.all(r[~got] == 0.0)
+    np.testing.assert_array_equal(graph.successors(ids), true_next)
+    np.testing.assert_array_equal(graph.rewards(1, ids), np.asarray(game.reward1)[states])
+    np.testing.assert_array_equal(graph.rewards(2, ids), np.asarray(game.reward2)[states])
+
+
+@needs_numba
+@fast(60)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.integers(1, 4), st.integers(1, 4), st.integers(1, 9))
+def test_compiled_w_steps_equal_the_numpy_steps(seed, n, a_own, a_oth, width):
+    rng = np.random.default_rng(seed)
+    pi = rng.random((n, a_oth)) * (rng.random((n, a_oth)) < 0.6)
+    rew = rng.normal(size=(n, a_own, a_oth)) * 50
+    rows = rng.normal(size=(n + 7, width)) * 50
+    nxt = rng.integers(0, n + 7, (n, a_own, a_oth))
+    nxt[np.broadcast_to(pi[:, None, :] == 0.0, nxt.shape)] = -1  # never read where not taken
+    lam = float(rng.uniform(0.1, 1.0))
+    for got, expect in ((kernels.last_step_compiled(pi, rew), kernels.last_step_numpy(pi, rew)),
+                        (kernels.step_compiled(pi, rew, nxt, rows, lam), kernels.step_numpy(pi, rew, nxt, rows, lam))):
+        np.testing.assert_allclose(got, expect, rtol=TOL, atol=TOL)
+    swapped = rew.transpose(0, 2, 1).copy().transpose(0, 2, 1)  # the strided view player 2 passes
+    np.testing.assert_allclose(kernels.last_step_compiled(pi, swapped), kernels.last_step_numpy(pi, rew),
+                               rtol=TOL, atol=TOL)
+
+
+def assert_same_models(fast_m: LevelKModels, ref: LevelKModels) -> None:
+    """The same graph (states, one-step data, which entries are known) and, for every memo,
+    the same known ids with the same rows to 1e-12."""
+    mine, theirs = fast_m.state_arrays(), ref.state_arrays()
+    assert mine.keys() == theirs.keys()
+    for name, value in mine.items():
+        if name.startswith("graph/"):
+            np.testing.assert_array_equal(value, theirs[name], err_msg=name)
+        elif name.endswith("/rows"):
+            known = mine[name[: -len("rows")] + "known"]
+            np.testing.assert_array_equal(known, theirs[name[: -len("rows")] + "known"], err_msg=name)
+            np.testing.assert_allclose(value[known], theirs[name][known], rtol=TOL, atol=TOL, err_msg=name)
+
+
+def assert_same_decision(d1, d2) -> None:  # noqa: ANN001
+    assert d1.action == d2.action and d1.feasible == d2.feasible
+    np.testing.assert_allclose(d1.gamma, d2.gamma, rtol=0, atol=TOL)
+    assert abs(d1.value - d2.value) <= TOL * max(1.0, abs(d2.value))
+    assert abs(d1.safety - d2.safety) <= TOL
+
+
+@needs_numba
+@fast(60)
+@given(cases(levels=[0, 1, 2, 3]), st.integers(0, 2**32 - 1))
+def test_fast_models_equal_the_numpy_models_on_tabular_games(case, seed):
+    fast_m = LevelKModels(case.game, case.spec, backend="numba")
+    ref = LevelKModels(case.game, case.spec, backend="numpy")
+    states = case.game.all_states()
+    for player, k in itertools.product((1, 2), (1, 2, 3)):
+        np.testing.assert_allclose(fast_m.q_values(player, k, states), ref.q_values(player, k, states),
+                                   rtol=TOL, atol=TOL)
+        np.testing.assert_allclose(fast_m.policy(player, k, states), ref.policy(player, k, states),
+                                   rtol=TOL, atol=TOL)
+    x = int(np.random.default_rng(seed).integers(0, case.S))
+    b = np.asarray(case.spec.prior)
+    assert_same_decision(decide(fast_m, case.game.row(x), b), decide(ref, case.game.row(x), b))
+    assert_same_models(fast_m, ref)
+
+
+SCENARIOS = {name: load_scenario(name) for name in PAPER_SCENARIOS}
+
+
+def scenario_state(name: str, seed: int) -> np.ndarray:
+    """A campaign start of the scenario, then 0-3 steps of random actions of both cars."""
+    sc = SCENARIOS[name]
+    rng = np.random.default_rng(seed)
+    x = sample_start(sc, rng)[None, :]
+    a1, a2 = sc.game.n_actions
+    for _ in range(int(rng.integers(0, 4))):
+        x = sc.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))
+    return x[0]
+
+
+@needs_numba
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+@fast(3)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_fast_models_equal_the_numpy_models_on_scenario_states(name, seed):
+    """A decision from a random state of each scenario: same graph, memos and decision; and
+    every entry the graph filled (in part) is the game's step and reward."""
+    sc = SCENARIOS[name]
+    state = scenario_state(name, seed)
+    assume(bool(sc.game.is_safe(state[None, :], 0)[0]))
+    b = np.asarray(sc.spec.prior)
+    fast_m = LevelKModels(sc.game, sc.spec, backend="numba")
+    ref = LevelKModels(sc.game, sc.spec, backend="numpy")
+    assert_same_decision(decide(fast_m, state, b), decide(ref, state, b))
+    assert_same_models(fast_m, ref)
+    arrays = fast_m.graph.state_arrays()
+    rows, nxt = arrays["rows"], arrays["next"]
+    i, u1, u2 = np.nonzero(nxt >= 0)
+    np.testing.assert_array_equal(rows[nxt[i, u1, u2]], sc.game.step(rows[i], u1, u2) + 0.0)
+    for player in (1, 2):
+        i, u1, u2 = np.nonzero(arrays[f"known_r{player}"])
+        np.testing.assert_array_equal(arrays[f"r{player}"][i, u1, u2], sc.game.reward(player, rows[i], u1, u2))
