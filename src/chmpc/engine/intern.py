@@ -18,13 +18,20 @@ _EMPTY = -1
 
 
 @jit
+def _mix(z: np.uint64) -> np.uint64:
+    """The splitmix64 finalizer: every output bit depends on every input bit (state rows are
+    floats whose low mantissa bits are mostly zero, so a weaker mix would crowd the table)."""
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@jit
 def _hash(row: np.ndarray) -> np.uint64:
-    """A 64-bit mix of a row's words (splitmix64-style rounds)."""
+    """A 64-bit hash of a row's words: one splitmix64 round per word."""
     h = np.uint64(0x9E3779B97F4A7C15)
     for d in range(len(row)):
-        h ^= np.uint64(row[d])
-        h *= np.uint64(0xBF58476D1CE4E5B9)
-        h ^= h >> np.uint64(31)
+        h = _mix(h ^ np.uint64(row[d]))
     return h
 
 
