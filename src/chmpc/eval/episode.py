@@ -307,9 +307,8 @@ def step_safety(game: DrivingGame, states: FloatArray, ego_actions: Any, env_act
         raise ValueError(f"need one more state than actions, got {len(s)} states, {len(u1)} and {len(u2)} actions")
     if not len(u1):
         return np.zeros(0, dtype=np.bool_), np.zeros(0, dtype=np.bool_)
-    pair = game.step_pair_safe(s[:-1], u1, u2)
-    omega = game.step_is_safe(s[:-1], u1, u2, 0)
-    return pair, omega
+    pair, road = game.step_safe_parts(s[:-1], u1, u2)
+    return pair, pair & road
 
 
 def completion_step(scenario: Scenario, trace: Trace) -> int | None:

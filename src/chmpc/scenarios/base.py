@@ -378,10 +378,16 @@ class DrivingGame(Game):
             total += v
         return total[:, None]
 
+    def step_safe_parts(self, states: FloatArray, u1: IntArray, u2: IntArray) -> tuple[BoolArray, BoolArray]:
+        """(the pairwise part of Omega, the ego's road constraint) held at every check instant
+        of the step: the collision check of the metrics and the rest of Omega, in one pass."""
+        pair_ok, road_ok, _, _ = self._step_parts(states, u1, u2)
+        return pair_ok, road_ok
+
     def step_pair_safe(self, states: FloatArray, u1: IntArray, u2: IntArray) -> BoolArray:
         """Whether the pairwise part of Omega (the two cars apart) holds at every check
         instant of the step: the collision check of the metrics."""
-        return self._step_parts(states, u1, u2)[0]
+        return self.step_safe_parts(states, u1, u2)[0]
 
     def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
         """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties."""
@@ -445,26 +451,36 @@ class DrivingGame(Game):
             lane_y = np.asarray(car.lanes, dtype=np.float64)
         total = np.zeros((len(s), tab.n_sequences))
         for tau in range(self.spec.horizon):
-            dp = tab.disp_points[tau][vidx]  # (M, nodes, K)
             de = tab.disp_end[tau][vidx]  # (M, nodes)
-            xs = x0[:, None, None] + hx * dp
             xe = x0[:, None] + hx * de
             if lane0 is None:
-                ys = y0[:, None, None] + hy * dp
                 ye = y0[:, None] + hy * de
             else:
-                ys = lane_y[lane0[:, None, None] ^ tab.parity_points[tau][None]]
                 ye = lane_y[lane0[:, None] ^ tab.parity_end[tau][None]]
             if self.exact:
                 step_ok = self._frozen_step_safe(player, tab, tau, vidx, x0, y0, lane0, s[:, o], s[:, o + 1])
-            elif player == 1:
-                step_ok = (self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)).all(axis=-1)
             else:
-                step_ok = self.pair_safe(xo, yo, xs, ys).all(axis=-1)
+                step_ok = self._frozen_points_safe(player, tab, tau, vidx, x0, y0, lane0, xo, yo)
             r = (self.progress(player, xe, ye) - self.collision_penalty * ~step_ok
                  - self.mask_penalty * ~tab.available[tau][vidx])
             total += self.spec.discount**tau * r[:, tab.node_of_sequence[tau]]
         return total
+
+    def _frozen_points_safe(self, player: int, tab: PlanTables, tau: int, vidx: IntArray, x0: FloatArray,
+                            y0: FloatArray, lane0: IntArray | None, xo: FloatArray, yo: FloatArray) -> BoolArray:
+        """Whether step tau of every plan keeps Omega at its check instants against the other
+        car frozen at (xo, yo) (broadcast over nodes and points): shape (M, nodes)."""
+        car = self.cars[player - 1]
+        hx, hy = car.heading
+        dp = tab.disp_points[tau][vidx]  # (M, nodes, K)
+        xs = x0[:, None, None] + hx * dp
+        if lane0 is None:
+            ys = y0[:, None, None] + hy * dp
+        else:
+            ys = np.asarray(car.lanes, dtype=np.float64)[lane0[:, None, None] ^ tab.parity_points[tau][None]]
+        if player == 1:
+            return (self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)).all(axis=-1)
+        return self.pair_safe(xo, yo, xs, ys).all(axis=-1)
 
     def _frozen_step_safe(self, player: int, tab: PlanTables, tau: int, vidx: IntArray, x0: FloatArray,
                           y0: FloatArray, lane0: IntArray | None, xo: FloatArray, yo: FloatArray) -> BoolArray:
