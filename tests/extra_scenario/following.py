@@ -164,5 +164,4 @@ DEFINITION = ScenarioDef(
     grid=FollowingGrid(),
     idm_leader=idm_leader,
     road_drawer="chmpc.viz.roads:HighwayDrawer",
-    summary="A car-following scenario defined in the tests",
 )

@@ -19,7 +19,7 @@ a scenario's name or type. A definition holds:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -89,8 +89,6 @@ class ScenarioDef:
     road_drawer: str
     comparisons: tuple[LevelComparison, ...] = ()
     checks: tuple[OutcomeCheck, ...] = ()
-    summary: str = ""
-    extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("-", "").replace("_", "").isalnum():

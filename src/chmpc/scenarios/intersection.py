@@ -293,5 +293,4 @@ DEFINITION = ScenarioDef(
     grid=IntersectionGrid(),
     idm_leader=idm_leader,
     road_drawer="chmpc.viz.roads:IntersectionDrawer",
-    summary="Section V-A: an unsignalized four-way intersection, both cars straight through (Fig. 1)",
 )

@@ -267,5 +267,4 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     road_drawer="chmpc.viz.roads:MergingDrawer",
     checks=(OutcomeCheck("merge_inside", "merged inside the section", merged_inside),),
-    summary="Section V-C: a forced merge into the human's lane within a road section (Fig. 3)",
 )

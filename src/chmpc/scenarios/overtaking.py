@@ -221,5 +221,4 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     road_drawer="chmpc.viz.roads:HighwayDrawer",
     comparisons=(LevelComparison("quicker", "quicker vs level-1 than vs level-2", (1, 2), overtake_quicker),),
-    summary="Section V-B: the ego overtakes the human on a two-lane highway (Fig. 2)",
 )
