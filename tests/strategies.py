@@ -18,7 +18,7 @@ import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from chmpc.core.game import GameSpec
+from chmpc.core.game import Game, GameSpec
 from chmpc.core.tabular import TabularGame
 
 #: Settings shared by the property tests: small examples, no per-example deadline.
@@ -218,3 +218,33 @@ def dense_of(case: Case, pi2: dict[int, np.ndarray], safe=None):
     return DenseModel(next_state=np.asarray(case.game.next_state), reward1=np.asarray(case.game.reward1),
                       pi2=pi2, levels=tuple(case.spec.levels), discount=case.spec.discount,
                       horizon=case.spec.horizon, safe=safe if safe is not None else (lambda t: table))
+
+
+class TimeVaryingTable(Game):
+    """A tabular game whose safe set X_t depends on t (time_invariant_safety = False)."""
+
+    time_invariant_safety = False
+
+    def __init__(self, base: TabularGame, safe_by_t: np.ndarray) -> None:
+        self.base = base
+        self.safe_by_t = safe_by_t       # (T_max, S): row t is X_t
+
+    @property
+    def n_actions(self):
+        return self.base.n_actions
+
+    @property
+    def state_dim(self):
+        return 1
+
+    def step(self, states, u1, u2):
+        return self.base.step(states, u1, u2)
+
+    def reward(self, player, states, u1, u2):
+        return self.base.reward(player, states, u1, u2)
+
+    def level0_policy(self, player, states):
+        return self.base.level0_policy(player, states)
+
+    def is_safe(self, states, t):
+        return self.safe_by_t[t][self.base.index(states)]

@@ -13,10 +13,8 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 from oracles import multilinear_enum
-from strategies import dense_of, fast, library_pi2, models_of, scenarios
+from strategies import TimeVaryingTable, dense_of, fast, library_pi2, models_of, scenarios
 
-from chmpc.core.game import Game
-from chmpc.core.tabular import TabularGame
 from chmpc.engine.decision import SolverOptions, decide, fallback_inputs, pure_gamma, solve_tables
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.prediction.dense import dense_safety
@@ -28,35 +26,6 @@ TOL = 1e-9
 
 
 # -- the survival tables -------------------------------------------------------------------------
-class TimeVarying(Game):
-    """A tabular game whose safe set X_t depends on t (walked in numpy)."""
-
-    time_invariant_safety = False
-
-    def __init__(self, base: TabularGame, safe_by_t: np.ndarray) -> None:
-        self.base, self.safe_by_t = base, safe_by_t
-
-    @property
-    def n_actions(self):
-        return self.base.n_actions
-
-    @property
-    def state_dim(self):
-        return 1
-
-    def step(self, states, u1, u2):
-        return self.base.step(states, u1, u2)
-
-    def reward(self, player, states, u1, u2):
-        return self.base.reward(player, states, u1, u2)
-
-    def level0_policy(self, player, states):
-        return self.base.level0_policy(player, states)
-
-    def is_safe(self, states, t):
-        return self.safe_by_t[t][self.base.index(states)]
-
-
 def _check_survival(models, case, dense, x, b, t):
     shape = (case.A1,) * case.spec.horizon
     survival = survival_tables(models, case.game.row(x), b, t)
@@ -88,7 +57,7 @@ def test_survival_tables_are_prop2_cut_at_each_step(sc, t):
 def test_survival_tables_with_safe_sets_changing_in_time(sc, seed, t):
     case, x, b, _ = sc
     safe_by_t = np.random.default_rng(seed).random((8, case.S)) < 0.7
-    models = LevelKModels(TimeVarying(case.game, safe_by_t), case.spec)
+    models = LevelKModels(TimeVaryingTable(case.game, safe_by_t), case.spec)
     pi2 = {k: models.policy(2, k, case.game.all_states()) for k in case.spec.levels}
     _check_survival(models, case, dense_of(case, pi2, safe=lambda tt: safe_by_t[tt]), x, b, t)
 

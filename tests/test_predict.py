@@ -22,6 +22,7 @@ from oracles import (
     safe_set_step,
 )
 from strategies import (
+    TimeVaryingTable,
     beliefs,
     cases,
     dense_of,
@@ -38,7 +39,7 @@ from chmpc.engine.decision import multilinear, pure_gamma
 from chmpc.engine.prediction import entries, numba_walk, numpy_walk
 from chmpc.engine.prediction.backend import walk_backend
 from chmpc.engine.prediction.dense import dense_safety, dense_value, dense_value_next_state
-from chmpc.core.game import Game, GameSpec
+from chmpc.core.game import GameSpec
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.prediction.sparse import predict, sequence_tables
 from chmpc.core.tabular import TabularGame
@@ -170,36 +171,6 @@ def test_prop1_next_state_form(case, data):
     v_next = dense_value_next_state(model, r, x, b, g)
     assert v_next == pytest.approx(dense_value(model, x, b, g), abs=1e-10, rel=1e-10)
     assert v_next == pytest.approx(predict(models, game.row(x), b, g).value, abs=1e-10, rel=1e-10)
-
-
-class TimeVaryingTable(Game):
-    """A tabular game whose safe set X_t depends on t (time_invariant_safety = False)."""
-
-    time_invariant_safety = False
-
-    def __init__(self, base: TabularGame, safe_by_t: np.ndarray) -> None:
-        self.base = base
-        self.safe_by_t = safe_by_t       # (T_max, S): row t is X_t
-
-    @property
-    def n_actions(self):
-        return self.base.n_actions
-
-    @property
-    def state_dim(self):
-        return 1
-
-    def step(self, states, u1, u2):
-        return self.base.step(states, u1, u2)
-
-    def reward(self, player, states, u1, u2):
-        return self.base.reward(player, states, u1, u2)
-
-    def level0_policy(self, player, states):
-        return self.base.level0_policy(player, states)
-
-    def is_safe(self, states, t):
-        return self.safe_by_t[t][self.base.index(states)]
 
 
 @fast(40)
