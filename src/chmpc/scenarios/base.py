@@ -5,9 +5,10 @@ speed [m/s] along its own road's heading (car 1 is the ego, car 2 the human). Ea
 supplies the paper's reward R^i (as a function of the next position), the pairwise safe set
 (the part of Omega about both cars) and the ego's road constraint (the rest of Omega).
 
-Safety of a step (Eq. AV_chance asks it at every sampling instant tau = 1..N) is checked, by
-default, *between* the samples too, at the instants of :class:`CheckPoints`, along the exact
-double-integrator path of both cars; see :meth:`DrivingGame.step_is_safe`.
+Safety of a step (Eq. AV_chance asks it at every sampling instant tau = 1..N) is checked
+*between* the samples too, along the exact double-integrator path of both cars: at every
+instant in closed form with ``check = "exact"`` (:mod:`chmpc.scenarios.exact`, the packaged
+configs' choice), or at the instants of :class:`CheckPoints`; see :meth:`DrivingGame.step_is_safe`.
 
 The level-k models' reward replaces the hard constraint by a penalty (Section IV-A):
 
@@ -16,7 +17,12 @@ The level-k models' reward replaces the hard constraint by a penalty (Section IV
 
 where x' = T(x, u^1, u^2), "unsafe for the ego" uses the whole safe set and "unsafe for the
 human" only its pairwise part (the road constraint of Eq. safety_merge binds the ego alone),
-and P is large enough that a masked action's softmax probability is exactly 0.
+and P is large enough that a masked action's softmax probability is exactly 0. With the
+sampled checks "the step is unsafe" means some check instant of it is. With the exact check
+a violation that straddles a sample lasts into the next step, so the charge counts violations
+as the paper's samples do, plus once for one no sample shows: the step is charged iff x' is
+unsafe, or x is safe and the step leaves Omega in between (a step that starts in violation
+and ends safe is not charged, even if it dips back in before its end).
 
 Level 0 (Section V, following Li et al. 2018 and Tian et al. 2018): a level-0 car maximizes
 sum_{tau<N} lambda^tau R^i_model over its own open-loop sequences, the other car frozen at
@@ -396,9 +402,27 @@ class DrivingGame(Game):
         nxt = self.step(s, u1, u2)
         i = 3 * (player - 1)
         ok = pair_ok & road_ok if player == 1 else pair_ok
+        if self.exact:
+            ok = self._uncharged(player, ok, s, nxt)
         avail = m1.available if player == 1 else m2.available
         return (self.progress(player, nxt[:, i], nxt[:, i + 1])
                 - self.collision_penalty * (~ok) - self.mask_penalty * (~avail))
+
+    def _sample_safe(self, player: int, x1: FloatArray, y1: FloatArray, x2: FloatArray, y2: FloatArray) -> BoolArray:
+        """Omega at one instant as player ``player`` is charged for it (the ego: all of it;
+        the human: the pairwise part)."""
+        ok = self.pair_safe(x1, y1, x2, y2)
+        return ok & self.road_safe(x1, y1) if player == 1 else ok
+
+    def _uncharged(self, player: int, step_ok: BoolArray, s: FloatArray, nxt: FloatArray) -> BoolArray:
+        """Whether a step escapes the collision charge C under the exact check: a violation is
+        charged at each sample instant it covers (the paper's count) and once more only if it
+        begins between the samples. A step is charged iff x' is unsafe, or x is safe and the
+        step is not (a violation running on from x, charged at x already, is not charged
+        again as it ends)."""
+        start_ok = self._sample_safe(player, s[:, 0], s[:, 1], s[:, 3], s[:, 4])
+        end_ok = self._sample_safe(player, nxt[:, 0], nxt[:, 1], nxt[:, 3], nxt[:, 4])
+        return end_ok & (step_ok | ~start_ok)
 
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
         """pi^{i,0}: one-hot on the first action of the best plan against the frozen other.
@@ -459,6 +483,8 @@ class DrivingGame(Game):
                 ye = lane_y[lane0[:, None] ^ tab.parity_end[tau][None]]
             if self.exact:
                 step_ok = self._frozen_step_safe(player, tab, tau, vidx, x0, y0, lane0, s[:, o], s[:, o + 1])
+                step_ok = self._frozen_uncharged(player, tab, tau, vidx, x0, y0, lane0, xo[..., 0], yo[..., 0],
+                                                 xe, ye, step_ok)
             else:
                 step_ok = self._frozen_points_safe(player, tab, tau, vidx, x0, y0, lane0, xo, yo)
             r = (self.progress(player, xe, ye) - self.collision_penalty * ~step_ok
@@ -481,6 +507,26 @@ class DrivingGame(Game):
         if player == 1:
             return (self.pair_safe(xs, ys, xo, yo) & self.road_safe(xs, ys)).all(axis=-1)
         return self.pair_safe(xo, yo, xs, ys).all(axis=-1)
+
+    def _frozen_uncharged(self, player: int, tab: PlanTables, tau: int, vidx: IntArray, x0: FloatArray,
+                          y0: FloatArray, lane0: IntArray | None, xo: FloatArray, yo: FloatArray,
+                          xe: FloatArray, ye: FloatArray, step_ok: BoolArray) -> BoolArray:
+        """_uncharged for step tau of every plan against the frozen other at (xo, yo) (M, 1):
+        shape (M, nodes)."""
+        car = self.cars[player - 1]
+        ds = tab.start_disp[tau][vidx]
+        xs = x0[:, None] + car.heading[0] * ds
+        if lane0 is None:
+            ys = y0[:, None] + car.heading[1] * ds
+        else:
+            ys = np.asarray(car.lanes, dtype=np.float64)[lane0[:, None] ^ tab.parity_start[tau][None]]
+        if player == 1:
+            start_ok = self._sample_safe(1, xs, ys, xo, yo)
+            end_ok = self._sample_safe(1, xe, ye, xo, yo)
+        else:
+            start_ok = self._sample_safe(2, xo, yo, xs, ys)
+            end_ok = self._sample_safe(2, xo, yo, xe, ye)
+        return end_ok & (step_ok | ~start_ok)
 
     def _frozen_step_safe(self, player: int, tab: PlanTables, tau: int, vidx: IntArray, x0: FloatArray,
                           y0: FloatArray, lane0: IntArray | None, xo: FloatArray, yo: FloatArray) -> BoolArray:
