@@ -235,7 +235,9 @@ def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t:
     """The paper's method: SLSQP, finite-difference derivatives, uniform start, Props. 1-2 per evaluation
     (:func:`chmpc.engine.prediction.sparse.predict` with ``backend``).
 
-    Returned for comparison; bounds are not computed (None).
+    Returned for comparison (no controller uses it); bounds are not computed (None). It is the
+    paper's method as written: masked sequences (``Game.ego_sequences_available``) are not
+    excluded, so a masked action may get mass; :func:`decide` excludes them exactly.
     """
     n, a = models.spec.horizon, models.graph.n_actions[0]
     level = models.spec.safety_level
