@@ -64,6 +64,18 @@ def test_reproduce(following: ModuleType) -> None:
     assert "| following | level-1 | the ego follows without collision |" in table
 
 
+def test_reproduce_command(following: ModuleType, tmp_path: Path) -> None:
+    out = tmp_path / "repro"
+    stdout = run_ok("reproduce", "--scenario", "following", "--out", out)
+    summary = (out / "summary.md").read_text()
+    assert summary in stdout
+    assert [line.split("|")[1:3] for line in summary.splitlines()[2:]] == [
+        [" following ", " level-1 "], [" following ", " level-2 "]]
+    assert_png(out / "following-figure.png")
+    assert Trace.load(out / "following-level2.json").true_level == 2
+    assert not list(out.glob("intersection*"))
+
+
 def test_robustness_command(following: ModuleType, tmp_path: Path) -> None:
     out = tmp_path / "robustness.md"
     stdout = run_ok("robustness", "--scenario", "following", "--out", out)

@@ -18,6 +18,8 @@ from typing import IO, Any
 import click
 
 from chmpc.core.errors import ChmpcError, ConfigError
+from chmpc.scenarios import PAPER_SCENARIOS
+from chmpc.scenarios import scenario_names as registered_names
 
 #: Exit code of every input error (the same as click's usage errors).
 INPUT_ERROR_EXIT = 2
@@ -89,3 +91,12 @@ def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: i
     widths = [max(len(cell) for cell in column) for column in zip(header, *rows)]
     pad = " " * indent
     return [pad + "  ".join(cell.rjust(w) for cell, w in zip(line, widths)) for line in (header, *rows)]
+
+
+def scenario_names(given: Sequence[str]) -> tuple[str, ...]:
+    """The scenarios asked for, in order without repeats (the paper's three when none is given)."""
+    known = registered_names()
+    for name in given:
+        if name not in known:
+            raise InputError("scenario", f"unknown scenario {name!r}; expected one of {list(known)}")
+    return tuple(dict.fromkeys(given)) if given else PAPER_SCENARIOS

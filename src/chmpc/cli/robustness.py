@@ -9,19 +9,9 @@ from pathlib import Path
 import click
 from tqdm import tqdm
 
-from chmpc.cli.common import InputError, main, user_errors
+from chmpc.cli.common import InputError, main, scenario_names, user_errors
 from chmpc.scenarios import PAPER_SCENARIOS
-from chmpc.scenarios import scenario_names as registered_names
 from chmpc.studies.robustness import GridResult, StartRun, default_grid, fractions_markdown, run_grid, runs_total
-
-
-def scenario_names(given: Sequence[str]) -> tuple[str, ...]:
-    """The scenarios asked for, in order without repeats (the paper's three when none is given)."""
-    known = registered_names()
-    for name in given:
-        if name not in known:
-            raise InputError("scenario", f"unknown scenario {name!r}; expected one of {list(known)}")
-    return tuple(dict.fromkeys(given)) if given else PAPER_SCENARIOS
 
 
 def check_out_file(path: Path | None) -> None:

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import click
 from tqdm import tqdm
 
-from chmpc.cli.common import InputError, main, prepare_out_dir, user_errors
+from chmpc.cli.common import InputError, main, prepare_out_dir, scenario_names, user_errors
 from chmpc.core.errors import ConfigError
 from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace
 from chmpc.engine.tables import default_cache_dir
@@ -48,17 +48,22 @@ def _print_case(result: CaseResult, files: dict[str, Path] | None = None) -> Non
                    "about 40 s; later runs load them): same decisions, milliseconds each.")
 @click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Where the tables live (default: $XDG_CACHE_HOME/chmpc).")
-def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | None) -> None:
+@click.option("--scenario", "scenarios", multiple=True, metavar="NAME",
+              help=f"A registered scenario to reproduce (repeatable; default: the paper's "
+                   f"{', '.join(PAPER_SCENARIOS)}).")
+def reproduce_command(out_dir: Path, seed: int, tables: bool, cache_dir: Path | None,
+                      scenarios: tuple[str, ...]) -> None:
     """Reproduce Section V: three scenarios x level-1 / level-2 humans.
 
     Writes, per case, a trace (JSON), a figure like the paper's, a belief plot and a GIF,
-    and summary.md with the six outcomes.
+    and summary.md with the six outcomes. With --scenario, the claims of the scenarios named
+    (any registered one: a plug-in's too).
     """
     from chmpc.viz.report import write_case, write_comparison
     from chmpc.viz.roads import drawer_for
 
     cache = (cache_dir or default_cache_dir()) if tables else None
-    names = PAPER_SCENARIOS
+    names = scenario_names(scenarios)
     with user_errors("scenario"):
         drawers = {name: drawer_for(load_scenario(name)) for name in names}
     prepare_out_dir(out_dir)
