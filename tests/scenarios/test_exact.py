@@ -160,6 +160,27 @@ def flat_minima(draw: st.DrawFn) -> tuple[StepPath, StepPath]:
 
 
 @st.composite
+def along_a_line(draw: st.DrawFn) -> tuple[StepPath, StepPath]:
+    """Relative motion on a straight line (w parallel to q): a car at rest beside a moving one
+    (level 0's frozen other), or two cars on one heading; the closed form without bisection."""
+    h1 = draw(heading())
+    v1, a1 = draw(speed), draw(accel)
+    x2, y2 = draw(st.floats(-300.0, 300.0)), draw(st.floats(-300.0, 300.0))
+    t0 = draw(st.floats(0.0, 1.0))
+    miss = (draw(st.floats(-8.0, 8.0)), draw(st.floats(-8.0, 8.0)))
+    d1 = v1 * t0 + a1 * t0 * t0 / 2
+    x1, y1 = x2 - h1[0] * d1 + miss[0], y2 - h1[1] * d1 + miss[1]
+    assume(abs(x1) <= 300.0 and abs(y1) <= 300.0)
+    same_road = draw(st.booleans())
+    h2, v2, a2 = (h1, draw(speed), draw(accel)) if same_road else (draw(heading()), 0.0, 0.0)
+    if same_road:  # keep w and q parallel: equal speeds and accelerations in proportion
+        v2, a2 = v1 - draw(st.sampled_from([0.0, 1.0, -2.0])) * v1, a1 - draw(st.sampled_from([0.0, 1.0, 0.5])) * a1
+    p1 = StepPath(np.array([x1]), np.array([y1]), np.array([v1]), np.array([a1]), np.array([y1]), h1)
+    p2 = StepPath(np.array([x2]), np.array([y2]), np.array([v2]), np.array([a2]), np.array([y2]), h2)
+    return p1, p2
+
+
+@st.composite
 def crossing_lattice(draw: st.DrawFn) -> tuple[StepPath, StepPath]:
     """The intersection on its lattice: the ego east along y = 0, the human north along x = 0."""
     x1, y2 = draw(st.integers(-120, 40).map(lambda k: k / 4)), draw(st.integers(-120, 40).map(lambda k: k / 4))
@@ -233,7 +254,7 @@ def dense_merging_road(p1: StepPath, c: float) -> bool:
 
 # -- the distance minimum -----------------------------------------------------------------
 @PROPS
-@given(pair=encounters() | flat_minima())
+@given(pair=encounters() | flat_minima() | along_a_line())
 def test_min_distance_within_the_bound_of_the_exact_minimum(pair: tuple[StepPath, StepPath]) -> None:
     p1, p2 = pair
     d2, t = min_distance_sq(p1, p2)
@@ -246,7 +267,7 @@ def test_min_distance_within_the_bound_of_the_exact_minimum(pair: tuple[StepPath
 
 
 @PROPS
-@given(pair=encounters() | flat_minima())
+@given(pair=encounters() | flat_minima() | along_a_line())
 def test_min_distance_at_most_dense_sampling_and_scipy(pair: tuple[StepPath, StepPath]) -> None:
     p1, p2 = pair
     d2, t = min_distance_sq(p1, p2)

@@ -12,7 +12,10 @@ q = h_1 a_1 - h_2 a_2, so D(t) = |r(t)|^2 is the quartic
     D(t) = |q|^2/4 t^4 + (w.q) t^3 + (|w|^2 + r0.q) t^2 + 2 (r0.w) t + |r0|^2,
     D'(t) = 2 f(t),  f(t) = r.r' = |q|^2/2 t^3 + 3/2 (w.q) t^2 + (|w|^2 + r0.q) t + r0.w.
 
-Its minimum over [lo, hi] is at lo, hi or a root of the cubic f. The roots of f' (a quadratic,
+Where w and q are exactly parallel (one car at rest, as level 0's frozen other is, or both on
+one heading) r(t) runs along a line and the minimiser has a closed form
+(:func:`_line_candidates`: no bisection). Otherwise: its minimum over [lo, hi] is at lo, hi or
+a root of the cubic f. The roots of f' (a quadratic,
 closed form) cut [lo, hi] into at most three pieces on which f is monotone; a piece on which f
 rises from < 0 to > 0 brackets a local minimum of D, found by BISECTIONS halvings. D is then
 evaluated, as the safe set evaluates it (dx^2 + dy^2 of the two positions), at the piece ends
@@ -228,13 +231,63 @@ def min_distance_sq(p1: StepPath, p2: StepPath, lo: FloatArray | float = 0.0,
     if p1.n != p2.n:
         raise ConfigError("p2", f"must have as many rows as p1 ({p1.n}), got {p2.n}")
     lo_a, hi_a = _interval(lo, hi, p1.n)
-    coef = distance_cubic(p1, p2)
-    pts = _turning_points(coef, lo_a, hi_a)
-    cand = np.concatenate([pts, _bracketed_minima(coef, pts)], axis=1)
+    (h1x, h1y), (h2x, h2y) = p1.heading, p2.heading
+    w = (h1x * p1.v - h2x * p2.v, h1y * p1.v - h2y * p2.v)
+    q = (h1x * p1.a - h2x * p2.a, h1y * p1.a - h2y * p2.a)
+    on_a_line = w[0] * q[1] - w[1] * q[0] == 0.0  # exactly parallel (a car at rest, one road)
+    cand = np.empty((p1.n, 7))
+    line = np.flatnonzero(on_a_line)
+    if len(line):
+        cand[line] = _line_candidates(p1.take(line), p2.take(line), w, q, line, lo_a[line], hi_a[line])
+    curve = np.flatnonzero(~on_a_line)
+    if len(curve):
+        c1, c2 = p1.take(curve), p2.take(curve)
+        coef = distance_cubic(c1, c2)
+        pts = _turning_points(coef, lo_a[curve], hi_a[curve])
+        cand[curve] = np.concatenate([pts, _bracketed_minima(coef, pts)], axis=1)  # 4 ends, 3 brackets
     d2 = distance_sq_at(p1, p2, cand)
     best = np.argmin(d2, axis=1)
     rows = np.arange(p1.n)
     return d2[rows, best], cand[rows, best]
+
+
+def _line_candidates(p1: StepPath, p2: StepPath, w: tuple[FloatArray, FloatArray],
+                     q: tuple[FloatArray, FloatArray], rows: IntArray, lo: FloatArray, hi: FloatArray
+                     ) -> FloatArray:
+    """Where D can be least on [lo, hi] when w and q are parallel, in closed form: (n, 7).
+
+    Then r(t) = r0 + e s(t) along one direction e (the larger of w and q, scaled), with the scalar
+    s(t) = alpha t + beta t^2 / 2 (alpha = w.e / |e|^2, beta = q.e / |e|^2), and
+    D'(t) = 2 s'(t) (r0.e + s(t) |e|^2) vanishes at the vertex of s or where s(t) equals
+    s* = -r0.e / |e|^2 (the foot of the perpendicular from the origin): lo, hi, the vertex
+    and both roots of beta t^2 / 2 + alpha t - s* = 0, each clipped to [lo, hi] (a missing
+    one replaced by lo). No bisection: exact up to the rounding of those roots.
+    """
+    wx, wy, qx, qy = w[0][rows], w[1][rows], q[0][rows], q[1][rows]
+    w_size, q_size = np.maximum(np.abs(wx), np.abs(wy)), np.maximum(np.abs(qx), np.abs(qy))
+    use_w = w_size >= q_size
+    size = np.where(use_w, w_size, q_size)
+    moving = size > 0.0
+    size1 = np.where(moving, size, 1.0)  # e scaled to a largest component of 1: no underflow
+    ex, ey = np.where(use_w, wx, qx) / size1, np.where(use_w, wy, qy) / size1
+    ee = ex * ex + ey * ey
+    ee1 = np.where(moving, ee, 1.0)
+    alpha = (wx * ex + wy * ey) / ee1
+    beta = (qx * ex + qy * ey) / ee1
+    s_star = -((p1.x - p2.x) * ex + (p1.y - p2.y) * ey) / ee1
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # far roots are clipped
+        vertex = np.where(beta != 0.0, -alpha / np.where(beta != 0.0, beta, 1.0), lo)
+        # beta/2 t^2 + alpha t - s* = 0, in the stable form (as _turning_points)
+        half = 0.5 * beta
+        disc = alpha * alpha + 4.0 * half * s_star
+        quad = (half != 0.0) & (disc >= 0.0)
+        lin = (half == 0.0) & (alpha != 0.0)
+        sq = -0.5 * (alpha + np.copysign(np.sqrt(np.where(quad, disc, 0.0)), alpha))
+        r1 = np.where(quad, sq / np.where(quad, half, 1.0), np.where(lin, s_star / np.where(lin, alpha, 1.0), lo))
+        r2 = np.where(quad & (sq != 0.0), -s_star / np.where(sq != 0.0, sq, 1.0), lo)
+    pts = [lo, hi, vertex, r1, r2]
+    pts = [np.where(moving & np.isfinite(t), np.clip(t, lo, hi), lo) for t in pts]
+    return np.stack(pts + [lo, lo], axis=-1)
 
 
 def intersection_min_distance_sq(x1: FloatArray, v1: FloatArray, a1: FloatArray, y2: FloatArray,
