@@ -19,8 +19,7 @@ from chmpc.core.game import BoolArray, FloatArray
 from chmpc.core.validation import require
 from chmpc.scenarios import Claim, ScenarioDef
 from chmpc.scenarios.base import CarModel, DrivingGame, trajectory_safety
-from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig, SafetyConfig,
-                                    SolverConfig, check_mask_vs_temperature, check_speed)
+from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart, check_start_on_highway, idm_leader, positions_along
 from chmpc.scenarios.road import Highway
@@ -31,25 +30,15 @@ NAME = "following"
 
 
 @dataclass(frozen=True)
-class FollowingConfig:
-    scenario: str
-    solver: SolverConfig
-    ego: CarConfig
-    human: CarConfig
-    safety: SafetyConfig
-    reward: RewardConfig
-    level0: Level0Config
-    road: HighwayRoadConfig
-    initial: HighwayStart
-    episode: EpisodeConfig
+class FollowingConfig(DrivingConfig):
+    NAME: ClassVar[str] = NAME
 
-    def __post_init__(self) -> None:
-        require(self.scenario == NAME, "scenario", f"must be {NAME!r}, got {self.scenario!r}")
+    initial: HighwayStart
+    road: HighwayRoadConfig
+
+    def check_scenario(self) -> None:
         require(self.initial.ego.lane == self.initial.human.lane == "right", "initial", "both cars start in the right lane")
         require(self.initial.ego.x < self.initial.human.x, "initial.ego.x", "the ego starts behind the human")
-        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
-        check_speed(self.initial.human.speed, self.human, "initial.human.speed")
-        check_mask_vs_temperature(self.reward, self.solver)
 
     @property
     def roadway(self) -> Highway:

@@ -13,7 +13,7 @@ import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.validation import require
@@ -262,3 +262,38 @@ def check_time_step(episode: EpisodeConfig, ego: CarConfig, human: CarConfig) ->
         problem = time_step_problem(episode.dt, car.accelerations, car.v_min, car.v_max)
         require(problem is None, "episode.dt",
                 f"dt = {episode.dt:g} s does not keep the {who} on the state lattice: {problem}")
+
+
+@dataclass(frozen=True)
+class DrivingConfig:
+    """The tables every driving scenario file has, and the checks across them.
+
+    A scenario's config subclasses it: sets ``NAME`` (the file's ``scenario`` must equal it),
+    types ``initial`` with its own start dataclass (``ego`` and ``human``, each with a
+    ``speed``), adds its road tables (and any other) as fields, and states its own checks
+    across tables in :meth:`check_scenario`, which runs before the shared ones.
+    """
+
+    NAME: ClassVar[str] = ""
+
+    scenario: str
+    solver: SolverConfig
+    ego: CarConfig
+    human: CarConfig
+    safety: SafetyConfig
+    reward: RewardConfig
+    level0: Level0Config
+    initial: Any
+    episode: EpisodeConfig
+
+    def __post_init__(self) -> None:
+        require(self.scenario == self.NAME, "scenario",
+                f"must be {self.NAME!r} for this file, got {self.scenario!r}")
+        self.check_scenario()
+        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
+        check_speed(self.initial.human.speed, self.human, "initial.human.speed")
+        check_mask_vs_temperature(self.reward, self.solver)
+        check_time_step(self.episode, self.ego, self.human)
+
+    def check_scenario(self) -> None:
+        """The scenario's own checks across its tables (road, start positions); none here."""

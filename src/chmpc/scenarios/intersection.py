@@ -20,9 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from chmpc.scenarios.base import CarModel, DrivingGame, trajectory_safety
-from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig, RoadStart,
-                                  SafetyConfig, SolverConfig, check_mask_vs_temperature,
-                                  check_speed, check_time_step)
+from chmpc.scenarios.config import DrivingConfig, RoadStart
 from chmpc.scenarios.definition import Claim, ScenarioDef
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
@@ -52,33 +50,21 @@ class IntersectionStart:
 
 
 @dataclass(frozen=True)
-class IntersectionConfig:
+class IntersectionConfig(DrivingConfig):
     """Everything the intersection scenario leaves open, validated on construction."""
 
-    scenario: str
-    solver: SolverConfig
-    ego: CarConfig
-    human: CarConfig
-    safety: SafetyConfig
-    reward: RewardConfig
-    level0: Level0Config
-    road: IntersectionRoadConfig
-    initial: IntersectionStart
-    episode: EpisodeConfig
+    NAME: ClassVar[str] = NAME
 
-    def __post_init__(self) -> None:
-        if self.scenario != NAME:
-            raise ConfigError("scenario", f"must be {NAME!r} for this file, got {self.scenario!r}")
+    initial: IntersectionStart
+    road: IntersectionRoadConfig
+
+    def check_scenario(self) -> None:
         road = self.roadway  # validates the geometry
-        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
-        check_speed(self.initial.human.speed, self.human, "initial.human.speed")
         for who in ("ego", "human"):
             pos = getattr(self.initial, who).position
             if not -road.approach <= pos <= road.approach:
                 raise ConfigError(f"initial.{who}.position",
                                   f"must lie on the road, within +-{road.approach} m, got {pos}")
-        check_mask_vs_temperature(self.reward, self.solver)
-        check_time_step(self.episode, self.ego, self.human)
 
     @property
     def roadway(self) -> Intersection:

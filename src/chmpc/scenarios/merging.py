@@ -20,9 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from chmpc.scenarios.base import trajectory_safety
-from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig,
-                                  SafetyConfig, SolverConfig, check_mask_vs_temperature,
-                                  check_speed, check_time_step)
+from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
 from chmpc.scenarios.exact import StepPath, merging_step_road_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
@@ -48,24 +46,16 @@ class MergeSectionConfig:
 
 
 @dataclass(frozen=True)
-class MergingConfig:
+class MergingConfig(DrivingConfig):
     """Everything the merging scenario leaves open, validated on construction."""
 
-    scenario: str
-    solver: SolverConfig
-    ego: CarConfig
-    human: CarConfig
-    safety: SafetyConfig
-    reward: RewardConfig
-    level0: Level0Config
+    NAME: ClassVar[str] = NAME
+
+    initial: HighwayStart
     road: HighwayRoadConfig
     merge: MergeSectionConfig
-    initial: HighwayStart
-    episode: EpisodeConfig
 
-    def __post_init__(self) -> None:
-        require(self.scenario == NAME, "scenario",
-                 f"must be {NAME!r} for this file, got {self.scenario!r}")
+    def check_scenario(self) -> None:
         road = self.roadway
         require(self.initial.ego.lane == "right", "initial.ego.lane",
                  "must be 'right': the ego starts in the lane that ends")
@@ -73,11 +63,7 @@ class MergingConfig:
                  "must be 'left': the human drives in the lane the ego merges into")
         require(self.initial.ego.x <= road.section.x_start, "initial.ego.x",
                  f"must be at or before the merge section's start {road.section.x_start}")
-        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
-        check_speed(self.initial.human.speed, self.human, "initial.human.speed")
         check_start_on_road(self.initial, road.highway)
-        check_mask_vs_temperature(self.reward, self.solver)
-        check_time_step(self.episode, self.ego, self.human)
 
     @property
     def roadway(self) -> MergingRoad:

@@ -19,9 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from chmpc.scenarios.base import trajectory_safety
-from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig,
-                                  SafetyConfig, SolverConfig, check_mask_vs_temperature,
-                                  check_speed, check_time_step)
+from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.definition import Claim, LevelComparison, ScenarioDef
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
@@ -36,34 +34,22 @@ NAME = "overtaking"
 
 
 @dataclass(frozen=True)
-class OvertakingConfig:
+class OvertakingConfig(DrivingConfig):
     """Everything the overtaking scenario leaves open, validated on construction."""
 
-    scenario: str
-    solver: SolverConfig
-    ego: CarConfig
-    human: CarConfig
-    safety: SafetyConfig
-    reward: RewardConfig
-    level0: Level0Config
-    road: HighwayRoadConfig
-    initial: HighwayStart
-    episode: EpisodeConfig
+    NAME: ClassVar[str] = NAME
 
-    def __post_init__(self) -> None:
-        require(self.scenario == NAME, "scenario",
-                 f"must be {NAME!r} for this file, got {self.scenario!r}")
+    initial: HighwayStart
+    road: HighwayRoadConfig
+
+    def check_scenario(self) -> None:
         road = self.roadway
         require(self.human.v_max < self.ego.v_max, "human.v_max",
                  f"must be below the ego's v_max={self.ego.v_max} (the paper's premise), "
                  f"got {self.human.v_max}")
         require(self.initial.human.lane == "right", "initial.human.lane",
                  "must be 'right': the human keeps the travelling lane")
-        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
-        check_speed(self.initial.human.speed, self.human, "initial.human.speed")
         check_start_on_road(self.initial, road)
-        check_mask_vs_temperature(self.reward, self.solver)
-        check_time_step(self.episode, self.ego, self.human)
 
     @property
     def roadway(self) -> Highway:
