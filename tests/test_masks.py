@@ -18,7 +18,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 from oracles import multilinear_enum
-from strategies import cases, fast, models_of, tables_fg
+from strategies import cases, fast, tables_fg
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import GameSpec

@@ -16,7 +16,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import chmpc
 from chmpc import ConfigError, LevelKModels
 from chmpc.cli.scenarios import parse_setting, parse_settings
 from chmpc.core.trace import Trace

@@ -27,5 +27,5 @@ __all__ = [
     "ScenarioRun", "SolverOptions", "StepDecision", "TabularGame", "Trace", "belief_after", "decide",
     "decide_paper", "level_likelihoods", "load_tabular", "predict", "prior_belief",
     "run_episode", "run_scenario", "save_tabular", "sequence_tables", "softmax", "solve_tables",
-    "tabular_from_arrays", "update_belief",
+    "tabular_from_arrays", "update_belief", "__version__",
 ]

@@ -21,7 +21,7 @@ from chmpc.eval.campaign import (EPISODES_FILE, SPEC_FILE, SUMMARY_JSON, SUMMARY
 from chmpc.eval.episode import EpisodeRecord
 from chmpc.eval.summary import (Estimate, bootstrap_estimate, cell_rng, row_mean, summarize,
                                 summary_markdown, wilson_interval)
-from chmpc.viz.campaign import IDENTIFICATION_PNG, SUCCESS_PNG, identified_by_step
+from chmpc.viz.campaign import SUCCESS_PNG, identified_by_step
 
 #: A tiny campaign of quick egos: the oracle is undefined against the IDM human, so 3 cells of
 #: 3 episodes (the CH ego's first episodes from new starts take seconds each: it needs level-2
