@@ -7,7 +7,8 @@ of another.
     scenarios <- core
     studies   <- core, engine, scenarios
     eval      <- core, engine, scenarios (not viz, studies or the CLI)
-    viz       <- anything but the CLI and the engine
+    viz       <- anything but the CLI, the engine and gym
+    gym       <- core, engine, scenarios, eval, viz (the Gymnasium environments and the policy)
     cli       <- anything
     chmpc     (the facade, chmpc/__init__.py) <- core, engine, eval's episode API
 
@@ -34,7 +35,8 @@ ALLOWED: dict[str, frozenset[str]] = {
     "studies": frozenset({"core", "engine", "scenarios", "studies"}),
     "eval": frozenset({"core", "engine", "scenarios", "eval"}),
     "viz": frozenset({"core", "scenarios", "studies", "eval", "viz"}),
-    "cli": frozenset({"core", "engine", "scenarios", "studies", "eval", "viz", "cli", FACADE}),
+    "gym": frozenset({"core", "engine", "scenarios", "eval", "viz", "gym"}),
+    "cli": frozenset({"core", "engine", "scenarios", "studies", "eval", "viz", "gym", "cli", FACADE}),
     FACADE: frozenset({"core", "engine"}),
 }
 #: Modules outside those layers that the facade may import too: eval's episode API.

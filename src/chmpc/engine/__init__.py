@@ -13,5 +13,5 @@
   (the solver's and the walk's choices, :mod:`~chmpc.engine.solver.backend` and
   :mod:`~chmpc.engine.prediction.backend`, build on it).
 
-Imports: :mod:`chmpc.core` only; never the scenarios, the studies, eval, viz or the CLI.
+Imports: :mod:`chmpc.core` only; never the scenarios, the studies, eval, viz, gym or the CLI.
 """

@@ -16,7 +16,7 @@ The parts the campaign runner builds on:
 
 Campaigns return results and write their data files; they draw nothing (the CLI asks
 :mod:`chmpc.viz.campaign` for the plots). Imports: core, engine and scenarios; never the
-studies, viz or the CLI.
+studies, viz, gym or the CLI.
 """
 
 from chmpc.eval.egos import EGO_NAMES, UndefinedEgoError, ego_defined, make_ego, parse_egos

@@ -12,7 +12,8 @@ makes a new one a single module plus a TOML file.
   :mod:`~chmpc.scenarios.starts` (campaign start distributions), :mod:`~chmpc.scenarios.grid`
   (robustness grids).
 
-Imports: :mod:`chmpc.core` (and numpy); never the engine, the studies, eval, viz or the CLI.
+Imports: :mod:`chmpc.core` (and numpy); never the engine, the studies, eval, viz, gym or
+the CLI.
 """
 
 from chmpc.scenarios.base import CheckPoints, DrivingGame

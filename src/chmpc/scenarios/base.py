@@ -47,6 +47,8 @@ from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
 
 #: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
 _LEVEL0_BLOCK = 1_000_000
+#: ((x_lo, x_hi), (y_lo, y_hi)) [m]: a car's road, see :meth:`DrivingGame.road_box`.
+RoadBox = tuple[tuple[float, float], tuple[float, float]]
 #: Tolerance of comparisons of lateral offsets with the lane width (5.4 - 1.8 > 3.6 in floats).
 GEOMETRY_TOL = 1e-9
 
@@ -294,6 +296,13 @@ class DrivingGame(Game):
     def road_safe(self, x1: FloatArray, y1: FloatArray) -> BoolArray:
         """The ego's road constraint (the rest of Omega); none by default."""
         return np.ones(np.broadcast(x1, y1).shape, dtype=np.bool_)
+
+    def road_box(self, player: int) -> RoadBox | None:
+        """The stretch of road car ``player`` drives on, ((x_lo, x_hi), (y_lo, y_hi)) [m] in the
+        world frame: every start lies on it (``check_start``), and the car leaves it only
+        forward, past its end. None (the default): not stated, so an observation space built
+        on the game (:mod:`chmpc.gym`) leaves the car's coordinates unbounded."""
+        return None
 
     def exact_pair_safe(self, p1: StepPath, p2: StepPath) -> BoolArray:  # pragma: no cover
         """The pairwise safe set at every instant of the steps ``p1``, ``p2`` (closed form);

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame
+from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame, RoadBox
 from chmpc.scenarios.config import (CarConfig, Level0Config, LaneStart, RewardConfig, SafetyConfig)
 from chmpc.scenarios.exact import StepPath, highway_step_pair_safe
 from chmpc.scenarios.road import Highway
@@ -88,6 +88,11 @@ class HighwayGame(DrivingGame):
         """Whether y is the centre of the named lane ("right" or "left")."""
         centre = self.highway.right_lane_y if lane == "right" else self.highway.left_lane_y
         return np.abs(np.asarray(y) - centre) <= GEOMETRY_TOL
+
+    def road_box(self, player: int) -> RoadBox:
+        """The modelled highway, x_min <= x <= x_max and both lanes 0 <= y <= 2 w_lane, for
+        either car."""
+        return (self.highway.x_min, self.highway.x_max), (0.0, 2.0 * self.highway.lane_width)
 
     def initial_state(self, start: HighwayStart) -> FloatArray:
         lane_y = {"right": self.highway.right_lane_y, "left": self.highway.left_lane_y}

@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from chmpc.scenarios.base import CarModel, DrivingGame, trajectory_safety
+from chmpc.scenarios.base import CarModel, DrivingGame, RoadBox, trajectory_safety
 from chmpc.scenarios.config import DrivingConfig, RoadStart
 from chmpc.scenarios.definition import Claim, ScenarioDef
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
@@ -102,6 +102,14 @@ class IntersectionGame(DrivingGame):
     def exact_pair_safe(self, p1: StepPath, p2: StepPath) -> BoolArray:
         """||s^1(t) - s^2(t)|| >= separation at every t of the step (closed form)."""
         return intersection_step_pair_safe(p1, p2, self.separation)
+
+    def road_box(self, player: int) -> RoadBox:
+        """Each car's two-lane road up to ``approach`` m from the conflict point (see
+        :class:`chmpc.scenarios.road.Intersection`): the ego's east-west, the human's north-south."""
+        (cx, cy), hw, a = self.road.centre, self.road.road_half_width, self.road.approach
+        if player == 1:
+            return (-a, a), (cy - hw, cy + hw)
+        return (cx - hw, cx + hw), (-a, a)
 
     def initial_state(self, start: IntersectionStart) -> FloatArray:
         return np.array([start.ego.position, self.road.ego_lane_y, float(start.ego.speed),

@@ -4,5 +4,5 @@
 - :mod:`~chmpc.studies.robustness`: the cases over each scenario's grid of starts.
 
 They return results; pictures are drawn by :mod:`chmpc.viz` at the CLI's request.
-Imports: core, engine and scenarios; never eval, viz or the CLI.
+Imports: core, engine and scenarios; never eval, viz, gym or the CLI.
 """

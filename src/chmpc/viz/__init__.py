@@ -11,11 +11,13 @@ are :class:`matplotlib.figure.Figure` objects with an Agg canvas, no pyplot.
 - :func:`figure_for` -- the paper's comparison figure: columns (a), (b), ... of several traces;
 - :func:`plot_belief` -- belief in each level against the time step;
 - :func:`save_gif` -- an animated GIF, interpolated along the double-integrator path;
-- :func:`save_case` -- all three pictures of one case written to a directory.
+- :func:`save_case` -- all three pictures of one case written to a directory;
+- :func:`state_frame` -- one state row as a fixed-size RGB array (an environment's frame).
 
 The math modules never import this package. It imports only records and geometry:
 chmpc.core (trace, errors), chmpc.scenarios (road geometry, definitions), chmpc.eval.summary
-and chmpc.studies.reproduce results; never the engine.
+and chmpc.studies.reproduce results; never the engine or chmpc.gym (which draws its
+environments' frames with :func:`chmpc.viz.frame.state_frame`).
 """
 
 from __future__ import annotations
@@ -28,12 +30,13 @@ from matplotlib.figure import Figure
 from chmpc.core.trace import Trace
 from chmpc.viz.animate import animate, interpolate_poses, save_gif
 from chmpc.viz.belief import first_confident_step, plot_belief
+from chmpc.viz.frame import state_frame
 from chmpc.viz.roads import HighwayDrawer, IntersectionDrawer, MergingDrawer, RoadDrawer, drawer_for
 from chmpc.viz.scene import car_patches, default_steps, draw_overlay, draw_panels, draw_scene
 
 __all__ = ["HighwayDrawer", "IntersectionDrawer", "MergingDrawer", "RoadDrawer", "animate", "car_patches",
            "default_steps", "draw_overlay", "draw_panels", "draw_scene", "drawer_for", "figure_for",
-           "first_confident_step", "interpolate_poses", "plot_belief", "save_case", "save_gif"]
+           "first_confident_step", "interpolate_poses", "plot_belief", "save_case", "save_gif", "state_frame"]
 
 
 def figure_for(traces: Trace | Sequence[Trace], drawer: RoadDrawer, steps: Sequence[int] | None = None,

@@ -1,0 +1,121 @@
+"""The paper's cognitive-hierarchy controller as a policy for any loop: observation in, action out.
+
+    >>> policy = CHPolicy("merging")
+    >>> policy.reset(obs)                 # x_0: the prior over K
+    >>> action = policy.act(obs)          # each step: update the belief, solve DM_3, act
+    >>> policy.last.projection.position_error, policy.belief
+
+An observation is a state row (x1, y1, v1, x2, y2, v2) (ego first), exact or continuous. Each
+``act(obs)`` after the first takes in the transition from the previous observation under the
+previous action: Eq. Bayesian when it is a model transition, the Gaussian noise model of
+:mod:`chmpc.gym.inference` otherwise (never an exception on a finite observation); then it
+projects the observation onto the game's lattice (:mod:`chmpc.gym.projection`), solves
+Eq. DM_3 there with the receding-horizon agent :class:`chmpc.engine.agent.CHAgent` and
+returns the first action. :attr:`CHPolicy.last` says what happened: the projection and its
+error, the update and its likelihoods, the belief, the decision.
+
+On a chmpc episode (every observation a model transition) the policy is the campaigns' CH ego
+(:class:`chmpc.eval.egos.CHEgo`) step for step: the same belief, the same decisions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from chmpc.core.game import FloatArray
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.decision import Decision
+from chmpc.engine.levelk import LevelKModels
+from chmpc.gym.inference import BeliefUpdate, ObservationNoise, tolerant_update
+from chmpc.gym.loading import ScenarioLike, load, models_for
+from chmpc.gym.projection import Projection, project_state
+from chmpc.scenarios import Scenario
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyStep:
+    """One step of the policy: ``t``; the ``projection`` of the observation (the state decided
+    at, and the error); the belief ``update`` that took the observation in (None at the
+    first step after ``reset``); the ``belief`` decided with; the ``decision`` (Eq. DM_3) and
+    the ``action`` applied."""
+
+    t: int
+    projection: Projection
+    update: BeliefUpdate | None
+    belief: FloatArray
+    decision: Decision
+    action: int
+
+    def as_info(self) -> dict[str, Any]:
+        """Plain values for a log: t, action, belief, update mode, position / speed error,
+        whether the decision met the chance constraint."""
+        return {"t": self.t, "action": self.action, "belief": self.belief.copy(),
+                "update": None if self.update is None else self.update.mode,
+                "position_error": self.projection.position_error, "speed_error": self.projection.speed_error,
+                "feasible": bool(self.decision.feasible)}
+
+
+class CHPolicy:
+    """The CH controller of a scenario (module docstring).
+
+    ``scenario``: a registered name, a TOML path or a loaded Scenario (``overrides`` merged
+    over its tables); ``models``: level-k models to share (``LevelKModels(sc.game, sc.spec)``
+    of the Scenario passed); ``options``: the agent's (argmax or a draw from gamma_0, the
+    likelihood floor, the solver's); ``noise``: the observation noise model; ``levels``: the
+    candidate levels K (the scenario's by default, with its prior; uniform over others).
+    """
+
+    def __init__(self, scenario: ScenarioLike, *, overrides: Mapping[str, Any] | None = None,
+                 models: LevelKModels | None = None, options: AgentOptions = AgentOptions(),
+                 noise: ObservationNoise = ObservationNoise(), levels: tuple[int, ...] | None = None) -> None:
+        self.scenario: Scenario = load(scenario, overrides)
+        self.models = models_for(self.scenario, models)
+        if not isinstance(options, AgentOptions):
+            raise TypeError(f"options must be AgentOptions, got {type(options).__name__}")
+        if not isinstance(noise, ObservationNoise):
+            raise TypeError(f"noise must be ObservationNoise, got {type(noise).__name__}")
+        self.noise = noise
+        self.agent = CHAgent(self.models, options, levels=levels)
+        self.last: PolicyStep | None = None
+        self._started = False
+
+    @property
+    def levels(self) -> tuple[int, ...]:
+        return self.agent.levels
+
+    @property
+    def belief(self) -> FloatArray:
+        """The current belief over :attr:`levels` (a copy)."""
+        return self.agent.belief.copy()
+
+    def reset(self, obs: object, belief: FloatArray | None = None) -> Projection:
+        """Start an episode at ``obs`` with the prior (or ``belief``); returns its projection."""
+        projection = project_state(self.scenario, obs)
+        self.agent.reset(projection.state, 0, belief)
+        self.last = None
+        self._started = True
+        return projection
+
+    def act(self, obs: object, rng: np.random.Generator | None = None) -> int:
+        """The action at ``obs``; call once per step (``rng``: for ``options.act == "sample"``)."""
+        if not self._started:
+            raise RuntimeError("call reset(obs) before act(obs)")
+        projection = project_state(self.scenario, obs)
+        update = None
+        belief = self.agent.belief
+        if self.last is not None:
+            update = tolerant_update(self.models, self.agent.belief, self.last.projection.state, self.last.action,
+                                     projection.observed, self.noise, self.agent.options.likelihood_floor,
+                                     self.levels)
+            belief = update.belief
+        t = 0 if self.last is None else self.last.t + 1
+        self.agent.reset(projection.state, t, belief)
+        action = self.agent.act(rng)
+        decision = self.agent.last_decision
+        assert decision is not None  # act() decided
+        self.last = PolicyStep(t, projection, update, self.agent.belief.copy(), decision, action)
+        return action
