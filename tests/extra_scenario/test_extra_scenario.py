@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import importlib.util
 import sys
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -106,3 +107,24 @@ def test_run_command_draws_its_pictures(following: ModuleType, tmp_path: Path) -
         assert_png(out / name)
     assert (out / "following-level2.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
     assert "reached the goal" in stdout
+
+
+def test_it_has_a_gymnasium_environment(following: ModuleType) -> None:
+    """One more ``register_envs()`` gives the new scenario its id; its game states no road box,
+    so its positions are unbounded (the one thing Gymnasium's checker warns about)."""
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    from chmpc.gym import register_envs
+
+    assert register_envs()[-1] == "chmpc/Following-v0"
+    try:
+        env = gymnasium.make("chmpc/Following-v0", human="2")
+        assert np.isinf(env.observation_space.low[[0, 1, 3, 4]]).all()
+        assert env.observation_space.low[[2, 5]].tolist() == [0.0, 0.0]  # the speeds stay bounded
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env.unwrapped)
+        assert caught and all("infinity" in str(w.message) for w in caught)
+    finally:
+        del gymnasium.registry["chmpc/Following-v0"]

@@ -31,7 +31,6 @@ relative to the largest.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,9 +126,10 @@ def noisy_update(belief: FloatArray, log_lik: FloatArray, likelihood_floor: floa
     b = np.asarray(belief, dtype=np.float64)
     top = np.max(log_lik)
     log_rel = log_lik - top if np.isfinite(top) else np.full_like(log_lik, -np.inf)
-    if likelihood_floor is not None:
-        log_rel = np.maximum(log_rel, math.log(likelihood_floor))
     rel = np.exp(log_rel)
+    if likelihood_floor is not None:  # rel >= f > 0 from here: no underflow left to guard against
+        rel = np.maximum(rel, likelihood_floor)
+        log_rel = np.log(rel)
     with np.errstate(divide="ignore"):
         log_post = np.log(b) + log_rel
     total = logsumexp(log_post, axis=0)

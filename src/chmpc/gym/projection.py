@@ -75,7 +75,7 @@ def observation_row(obs: object, dim: int = len(STATE_FIELDS)) -> FloatArray:
     if row.shape != (dim,):
         raise ConfigError("obs", f"must be {dim} numbers {STATE_FIELDS}, got {row.size}")
     if not np.all(np.isfinite(row)):
-        raise ConfigError("obs", f"must be finite, got {row.tolist()}")
+        raise ConfigError("obs", f"must be finite numbers {STATE_FIELDS}, got {row.tolist()}")
     return row
 
 
