@@ -186,6 +186,7 @@ def test_frames_show_both_cars_at_one_size(name: str) -> None:
     ({"render_mode": "human"}, "render_mode"), ({"belief": "yes"}, "belief"),
     ({"terminate_on_collision": 1}, "terminate_on_collision"), ({"overrides": [1]}, "overrides"),
     ({"overrides": {"solver": {"horizon": 0}}}, "solver.horizon"), ({"models": "m"}, "models"),
+    ({"frame_size": (10, 200)}, "frame_size"), ({"frame_size": [640, 480]}, "frame_size"),
 ])
 def test_bad_arguments_name_the_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError) as err:

@@ -3,6 +3,9 @@ noisy observations it never raises and reports its projection error; bad argumen
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium
@@ -116,6 +119,12 @@ def test_the_robust_floor_and_the_levels_are_the_agents() -> None:
     policy.act(y)
     assert policy.last.update.mode == "noisy" and policy.last.update.likelihoods.min() >= 0.05
     assert policy.levels == (1, 2)
+    actions = sc.game.cars[0].actions
+    assert [policy.command(u) for u in range(actions.n)] == list(zip(actions.accelerations, actions.lane_change))
+    assert policy.command(np.int64(3)) == (0.0, True)  # merging: a in (-2, 0, 2) x {keep, change}
+    with pytest.raises(ConfigError) as err:
+        policy.command(actions.n)
+    assert err.value.field == "action"
 
 
 def test_bad_arguments_name_the_field() -> None:
@@ -137,3 +146,15 @@ def test_bad_arguments_name_the_field() -> None:
         with pytest.raises(ConfigError) as err:
             policy.reset(obs)
         assert err.value.field == "obs"
+
+
+def test_the_policy_imports_without_gymnasium() -> None:
+    """Only the environments need gymnasium; asking for one without it says what to install."""
+    code = ("import sys; sys.modules['gymnasium'] = None\n"
+            "import chmpc.gym\n"
+            "assert not chmpc.gym.HAVE_GYMNASIUM and chmpc.gym.CHPolicy\n"
+            "try:\n    chmpc.gym.ScenarioEnv\nexcept ImportError as err:\n    print(err)\n")
+    src = Path(__file__).resolve().parents[2] / "src"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          env={**os.environ, "PYTHONPATH": str(src)})
+    assert "pip install 'chmpc[gym]'" in done.stdout

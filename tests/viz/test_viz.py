@@ -583,3 +583,20 @@ def test_success_vs_collision_markers_sit_at_the_exact_rates() -> None:
     assert points == sorted([(6.8, 85.6), (2.7, 96.4), (2.7, 96.4)])
     sizes = [line.get_markersize() for line in markers]
     assert len(set(sizes)) == 3  # coincident egos nest instead of hiding each other
+
+
+def test_a_state_frame_has_the_size_asked_and_fills_it_with_the_view() -> None:
+    from chmpc.viz import state_frame
+    from chmpc.viz.frame import filling
+
+    frame = state_frame([-20.0, 0.0, 8.0, 0.0, -18.0, 8.0], INTERSECTION, label="t = 0", size=(320, 200))
+    assert frame.shape == (200, 320, 3) and frame.dtype == np.uint8
+    assert state_frame([0.0, RIGHT, 8.0, 10.0, RIGHT, 6.0], HIGHWAY).shape == (240, 960, 3)
+    (x0, x1), (y0, y1) = filling((0.0, 10.0), (0.0, 10.0), 2.0)
+    assert (x0, x1, y0, y1) == (-5.0, 15.0, 0.0, 10.0)  # widened about its centre to width / height = 2
+    (x0, x1), (y0, y1) = filling((0.0, 40.0), (0.0, 10.0), 2.0)
+    assert (x0, x1, y0, y1) == (0.0, 40.0, -5.0, 15.0)
+    with pytest.raises(ValueError, match="state row"):
+        state_frame([0.0, 1.0], HIGHWAY)
+    with pytest.raises(ValueError, match="16 x 16"):
+        state_frame([0.0, RIGHT, 8.0, 10.0, RIGHT, 6.0], HIGHWAY, size=(8, 100))

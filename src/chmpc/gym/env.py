@@ -77,7 +77,7 @@ RESET_OPTIONS: tuple[str, ...] = ("start",)
 class ScenarioEnv(gymnasium.Env):
     """One registered scenario as a Gymnasium environment (module docstring)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0}
 
     def __init__(self, scenario: ScenarioLike = "intersection", *, human: str | int = "2",
                  start: str | Sequence[float] = "sample", reward: str = "model", belief: bool = False,
@@ -95,6 +95,9 @@ class ScenarioEnv(gymnasium.Env):
             if not isinstance(flag, bool):
                 raise ConfigError(name, f"must be True or False, got {flag!r}")
         self.reward_kind, self.track_belief, self.stop_on_collision = reward, belief, terminate_on_collision
+        if frame_size is not None and not (isinstance(frame_size, tuple) and len(frame_size) == 2
+                                           and all(is_int(n) and n >= 16 for n in frame_size)):
+            raise ConfigError("frame_size", f"must be None or (width, height) in pixels, each >= 16, got {frame_size!r}")
         self.render_mode, self.frame_size = render_mode, frame_size
         self.human_name, self.human = self._human(human)
         self.start = self._start(start)
@@ -103,6 +106,7 @@ class ScenarioEnv(gymnasium.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self.action_space = spaces.Discrete(self.game.n_actions[0])
         self.levels = self.scenario.spec.levels
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.game.dt}  # one frame per step of dt
         self._drawer: Any = None
         self._states: list[FloatArray] = []
         self._ego: list[int] = []
@@ -118,8 +122,10 @@ class ScenarioEnv(gymnasium.Env):
         if unknown is None or unknown:
             raise ConfigError("options", f"must be a mapping with keys among {list(RESET_OPTIONS)}, got {options!r}")
         start = self._start(options["start"]) if "start" in options else self.start
-        x0 = sample_start(self.scenario, self.np_random) if isinstance(start, str) and start == "sample" else (
-            self.scenario.x0 if isinstance(start, str) else start)
+        if isinstance(start, str):  # a draw from the environment's generator comes first, as in a campaign
+            x0 = sample_start(self.scenario, self.np_random) if start == "sample" else self.scenario.x0
+        else:
+            x0 = start
         self._states, self._ego, self._env = [np.array(x0, dtype=np.float64)], [], []
         self._belief = prior_belief(self.models) if self.track_belief else None
         self._over = False

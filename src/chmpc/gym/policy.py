@@ -4,6 +4,7 @@
     >>> policy.reset(obs)                 # x_0: the prior over K
     >>> action = policy.act(obs)          # each step: update the belief, solve DM_3, act
     >>> policy.last.projection.position_error, policy.belief
+    >>> policy.command(action)            # (acceleration [m/s^2], change lane) for a simulator
 
 An observation is a state row (x1, y1, v1, x2, y2, v2) (ego first), exact or continuous. Each
 ``act(obs)`` after the first takes in the transition from the previous observation under the
@@ -26,7 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
+from chmpc.core.validation import is_int
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.decision import Decision
 from chmpc.engine.levelk import LevelKModels
@@ -91,6 +94,14 @@ class CHPolicy:
     def belief(self) -> FloatArray:
         """The current belief over :attr:`levels` (a copy)."""
         return self.agent.belief.copy()
+
+    def command(self, action: int) -> tuple[float, bool]:
+        """What an action means for a simulator: (the ego's acceleration [m/s^2], whether it
+        changes lane), held for one step of ``dt`` s (:class:`chmpc.scenarios.vehicle.ActionSet`)."""
+        actions = self.scenario.game.cars[0].actions
+        if not (is_int(action) and 0 <= int(action) < actions.n):
+            raise ConfigError("action", f"must be an integer in 0..{actions.n - 1}, got {action!r}")
+        return actions.accelerations[int(action)], actions.lane_change[int(action)]
 
     def reset(self, obs: object, belief: FloatArray | None = None) -> Projection:
         """Start an episode at ``obs`` with the prior (or ``belief``); returns its projection."""
