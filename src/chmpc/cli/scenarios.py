@@ -179,7 +179,7 @@ def _echo_files(files: dict[str, Path]) -> None:
 @main.command("run")
 @click.argument("scenario", required=False)
 @click.option("--ego", default="ch", show_default=True, metavar="NAME",
-              help="The ego controller: ch, ch-k012, oracle, levelk-1, levelk-2, levelk-3, maximin, level0.")
+              help="The ego controller: ch, ch-k012, ch-terminal, oracle, levelk-1, levelk-2, levelk-3, maximin, level0.")
 @click.option("--human", default=None, metavar="NAME",
               help="The human driver: a level k (0, 1, 2, 3, any k >= 0), idm, lk2-cold or lk2-bold. [default: 2]")
 @click.option("--human-level", type=click.IntRange(min=0), default=None, metavar="K",

@@ -93,6 +93,16 @@ class Game(ABC):
         """
         return None
 
+    def ego_terminal_ok(self, state: FloatArray, horizon: int) -> BoolArray | None:
+        """Which of the ego's |U^1|^N open-loop sequences (lexicographic, u_0 most significant)
+        end in the game's terminal set from ``state``: a state from which the ego alone can
+        keep, forever, the part of the safe set that binds it alone (e.g. stop before its
+        lane ends). None (the default): the game states no terminal set. Used by DM_3 with
+        ``SolverOptions.terminal`` (a condition the paper does not have); a game whose own
+        motion depends on the other player's actions must not state one.
+        """
+        return None
+
     def risk_order(self, state: FloatArray, sequences: IntArray) -> FloatArray | None:
         """Keys ranking the ego's open-loop ``sequences`` (shape (S, N), one row of actions
         each) from least to most risky at ``state``: shape (S, K), compared lexicographically,

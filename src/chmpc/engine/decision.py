@@ -81,13 +81,17 @@ class SolverOptions:
     bits of sums. (Games whose safe sets change with t are walked in numpy either way.)
     fallback: the rule where none is feasible: "lexicographic" (max P(safe through step 1),
     then through step 2, ..., N, then the game's risk order, then value:
-    :mod:`chmpc.engine.solver.fallback`) or "safest_then_value" (max safety, then value)."""
+    :mod:`chmpc.engine.solver.fallback`) or "safest_then_value" (max safety, then value).
+    terminal: also ask the horizon's last state to lie in the game's terminal set
+    (:meth:`chmpc.core.game.Game.ego_terminal_ok`; none by default): a sequence ending outside
+    it counts as unsafe, P(x_1..x_N in Omega, x_N in T). Not the paper's (False: DM_3 as written)."""
 
     feasibility_tol: float = 1e-9
     polish: bool = True
     max_sweeps: int = 100
     backend: str = "auto"
     fallback: str = "lexicographic"
+    terminal: bool = False
 
     def __post_init__(self) -> None:
         use_compiled(self.backend)  # validates it
@@ -226,8 +230,30 @@ def decide(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int =
     tables = sequence_tables(models, state, belief, t, levels, backend=options.backend)
     row = np.asarray(state, dtype=np.float64).reshape(-1)
     allowed = models.game.ego_sequences_available(row, models.spec.horizon)
-    return solve_tables(tables.value, tables.safety, models.spec.epsilon, options, allowed,
-                        lambda: fallback_inputs(models, state, belief, t, levels))
+    terminal = terminal_table(models, row, tables.safety.shape) if options.terminal else None
+
+    def inputs() -> FallbackInputs:
+        known = fallback_inputs(models, state, belief, t, levels)
+        if terminal is None:
+            return known
+        return FallbackInputs(survival=(*known.survival[:-1], known.survival[-1] * terminal), risk=known.risk)
+
+    safety = tables.safety if terminal is None else tables.safety * terminal
+    return solve_tables(tables.value, safety, models.spec.epsilon, options, allowed, inputs)
+
+
+def terminal_table(models: LevelKModels, state: FloatArray, shape: tuple[int, ...]) -> FloatArray | None:
+    """1.0 where the ego's sequence ends in the game's terminal set, 0.0 elsewhere, in the
+    tables' shape (:meth:`chmpc.core.game.Game.ego_terminal_ok`); None: the game states none.
+    The ego's own end state follows from its sequence alone, so the safety with the terminal
+    condition is the table's safety times this, exactly."""
+    ok = models.game.ego_terminal_ok(np.asarray(state, dtype=np.float64).reshape(-1), models.spec.horizon)
+    if ok is None:
+        return None
+    ok = np.asarray(ok)
+    if ok.dtype != np.bool_ or ok.size != int(np.prod(shape)):
+        raise ValueError(f"ego_terminal_ok must give one bool per sequence ({int(np.prod(shape))}), got {ok.shape} {ok.dtype}")
+    return ok.reshape(shape).astype(np.float64)
 
 
 def decide_paper(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,

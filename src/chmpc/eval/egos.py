@@ -6,6 +6,9 @@ Names (:data:`EGO_NAMES`):
   the chance-constrained decision Eq. DM_3 (:class:`CHEgo`);
 - ``ch-k012``: the same controller over the candidate levels K = {0, 1, 2} with a uniform
   prior, so that a level-0 human is inside its model set;
+- ``ch-terminal``: the paper's controller with the game's terminal set asked of the horizon's
+  last state (``SolverOptions.terminal``, :mod:`chmpc.scenarios.terminal`; merging: able to
+  stop before the lane ends), not the paper's; the same as ``ch`` where the game states none;
 - ``oracle``: the same decision with the human's true level known (K = {sigma}, belief fixed
   on it); undefined for a human outside the model set (:class:`UndefinedEgoError`);
 - ``levelk-1``, ``levelk-2``, ``levelk-3``: a fixed level-k ego that answers a level-(k-1)
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.baselines import Level0Agent, MaximinAgent, levelk_agent, oracle_agent
+from chmpc.engine.decision import SolverOptions
 from chmpc.core.errors import ChmpcError, ConfigError, UnexplainedObservationError
 from chmpc.core.game import FloatArray
 from chmpc.engine.levelk import LevelKModels
@@ -35,7 +39,10 @@ LEVELK_EGOS: dict[str, int] = {"levelk-1": 1, "levelk-2": 2, "levelk-3": 3}
 #: CH egos over other candidate levels than the scenario's K: name -> K (uniform prior).
 CH_LEVEL_EGOS: dict[str, tuple[int, ...]] = {"ch-k012": (0, 1, 2)}
 
-EGO_NAMES: tuple[str, ...] = ("ch", *CH_LEVEL_EGOS, "oracle", *LEVELK_EGOS, "maximin", "level0")
+EGO_NAMES: tuple[str, ...] = ("ch", *CH_LEVEL_EGOS, "ch-terminal", "oracle", *LEVELK_EGOS, "maximin", "level0")
+
+#: The CH ego with the game's terminal set (chmpc.scenarios.terminal).
+TERMINAL_OPTIONS = AgentOptions(solver=SolverOptions(terminal=True))
 
 
 class UndefinedEgoError(ChmpcError, ValueError):
@@ -97,6 +104,8 @@ def make_ego(name: str, models: LevelKModels, true_level: int | None) -> EgoAgen
         return CHEgo(models)
     if name in CH_LEVEL_EGOS:
         return CHEgo(models, levels=CH_LEVEL_EGOS[name])
+    if name == "ch-terminal":
+        return CHEgo(models, TERMINAL_OPTIONS)
     if name == "oracle":
         if true_level is None:
             raise UndefinedEgoError(name, "undefined against a human outside the model set "

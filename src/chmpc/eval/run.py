@@ -123,7 +123,7 @@ def run_scenario(scenario: str | Path | Scenario, *, ego: str = "ch", human: str
 
     ``scenario``: a registered name, a TOML path, or a loaded :class:`Scenario`;
     ``overrides``: a nested mapping merged over its tables (as :func:`load_scenario` takes);
-    ``ego``: a campaign ego (``ch``, ``ch-k012``, ``oracle``, ``levelk-1..3``, ``maximin``,
+    ``ego``: a campaign ego (``ch``, ``ch-k012``, ``ch-terminal``, ``oracle``, ``levelk-1..3``, ``maximin``,
     ``level0``); ``human``: a campaign human (``0``-``3``, ``idm``, ``lk2-cold``,
     ``lk2-bold``) or a level-k human of any k >= 0 (``"5"`` or ``5``);
     ``start``: None (the config's start), ``"sample"`` (drawn from the campaign distribution

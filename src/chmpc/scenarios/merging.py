@@ -27,6 +27,7 @@ from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
                                    check_start_on_highway, check_start_on_road, idm_leader,
                                    make_highway_road, positions_along)
+from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
 from chmpc.scenarios.road import MergeSection, MergingRoad
 from chmpc.scenarios.vehicle import displacement
@@ -98,6 +99,17 @@ class MergingGame(HighwayGame):
         sec = self.road.section
         left = y1 > self.highway.lane_width
         return np.where(x1 <= sec.x_start, ~left, (x1 <= sec.x_end) | left)
+
+    def ego_terminal_ok(self, state: FloatArray, horizon: int) -> BoolArray:
+        """The terminal set (chmpc.scenarios.terminal): the ego ends the horizon in the left
+        lane, or in the right lane able to stop before its end (x_N + d_stop(v_N) <= x_end,
+        d_stop the least stopping distance through unmasked accelerations): the road bracket
+        of Eq. safety_merge can then be kept for good, whatever the human does."""
+        end = ego_final_rows(self, state, horizon)
+        stop = stopping_distances(self.cars[0])
+        d_stop = np.array([stop.get(float(v), np.inf) for v in end[:, 2]])
+        left = end[:, 1] > self.highway.lane_width
+        return left | (end[:, 0] + d_stop <= self.road.section.x_end)
 
     def exact_road_safe(self, p1: StepPath) -> BoolArray:
         """The road bracket of Eq. safety_merge at every t of the step (closed form)."""
