@@ -162,3 +162,17 @@ def test_command_writes_the_report(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
 ])
 def test_command_bad_input(args: tuple[str, ...], field: str) -> None:
     assert_input_error(invoke("robustness", *args), field)
+
+
+def test_terminal_set_grid(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A start where the paper's controller merges past the section against level-2 (the
+    README's limitation); with --terminal the CH ego asks the terminal set and merges inside."""
+    grid = MergingGrid(offsets=(-4.0,), ego_speeds=(10,), human_speeds=(8,))
+    plain, terminal = (run_grid(grid, seed=0, levels=(2,), terminal=t) for t in (False, True))
+    assert [r.checks()["merge_inside"] for r in plain.runs] == [False]
+    assert [r.checks()["merge_inside"] for r in terminal.runs] == [True] and terminal.terminal
+    monkeypatch.setattr("chmpc.cli.robustness.default_grid", {"merging": grid}.__getitem__)
+    out = tmp_path / "r.md"
+    result = invoke("robustness", "--scenario", "merging", "--terminal", "--out", out)
+    assert result.exit_code == 0, result.stderr
+    assert out.read_text().startswith("The ego: ch-terminal")

@@ -37,7 +37,10 @@ def timing_line(results: Sequence[GridResult], seconds: float) -> str:
               help="Also write the markdown report to this file.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the humans' random actions (the same in every run).")
-def robustness_command(scenarios: tuple[str, ...], out_file: Path | None, seed: int) -> None:
+@click.option("--terminal", is_flag=True,
+              help="The CH ego asks the game's terminal set of the horizon's last state "
+                   "(the ch-terminal ego, beyond the paper; merging: able to stop before the lane ends).")
+def robustness_command(scenarios: tuple[str, ...], out_file: Path | None, seed: int, terminal: bool) -> None:
     """Check the paper's outcomes from a grid of starts around each scenario's default.
 
     Runs every start against a level-1 and a level-2 human and prints, per scenario and
@@ -56,7 +59,7 @@ def robustness_command(scenarios: tuple[str, ...], out_file: Path | None, seed: 
             bar.update(1)
 
         with user_errors("grid"):
-            results = [run_grid(grid, seed, on_run=done) for grid in grids]
+            results = [run_grid(grid, seed, on_run=done, terminal=terminal) for grid in grids]
     report = fractions_markdown(results)
     click.echo(report)
     click.echo(timing_line(results, time.perf_counter() - began))

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
-from chmpc.engine.agent import CHAgent
+from chmpc.engine.agent import AgentOptions, CHAgent
+from chmpc.engine.decision import SolverOptions
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import LevelKHuman, run_episode
 from chmpc.engine.tables import cached_models
@@ -49,10 +50,13 @@ class CaseResult:
 
 
 def run_case(scenario: Scenario, human_level: int, seed: int = 0,
-             models: LevelKModels | None = None) -> CaseResult:
-    """The CH ego (prior from the scenario's spec) against a level-``human_level`` human."""
+             models: LevelKModels | None = None, terminal: bool = False) -> CaseResult:
+    """The CH ego (prior from the scenario's spec) against a level-``human_level`` human;
+    with ``terminal`` it asks the game's terminal set of the horizon's last state
+    (``SolverOptions.terminal``: the ``ch-terminal`` ego, not the paper's)."""
     models = models or LevelKModels(scenario.game, scenario.spec)
-    trace = run_episode(scenario.game, CHAgent(models), LevelKHuman(models, human_level), scenario.x0,
+    agent = CHAgent(models, AgentOptions(solver=SolverOptions(terminal=terminal)))
+    trace = run_episode(scenario.game, agent, LevelKHuman(models, human_level), scenario.x0,
                         scenario.steps, np.random.default_rng(seed), done=scenario.done, seed=seed)
     outcome = scenario.outcome(trace.states, trace.ego_actions, trace.env_actions)
     return CaseResult(scenario.name, human_level, seed, trace, outcome,

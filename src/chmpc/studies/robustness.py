@@ -125,7 +125,8 @@ class GridResult:
     """Every run of one scenario's grid: each start against each human level.
 
     ``shared_models``: all starts shared the default's level-k models (the starts change only
-    the initial state); ``seconds``: wall-clock time of the whole grid.
+    the initial state); ``seconds``: wall-clock time of the whole grid; ``terminal``: the CH
+    ego asked the game's terminal set (the ``ch-terminal`` ego).
     """
 
     scenario: str
@@ -135,6 +136,7 @@ class GridResult:
     runs: tuple[StartRun, ...]
     shared_models: bool
     seconds: float
+    terminal: bool = False
 
     def __post_init__(self) -> None:
         if self.grid.scenario != self.scenario:
@@ -150,9 +152,10 @@ class GridResult:
 
 # -- running -------------------------------------------------------------------------------
 def run_grid(grid: StartGrid, seed: int = 0, levels: Sequence[int] = HUMAN_LEVELS,
-             on_run: Callable[[StartRun], None] | None = None) -> GridResult:
+             on_run: Callable[[StartRun], None] | None = None, terminal: bool = False) -> GridResult:
     """Run every start of ``grid`` against every human level (the human's Generator seeded
-    with ``seed`` in every run); ``on_run`` is called after each run."""
+    with ``seed`` in every run); ``on_run`` is called after each run; ``terminal``: the CH ego
+    asks the game's terminal set (:func:`chmpc.studies.reproduce.run_case`)."""
     if seed < 0:
         raise ConfigError("seed", f"must be >= 0, got {seed}")
     levels = tuple(int(k) for k in levels)
@@ -170,14 +173,15 @@ def run_grid(grid: StartGrid, seed: int = 0, levels: Sequence[int] = HUMAN_LEVEL
         else:
             shared, start_models = False, LevelKModels(scenario.game, scenario.spec)
         is_default = bool((scenario.x0 == base.x0).all())
-        runs += _run_start(scenario, start, is_default, levels, seed, start_models, on_run)
-    return GridResult(grid.scenario, grid, seed, levels, tuple(runs), shared, time.perf_counter() - began)
+        runs += _run_start(scenario, start, is_default, levels, seed, start_models, on_run, terminal)
+    return GridResult(grid.scenario, grid, seed, levels, tuple(runs), shared, time.perf_counter() - began, terminal)
 
 
 def _run_start(scenario: Scenario, start: Start, is_default: bool, levels: tuple[int, ...], seed: int,
-               models: LevelKModels, on_run: Callable[[StartRun], None] | None) -> list[StartRun]:
+               models: LevelKModels, on_run: Callable[[StartRun], None] | None,
+               terminal: bool = False) -> list[StartRun]:
     """The runs of one start, one per level, with the scenario's comparisons filled in."""
-    cases = {level: run_case(scenario, level, seed, models) for level in levels}
+    cases = {level: run_case(scenario, level, seed, models, terminal) for level in levels}
     comparisons = tuple((c.key, bool(c.holds(cases[c.levels[0]].outcome, cases[c.levels[1]].outcome)))
                         for c in scenario.definition.comparisons if all(k in cases for k in c.levels))
     runs = []
@@ -210,6 +214,8 @@ def fractions_markdown(results: Sequence[GridResult]) -> str:
     markdown: the grids, the table, and every start where some check failed."""
     seeds = ", ".join(sorted({str(r.seed) for r in results})) or "-"
     lines = [f"Grids of starts (seed of the human's actions: {seeds}):", ""]
+    if any(r.terminal for r in results):
+        lines[0:0] = ["The ego: ch-terminal (the terminal set of the horizon's last state asked).", ""]
     lines += [f"- {r.scenario} ({len(r.grid)} starts): {r.grid.axes()}" for r in results]
     checks = check_keys([r.scenario for r in results])
     lines += ["", "| scenario | human | starts | " + " | ".join(checks.values())
