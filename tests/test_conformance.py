@@ -302,6 +302,18 @@ class SafetyChangesWithTime(Tiny):
         return states[:, 0] != float(t % 4)
 
 
+class Level0ColumnsOutOfRange(Tiny):
+    def level0_columns(self, player):
+        return (1,)
+
+
+class Level0ColumnsUnsorted(Tiny):
+    state_dim = 2
+
+    def level0_columns(self, player):
+        return (1, 0)
+
+
 class NoSafeSet(Game):
     n_actions = (2, 2)
     state_dim = 1
@@ -331,6 +343,7 @@ BROKEN = [
     (IntegerSafety, "is_safe", "dtype int64, expected bool"),
     (UnsafeEndReportedSafe, "step_is_safe", "is_safe is False at its end state"),
     (SafetyChangesWithTime, "is_safe", "time_invariant_safety is True"),
+    (Level0ColumnsOutOfRange, "level0_columns(player 1)", "at least one column in [0, 1)"),
     (NoSafeSet, "is_safe", "defines neither is_safe nor step_is_safe"),
     (NoActions, "n_actions", "two integers >= 1"),
 ]
@@ -363,6 +376,29 @@ def test_bad_arguments_are_config_errors(states: np.ndarray | None, words: str) 
     assert not isinstance(err.value, GameCheckError)  # the caller's mistake, not the game's
     with pytest.raises(ConfigError, match="spec: must be a GameSpec"):
         check_game(Tiny(), {"horizon": 2}, TINY_STATES, rng=np.random.default_rng(0))  # type: ignore[arg-type]
+
+
+class Level0ReadsAColumnItDisowns(Tiny):
+    """Two columns moving together; level 0 reads column 1 but claims to read column 0 only."""
+
+    state_dim = 2
+
+    def level0_policy(self, player, states):
+        return np.where(states[:, 1:] >= 2.0, [1.0, 0.0], [0.0, 1.0])
+
+    def level0_columns(self, player):
+        return (0,)
+
+
+def test_level0_columns_are_checked_against_the_policy() -> None:
+    states = np.array([[0.0, 0.0], [0.0, 2.0]])  # equal on column 0, different level 0
+    with pytest.raises(GameCheckError) as err:
+        check_game(Level0ReadsAColumnItDisowns(), TINY_SPEC, states, rng=np.random.default_rng(0))
+    assert err.value.field == "level0_columns(player 1)" and "agree on columns [0]" in str(err.value)
+    honest = type("Honest", (Level0ReadsAColumnItDisowns,), {"level0_columns": lambda self, p: (1,)})
+    check_game(honest(), TINY_SPEC, states, rng=np.random.default_rng(0))
+    with pytest.raises(GameCheckError, match="sorted and distinct"):
+        check_game(Level0ColumnsUnsorted(), TINY_SPEC, states, rng=np.random.default_rng(0))
 
 
 def test_a_tabular_game_is_checked_on_all_its_states_by_default() -> None:

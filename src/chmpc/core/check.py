@@ -12,6 +12,7 @@ them in N = ``spec.horizon`` random steps, for every action pair (u^1, u^2):
 - ``reward`` gives finite floats of shape (M,) and ``level0_policy`` rows of shape (M, |U^i|)
   that are non-negative and sum to 1, both the same on every batch (to a few ulps:
   numpy's vectorized and scalar loops of exp, log, ... may differ in the last bit);
+- ``level0_columns`` names valid columns, and states that agree on them have the same level-0 rows;
 - ``is_safe`` (X_t) and ``step_is_safe`` give bools of shape (M,); a step whose end state is
   outside X_{t+1} is never reported safe; with ``time_invariant_safety`` neither changes with t;
 - no method writes into the arrays it is given (the engine passes views of its own rows).
@@ -24,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 
 from chmpc.core.errors import ConfigError
-from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
+from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray, level0_columns_problem
 from chmpc.core.validation import is_int
 
 #: Tolerance on the sum of a level-0 row (as for the tables of a tabular game).
@@ -223,6 +224,24 @@ def check_level0(game: Game, player: int, states: FloatArray, n_actions: int, rn
     if len(bad):
         row = int(bad[0])
         raise GameCheckError(field, f"row at state {states[row].tolist()} sums to {float(sums[row])!r}, not 1")
+    check_level0_columns(game, player, states, pi)
+
+
+def check_level0_columns(game: Game, player: int, states: FloatArray, pi: FloatArray) -> None:
+    """level0_columns: valid indices, and checked states that agree on them have the same
+    level-0 rows (the engine plans once per distinct key and shares the row)."""
+    field = f"level0_columns(player {player})"
+    cols = game.level0_columns(player)
+    problem = level0_columns_problem(cols, game.state_dim)
+    if problem is not None:
+        raise GameCheckError(field, problem)
+    first: dict[bytes, int] = {}
+    keys = np.ascontiguousarray(interned(states)[:, list(cols)])
+    for i in range(len(states)):
+        j = first.setdefault(keys[i].tobytes(), i)
+        if not np.allclose(pi[i], pi[j], rtol=BATCH_RTOL, atol=BATCH_RTOL):
+            raise GameCheckError(field, f"states {states[j].tolist()} and {states[i].tolist()} agree on columns "
+                                        f"{list(cols)} but level0_policy differs: {pi[j].tolist()} and {pi[i].tolist()}")
 
 
 def check_safety(game: Game, horizon: int, rows: FloatArray, u1: IntArray, u2: IntArray, nxt: FloatArray,

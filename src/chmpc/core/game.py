@@ -62,6 +62,18 @@ class Game(ABC):
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
         """pi^{player,0}(x, .), shape (M, |U^player|), rows summing to 1."""
 
+    def level0_columns(self, player: int) -> tuple[int, ...]:
+        """The state columns pi^{player,0} reads: two states equal on them (bit for bit) have
+        the same level-0 policy, so the engine plans once per distinct key. Sorted, distinct
+        indices into a state row; every column by default.
+
+        A game whose level 0 ignores part of the state says so here (the driving games: a
+        level-0 car plans against the other frozen at speed 0, so the other's speed is not
+        read); claiming too few columns changes the answers, and :func:`chmpc.core.check.check_game`
+        looks for states that agree on them but not in their level-0 rows.
+        """
+        return tuple(range(self.state_dim))
+
     def is_safe(self, states: FloatArray, t: int) -> BoolArray:
         """Membership of ``states`` in the safe set X_t, shape (M,)."""
         raise NotImplementedError(f"{type(self).__name__} defines neither is_safe nor step_is_safe")
@@ -171,6 +183,21 @@ class GameSpec:
 
 
 
+
+
+def level0_columns_problem(columns: object, state_dim: int) -> str | None:
+    """What is wrong with ``columns`` as :meth:`Game.level0_columns` (None: nothing): they
+    must be sorted, distinct integer indices into a row of ``state_dim`` numbers, at least one."""
+    cols = tuple(columns) if isinstance(columns, (tuple, list)) else None
+    if cols is None:
+        return f"must be a tuple of column indices, got {columns!r}"
+    if not all(is_int(c) for c in cols):
+        return f"must be integers, got {cols!r}"
+    if not cols or not all(0 <= c < state_dim for c in cols):
+        return f"must name at least one column in [0, {state_dim}), got {cols!r}"
+    if any(a >= b for a, b in zip(cols, cols[1:])):
+        return f"must be sorted and distinct, got {cols!r}"
+    return None
 
 
 def check_distribution(field: str, p: FloatArray, atol: float = 1e-9) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from chmpc.core.game import BoolArray, FloatArray, Game, IntArray
+from chmpc.core.game import BoolArray, FloatArray, Game, IntArray, level0_columns_problem
 from chmpc.engine.intern import StateIndex
 
 
@@ -57,6 +57,17 @@ class GrowingRows:
         return self._data[: self.n]
 
 
+def level0_key_columns(game: Game, player: int) -> IntArray | None:
+    """The columns of :meth:`Game.level0_columns` as an index array, or None when they are the
+    whole row (no keying to do); ValueError, naming the method, unless they are sorted,
+    distinct indices into a state row."""
+    cols = game.level0_columns(player)
+    problem = level0_columns_problem(cols, int(game.state_dim))
+    if problem is not None:
+        raise ValueError(f"{type(game).__name__}.level0_columns({player}) {problem}")
+    return None if len(cols) == int(game.state_dim) else np.asarray(cols, dtype=np.int64)
+
+
 class GameGraph:
     """Interned states of ``game`` and their cached one-step data.
 
@@ -64,7 +75,8 @@ class GameGraph:
     safety at a time) is computed the first time it is asked for at an id, and only then:
     the states at the leaves of a tree need their rewards but not their successors. Successors
     and rewards are kept per entry (x, u1, u2), so a caller that weighs the other player's
-    actions by a policy with zeros asks only for the pairs it weighs.
+    actions by a policy with zeros asks only for the pairs it weighs. Level 0 is planned once
+    per distinct value of the columns it reads (:meth:`Game.level0_columns`).
     """
 
     def __init__(self, game: Game, backend: str = "auto") -> None:
@@ -85,6 +97,10 @@ class GameGraph:
         self._known_r1 = GrowingRows((a1, a2), np.bool_)  # entries of rows filled in part
         self._known_r2 = GrowingRows((a1, a2), np.bool_)
         self._pi0 = {1: GrowingRows((a1,), np.float64), 2: GrowingRows((a2,), np.float64)}
+        # level 0 planned once per distinct key (the columns it reads), kept per key across calls
+        self._pi0_cols = {p: level0_key_columns(game, p) for p in (1, 2)}
+        self._pi0_keys = {p: StateIndex(len(c), backend) for p, c in self._pi0_cols.items() if c is not None}
+        self._pi0_by_key = {p: GrowingRows((self.n_actions[p - 1],), np.float64) for p in self._pi0_keys}
         self._safe: dict[int, GrowingRows] = {}  # by time t (or -1 when time-invariant)
 
     # -- persistence -------------------------------------------------------------------
@@ -236,10 +252,25 @@ class GameGraph:
         store, done = self._pi0[player], self._has_pi0[player]
         todo = self._todo(done, ids)
         if len(todo):
-            p = np.asarray(self.game.level0_policy(player, self._rows.view[todo]), dtype=np.float64)
-            store.view[todo] = p.reshape(len(todo), -1)
+            rows = self._rows.view[todo]
+            if self._pi0_cols[player] is None:
+                p = np.asarray(self.game.level0_policy(player, rows), dtype=np.float64).reshape(len(todo), -1)
+            else:
+                p = self._level0_by_key(player, rows)
+            store.view[todo] = p
             done.view[todo] = True
         return store.view[ids]
+
+    def _level0_by_key(self, player: int, rows: FloatArray) -> FloatArray:
+        """pi^{player,0} at ``rows``, planned once per key not seen before (at the first row
+        holding it): equal keys have equal policies (:meth:`Game.level0_columns`)."""
+        keys = np.ascontiguousarray(rows[:, self._pi0_cols[player]])  # rows are interned: no -0.0
+        key_ids, new = self._pi0_keys[player].add(keys)
+        by_key = self._pi0_by_key[player]
+        if len(new):
+            p = np.asarray(self.game.level0_policy(player, rows[new]), dtype=np.float64)
+            by_key.extend(p.reshape(len(new), -1))
+        return by_key.view[key_ids]
 
     def walk_arrays(self) -> tuple[IntArray, BoolArray, np.ndarray]:
         """Views for :func:`chmpc.engine.prediction.kernels.walk` of a game with time-invariant safety:

@@ -449,6 +449,12 @@ class DrivingGame(Game):
             out[start + np.arange(len(rows)), tables.first_action[best]] = 1.0
         return out
 
+    def level0_columns(self, player: int) -> tuple[int, ...]:
+        """pi^{i,0} reads the own (x, y, v) and the other's (x, y) only: the other car is frozen
+        at its position with speed 0 (:meth:`_level0_values`), so its speed is not read."""
+        own, other = 3 * (player - 1), 3 * (2 - player)
+        return tuple(sorted((own, own + 1, own + 2, other, other + 1)))
+
     # -- helpers ----------------------------------------------------------------------
     def _step_parts(self, states: FloatArray, u1: IntArray, u2: IntArray
                     ) -> tuple[BoolArray, BoolArray, Motion, Motion]:

@@ -1,0 +1,149 @@
+"""The game graph's shortcuts over the game's primitives held to the plain calls.
+
+- level 0 planned once per key (:meth:`chmpc.core.game.Game.level0_columns`: the driving games'
+  level 0 does not read the other car's speed) gives, at every state, the game's own
+  ``level0_policy`` of that state, on random reachable states of every registered scenario and
+  on states made to share keys; a game without the hook is planned state by state as before.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import cases, fast
+
+from chmpc.core.game import Game
+from chmpc.engine.graph import GameGraph, level0_key_columns
+from chmpc.scenarios import load_scenario, scenario_names
+from chmpc.scenarios.starts import sample_start
+
+SCENARIOS = {name: load_scenario(name) for name in scenario_names()}
+
+
+def reachable_states(name: str, rng: np.random.Generator, n: int) -> np.ndarray:
+    """n campaign starts of the scenario, each followed by 0-3 steps of random actions."""
+    sc = SCENARIOS[name]
+    a1, a2 = sc.game.n_actions
+    out = []
+    for _ in range(n):
+        x = sample_start(sc, rng)[None, :]
+        for _ in range(int(rng.integers(0, 4))):
+            x = sc.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))
+        out.append(x[0])
+    return np.array(out)
+
+
+def sharing_keys(states: np.ndarray, cols: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Rows equal to ``states`` on ``cols`` and to other rows of ``states`` elsewhere: states a
+    keyed level 0 must tell apart exactly when the policy reads more than ``cols``."""
+    other = states[rng.integers(0, len(states), len(states))].copy()
+    other[:, cols] = states[:, cols]
+    return other
+
+
+class CountedPlans:
+    """Wraps a game's level0_policy, counting the rows it is asked to plan."""
+
+    def __init__(self, game: Game) -> None:
+        self.game, self.rows = game, 0
+
+    def __enter__(self) -> CountedPlans:
+        plain = self.game.level0_policy
+
+        def counted(player, states):  # noqa: ANN001, ANN202
+            self.rows += len(states)
+            return plain(player, states)
+
+        self.game.level0_policy = counted
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        del self.game.level0_policy
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@fast(4)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_level0_by_key_is_the_games_level0_at_every_state(name, seed):
+    sc = SCENARIOS[name]
+    game = sc.game
+    rng = np.random.default_rng(seed)
+    states = reachable_states(name, rng, 10)
+    for player in (1, 2):
+        cols = level0_key_columns(game, player)
+        assert cols is not None and len(cols) < game.state_dim  # the driving games key level 0
+        batch = np.concatenate([states, sharing_keys(states, cols, rng), sharing_keys(states, cols, rng)])
+        graph = GameGraph(game)
+        ids = graph.intern(batch)
+        half = len(ids) // 2
+        with CountedPlans(game) as plans:  # two calls: keys are remembered across calls
+            got = np.concatenate([graph.level0(player, ids[:half]), graph.level0(player, ids[half:])])
+        rows = graph.rows(ids)
+        np.testing.assert_array_equal(got, game.level0_policy(player, rows))
+        keys = {rows[i, cols].tobytes() for i in range(len(rows))}
+        assert plans.rows == len(keys)  # one plan per distinct key, none twice
+
+
+class TwoColumns(Game):
+    """A game on pairs (a, b) of {0..3}: level 0 of player 1 reads a only, of player 2 both."""
+
+    n_actions = (3, 2)
+    state_dim = 2
+
+    def step(self, states, u1, u2):
+        return (states + np.stack([u1, u2], axis=1)) % 4.0
+
+    def reward(self, player, states, u1, u2):
+        return states[:, player - 1] - u1
+
+    def level0_policy(self, player, states):
+        a = states[:, 0:1]
+        if player == 1:
+            return np.where(np.arange(3) == a % 3, 1.0, 0.0)
+        return np.where(np.arange(2) == (a + states[:, 1:2]) % 2, 0.7, 0.3)
+
+    def level0_columns(self, player):
+        return (0,) if player == 1 else (0, 1)
+
+    def is_safe(self, states, t):
+        return states[:, 0] != 3.0
+
+
+@fast(30)
+@given(st.integers(0, 2**32 - 1))
+def test_a_game_keyed_in_part_and_a_tabular_game_unkeyed(seed):
+    rng = np.random.default_rng(seed)
+    game = TwoColumns()
+    assert level0_key_columns(game, 1).tolist() == [0] and level0_key_columns(game, 2) is None
+    graph = GameGraph(game)
+    states = rng.integers(0, 4, (int(rng.integers(1, 30)), 2)).astype(np.float64)
+    ids = graph.intern(states)
+    for player in (1, 2):
+        with CountedPlans(game) as plans:
+            got = graph.level0(player, ids)
+        np.testing.assert_array_equal(got, game.level0_policy(player, states))
+        distinct = np.unique(states[:, :1] if player == 1 else states, axis=0)
+        assert plans.rows == len(distinct)
+
+
+@fast(30)
+@given(cases(max_states=8), st.integers(0, 2**32 - 1))
+def test_a_game_without_the_hook_plans_every_state(case, seed):
+    game = case.game
+    assert all(level0_key_columns(game, p) is None for p in (1, 2))
+    graph = GameGraph(game)
+    ids = graph.intern(game.all_states()[np.random.default_rng(seed).integers(0, case.S, 2 * case.S)])
+    states = graph.rows(ids)[:, 0].astype(np.int64)
+    np.testing.assert_array_equal(graph.level0(1, ids), np.asarray(game.pi1_level0)[states])
+    np.testing.assert_array_equal(graph.level0(2, ids), np.asarray(game.pi2_level0)[states])
+
+
+@pytest.mark.parametrize("cols, words", [((2,), "at least one column in [0, 2)"), ((), "at least one column"),
+                                         ((1, 0), "sorted and distinct"), ((0, 0), "sorted and distinct"),
+                                         ((0.0,), "must be integers"), (0, "must be a tuple")])
+def test_bad_level0_columns_are_refused_naming_the_method(cols, words):
+    bad = type("Bad", (TwoColumns,), {"level0_columns": lambda self, player: cols})
+    with pytest.raises(ValueError, match=r"Bad\.level0_columns\(1\) .*" + words.replace("[", r"\[").replace(")", r"\)")):
+        GameGraph(bad())
