@@ -3,7 +3,10 @@
 - level 0 planned once per key (:meth:`chmpc.core.game.Game.level0_columns`: the driving games'
   level 0 does not read the other car's speed) gives, at every state, the game's own
   ``level0_policy`` of that state, on random reachable states of every registered scenario and
-  on states made to share keys; a game without the hook is planned state by state as before.
+  on states made to share keys; a game without the hook is planned state by state as before;
+- both players' rewards from one collision check (:meth:`chmpc.core.game.Game.rewards`) are
+  each player's ``reward``, bit for bit, and the graph fills both when either is asked for
+  (a game without the override fills only the one asked for).
 """
 
 from __future__ import annotations
@@ -147,3 +150,48 @@ def test_bad_level0_columns_are_refused_naming_the_method(cols, words):
     bad = type("Bad", (TwoColumns,), {"level0_columns": lambda self, player: cols})
     with pytest.raises(ValueError, match=r"Bad\.level0_columns\(1\) .*" + words.replace("[", r"\[").replace(")", r"\)")):
         GameGraph(bad())
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@fast(4)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_both_rewards_from_one_check_are_each_players_reward(name, seed):
+    game = SCENARIOS[name].game
+    rng = np.random.default_rng(seed)
+    states = reachable_states(name, rng, 12)
+    a1, a2 = game.n_actions
+    rows = np.repeat(states, a1 * a2, axis=0)
+    u1, u2 = np.tile(np.repeat(np.arange(a1), a2), len(states)), np.tile(np.arange(a2), len(states) * a1)
+    r1, r2 = game.rewards(rows, u1, u2)
+    np.testing.assert_array_equal(r1, game.reward(1, rows, u1, u2))
+    np.testing.assert_array_equal(r2, game.reward(2, rows, u1, u2))
+    assert r1.tobytes() == game.reward(1, rows, u1, u2).tobytes()  # -0.0 and NaN bits too
+    assert r2.tobytes() == game.reward(2, rows, u1, u2).tobytes()
+    # the graph: asking either player's rewards at some pairs fills both players' there
+    graph = GameGraph(game)
+    ids = graph.intern(states)
+    pairs = rng.random((len(ids), a1, a2)) < 0.5
+    first = int(rng.integers(1, 3))
+    graph.rewards(first, ids, pairs)
+    arrays = graph.state_arrays()
+    for player in (1, 2):
+        known = arrays[f"known_r{player}"]
+        np.testing.assert_array_equal(known, pairs)
+        i, b1, b2 = np.nonzero(known)
+        np.testing.assert_array_equal(arrays[f"r{player}"][i, b1, b2], game.reward(player, graph.rows(i), b1, b2))
+    np.testing.assert_array_equal(graph.rewards(3 - first, ids, pairs)[pairs], arrays[f"r{3 - first}"][pairs])
+
+
+@fast(30)
+@given(cases(max_states=8), st.integers(0, 2**32 - 1))
+def test_a_game_without_joint_rewards_fills_the_player_asked_for(case, seed):
+    game = case.game
+    graph = GameGraph(game)
+    ids = graph.intern(game.all_states())
+    pairs = np.random.default_rng(seed).random((case.S, case.A1, case.A2)) < 0.5
+    r1 = graph.rewards(1, ids, pairs)
+    np.testing.assert_array_equal(r1[pairs], np.asarray(game.reward1)[pairs])
+    assert not graph.state_arrays()["known_r2"].any()
+    r1a, r2a = game.rewards(game.all_states(), np.zeros(case.S, dtype=np.int64), np.zeros(case.S, dtype=np.int64))
+    np.testing.assert_array_equal(r1a, np.asarray(game.reward1)[:, 0, 0])  # the default: reward twice
+    np.testing.assert_array_equal(r2a, np.asarray(game.reward2)[:, 0, 0])

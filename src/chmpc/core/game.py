@@ -58,6 +58,15 @@ class Game(ABC):
     def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
         """R^player(x, u^1, u^2), shape (M,)."""
 
+    def rewards(self, states: FloatArray, u1: IntArray, u2: IntArray) -> tuple[FloatArray, FloatArray]:
+        """(R^1(x, u^1, u^2), R^2(x, u^1, u^2)), each of shape (M,): :meth:`reward` of each player.
+
+        Override this when the two share work (the driving games' collision check of the
+        step): the engine then fills both players' rewards from one call whenever either is
+        asked for. The numbers must be :meth:`reward`'s, bit for bit.
+        """
+        return self.reward(1, states, u1, u2), self.reward(2, states, u1, u2)
+
     @abstractmethod
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
         """pi^{player,0}(x, .), shape (M, |U^player|), rows summing to 1."""

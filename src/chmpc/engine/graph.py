@@ -75,7 +75,9 @@ class GameGraph:
     safety at a time) is computed the first time it is asked for at an id, and only then:
     the states at the leaves of a tree need their rewards but not their successors. Successors
     and rewards are kept per entry (x, u1, u2), so a caller that weighs the other player's
-    actions by a policy with zeros asks only for the pairs it weighs. Level 0 is planned once
+    actions by a policy with zeros asks only for the pairs it weighs. Where the game computes
+    both players' rewards in one pass (:meth:`Game.rewards`), an entry's R^1 and R^2 are
+    filled together when either is asked for. Level 0 is planned once
     per distinct value of the columns it reads (:meth:`Game.level0_columns`).
     """
 
@@ -102,6 +104,8 @@ class GameGraph:
         self._pi0_keys = {p: StateIndex(len(c), backend) for p, c in self._pi0_cols.items() if c is not None}
         self._pi0_by_key = {p: GrowingRows((self.n_actions[p - 1],), np.float64) for p in self._pi0_keys}
         self._safe: dict[int, GrowingRows] = {}  # by time t (or -1 when time-invariant)
+        # a game that computes R^1 and R^2 together (Game.rewards overridden) fills both at once
+        self._joint_rewards = type(game).rewards is not Game.rewards
 
     # -- persistence -------------------------------------------------------------------
     def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
@@ -234,10 +238,17 @@ class GameGraph:
         codes = self._pending(ids, known.view[ids], pairs)
         if len(codes):
             rows, u1, u2 = self._pair_rows(codes)
-            store.view.reshape(-1)[codes] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
-            known.view.reshape(-1)[codes] = True
+            if self._joint_rewards:  # both players' from the one call: the other's comes free
+                both = self.game.rewards(rows, u1, u2)
+                filled = {p: both[p - 1] for p in (1, 2)}
+            else:
+                filled = {player: self.game.reward(player, rows, u1, u2)}
             touched = distinct_ids(codes // (self.n_actions[0] * self.n_actions[1]), self.n_states)
-            done.view[touched] = known.view[touched].all(axis=(1, 2))
+            for p, values in filled.items():
+                p_store, p_done, p_known = self._reward_stores(p)
+                p_store.view.reshape(-1)[codes] = np.asarray(values, dtype=np.float64)
+                p_known.view.reshape(-1)[codes] = True
+                p_done.view[touched] = p_known.view[touched].all(axis=(1, 2))
         return store.view[ids]
 
     def _reward_stores(self, player: int) -> tuple[GrowingRows, GrowingRows, GrowingRows]:

@@ -404,11 +404,12 @@ class DrivingGame(Game):
         instant of the step: the collision check of the metrics."""
         return self.step_safe_parts(states, u1, u2)[0]
 
-    def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray) -> FloatArray:
-        """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties."""
+    def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray,
+               shared: tuple | None = None) -> FloatArray:
+        """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties.
+        ``shared``: :meth:`_reward_parts` of these arguments, when already computed."""
         s = np.asarray(states, dtype=np.float64)
-        pair_ok, road_ok, m1, m2 = self._step_parts(s, u1, u2)
-        nxt = self.step(s, u1, u2)
+        pair_ok, road_ok, m1, m2, nxt = self._reward_parts(s, u1, u2) if shared is None else shared
         i = 3 * (player - 1)
         ok = pair_ok & road_ok if player == 1 else pair_ok
         if self.exact:
@@ -433,6 +434,12 @@ class DrivingGame(Game):
         end_ok = self._sample_safe(player, nxt[:, 0], nxt[:, 1], nxt[:, 3], nxt[:, 4])
         return end_ok & (step_ok | ~start_ok)
 
+    def rewards(self, states: FloatArray, u1: IntArray, u2: IntArray) -> tuple[FloatArray, FloatArray]:
+        """(R^1_model, R^2_model) from one collision check of the step (both penalties read it)."""
+        s = np.asarray(states, dtype=np.float64)
+        shared = self._reward_parts(s, u1, u2)
+        return self.reward(1, s, u1, u2, shared), self.reward(2, s, u1, u2, shared)
+
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
         """pi^{i,0}: one-hot on the first action of the best plan against the frozen other.
 
@@ -456,6 +463,10 @@ class DrivingGame(Game):
         return tuple(sorted((own, own + 1, own + 2, other, other + 1)))
 
     # -- helpers ----------------------------------------------------------------------
+    def _reward_parts(self, s: FloatArray, u1: IntArray, u2: IntArray) -> tuple:
+        """What R^1_model and R^2_model read of a step: :meth:`_step_parts` and x' = T(x, u^1, u^2)."""
+        return (*self._step_parts(s, u1, u2), self.step(s, u1, u2))
+
     def _step_parts(self, states: FloatArray, u1: IntArray, u2: IntArray
                     ) -> tuple[BoolArray, BoolArray, Motion, Motion]:
         s = np.asarray(states, dtype=np.float64)
