@@ -6,7 +6,9 @@
   on states made to share keys; a game without the hook is planned state by state as before;
 - both players' rewards from one collision check (:meth:`chmpc.core.game.Game.rewards`) are
   each player's ``reward``, bit for bit, and the graph fills both when either is asked for
-  (a game without the override fills only the one asked for).
+  (a game without the override fills only the one asked for);
+- the step's check points read off per-(speed, action) tables are :func:`car_points`' bit for
+  bit, on and off the speed lattice.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from strategies import cases, fast
 from chmpc.core.game import Game
 from chmpc.engine.graph import GameGraph, level0_key_columns
 from chmpc.scenarios import load_scenario, scenario_names
+from chmpc.scenarios import base
+from chmpc.scenarios.base import Motion, car_points
 from chmpc.scenarios.starts import sample_start
 
 SCENARIOS = {name: load_scenario(name) for name in scenario_names()}
@@ -158,7 +162,7 @@ def test_bad_level0_columns_are_refused_naming_the_method(cols, words):
 def test_both_rewards_from_one_check_are_each_players_reward(name, seed):
     game = SCENARIOS[name].game
     rng = np.random.default_rng(seed)
-    states = reachable_states(name, rng, 12)
+    states = np.unique(reachable_states(name, rng, 12), axis=0)  # one graph row each
     a1, a2 = game.n_actions
     rows = np.repeat(states, a1 * a2, axis=0)
     u1, u2 = np.tile(np.repeat(np.arange(a1), a2), len(states)), np.tile(np.arange(a2), len(states) * a1)
@@ -167,6 +171,10 @@ def test_both_rewards_from_one_check_are_each_players_reward(name, seed):
     np.testing.assert_array_equal(r2, game.reward(2, rows, u1, u2))
     assert r1.tobytes() == game.reward(1, rows, u1, u2).tobytes()  # -0.0 and NaN bits too
     assert r2.tobytes() == game.reward(2, rows, u1, u2).tobytes()
+    with pytest.MonkeyPatch.context() as mp:  # the same in blocks of a few entries
+        mp.setattr(base, "_CHECK_BLOCK", game.checks.n * int(rng.integers(1, 20)))
+        b1, b2 = game.rewards(rows, u1, u2)
+    assert b1.tobytes() == r1.tobytes() and b2.tobytes() == r2.tobytes()
     # the graph: asking either player's rewards at some pairs fills both players' there
     graph = GameGraph(game)
     ids = graph.intern(states)
@@ -195,3 +203,28 @@ def test_a_game_without_joint_rewards_fills_the_player_asked_for(case, seed):
     r1a, r2a = game.rewards(game.all_states(), np.zeros(case.S, dtype=np.int64), np.zeros(case.S, dtype=np.int64))
     np.testing.assert_array_equal(r1a, np.asarray(game.reward1)[:, 0, 0])  # the default: reward twice
     np.testing.assert_array_equal(r2a, np.asarray(game.reward2)[:, 0, 0])
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@fast(4)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_tabulated_check_points_are_car_points(name, seed):
+    game = SCENARIOS[name].game
+    rng = np.random.default_rng(seed)
+    states = reachable_states(name, rng, 12)
+    off = states.copy()  # speeds off the lattice, and -0.0: the formula's path
+    off[:, [2, 5]] += rng.choice([0.5, -0.25, 0.0], (len(off), 2))
+    off[off == 0.0] = -0.0
+    for batch in (states, off):
+        for player in (1, 2):
+            car = game.cars[player - 1]
+            i = 3 * (player - 1)
+            rows = np.repeat(batch, car.actions.n, axis=0)
+            u = np.tile(np.arange(car.actions.n), len(batch))
+            x, y, v = rows[:, i], rows[:, i + 1], rows[:, i + 2]
+            m = Motion.of(car, y, v, u)
+            new = game.checks.new1 if player == 1 else game.checks.new2
+            got = game._points[player].points(x, y, v, u, m)
+            expect = car_points(car, x, y, v, m, game.checks, new)
+            for g, e in zip(got, expect):
+                assert g.shape == e.shape and g.tobytes() == e.tobytes()

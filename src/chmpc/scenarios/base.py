@@ -46,7 +46,11 @@ from chmpc.scenarios.vehicle import (PAPER_DT, ActionSet, action_sequences, disp
 from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
 
 #: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
-_LEVEL0_BLOCK = 1_000_000
+#: About 1 MB: numpy's temporaries much larger than that are mapped afresh from the system at
+#: every allocation and paged in again (measured: 8 MB arrays planned 1.7-2.8x slower).
+_LEVEL0_BLOCK = 125_000
+#: Floats per (entries, check instants) array of one block of the reward's collision check (as above).
+_CHECK_BLOCK = 125_000
 #: ((x_lo, x_hi), (y_lo, y_hi)) [m]: a car's road, see :meth:`DrivingGame.road_box`.
 RoadBox = tuple[tuple[float, float], tuple[float, float]]
 #: Tolerance of comparisons of lateral offsets with the lane width (5.4 - 1.8 > 3.6 in floats).
@@ -177,6 +181,43 @@ def car_points(car: CarModel, x: FloatArray, y: FloatArray, v: FloatArray, m: Mo
 
 
 @dataclass(frozen=True, eq=False)
+class StepPointTables:
+    """:func:`car_points` of one car's step read off tables: the displacement d at the check
+    instants depends on the start speed and the action only, so h_x d and h_y d are tabulated
+    per (lattice speed, action), shape (n_speeds, |U|, K), by the same formulas, and the
+    points are the same bit for bit. A speed off the lattice is left to :func:`car_points`."""
+
+    car: CarModel
+    checks: CheckPoints
+    new: BoolArray
+    speeds: FloatArray
+    hx_disp: FloatArray
+    hy_disp: FloatArray
+
+    @classmethod
+    def build(cls, car: CarModel, checks: CheckPoints, new: BoolArray) -> StepPointTables:
+        speeds = np.arange(car.v_min, car.v_max + 1, dtype=np.float64)
+        v = np.repeat(speeds, car.actions.n)
+        m = Motion.of(car, np.zeros(len(v)), v, np.tile(np.arange(car.actions.n), len(speeds)))
+        d = displacement(v[:, None], m.a[:, None], checks.tau, car.dt)
+        shape = (len(speeds), car.actions.n, checks.n)
+        hx, hy = car.heading
+        return cls(car, checks, new, speeds, (hx * d).reshape(shape), (hy * d).reshape(shape))
+
+    def points(self, x: FloatArray, y: FloatArray, v: FloatArray, u: IntArray,
+               m: Motion) -> tuple[FloatArray, FloatArray]:
+        """(xs, ys) at the check instants, shape (M, K), of the step with actions ``u`` and
+        motion ``m`` (:meth:`Motion.of`) from (x, y, v): :func:`car_points` of that step."""
+        vidx = np.rint(v - self.car.v_min).astype(np.int64)
+        if np.any(vidx < 0) or np.any(vidx >= len(self.speeds)) or np.any(self.speeds[vidx] != v):
+            return car_points(self.car, x, y, v, m, self.checks, self.new)
+        xs = x[:, None] + self.hx_disp[vidx, u]
+        # without lanes y_new is y: where() would pick y at every instant
+        y_at = y[:, None] if self.car.lanes is None else np.where(self.new, m.y_new[:, None], y[:, None])
+        return xs, y_at + self.hy_disp[vidx, u]
+
+
+@dataclass(frozen=True, eq=False)
 class PlanTables:
     """A car's open-loop plans over N steps from every lattice speed, for level-0 planning.
 
@@ -283,6 +324,8 @@ class DrivingGame(Game):
             raise ConfigError("safety.check", f"'exact' needs {type(self).__name__}.exact_pair_safe and "
                                               "exact_road_safe; use 'between_samples'")
         self._plans = {p: PlanTables.build(c, spec.horizon, self.checks, p) for p, c in zip((1, 2), self.cars)}
+        self._points = {p: StepPointTables.build(c, self.checks, new)
+                        for p, c, new in zip((1, 2), self.cars, (self.checks.new1, self.checks.new2))}
 
     # -- the paper's ingredients, per scenario ------------------------------------------
     @abstractmethod
@@ -437,8 +480,14 @@ class DrivingGame(Game):
     def rewards(self, states: FloatArray, u1: IntArray, u2: IntArray) -> tuple[FloatArray, FloatArray]:
         """(R^1_model, R^2_model) from one collision check of the step (both penalties read it)."""
         s = np.asarray(states, dtype=np.float64)
-        shared = self._reward_parts(s, u1, u2)
-        return self.reward(1, s, u1, u2, shared), self.reward(2, s, u1, u2, shared)
+        u1, u2 = np.asarray(u1, dtype=np.int64), np.asarray(u2, dtype=np.int64)
+        r1, r2 = np.empty(len(s)), np.empty(len(s))
+        block = max(1, _CHECK_BLOCK // self.checks.n)  # elementwise: blocks change no bit
+        for start in range(0, len(s), block):
+            b = slice(start, start + block)
+            shared = self._reward_parts(s[b], u1[b], u2[b])
+            r1[b], r2[b] = self.reward(1, s[b], u1[b], u2[b], shared), self.reward(2, s[b], u1[b], u2[b], shared)
+        return r1, r2
 
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
         """pi^{i,0}: one-hot on the first action of the best plan against the frozen other.
@@ -477,8 +526,8 @@ class DrivingGame(Game):
             p1 = StepPath.of_motion(s[:, 0], s[:, 1], s[:, 2], m1.a, m1.y_new, ego.heading, ego.dt)
             p2 = StepPath.of_motion(s[:, 3], s[:, 4], s[:, 5], m2.a, m2.y_new, human.heading, human.dt)
             return pair_safe_over_step(self, p1, p2), road_safe_over_step(self, p1), m1, m2
-        x1, y1 = car_points(ego, s[:, 0], s[:, 1], s[:, 2], m1, self.checks, self.checks.new1)
-        x2, y2 = car_points(human, s[:, 3], s[:, 4], s[:, 5], m2, self.checks, self.checks.new2)
+        x1, y1 = self._points[1].points(s[:, 0], s[:, 1], s[:, 2], np.asarray(u1, dtype=np.int64), m1)
+        x2, y2 = self._points[2].points(s[:, 3], s[:, 4], s[:, 5], np.asarray(u2, dtype=np.int64), m2)
         pair_ok = self.pair_safe(x1, y1, x2, y2).all(axis=-1)
         road_ok = self.road_safe(x1, y1).all(axis=-1)
         return pair_ok, road_ok, m1, m2
