@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import cases, fast
 
 from chmpc import CHAgent, GameSpec, LevelKHuman, LevelKModels, TabularGame, decide, run_episode
 from chmpc.engine.tables import cached_models, load_tables, reachable, save_tables, tabulate
+from chmpc.scenarios import load_scenario
+from chmpc.scenarios.starts import sample_start
 
 
 def small_game(seed: int = 0, s: int = 12) -> tuple[TabularGame, GameSpec]:
@@ -32,6 +37,47 @@ def test_reachable_is_the_breadth_first_closure():
         frontier = {int(game.next_state[x, u, v]) for x in frontier for u in range(3) for v in range(2)}
         expect |= frontier
     assert states == expect
+
+
+def reachable_by_set_operations(models, starts, depth, stop=None):  # noqa: ANN001, ANN201
+    """The reference: np.unique / union1d / setdiff1d over the ids, frontier by frontier."""
+    graph = models.graph
+    frontier = np.unique(graph.intern(np.atleast_2d(np.asarray(starts, dtype=np.float64))))
+    seen = frontier.copy()
+    for _ in range(depth):
+        if stop is not None and len(frontier):
+            frontier = frontier[~np.array([stop(r) for r in graph.rows(frontier)], dtype=bool)]
+        if not len(frontier):
+            break
+        frontier = np.setdiff1d(np.unique(graph.successors(frontier)), seen, assume_unique=True)
+        seen = np.union1d(seen, frontier)
+    return seen
+
+
+@fast(40)
+@given(cases(max_states=8), st.integers(0, 2**32 - 1), st.integers(0, 5), st.booleans())
+def test_reachable_equals_the_set_operations(case, seed, depth, stopping):
+    """On a graph that already holds other states (ids not in id order of reach), with and without stop."""
+    rng = np.random.default_rng(seed)
+    game = case.game
+    stop = (lambda row: int(row[0]) % 3 == 0) if stopping else None
+    starts = game.all_states()[rng.integers(0, case.S, int(rng.integers(1, 4)))]
+    models, ref = LevelKModels(game, case.spec), LevelKModels(game, case.spec)
+    earlier = game.all_states()[rng.permutation(case.S)[: int(rng.integers(0, case.S + 1))]]
+    for m in (models, ref):
+        m.graph.intern(earlier)
+    got = reachable(models, starts, depth, stop)
+    np.testing.assert_array_equal(got, reachable_by_set_operations(ref, starts, depth, stop))
+    assert got.dtype == np.int64
+
+
+def test_reachable_from_scenario_starts_equals_the_set_operations():
+    sc = load_scenario("merging")
+    rng = np.random.default_rng(5)
+    starts = np.array([sample_start(sc, rng) for _ in range(3)])
+    got = reachable(LevelKModels(sc.game, sc.spec), starts, 3, sc.done)
+    np.testing.assert_array_equal(got, reachable_by_set_operations(LevelKModels(sc.game, sc.spec), starts, 3, sc.done))
+    assert len(got) > 100
 
 
 def test_tabulated_episode_meets_no_new_state_and_matches_a_cold_one():

@@ -22,6 +22,7 @@ import numpy as np
 
 from chmpc.core.version import __version__
 from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
+from chmpc.engine.graph import distinct_ids
 from chmpc.engine.levelk import LevelKModels
 
 
@@ -36,24 +37,30 @@ class TableBuild:
 
 def reachable(models: LevelKModels, starts: FloatArray, depth: int,
               stop: Callable[[FloatArray], bool] | None = None) -> IntArray:
-    """Ids of the states reachable from ``starts`` in at most ``depth`` steps under any actions;
-    a state where ``stop(state)`` holds is kept but not expanded (the episode ends there)."""
+    """Ids of the states reachable from ``starts`` in at most ``depth`` steps under any actions,
+    sorted; a state where ``stop(state)`` holds is kept but not expanded (the episode ends there).
+
+    Breadth first, with the states seen so far marked in a table over the graph's ids (the
+    graph grows as the frontier is stepped, so the table grows with it)."""
     if depth < 0:
         raise ValueError(f"depth must be >= 0, got {depth}")
     graph = models.graph
-    frontier = np.unique(graph.intern(np.atleast_2d(np.asarray(starts, dtype=np.float64))))
-    seen = np.zeros(0, dtype=np.int64)
-    seen = np.union1d(seen, frontier)
+    ids = graph.intern(np.atleast_2d(np.asarray(starts, dtype=np.float64)))
+    frontier = distinct_ids(ids, graph.n_states)
+    seen = np.zeros(graph.n_states, dtype=np.bool_)
+    seen[frontier] = True
     for _ in range(depth):
         if stop is not None and len(frontier):
             rows = graph.rows(frontier)
             frontier = frontier[~np.array([stop(r) for r in rows], dtype=bool)]
         if not len(frontier):
             break
-        nxt = np.unique(graph.successors(frontier))
-        frontier = np.setdiff1d(nxt, seen, assume_unique=True)
-        seen = np.union1d(seen, frontier)
-    return seen
+        nxt = graph.successors(frontier).ravel()
+        if len(seen) < graph.n_states:
+            seen = np.concatenate([seen, np.zeros(graph.n_states - len(seen), dtype=np.bool_)])
+        frontier = distinct_ids(nxt[~seen[nxt]], graph.n_states)
+        seen[frontier] = True
+    return np.flatnonzero(seen)
 
 
 def tabulate(models: LevelKModels, starts: FloatArray, depth: int,
