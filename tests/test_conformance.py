@@ -314,6 +314,11 @@ class Level0ColumnsUnsorted(Tiny):
         return (1, 0)
 
 
+class JointRewardsOff(Tiny):
+    def rewards(self, states, u1, u2):
+        return self.reward(1, states, u1, u2), self.reward(2, states, u1, u2) + 1e-9
+
+
 class NoSafeSet(Game):
     n_actions = (2, 2)
     state_dim = 1
@@ -344,6 +349,7 @@ BROKEN = [
     (UnsafeEndReportedSafe, "step_is_safe", "is_safe is False at its end state"),
     (SafetyChangesWithTime, "is_safe", "time_invariant_safety is True"),
     (Level0ColumnsOutOfRange, "level0_columns(player 1)", "at least one column in [0, 1)"),
+    (JointRewardsOff, "rewards", "player 2's reward"),
     (NoSafeSet, "is_safe", "defines neither is_safe nor step_is_safe"),
     (NoActions, "n_actions", "two integers >= 1"),
 ]

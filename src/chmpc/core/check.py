@@ -12,6 +12,7 @@ them in N = ``spec.horizon`` random steps, for every action pair (u^1, u^2):
 - ``reward`` gives finite floats of shape (M,) and ``level0_policy`` rows of shape (M, |U^i|)
   that are non-negative and sum to 1, both the same on every batch (to a few ulps:
   numpy's vectorized and scalar loops of exp, log, ... may differ in the last bit);
+- ``rewards``, where the game overrides it, is each player's ``reward`` bit for bit;
 - ``level0_columns`` names valid columns, and states that agree on them have the same level-0 rows;
 - ``is_safe`` (X_t) and ``step_is_safe`` give bools of shape (M,); a step whose end state is
   outside X_{t+1} is never reported safe; with ``time_invariant_safety`` neither changes with t;
@@ -54,6 +55,7 @@ def check_game(game: Game, spec: GameSpec, states: FloatArray | None = None, *,
     for player in (1, 2):
         check_reward(game, player, rows, u1, u2, rng)
         check_level0(game, player, sample, n_actions[player - 1], rng)
+    check_joint_rewards(game, rows, u1, u2)
     check_safety(game, spec.horizon, rows, u1, u2, nxt, rng)
     return sample
 
@@ -204,6 +206,24 @@ def check_reward(game: Game, player: int, rows: FloatArray, u1: IntArray, u2: In
         return out
 
     same_on_every_batch(field, compute, len(rows), rng, exact=False)
+
+
+def check_joint_rewards(game: Game, rows: FloatArray, u1: IntArray, u2: IntArray) -> None:
+    """rewards (where the game overrides it): the pair (R^1, R^2), each ``reward``'s bit for bit."""
+    if type(game).rewards is Game.rewards:
+        return
+    field = "rewards"
+    try:
+        out = game.rewards(rows.copy(), u1.copy(), u2.copy())
+    except Exception as exc:  # noqa: BLE001  (the game's own failure, reported by name)
+        raise GameCheckError(field, f"raised {type(exc).__name__}: {exc}") from exc
+    if not (isinstance(out, tuple) and len(out) == 2):
+        raise GameCheckError(field, f"must return a pair (R^1, R^2), got {type(out).__name__}")
+    for player, got in zip((1, 2), out):
+        got = np.asarray(got)
+        require_array(field, got, (len(rows),), "f")
+        require_same(field, called(field, lambda s, a, b: game.reward(player, s, a, b), rows, u1, u2), got,
+                     f"player {player}'s reward", exact=True)
 
 
 def check_level0(game: Game, player: int, states: FloatArray, n_actions: int, rng: np.random.Generator) -> None:
