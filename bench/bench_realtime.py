@@ -5,7 +5,8 @@ are spawned from one root as the campaigns spawn theirs, and nothing is built fr
 advance), the CH ego against level-1 and level-2 humans, whole episodes. Prints, per scenario
 and variant, the per-step decision time (median / p99 / max), the first decision of an episode
 on its own (median / p99 / max), the episodes' wall time, the number of decisions and the
-resident memory of the process.
+resident memory of the process, and the process' CPU seconds over the episodes (on a shared
+machine the decision times are wall clock and grow with the load; the CPU seconds much less).
 
 Variants: ``paper`` (the packaged configs: N = 3), ``N4`` (``solver.horizon = 4``) and ``A7``
 (seven accelerations for both cars: -6..6 m/s^2 in steps of 2 at the intersection, -3..3 in
@@ -61,6 +62,7 @@ class Row:
     step_ms: tuple[float, float, float]
     first_ms: tuple[float, float, float]
     seconds: float
+    cpu_seconds: float
     rss_mb: float
 
 
@@ -73,7 +75,7 @@ def measure(name: str, variant: str, starts: int, humans: tuple[str, ...], root:
     scenario = load_scenario(name, VARIANTS[variant](name))
     models = LevelKModels(scenario.game, scenario.spec)
     steps, firsts = [], []
-    began = time.perf_counter()
+    began, began_cpu = time.perf_counter(), time.process_time()
     episodes = 0
     for seed in episode_seeds(root, starts):
         for human in humans:
@@ -84,19 +86,19 @@ def measure(name: str, variant: str, starts: int, humans: tuple[str, ...], root:
             steps += ms
             firsts.append(ms[0])
             episodes += 1
-    seconds = time.perf_counter() - began
+    seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return Row(name, variant, episodes, len(steps), stats(steps), stats(firsts), seconds, rss)
+    return Row(name, variant, episodes, len(steps), stats(steps), stats(firsts), seconds, cpu, rss)
 
 
 def table(rows: list[Row]) -> str:
     lines = ["| scenario | variant | episodes | decisions | per step ms median / p99 / max "
-             "| first decision ms median / p99 / max | wall s | RSS MB |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "| first decision ms median / p99 / max | wall s | CPU s | RSS MB |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         fmt = lambda t: " / ".join(f"{v:.1f}" for v in t)  # noqa: E731
         lines.append(f"| {r.scenario} | {r.variant} | {r.episodes} | {r.decisions} | {fmt(r.step_ms)} "
-                     f"| {fmt(r.first_ms)} | {r.seconds:.1f} | {r.rss_mb:.0f} |")
+                     f"| {fmt(r.first_ms)} | {r.seconds:.1f} | {r.cpu_seconds:.1f} | {r.rss_mb:.0f} |")
     return "\n".join(lines)
 
 

@@ -47,7 +47,7 @@ from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
 
 #: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
 #: About 1 MB: numpy's temporaries much larger than that are mapped afresh from the system at
-#: every allocation and paged in again (measured: 8 MB arrays planned 1.7-2.8x slower).
+#: every allocation and paged in again (measured: 8 MB arrays planned 1.7-2.6x slower).
 _LEVEL0_BLOCK = 125_000
 #: Floats per (entries, check instants) array of one block of the reward's collision check (as above).
 _CHECK_BLOCK = 125_000
