@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from chmpc.scenarios import Scenario
+from chmpc.scenarios import Scenario, load_scenario
 
 
 def brute_force_first_action(sc: Scenario, player: int, state: np.ndarray) -> int:
@@ -66,6 +66,31 @@ def test_level0_matches_brute_force(scenarios, name, player, seed) -> None:  # n
     pi0 = sc.game.level0_policy(player, state[None, :])[0]
     assert pi0.sum() == 1.0 and np.count_nonzero(pi0) == 1
     assert int(np.argmax(pi0)) == brute_force_first_action(sc, player, state)
+
+
+@pytest.fixture(scope="module")
+def comfort_scenarios() -> dict[str, Scenario]:
+    """The packaged scenarios with a comfort term w a^2 in the human's reward (w = 3)."""
+    return {name: load_scenario(name, {"reward": {"human_comfort_weight": 3.0}})
+            for name in ("intersection", "overtaking", "merging")}
+
+
+@pytest.mark.parametrize("name", ["intersection", "overtaking", "merging"])
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_level0_of_a_comfort_weighted_human_matches_brute_force(comfort_scenarios, name, seed) -> None:  # noqa: ANN001
+    sc = comfort_scenarios[name]
+    state = random_state(sc, np.random.default_rng(seed))
+    pi0 = sc.game.level0_policy(2, state[None, :])[0]
+    assert int(np.argmax(pi0)) == brute_force_first_action(sc, 2, state)
+
+
+def test_the_comfort_term_changes_the_humans_level0_only(scenarios, comfort_scenarios) -> None:  # noqa: ANN001
+    rng = np.random.default_rng(11)
+    for name, sc in comfort_scenarios.items():
+        states = np.array([random_state(sc, rng) for _ in range(30)])
+        np.testing.assert_array_equal(sc.game.level0_policy(1, states), scenarios[name].game.level0_policy(1, states))
+        assert not np.array_equal(sc.game.level0_policy(2, states), scenarios[name].game.level0_policy(2, states))
 
 
 def test_level0_is_vectorized_consistently(scenarios) -> None:  # noqa: ANN001

@@ -317,6 +317,7 @@ class DrivingGame(Game):
         self.checks = CheckPoints.from_config(safety, lane_changes=changes)
         self.collision_penalty = float(reward.collision_penalty)
         self.mask_penalty = float(reward.mask_penalty)
+        self.human_comfort_weight = float(reward.human_comfort_weight)
         self.level0 = level0
         self.spec = spec  # the one owner of N and lambda, which level-0's plans use too
         self.exact = safety.check == "exact"
@@ -449,7 +450,8 @@ class DrivingGame(Game):
 
     def reward(self, player: int, states: FloatArray, u1: IntArray, u2: IntArray,
                shared: tuple | None = None) -> FloatArray:
-        """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties.
+        """R^i_model(x, u^1, u^2): the paper's reward at x' minus collision and mask penalties,
+        and for the human minus its comfort term w a^2 (RewardConfig; w = 0 in the paper's).
         ``shared``: :meth:`_reward_parts` of these arguments, when already computed."""
         s = np.asarray(states, dtype=np.float64)
         pair_ok, road_ok, m1, m2, nxt = self._reward_parts(s, u1, u2) if shared is None else shared
@@ -459,7 +461,14 @@ class DrivingGame(Game):
             ok = self._uncharged(player, ok, s, nxt)
         avail = m1.available if player == 1 else m2.available
         return (self.progress(player, nxt[:, i], nxt[:, i + 1])
-                - self.collision_penalty * (~ok) - self.mask_penalty * (~avail))
+                - self.collision_penalty * (~ok) - self.mask_penalty * (~avail)
+                - self._comfort_cost(player, (m1 if player == 1 else m2).a))
+
+    def _comfort_cost(self, player: int, accel: FloatArray) -> FloatArray | float:
+        """w a^2 for the human's applied acceleration a (0 for the ego, and for w = 0)."""
+        if player != 2 or self.human_comfort_weight == 0.0:
+            return 0.0
+        return self.human_comfort_weight * np.square(accel)
 
     def _sample_safe(self, player: int, x1: FloatArray, y1: FloatArray, x2: FloatArray, y2: FloatArray) -> BoolArray:
         """Omega at one instant as player ``player`` is charged for it (the ego: all of it;
@@ -563,7 +572,8 @@ class DrivingGame(Game):
             else:
                 step_ok = self._frozen_points_safe(player, tab, tau, vidx, x0, y0, lane0, xo, yo)
             r = (self.progress(player, xe, ye) - self.collision_penalty * ~step_ok
-                 - self.mask_penalty * ~tab.available[tau][vidx])
+                 - self.mask_penalty * ~tab.available[tau][vidx]
+                 - self._comfort_cost(player, tab.accel[tau][vidx]))
             total += self.spec.discount**tau * r[:, tab.node_of_sequence[tau]]
         return total
 

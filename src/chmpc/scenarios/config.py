@@ -171,17 +171,26 @@ class RewardConfig:
     """Penalties added to the paper's reward in the level-k models.
 
     R^i(x, u) = paper's R^i(T(x, u)) - collision_penalty * 1[step unsafe]
-                - mask_penalty * 1[own acceleration unavailable].
+                - mask_penalty * 1[own acceleration unavailable]
+                - 1[i = 2] human_comfort_weight * a_h^2,
+
+    with a_h the human's applied acceleration [m/s^2] over the step (the weight is in reward
+    units per (m/s^2)^2). The packaged scenarios
+    use human_comfort_weight = 0 (the paper's reward); a positive weight is the game of a
+    comfort-minded human (the ``lk2-comfort`` human of :mod:`chmpc.eval.humans`).
     """
 
     collision_penalty: float
     mask_penalty: float
+    human_comfort_weight: float
 
     def __post_init__(self) -> None:
         require(self.collision_penalty > 0.0, "collision_penalty",
                  f"must be > 0, got {self.collision_penalty}")
         require(self.mask_penalty >= 1000.0, "mask_penalty",
                  f"must be >= 1000 so that masked actions get softmax probability 0, got {self.mask_penalty}")
+        require(self.human_comfort_weight >= 0.0, "human_comfort_weight",
+                 f"must be >= 0, got {self.human_comfort_weight}")
 
 
 @dataclass(frozen=True)
