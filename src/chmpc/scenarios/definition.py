@@ -11,7 +11,8 @@ a scenario's name or type. A definition holds:
   levels (overtaking: quicker against level-1) and extra checks (merging: inside the section);
 - the campaign start distribution (:class:`chmpc.scenarios.starts.StartDistribution`);
 - the robustness grid of starts (:class:`chmpc.scenarios.grid.StartGrid`);
-- the Intelligent Driver Model's leader rule (whom an IDM human follows, and at what gap);
+- the Intelligent Driver Model's leader rule (whom an IDM human follows, and at what gap),
+  and optionally a critical-gap rule of the same form (when the gap-accepting human yields);
 - the road drawer for pictures, as a ``"module:attribute"`` path resolved by :mod:`chmpc.viz`
   only when a picture is drawn (so the scenarios never import matplotlib).
 """
@@ -89,6 +90,7 @@ class ScenarioDef:
     road_drawer: str
     comparisons: tuple[LevelComparison, ...] = ()
     checks: tuple[OutcomeCheck, ...] = ()
+    gap_leader: LeaderRule | None = None
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("-", "").replace("_", "").isalnum():

@@ -110,6 +110,24 @@ def idm_leader(game: HighwayGame, state: FloatArray, params: Any) -> tuple[float
     return None, 0.0
 
 
+def gap_leader(game: HighwayGame, state: FloatArray, params: Any) -> tuple[float | None, float]:
+    """Critical-gap acceptance of the ego's lane change into the human's lane.
+
+    The human sees the ego's lead in time, tau = (x^1 - x^2) / v^2: how long it would take to
+    reach the ego's place. It concedes the lane when the ego leads by more than the critical
+    gap t_c = ``params.critical_gap`` [s] (x^1 - x^2 > t_c v^2; t_c = 0: whoever is ahead goes
+    first, the zipper rule), and then follows the ego as its leader as if the ego had already
+    changed lane (gap x^1 - x^2 - l_car, the ego's speed), opening the gap; otherwise it drives
+    on as on a free road and the ego has to go behind. A leader in its own lane is followed as
+    in :func:`idm_leader`."""
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    lead = float(s[0] - s[3])
+    same_lane = abs(s[1] - s[4]) < game.highway.lane_width - GEOMETRY_TOL
+    if lead > 0.0 and (same_lane or lead > params.critical_gap * float(s[5])):
+        return lead - game.safety.car_length, float(s[2])
+    return None, 0.0
+
+
 def positions_along(state: FloatArray) -> tuple[float, ...]:
     """Both cars' x (the coordinates on the start lattice)."""
     return (float(state[0]), float(state[3]))

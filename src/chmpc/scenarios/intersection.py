@@ -12,6 +12,7 @@ chance constraint Eq. AV_chance with probability 0.99 over N = 3 steps.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -266,6 +267,36 @@ def idm_leader(game: IntersectionGame, state: FloatArray, params: Any) -> tuple[
     return None, 0.0
 
 
+def gap_leader(game: IntersectionGame, state: FloatArray, params: Any) -> tuple[float | None, float]:
+    """Critical-gap acceptance by arrival times: first come, first served.
+
+    Each car's time to reach its conflict zone (the ``separation`` before the conflict
+    point) at its current speed, T^i = (-separation - s^i) / v^i (0 inside the zone, infinite
+    when stopped before it). The human yields, i.e. follows a virtual stopped car at its
+    zone's edge as in :func:`idm_leader`, when the ego leads it by more than the critical gap
+    t_c = ``params.critical_gap`` [s] (T^2 - T^1 > t_c; t_c = 0: whoever arrives first goes
+    first), the ego has not yet left its own zone, and the human can still stop before the
+    zone. Otherwise the road is free."""
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    sep = float(game.separation)
+    x1, v1, y2, v2 = float(s[0]), float(s[2]), float(s[4]), float(s[5])
+    gap = -sep - y2
+    decel = -float(game.cars[1].actions.accel_array.min())
+    if x1 > sep or not (gap > 0.0 and braking_distance(v2, decel, game.dt) <= gap):
+        return None, 0.0
+    t1 = _arrival_time(-sep - x1, v1)
+    t2 = _arrival_time(gap, v2)
+    ego_leads = math.isfinite(t1) and (not math.isfinite(t2) or t2 - t1 > params.critical_gap)
+    return (gap, 0.0) if ego_leads else (None, 0.0)
+
+
+def _arrival_time(distance: float, speed: float) -> float:
+    """Seconds to cover ``distance`` [m] at ``speed`` (0 when already there, inf when stopped)."""
+    if distance <= 0.0:
+        return 0.0
+    return distance / speed if speed > 0.0 else math.inf
+
+
 # -- the paper's claims (Fig. 1) -------------------------------------------------------------
 def describe(outcome: IntersectionOutcome) -> str:
     """One line on what happened in the run."""
@@ -286,5 +317,6 @@ DEFINITION = ScenarioDef(
     starts=IntersectionStarts(),
     grid=IntersectionGrid(),
     idm_leader=idm_leader,
+    gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:IntersectionDrawer",
 )

@@ -25,7 +25,7 @@ from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
 from chmpc.scenarios.exact import StepPath, merging_step_road_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
-                                   check_start_on_highway, check_start_on_road, idm_leader,
+                                   check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
 from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
@@ -263,6 +263,7 @@ DEFINITION = ScenarioDef(
     starts=MergingStarts(),
     grid=MergingGrid(),
     idm_leader=idm_leader,
+    gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:MergingDrawer",
     checks=(OutcomeCheck("merge_inside", "merged inside the section", merged_inside),),
 )

@@ -23,7 +23,7 @@ from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.definition import Claim, LevelComparison, ScenarioDef
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
-                                   check_start_on_highway, check_start_on_road, idm_leader,
+                                   check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
 from chmpc.scenarios.road import Highway
@@ -205,6 +205,7 @@ DEFINITION = ScenarioDef(
     starts=OvertakingStarts(),
     grid=OvertakingGrid(),
     idm_leader=idm_leader,
+    gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:HighwayDrawer",
     comparisons=(LevelComparison("quicker", "quicker vs level-1 than vs level-2", (1, 2), overtake_quicker),),
 )
