@@ -18,7 +18,11 @@ from chmpc.core.trace import DEFAULT_DT, StepDecision, Trace
 
 
 class EnvironmentPlayer(Protocol):
-    """Player 2 in the loop: picks u^2 at a state with the caller's Generator."""
+    """Player 2 in the loop: picks u^2 at a state with the caller's Generator.
+
+    A player that keeps state across the steps of an episode (a step count, say) may also
+    define ``reset()``; :func:`run_episode` calls it before the first step.
+    """
 
     def act(self, state: FloatArray, rng: np.random.Generator) -> int: ...
 
@@ -52,13 +56,17 @@ class EgoAgent(Protocol):
 def run_episode(game: Game, agent: EgoAgent, human: EnvironmentPlayer, x0: FloatArray, steps: int,
                 rng: np.random.Generator, t0: int = 0, belief0: FloatArray | None = None,
                 done: Callable[[FloatArray], bool] | None = None, seed: int | None = None) -> Trace:
-    """Run up to ``steps`` steps from x0 (stopping early once ``done(state)``) and record them.
+    """Run up to ``steps`` steps from x0 (stopping early once ``done(state)``) and record them
+    (the human's ``reset()``, where it has one, is called first).
 
     The trace records the game's sampling period ``game.dt`` when it has one (the driving
     games), else the trace's default of 1 s per step."""
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
     agent.reset(x0, t0, belief0)
+    reset_human = getattr(human, "reset", None)
+    if callable(reset_human):
+        reset_human()
     x = np.asarray(x0, dtype=np.float64).ravel()
     states, beliefs = [tuple(x.tolist())], [tuple(agent.belief.tolist())]
     ego, env, decisions, times = [], [], [], []
