@@ -1,4 +1,5 @@
-"""``chmpc eval``: an evaluation campaign, every ego against every human, to a directory."""
+"""``chmpc eval``: an evaluation campaign, every ego against every human, to a directory;
+``chmpc difference``: how often each human drives unlike every in-model level."""
 
 from __future__ import annotations
 
@@ -77,3 +78,39 @@ def eval_command(scenario: str, egos: str, humans: str, episodes: int, workers: 
 
     result.files.update(save_campaign_plots(result.summary, result.records, spec.out))
     report(result, time.perf_counter() - began)
+
+
+@main.command("difference")
+@click.argument("scenario")
+@click.option("--humans", required=True, metavar="LIST",
+              help="Comma-separated humans, e.g. gap,switch-1to2,lk2-noisy:epsilon=0.3.")
+@click.option("--episodes", type=int, required=True, help="Episodes per human (seeded as a campaign's).")
+@click.option("--ego", default="ch", show_default=True, help="The ego every episode is driven against.")
+@click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed.")
+def difference_command(scenario: str, humans: str, episodes: int, ego: str, seed: int) -> None:
+    """How often each human drives unlike every in-model level (the scenario's K) of SCENARIO.
+
+    Per episode seed (the seeds `chmpc eval --seed` gives), the human's episode and each
+    level's episode against the same ego from the same start; an episode differs when the
+    human's action sequence is unlike every level's. Prints a markdown table with Wilson 95%
+    intervals.
+    """
+    from tqdm import tqdm
+
+    from chmpc.eval.difference import difference_study
+
+    bars: list[tqdm] = []  # made on the first finished episode, after the input is checked
+
+    def advance(human: str, episode: int) -> None:
+        if not bars:
+            bars.append(tqdm(desc=f"difference {scenario}", unit="episode", dynamic_ncols=True))
+        bars[0].update(1)
+
+    try:
+        with user_errors("difference"):
+            study = difference_study(scenario, parse_humans(humans), episodes, ego=ego, seed=seed,
+                                     progress=advance)
+    finally:
+        for bar in bars:
+            bar.close()
+    click.echo(study.markdown())

@@ -19,6 +19,7 @@ from chmpc.engine.tables import default_cache_dir
 from chmpc.eval import run as run_api
 from chmpc.eval.campaign import EPISODES_FILE
 from chmpc.eval.egos import ego_defined
+from chmpc.eval.humans import canonical_human
 from chmpc.scenarios import PAPER_SCENARIOS, Scenario, get_definition, load_scenario, merge_tables
 from chmpc.studies.reproduce import CaseResult, reproduce, summary_markdown
 
@@ -128,7 +129,7 @@ def _human_name(human: str | None, human_level: int | None) -> str:
     name = str(human_level) if human_level is not None else (human or "2")
     with user_errors("human"):
         level = run_api.human_level(name)
-    return name if level is None else str(level)
+        return canonical_human(name) if level is None else str(level)
 
 
 def _check_ego(ego: str, human: str) -> None:
@@ -181,7 +182,9 @@ def _echo_files(files: dict[str, Path]) -> None:
 @click.option("--ego", default="ch", show_default=True, metavar="NAME",
               help="The ego controller: ch, ch-k012, ch-terminal, oracle, levelk-1, levelk-2, levelk-3, maximin, level0.")
 @click.option("--human", default=None, metavar="NAME",
-              help="The human driver: a level k (0, 1, 2, 3, any k >= 0), idm, lk2-cold or lk2-bold. [default: 2]")
+              help="The human driver: a level k (0, 1, 2, 3, any k >= 0) or a named human (idm, idm-aggressive, "
+                   "idm-defensive, gap, switch-1to2, lk2-noisy, lk2-cold, lk2-bold, lk2-comfort), with "
+                   "parameters as NAME:key=value (lk2-noisy:epsilon=0.3). [default: 2]")
 @click.option("--human-level", type=click.IntRange(min=0), default=None, metavar="K",
               help="The same as --human K: a level-K human (any K >= 0; the ego's K comes from the config).")
 @click.option("--seed", type=click.IntRange(min=0), default=None, metavar="S",

@@ -4,9 +4,13 @@ The parts the campaign runner builds on:
 
 - :mod:`chmpc.eval.egos`: the ego controllers by name (``ch``, ``oracle``, ``levelk-1..3``,
   ``maximin``, ``level0``): :func:`make_ego`, :func:`parse_egos`;
-- :mod:`chmpc.eval.humans`: the humans by name (levels ``0``-``3``, the Intelligent Driver
-  Model ``idm``, level-2 humans of other hierarchies ``lk2-cold`` and ``lk2-bold``):
-  :func:`make_human`, :func:`parse_humans`;
+- :mod:`chmpc.eval.humans`: the humans by name, with parameters (levels ``0``-``3``; the
+  Intelligent Driver Model ``idm``, ``idm-aggressive``, ``idm-defensive`` and the
+  gap-accepting ``gap``, :mod:`chmpc.eval.idm`; the level switcher ``switch-1to2`` and the
+  noisy ``lk2-noisy``, :mod:`chmpc.eval.levelk_humans`; level-2 humans of other hierarchies
+  ``lk2-cold``, ``lk2-bold``, ``lk2-comfort``): :func:`make_human`, :func:`parse_humans`;
+- :mod:`chmpc.eval.difference`: :func:`difference_study`, how often a human's actions differ
+  from every in-model level's on the same seeds;
 - the start distributions are the scenarios' own (:mod:`chmpc.scenarios.starts`,
   ``ScenarioDef.starts``);
 - :mod:`chmpc.eval.episode`: :func:`run_record`, one seeded episode to an

@@ -48,7 +48,8 @@ from chmpc.scenarios.base import DrivingGame
 from chmpc.scenarios.starts import sample_start
 from chmpc.core.errors import ConfigError
 from chmpc.eval.egos import EGO_NAMES, ego_defined, ego_learns, make_ego
-from chmpc.eval.humans import HUMAN_NAMES, VARIANTS, human_true_level, load_variant, make_human
+from chmpc.eval.humans import (HUMAN_NAMES, canonical_human, check_variant, human_true_level, is_campaign_human,
+                               load_variant, make_human)
 from chmpc.core.game import BoolArray, FloatArray, Game
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import run_episode
@@ -120,9 +121,7 @@ class ModelCache:
 
 def _cache_key(name: str, variant: str) -> tuple[str, str]:
     get_definition(name)  # ConfigError naming the registered scenarios
-    if variant not in VARIANTS:
-        raise ConfigError("variant", f"unknown model variant {variant!r}; expected one of {list(VARIANTS)}")
-    return (name, variant)
+    return (name, check_variant(variant))
 
 
 # -- the record ------------------------------------------------------------------------------
@@ -160,7 +159,8 @@ class EpisodeRecord:
         _require(self.scenario in scenario_names(), "scenario",
                  f"must be one of {list(scenario_names())}, got {self.scenario!r}")
         _require(self.ego in EGO_NAMES, "ego", f"must be one of {list(EGO_NAMES)}, got {self.ego!r}")
-        _require(self.human in HUMAN_NAMES, "human", f"must be one of {list(HUMAN_NAMES)}, got {self.human!r}")
+        _require(is_campaign_human(self.human), "human",
+                 f"must be a human of {list(HUMAN_NAMES)} in canonical form, got {self.human!r}")
         self._coerce()
         for name in ("episode", "seed", "steps"):
             value = getattr(self, name)
@@ -393,8 +393,8 @@ def _check_names(scenario: str, ego: str, human: str) -> None:
     get_definition(scenario)  # ConfigError naming the registered scenarios
     if ego not in EGO_NAMES:
         raise ConfigError("ego", f"unknown ego {ego!r}; expected one of {list(EGO_NAMES)}")
-    if human not in HUMAN_NAMES:
-        raise ConfigError("human", f"unknown human {human!r}; expected one of {list(HUMAN_NAMES)}")
+    if not is_campaign_human(human):  # ConfigError naming a bad name or parameter, else not canonical
+        raise ConfigError("human", f"{human!r} is not in canonical form {canonical_human(human)!r}")
 
 
 __all__ = ["EpisodeRecord", "ModelCache", "ROW_COLUMNS", "completion_step", "masked_actions",

@@ -38,7 +38,8 @@ from chmpc.engine.simulate import LevelKHuman, run_episode
 from chmpc.eval.campaign import EPISODES_FILE, SPEC_FILE, episode_seeds, read_rows
 from chmpc.eval.egos import EGO_NAMES, ego_learns, make_ego
 from chmpc.eval.episode import EpisodeRecord, record_from_trace
-from chmpc.eval.humans import HUMAN_NAMES, check_compatible, make_human, variant_overrides
+from chmpc.eval.humans import (HUMAN_NAMES, canonical_human, check_compatible, is_campaign_human, make_human,
+                               variant_overrides)
 from chmpc.scenarios import Scenario, get_definition, load_scenario, merge_tables, scenario_names
 from chmpc.scenarios.registry import scenario_from_table
 from chmpc.scenarios.starts import check_start, sample_start
@@ -78,13 +79,13 @@ class ScenarioRun:
     def __post_init__(self) -> None:
         require(isinstance(self.scenario, Scenario), "scenario", "must be a Scenario")
         require(self.ego in EGO_NAMES, "ego", f"must be one of {list(EGO_NAMES)}, got {self.ego!r}")
-        require(human_level(self.human) is not None or self.human in HUMAN_NAMES, "human",
+        require(human_level(self.human) is not None or is_campaign_human(self.human), "human",
                 f"unknown human {self.human!r}")
         require(is_int(self.seed) and self.seed >= 0, "seed", f"must be an integer >= 0, got {self.seed!r}")
         require(isinstance(self.trace, Trace), "trace", f"must be a Trace, got {type(self.trace).__name__}")
         require(self.holds is None or isinstance(self.holds, bool), "holds",
                 f"must be None or a bool, got {self.holds!r}")
-        require((self.record is None) == (self.human not in HUMAN_NAMES), "record",
+        require((self.record is None) == (not is_campaign_human(self.human)), "record",
                 "must be the campaign record exactly when the human is a campaign human")
 
     @property
@@ -100,9 +101,10 @@ class ScenarioRun:
     @property
     def stem(self) -> str:
         """A file name stem: ``<scenario>[-<ego>]-<human>``, the ego left out for ``ch`` and a
-        level-k human written ``level<k>`` (``merging-level2``, ``merging-maximin-idm``)."""
+        level-k human written ``level<k>`` (``merging-level2``, ``merging-maximin-idm``), a
+        human's parameters as ``-key-value`` (``merging-lk2-noisy-epsilon-0.3``)."""
         level = self.human_level
-        who = self.human if level is None else f"level{level}"
+        who = self.human.replace(":", "-").replace("=", "-") if level is None else f"level{level}"
         return "-".join([self.scenario.name, *([] if self.ego == "ch" else [self.ego]), who])
 
     @property
@@ -140,7 +142,7 @@ def run_scenario(scenario: str | Path | Scenario, *, ego: str = "ch", human: str
     """
     seed = _seed(seed)
     level = human_level(human)
-    human = str(human) if level is None else str(level)
+    human = canonical_human(str(human)) if level is None else str(level)
     base = _loaded(scenario, overrides)
     rng = np.random.default_rng(seed)
     run, x0 = _with_start(base, start, rng)
@@ -156,12 +158,14 @@ def run_scenario(scenario: str | Path | Scenario, *, ego: str = "ch", human: str
 
 def human_level(human: str | int) -> int | None:
     """The level of a level-k human (``"2"``, ``2``, ``"7"``), None for the campaign's humans
-    outside the hierarchy (``idm``, ``lk2-cold``, ``lk2-bold``); ConfigError otherwise."""
+    outside the hierarchy (``idm``, ``gap``, ``lk2-noisy:epsilon=0.3``, ...); ConfigError
+    otherwise (naming a bad parameter, ``human.epsilon``)."""
     if is_int(human) and int(human) >= 0:
         return int(human)
     if isinstance(human, str) and human.isdecimal() and human.isascii():
         return int(human)
-    if isinstance(human, str) and human in HUMAN_NAMES:
+    if isinstance(human, str) and human.partition(":")[0].strip() in HUMAN_NAMES:
+        canonical_human(human)  # ConfigError naming a bad parameter
         return None
     raise ConfigError("human", f"unknown human {human!r}; expected one of {list(HUMAN_NAMES)} "
                                "or a level k >= 0")
@@ -247,7 +251,7 @@ def _same_game(a: Scenario, b: Scenario) -> bool:
 
 
 class ScenarioVariants:
-    """The model variants of the humans ``lk2-cold`` / ``lk2-bold`` built on the Scenario as
+    """The model variants of the humans ``lk2-cold``, ``lk2-bold``, ``lk2-comfort`` built on the Scenario as
     run (not the packaged one), so a changed game changes their models too."""
 
     def __init__(self, scenario: Scenario) -> None:
@@ -270,7 +274,7 @@ def _measured(scenario: Scenario, ego: str, human: str, seed: int, trace: Trace,
     outcome = scenario.outcome(trace.states, trace.ego_actions, trace.env_actions)
     claimed = ego == "ch" and level is not None and level in scenario.definition.claims
     holds = scenario.definition.outcome_holds(level, outcome) if claimed and level is not None else None
-    record = record_from_trace(scenario, ego, human, 0, seed, trace, learns) if human in HUMAN_NAMES else None
+    record = record_from_trace(scenario, ego, human, 0, seed, trace, learns) if is_campaign_human(human) else None
     identified = identification_step(trace, level) if learns else None
     return ScenarioRun(scenario, ego, human, seed, trace, outcome, holds, record, identified, learns)
 
