@@ -291,13 +291,16 @@ def test_difference_study_counts_episodes_unlike_every_level(cache: ModelCache) 
     from chmpc.eval.campaign import episode_seeds
     seeds = episode_seeds(3, 4)
     for name in ("gap", "lk2-noisy:epsilon=1.0"):
-        expected = 0
+        expected = contested = differs_contested = 0
         for i, s in enumerate(seeds):
             own = simulate_record("overtaking", "levelk-1", name, i, s, cache)[1].env_actions
             levels = [simulate_record("overtaking", "levelk-1", k, i, s, cache)[1].env_actions for k in ("1", "2")]
             expected += own not in levels
+            contested += levels[0] != levels[1]
+            differs_contested += levels[0] != levels[1] and own not in levels
         row = study.row(name)
         assert row.differs == expected and row.fraction.value == expected / 4
+        assert (row.contested, row.differs_contested) == (contested, differs_contested)
     assert "differs from every level" in study.markdown()
     with pytest.raises(ConfigError) as err:
         difference_study("overtaking", ("gap",), episodes=0)

@@ -34,7 +34,13 @@ from chmpc.scenarios import get_definition, load_scenario
 class HumanDifference:
     """One human over the study's episodes: ``differs`` of ``n`` episodes differ from every
     reference level (``fraction``, with its Wilson 95% interval); ``same_as[i]`` episodes are
-    the same as reference level ``references[i]``'s (an episode may equal several)."""
+    the same as reference level ``references[i]``'s (an episode may equal several).
+
+    ``contested``: the episodes where the reference levels do not all drive alike (with one
+    reference, none); ``differs_contested`` of them differ from every level
+    (``contested_fraction``). Where the levels all drive alike the start leaves no conflict
+    (one car clearly ahead, say), and a human built on those levels drives alike too.
+    """
 
     human: str
     n: int
@@ -42,12 +48,17 @@ class HumanDifference:
     fraction: Estimate
     references: tuple[int, ...]
     same_as: tuple[int, ...]
+    contested: int = 0
+    differs_contested: int = 0
+    contested_fraction: Estimate = Estimate.undefined()
 
     def __post_init__(self) -> None:
         if not (0 <= self.differs <= self.n) or len(self.same_as) != len(self.references):
             raise ConfigError("difference", f"inconsistent counts for {self.human}")
         if any(not 0 <= s <= self.n - self.differs for s in self.same_as):
             raise ConfigError("difference", f"inconsistent same-as counts for {self.human}")
+        if not (0 <= self.differs_contested <= min(self.contested, self.differs) and self.contested <= self.n):
+            raise ConfigError("difference", f"inconsistent contested counts for {self.human}")
 
 
 @dataclass(frozen=True)
@@ -72,15 +83,18 @@ class DifferenceStudy:
         """The study as a markdown table with a heading and a legend."""
         refs = ", ".join(str(k) for k in self.references)
         head = ["human", "episodes", "differs from every level % [95% CI]",
-                *(f"same as level {k}" for k in self.references)]
+                *(f"same as level {k}" for k in self.references), "levels differ",
+                "differs where the levels differ % [95% CI]"]
         lines = [f"## {self.scenario}: human actions against {self.ego}, {self.episodes} episodes, root seed "
                  f"{self.seed}", "", "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
         for r in self.rows:
             lines.append("| " + " | ".join([r.human, str(r.n), fmt_estimate(r.fraction, 100),
-                                            *(str(s) for s in r.same_as)]) + " |")
+                                            *(str(s) for s in r.same_as), str(r.contested),
+                                            fmt_estimate(r.contested_fraction, 100)]) + " |")
         lines += ["", f"An episode differs when the human's action sequence is unlike that of every level in "
                       f"{{{refs}}} driving against the same ego from the same seed and start (Wilson 95% "
-                      "intervals).", ""]
+                      "intervals). *Levels differ*: the episodes where those levels do not all drive alike "
+                      "(elsewhere the start leaves no conflict for a level's reasoning to decide).", ""]
         return "\n".join(lines)
 
 
@@ -122,13 +136,15 @@ def difference_study(scenario: str, humans: Sequence[str], episodes: int, *, ego
         return tuple(trace.env_actions)
 
     reference = {k: [actions(str(k), i) for i in range(episodes)] for k in levels}
+    contested = [len({reference[k][i] for k in levels}) > 1 for i in range(episodes)]
     rows = []
     for h in names:
         own = [actions(h, i) for i in range(episodes)]
         same = [[own[i] == reference[k][i] for i in range(episodes)] for k in levels]
         differs = [not any(s[i] for s in same) for i in range(episodes)]
+        there = [d for d, c in zip(differs, contested) if c]
         rows.append(HumanDifference(h, episodes, sum(differs), rate_estimate(differs), levels,
-                                    tuple(sum(s) for s in same)))
+                                    tuple(sum(s) for s in same), len(there), sum(there), rate_estimate(there)))
     return DifferenceStudy(scenario, ego, episodes, seed, levels, tuple(rows))
 
 
