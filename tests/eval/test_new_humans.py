@@ -343,3 +343,16 @@ def test_cli_difference_prints_the_table() -> None:
     result = invoke("difference", "overtaking", "--humans", "gap,2", "--episodes", 2, "--ego", "levelk-1")
     assert result.exit_code == 0, result.stderr
     assert "| gap | 2 |" in result.stdout and "| 2 | 2 | 0.0 [0.0, 65.8] | 0 | 2 |" in result.stdout
+
+
+def test_a_campaign_with_parameterized_humans_runs_and_resumes(tmp_path) -> None:  # noqa: ANN001
+    from chmpc.eval.campaign import CampaignSpec, run_campaign
+
+    spec = CampaignSpec(scenario="overtaking", egos=("levelk-1",), humans=("lk2-noisy:epsilon=0.50", "gap"),
+                        episodes=2, out=tmp_path / "camp")
+    assert spec.humans == ("lk2-noisy:epsilon=0.5", "gap")  # stored canonical
+    first = run_campaign(spec)
+    assert first.ran == 4 and {c.human for c in first.summary.cells} == {"lk2-noisy:epsilon=0.5", "gap"}
+    again = run_campaign(spec)  # the rows read back from episodes.csv, names and all
+    assert again.ran == 0 and again.resumed == 4
+    assert [r.without_times() for r in again.records] == [r.without_times() for r in first.records]
