@@ -213,3 +213,18 @@ def test_a_bad_action_or_reset_option_names_the_field(action: object) -> None:
         with pytest.raises(ConfigError) as err:
             env.reset(options=options)
         assert err.value.field in ("options", "start")
+
+
+def test_a_human_that_counts_steps_starts_again_at_every_reset() -> None:
+    """The switching and noisy humans keep state across steps: two episodes of one environment
+    from the same seed are the same episode, and a bad parameter names its field."""
+    for human in ("switch-1to2", "lk2-noisy:epsilon=0.5"):
+        env = shared("overtaking", human=human)
+        first = run(env, random_available, seed=9)
+        second = run(env, random_available, seed=9)
+        assert [s[4]["human_action"] for s in first] == [s[4]["human_action"] for s in second]
+        np.testing.assert_array_equal([s[0] for s in first], [s[0] for s in second])
+    assert shared("overtaking", human="lk2-noisy:epsilon=0.50").human_name == "lk2-noisy:epsilon=0.5"
+    with pytest.raises(ConfigError) as err:
+        shared("overtaking", human="lk2-noisy:epsilon=2")
+    assert err.value.field == "human.epsilon"

@@ -58,7 +58,8 @@ def test_in_the_environment_it_is_chmpc_runs_ch_ego(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)
-@pytest.mark.parametrize("human, seed", [("1", 1), ("2", 2), ("idm", 4)])
+@pytest.mark.parametrize("human, seed", [("1", 1), ("2", 2), ("idm", 4), ("switch-1to2", 5),
+                                         ("lk2-noisy:epsilon=0.5", 6)])
 def test_from_a_sampled_start_it_is_run_scenarios_ch_ego(name: str, human: str, seed: int) -> None:
     sc, models = SCENARIOS[name], MODELS[name]
     env = ScenarioEnv(sc, models=models, human=human, reward="paper", terminate_on_collision=False)

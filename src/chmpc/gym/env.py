@@ -14,8 +14,9 @@
   masked action (an acceleration leaving the speed bounds) is applied as its documented
   equivalent, the acceleration reaching the bound, and flagged.
 - **Human**: ``human`` is a level-k driver of the ego's hierarchy (``"0"``, ``"1"``, ``"2"``,
-  ... or an int), ``"idm"`` or another campaign human (:mod:`chmpc.eval.humans`); it acts with
-  the environment's generator, after the ego's action, as in ``chmpc run``.
+  ... or an int), ``"idm"`` or another campaign human with its parameters
+  (``"lk2-noisy:epsilon=0.3"``, :mod:`chmpc.eval.humans`); it acts with the environment's
+  generator, after the ego's action, as in ``chmpc run``, and ``reset`` starts it afresh.
 - **Observation**: the state row (x1, y1, v1, x2, y2, v2), float64: each car's position [m]
   and its speed [m/s] along its road, ego first; a ``Box`` with the bounds of
   :mod:`chmpc.gym.bounds`.
@@ -59,7 +60,7 @@ from chmpc.core.validation import is_int
 from chmpc.engine.belief import prior_belief
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.simulate import LevelKHuman
-from chmpc.eval.humans import make_human
+from chmpc.eval.humans import canonical_human, make_human
 from chmpc.eval.run import ScenarioVariants, human_level
 from chmpc.gym.bounds import state_bounds
 from chmpc.gym.inference import tolerant_update
@@ -126,6 +127,9 @@ class ScenarioEnv(gymnasium.Env):
             x0 = sample_start(self.scenario, self.np_random) if start == "sample" else self.scenario.x0
         else:
             x0 = start
+        reset_human = getattr(self.human, "reset", None)  # a human that counts steps starts again
+        if callable(reset_human):
+            reset_human()
         self._states, self._ego, self._env = [np.array(x0, dtype=np.float64)], [], []
         self._belief = prior_belief(self.models) if self.track_belief else None
         self._over = False
@@ -178,7 +182,7 @@ class ScenarioEnv(gymnasium.Env):
         level = human_level(human)  # ConfigError("human", ...) for an unknown name
         if level is not None:
             return str(level), LevelKHuman(self.models, level)
-        name = str(human)
+        name = canonical_human(str(human))  # ConfigError naming a bad parameter (human.epsilon)
         return name, make_human(name, self.scenario, self.models, source=ScenarioVariants(self.scenario))
 
     def _start(self, start: Any) -> str | FloatArray:
