@@ -126,8 +126,9 @@ def run_scenario(scenario: str | Path | Scenario, *, ego: str = "ch", human: str
     ``scenario``: a registered name, a TOML path, or a loaded :class:`Scenario`;
     ``overrides``: a nested mapping merged over its tables (as :func:`load_scenario` takes);
     ``ego``: a campaign ego (``ch``, ``ch-k012``, ``ch-terminal``, ``oracle``, ``levelk-1..3``, ``maximin``,
-    ``level0``); ``human``: a campaign human (``0``-``3``, ``idm``, ``lk2-cold``,
-    ``lk2-bold``) or a level-k human of any k >= 0 (``"5"`` or ``5``);
+    ``level0``); ``human``: a campaign human (:data:`chmpc.eval.humans.HUMAN_NAMES`, with
+    parameters if it takes any, e.g. ``"lk2-noisy:epsilon=0.3"``) or a level-k human of any
+    k >= 0 (``"5"`` or ``5``);
     ``start``: None (the config's start), ``"sample"`` (drawn from the campaign distribution
     with the episode's Generator), a mapping merged into the ``initial`` table (e.g.
     ``{"ego": {"position": -20}}``), or a state row, checked as a campaign start is
