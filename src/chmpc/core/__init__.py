@@ -2,6 +2,8 @@
 
 - :mod:`chmpc.core.game`: the 6-tuple <P, X, U, T, R, C> of Section II as the :class:`Game`
   base class, and :class:`GameSpec` (N, lambda, epsilon, K, prior, temperature);
+- :mod:`chmpc.core.factored`: the optional protocol of games whose step acts on each player's
+  block of the state alone (:class:`~chmpc.core.factored.FactoredGame`);
 - :mod:`chmpc.core.check`: :func:`~chmpc.core.check.check_game`, the conformance check of a game
   (shapes, level-0 rows, exact determinism, safety), to run on a game of your own;
 - :mod:`chmpc.core.tabular`: a finite game given as tables, and its ``.npz`` file format;

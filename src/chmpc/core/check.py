@@ -16,6 +16,8 @@ them in N = ``spec.horizon`` random steps, for every action pair (u^1, u^2):
 - ``level0_columns`` names valid columns, and states that agree on them have the same level-0 rows;
 - ``is_safe`` (X_t) and ``step_is_safe`` give bools of shape (M,); a step whose end state is
   outside X_{t+1} is never reported safe; with ``time_invariant_safety`` neither changes with t;
+- a :class:`~chmpc.core.factored.FactoredGame`'s blocks partition the row and its
+  ``player_step`` is ``step`` on each player's columns, bit for bit;
 - no method writes into the arrays it is given (the engine passes views of its own rows).
 """
 
@@ -26,6 +28,7 @@ from collections.abc import Callable
 import numpy as np
 
 from chmpc.core.errors import ConfigError
+from chmpc.core.factored import FactoredGame, factored_step_problem, require_factored
 from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray, level0_columns_problem
 from chmpc.core.validation import is_int
 
@@ -52,6 +55,7 @@ def check_game(game: Game, spec: GameSpec, states: FloatArray | None = None, *,
     sample = reachable_states(game, starting_states(game, states), spec.horizon, rng)
     rows, u1, u2 = all_action_pairs(sample, n_actions)
     nxt = check_step(game, rows, u1, u2, rng)
+    check_player_steps(game, rows, u1, u2)
     for player in (1, 2):
         check_reward(game, player, rows, u1, u2, rng)
         check_level0(game, player, sample, n_actions[player - 1], rng)
@@ -193,6 +197,19 @@ def check_step(game: Game, rows: FloatArray, u1: IntArray, u2: IntArray,
     require_same("step", stepped(game, nxt, u1b, u2b), stepped(game, again, u1b, u2b),
                  "its own output re-interned", exact=True)
     return nxt
+
+
+def check_player_steps(game: Game, rows: FloatArray, u1: IntArray, u2: IntArray) -> None:
+    """A factored game's blocks partition the row and each player's step is ``step`` on its columns."""
+    if not isinstance(game, FactoredGame):
+        return
+    try:
+        require_factored(game)
+    except ConfigError as err:
+        raise GameCheckError("player_columns", err.problem) from None
+    problem = factored_step_problem(game, rows, u1, u2)
+    if problem is not None:
+        raise GameCheckError("player_step", problem)
 
 
 def check_reward(game: Game, player: int, rows: FloatArray, u1: IntArray, u2: IntArray,

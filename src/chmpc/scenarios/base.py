@@ -1,7 +1,10 @@
 """The shared machinery of the three driving games: state layout, motion, safety, level 0.
 
 A state row is (x1, y1, v1, x2, y2, v2): each car's position [m] in the world frame and its
-speed [m/s] along its own road's heading (car 1 is the ego, car 2 the human). Each scenario
+speed [m/s] along its own road's heading (car 1 is the ego, car 2 the human). Each car moves
+by its own (x, y, v) and action alone, so the game is factored
+(:class:`chmpc.core.factored.FactoredGame`: :meth:`DrivingGame.player_step` is :meth:`DrivingGame.step`
+on one car's columns). Each scenario
 supplies the paper's reward R^i (as a function of the next position), the pairwise safe set
 (the part of Omega about both cars) and the ego's road constraint (the rest of Omega).
 
@@ -43,7 +46,8 @@ from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
 from chmpc.scenarios.exact import StepPath, has_exact_forms, pair_safe_over_step, road_safe_over_step
 from chmpc.scenarios.vehicle import (PAPER_DT, ActionSet, action_sequences, displacement,
                                    effective_acceleration, feasible, time_step_problem, toggle_lane)
-from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
+from chmpc.core.factored import FactoredGame
+from chmpc.core.game import BoolArray, FloatArray, GameSpec, IntArray
 
 #: Floats one level-0 planning block may hold per array (bounds memory, keeps it vectorized).
 #: About 1 MB: numpy's temporaries much larger than that are mapped afresh from the system at
@@ -165,6 +169,15 @@ class Motion:
             change = car.actions.change_array[u]
             y_new = toggle_lane(y, change, car.lanes[0], car.lanes[1])
         return Motion(a, avail, y_new)
+
+
+def car_step(car: CarModel, sub: FloatArray, u: IntArray) -> FloatArray:
+    """One car's step of the double integrator from its rows (x, y, v) under its actions u:
+    (x + h_x d, y' + h_y d, v + a dt) with d the step's displacement and y' the lane after u."""
+    x, y, v = sub[:, 0], sub[:, 1], sub[:, 2]
+    m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64))
+    d = displacement(v, m.a, 1.0, car.dt)
+    return np.stack([x + car.heading[0] * d, m.y_new + car.heading[1] * d, v + m.a * car.dt], axis=1)
 
 
 def car_points(car: CarModel, x: FloatArray, y: FloatArray, v: FloatArray, m: Motion,
@@ -302,7 +315,7 @@ class PlanTables:
                    tuple(d_start), tuple(v_start), tuple(accel), tuple(par_start))
 
 
-class DrivingGame(Game):
+class DrivingGame(FactoredGame):
     """Base class of the driving scenarios (see the module docstring for the maths)."""
 
     time_invariant_safety = True
@@ -376,13 +389,16 @@ class DrivingGame(Game):
         states = np.asarray(states, dtype=np.float64)
         out = np.empty_like(states)
         for i, (car, u) in enumerate(zip(self.cars, (u1, u2))):
-            x, y, v = states[:, 3 * i], states[:, 3 * i + 1], states[:, 3 * i + 2]
-            m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64))
-            d = displacement(v, m.a, 1.0, car.dt)
-            out[:, 3 * i] = x + car.heading[0] * d
-            out[:, 3 * i + 1] = m.y_new + car.heading[1] * d
-            out[:, 3 * i + 2] = v + m.a * car.dt
+            out[:, 3 * i: 3 * i + 3] = car_step(car, states[:, 3 * i: 3 * i + 3], u)
         return out
+
+    def player_columns(self, player: int) -> tuple[int, ...]:
+        """Car i's (x, y, v): columns 3 (i - 1) .. 3 (i - 1) + 2."""
+        return (3 * (player - 1), 3 * (player - 1) + 1, 3 * (player - 1) + 2)
+
+    def player_step(self, player: int, sub_states: FloatArray, u: IntArray) -> FloatArray:
+        """Car i's own double-integrator step (the same code as :meth:`step`)."""
+        return car_step(self.cars[player - 1], np.asarray(sub_states, dtype=np.float64).reshape(-1, 3), u)
 
     def is_safe(self, states: FloatArray, t: int) -> BoolArray:
         """Membership in the paper's Omega at a sampling instant (time-invariant)."""
