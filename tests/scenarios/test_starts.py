@@ -1,7 +1,10 @@
 """Campaign starts are speeds a car can brake to a stop from (masked accelerations are never
-taken, so a speed off the acceleration grid could never reach v_min)."""
+taken, so a speed off the acceleration grid could never reach v_min); each distribution's
+``support`` is exactly the starts it draws."""
 
 from __future__ import annotations
+
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -9,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from chmpc.core.errors import ConfigError
-from chmpc.scenarios import load_scenario, scenario_names
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario, scenario_names
 from chmpc.scenarios.base import CarModel
-from chmpc.scenarios.starts import check_start, draw_speed, sample_start
+from chmpc.scenarios.starts import check_start, draw_speed, position_values, sample_start, speed_values
 from chmpc.scenarios.vehicle import ActionSet
 
 
@@ -66,3 +69,24 @@ def test_a_start_the_ego_cannot_stop_from_is_refused() -> None:
     with pytest.raises(ConfigError, match="7 m/s cannot brake to 0 m/s") as err:
         check_start(sc, np.array([-20.0, 0.0, 7.0, 0.0, -20.0, 8.0]))
     assert err.value.field == "start.ego.speed"
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_support_is_every_start_the_distribution_draws(name: str) -> None:
+    """Each row once, as many as the product of the fields' grids, every one a valid start,
+    and every sampled start among them."""
+    sc = load_scenario(name)
+    dist = sc.definition.starts
+    support = dist.support(sc)
+    keys = {(row + 0.0).tobytes() for row in support}
+    assert len(keys) == len(support)
+    sizes = 1
+    for f in fields(dist):
+        lo, hi = getattr(dist, f.name)
+        car = sc.game.cars[0 if f.name.startswith("ego") else 1]
+        sizes *= len(speed_values(lo, hi, car) if f.name.endswith("speed") else position_values(lo, hi))
+    assert len(support) == sizes
+    for row in support:
+        check_start(sc, row)
+    rng = np.random.default_rng(8)
+    assert {(sample_start(sc, rng) + 0.0).tobytes() for _ in range(2000)} <= keys

@@ -26,7 +26,7 @@ from chmpc.scenarios.definition import Claim, ScenarioDef
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.road import Intersection
-from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
 from chmpc.scenarios.vehicle import ActionSet, braking_distance
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
@@ -203,6 +203,13 @@ class IntersectionStarts(StartDistribution):
         v1 = draw_speed(rng, *self.ego_speed, scenario.game.cars[0])
         v2 = draw_speed(rng, *self.human_speed, scenario.game.cars[1])
         return np.array([-d1, 0.0, v1, 0.0, -d2, v2])
+
+    def support(self, scenario: Any) -> FloatArray:
+        cars = scenario.game.cars
+        return np.array([[-d1, 0.0, v1, 0.0, -(d1 + off), v2]
+                         for d1, off, v1, v2 in itertools.product(
+                             position_values(*self.ego_distance), position_values(*self.human_offset),
+                             speed_values(*self.ego_speed, cars[0]), speed_values(*self.human_speed, cars[1]))])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:
         return (float(state[0]), float(state[4]))

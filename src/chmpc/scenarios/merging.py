@@ -28,7 +28,7 @@ from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStar
                                    check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
 from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
-from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
 from chmpc.scenarios.road import MergeSection, MergingRoad
 from chmpc.scenarios.vehicle import displacement
 from chmpc.core.errors import ConfigError
@@ -195,6 +195,14 @@ class MergingStarts(StartDistribution):
         v1 = draw_speed(rng, *self.ego_speed, scenario.game.cars[0])
         v2 = draw_speed(rng, *self.human_speed, scenario.game.cars[1])
         return np.array([x1, right, v1, x2, left, v2])
+
+    def support(self, scenario: Any) -> FloatArray:
+        right, left = scenario.game.highway.lane_centres
+        cars = scenario.game.cars
+        return np.array([[x1, right, v1, x1 + off, left, v2]
+                         for x1, off, v1, v2 in itertools.product(
+                             position_values(*self.ego_x), position_values(*self.human_offset),
+                             speed_values(*self.ego_speed, cars[0]), speed_values(*self.human_speed, cars[1]))])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:
         return positions_along(state)

@@ -25,7 +25,7 @@ from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
                                    check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
-from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
 from chmpc.scenarios.road import Highway
 from chmpc.core.game import FloatArray
 from chmpc.core.validation import require
@@ -138,6 +138,14 @@ class OvertakingStarts(StartDistribution):
         v1 = draw_speed(rng, *self.ego_speed, scenario.game.cars[0])
         v2 = draw_speed(rng, *self.human_speed, scenario.game.cars[1])
         return np.array([-g, left, v1, 0.0, right, v2])
+
+    def support(self, scenario: Any) -> FloatArray:
+        right, left = scenario.game.highway.lane_centres
+        cars = scenario.game.cars
+        return np.array([[-g, left, v1, 0.0, right, v2]
+                         for g, v1, v2 in itertools.product(position_values(*self.gap),
+                                                            speed_values(*self.ego_speed, cars[0]),
+                                                            speed_values(*self.human_speed, cars[1]))])
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:
         return positions_along(state)

@@ -48,28 +48,41 @@ def check_range(value: object, field: str, integer: bool) -> None:
         raise ConfigError(field, f"must lie on the {START_LATTICE} m grid, got {value!r}")
 
 
-def draw_position(rng: np.random.Generator, lo: float, hi: float) -> float:
-    """Uniform on {lo, lo + 0.5, ..., hi} (exact in floating point)."""
+def position_values(lo: float, hi: float) -> list[float]:
+    """{lo, lo + 0.5, ..., hi} (exact in floating point): what :func:`draw_position` draws from."""
     n = int(round((hi - lo) / START_LATTICE))
-    return float(lo + START_LATTICE * int(rng.integers(0, n + 1)))
+    return [float(lo + START_LATTICE * k) for k in range(n + 1)]
 
 
-def draw_speed(rng: np.random.Generator, lo: int, hi: int, car: CarModel | None = None) -> float:
-    """Uniform on the integers {lo, ..., hi} from which ``car`` can brake to v_min exactly
+def speed_values(lo: int, hi: int, car: CarModel | None = None) -> list[float]:
+    """The integers {lo, ..., hi} from which ``car`` can brake to v_min exactly
     (:meth:`CarModel.can_stop`: with masked accelerations excluded from every decision, a car
-    at a speed off its acceleration grid could never stop); every integer when ``car`` is None."""
-    speeds = [v for v in range(lo, hi + 1) if car is None or car.can_stop(v)]
+    at a speed off its acceleration grid could never stop); every integer when ``car`` is None.
+    What :func:`draw_speed` draws from."""
+    speeds = [float(v) for v in range(lo, hi + 1) if car is None or car.can_stop(v)]
     if not speeds:
         raise ConfigError("starts", f"no speed in [{lo}, {hi}] from which the car can brake to "
                                     f"v_min = {car.v_min:g} with its unmasked accelerations")
-    return float(speeds[int(rng.integers(0, len(speeds)))])
+    return speeds
+
+
+def draw_position(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """Uniform on {lo, lo + 0.5, ..., hi} (:func:`position_values`)."""
+    values = position_values(lo, hi)
+    return values[int(rng.integers(0, len(values)))]
+
+
+def draw_speed(rng: np.random.Generator, lo: int, hi: int, car: CarModel | None = None) -> float:
+    """Uniform on :func:`speed_values`."""
+    speeds = speed_values(lo, hi, car)
+    return speeds[int(rng.integers(0, len(speeds)))]
 
 
 class StartDistribution:
     """Shared validation and reporting: every field is a range; ``*_speed`` fields hold integers.
 
-    A subclass (a frozen dataclass) implements :meth:`sample`, :meth:`positions_along` and
-    :meth:`check_on_road` for its scenario.
+    A subclass (a frozen dataclass) implements :meth:`sample`, :meth:`support`,
+    :meth:`positions_along` and :meth:`check_on_road` for its scenario.
     """
 
     scenario: ClassVar[str]
@@ -81,6 +94,11 @@ class StartDistribution:
 
     def sample(self, rng: np.random.Generator, scenario: Scenario) -> FloatArray:  # pragma: no cover
         """One state row drawn with ``rng`` (lanes and roads from ``scenario``)."""
+        raise NotImplementedError
+
+    def support(self, scenario: Scenario) -> FloatArray:  # pragma: no cover
+        """Every row :meth:`sample` can draw, each once, shape (M, state_dim): the product of
+        the fields' grids in field order, combined as :meth:`sample` combines them."""
         raise NotImplementedError
 
     def positions_along(self, state: FloatArray) -> tuple[float, ...]:  # pragma: no cover
