@@ -9,6 +9,9 @@
 - :mod:`~chmpc.engine.agent`, :mod:`~chmpc.engine.simulate`, :mod:`~chmpc.engine.baselines`:
   the receding-horizon agent, the closed loop, and the egos CH is compared with;
 - :mod:`~chmpc.engine.tables`: offline tables of the level-k models (an exact memo);
+- :mod:`~chmpc.engine.lattice`: the level-k models of a factored game tabulated in bulk over
+  the product of per-player lattices (compiled loops in :mod:`~chmpc.engine.lattice_kernels`),
+  loaded into the memo by :mod:`~chmpc.engine.lattice_load`;
 - :mod:`~chmpc.engine.backend`: whether numba is there and what a ``backend`` string selects
   (the solver's and the walk's choices, :mod:`~chmpc.engine.solver.backend` and
   :mod:`~chmpc.engine.prediction.backend`, build on it).

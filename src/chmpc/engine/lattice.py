@@ -1,0 +1,355 @@
+"""The level-k models tabulated in bulk over a product lattice of a factored game.
+
+In a factored game (:class:`chmpc.core.factored.FactoredGame`: T(x, u^1, u^2) = (T_1(x_1, u^1),
+T_2(x_2, u^2)), e.g. the driving games, one car's (x, y, v) per block) the states reachable
+from a set of starts lie in a product E x H of two per-player lattices: E the blocks player 1
+reaches within D steps from the starts' blocks (any actions), H player 2's. A product state is
+a pair (e, h) of indices and its successors are (T_1[e, u^1], T_2[h, u^2]), so the one-step
+data the level-k recursion needs is integer indexing, and the recursion itself (the W
+recursion of :mod:`chmpc.engine.levelk`, Eq. levelk_policy) runs over whole rectangles of the
+product in compiled loops (:mod:`chmpc.engine.lattice_kernels`) instead of per state. The
+players couple through the rewards R^i(x, u^1, u^2) and level 0 only, which are the game's own
+(``game.reward``, ``game.level0_policy``) called in blocks on the entries the recursion reads.
+
+Layers. Each per-player lattice is kept in breadth-first order, so the blocks first reached
+within d steps are a prefix [0, n_i(d)) and the product states of depth <= d a rectangle
+P_d = [0, n_1(d)) x [0, n_2(d)). pi^{2,k} for k in K is wanted on P_t (t = ``depth``, the
+episode states and the steps the ego predicts beyond them); it reads pi^{1,k-1} on P_{t+N-1},
+which reads pi^{2,k-2} on P_{t+2(N-1)}, ..., down to level 0: each level-k model is computed on
+the rectangle its users need (W_m of (i, k) on P_{d+N-m} for (i, k) wanted on P_d), every
+rectangle clipped to the lattice's own depth (``lattice_depth``, by default the depth that
+holds all of it).
+
+Validity. A state's entry is *valid* when everything it rests on lies inside the lattice: the
+other player's policy is valid there and every successor a term with positive probability
+reads is in the lattice and valid (terms the other player takes with probability 0 are skipped
+exactly as the memo skips them, so their successors are not needed). With the default lattice
+depth every state of every rectangle is valid; a shallower lattice leaves the states whose
+closure leaves it invalid (NaN, ``ok`` False). Valid entries are the numbers
+:class:`~chmpc.engine.levelk.LevelKModels` computes, bit for bit (same terms, same order, same
+softmax), and :func:`chmpc.engine.lattice_load.lattice_models` loads them into its memo.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.factored import FactoredGame, joined_rows, require_factored
+from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
+from chmpc.core.validation import is_int
+from chmpc.engine import lattice_kernels as kernels
+from chmpc.engine.backend import use_compiled
+from chmpc.engine.intern import StateIndex
+from chmpc.engine.levelk import softmax
+
+#: Entries per call of the game's reward (measured on the driving games: 25 000 entries a
+#: call ran 1.5-2x faster per entry than 100 000, whose temporaries leave the caches).
+_REWARD_ROWS = 25_000
+#: States per call of the game's level 0 (it blocks its own planning further).
+_LEVEL0_ROWS = 20_000
+#: Product states per block when finding the reward entries still needed (bounds the masks).
+_MASK_STATES = 400_000
+
+
+@dataclass(frozen=True, eq=False)
+class PlayerLattice:
+    """One player's blocks reachable within ``depth`` steps from the starts, in breadth-first order.
+
+    states: (n, len(columns)) the blocks; counts[d]: how many are first reached within d steps
+    (so they are states[:counts[d]]); next: (n, |U^player|) the index of T_player(s, u), -1
+    where it lies outside the lattice (only blocks at the full depth have such successors).
+    """
+
+    player: int
+    columns: tuple[int, ...]
+    states: FloatArray
+    counts: IntArray
+    next: IntArray
+
+    @property
+    def depth(self) -> int:
+        return len(self.counts) - 1
+
+    def size(self, depth: int) -> int:
+        """The number of blocks first reached within ``depth`` steps (all of them beyond the lattice's depth)."""
+        return int(self.counts[min(depth, self.depth)])
+
+
+def player_lattice(game: FactoredGame, player: int, starts: FloatArray, depth: int,
+                   backend: str = "auto") -> PlayerLattice:
+    """Player ``player``'s lattice: the blocks of ``starts`` (state rows) and all it reaches by
+    ``game.player_step`` within ``depth`` steps under any actions, breadth first."""
+    cols = tuple(int(c) for c in game.player_columns(player))
+    a = int(game.n_actions[player - 1])
+    index = StateIndex(len(cols), backend)
+    first = np.ascontiguousarray(np.asarray(starts, dtype=np.float64)[:, list(cols)]) + 0.0
+    _, new = index.add(first)
+    frontier = first[new]
+    blocks, nexts, counts = [frontier], [], [len(frontier)]
+    for d in range(depth + 1):
+        if len(frontier):
+            nxt = np.asarray(game.player_step(player, np.repeat(frontier, a, axis=0), np.tile(np.arange(a), len(frontier))),
+                             dtype=np.float64)
+            nxt = np.ascontiguousarray(nxt) + 0.0  # -0.0 and 0.0 are one state, as the graph interns them
+            ids, new = index.add(nxt)
+        else:
+            nxt, ids, new = frontier, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        nexts.append(ids.reshape(-1, a))
+        if d == depth:
+            break
+        frontier = nxt[new]
+        blocks.append(frontier)
+        counts.append(counts[-1] + len(new))
+    nxt_all = np.concatenate(nexts)
+    nxt_all[nxt_all >= counts[-1]] = -1  # first met beyond the depth: outside the lattice
+    return PlayerLattice(player, cols, np.concatenate(blocks), np.asarray(counts, dtype=np.int64),
+                         np.ascontiguousarray(nxt_all, dtype=np.int64))
+
+
+@dataclass(frozen=True, eq=False)
+class LatticeTable:
+    """Rows of one quantity on a rectangle [0, n_1) x [0, n_2) of the product lattice:
+    values (n_1, n_2, width), NaN where invalid; ok (n_1, n_2) whether valid."""
+
+    values: FloatArray
+    ok: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.ok.shape  # type: ignore[return-value]
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.ok.sum())
+
+
+def model_demands(spec: GameSpec, depth: int, lattice_depth: int) -> dict[tuple[int, int], int]:
+    """(player, level) -> the depth d of the rectangle P_d where the model is computed: pi^{2,k}
+    for k in K on P_depth and what each rests on (pi^{-i,k-1} N - 1 steps deeper), clipped
+    to the lattice; level 0 included."""
+    demands: dict[tuple[int, int], int] = {}
+
+    def need(player: int, k: int, d: int) -> None:
+        d = min(d, lattice_depth)
+        if demands.get((player, k), -1) >= d:
+            return
+        demands[(player, k)] = d
+        if k > 0:
+            need(3 - player, k - 1, d + spec.horizon - 1)
+
+    for k in spec.levels:
+        need(2, k, depth)
+    return demands
+
+
+def default_lattice_depth(spec: GameSpec, depth: int) -> int:
+    """The lattice depth that holds everything pi^{2,k} (k in K) on P_depth rests on:
+    depth + (N - 1) max(K), so every state of every rectangle is valid."""
+    return depth + (spec.horizon - 1) * spec.max_level
+
+
+@dataclass(frozen=True, eq=False)
+class LatticeTables:
+    """The level-k models on the product lattice of ``lattices``: policy[(i, k)] and q[(i, k)]
+    (|U^i| wide) for k >= 1, level0[i], and with ``keep_w`` the W_m tables w[(i, k, m)] for m < N;
+    the reward entries computed (rewards[i], known[i]: R^i on a rectangle, indexed
+    [e, h, u^1, u^2]); ``seconds`` per phase and ``entries`` per primitive called."""
+
+    game: FactoredGame
+    spec: GameSpec
+    depth: int
+    lattices: tuple[PlayerLattice, PlayerLattice]
+    demands: dict[tuple[int, int], int]
+    policy: dict[tuple[int, int], LatticeTable]
+    q: dict[tuple[int, int], LatticeTable]
+    level0: dict[int, LatticeTable]
+    w: dict[tuple[int, int, int], LatticeTable]
+    rewards: dict[int, FloatArray]
+    known: dict[int, np.ndarray]
+    seconds: dict[str, float]
+    entries: dict[str, int]
+
+    @property
+    def lattice_depth(self) -> int:
+        return self.lattices[0].depth
+
+    def rect(self, depth: int) -> tuple[int, int]:
+        """(n_1, n_2) of P_depth."""
+        return self.lattices[0].size(depth), self.lattices[1].size(depth)
+
+    def rows(self, e: IntArray, h: IntArray) -> FloatArray:
+        """The state rows of product states (e, h)."""
+        return joined_rows(self.game, self.lattices[0].states[e], self.lattices[1].states[h])
+
+    def table(self, player: int, k: int) -> LatticeTable:
+        """pi^{player,k} (level 0 included) as computed, KeyError when it was not needed."""
+        return self.level0[player] if k == 0 else self.policy[(player, k)]
+
+    def nbytes(self, player: int = 2) -> int:
+        """Bytes of the policy tables of ``player`` for the levels K (player 2) or all levels, with their flags."""
+        keys = [(player, k) for k in self.spec.levels] if player == 2 else [key for key in self.policy if key[0] == player]
+        return sum(self.policy[key].values.nbytes + self.policy[key].ok.nbytes for key in keys if key in self.policy)
+
+
+def _block_keys(blocks: FloatArray, columns: list[int], backend: str) -> tuple[IntArray, IntArray]:
+    """(key of each block, the first block of each key): blocks keyed by their values on
+    ``columns`` (bit for bit), keys numbered by first appearance."""
+    if not columns:
+        return np.zeros(len(blocks), dtype=np.int64), np.zeros(min(1, len(blocks)), dtype=np.int64)
+    index = StateIndex(len(columns), backend)
+    key, first = index.add(np.ascontiguousarray(blocks[:, columns]))
+    return key, first
+
+
+class _Builder:
+    """The bulk computation behind :func:`build_lattice`, one model at a time."""
+
+    def __init__(self, game: FactoredGame, spec: GameSpec, lattices: tuple[PlayerLattice, PlayerLattice],
+                 demands: dict[tuple[int, int], int], compiled: bool, keep_w: bool) -> None:
+        self.game, self.spec, self.lattices, self.demands = game, spec, lattices, demands
+        self.keep_w = keep_w
+        self.backend = "numba" if compiled else "numpy"
+        self.kern = {name: getattr(kernels, f"{name}_{'compiled' if compiled else 'numpy'}")
+                     for name in ("last_table", "step_table", "step_q_table", "fused_q_table")}
+        self.tables: dict[tuple[int, int], LatticeTable] = {}
+        self.q: dict[tuple[int, int], LatticeTable] = {}
+        self.w: dict[tuple[int, int, int], LatticeTable] = {}
+        self.seconds = {"lattice": 0.0, "level0": 0.0, "rewards": 0.0, "recursion": 0.0, "softmax": 0.0}
+        self.entries = {"level0": 0, "reward1": 0, "reward2": 0}
+        a1, a2 = (int(a) for a in game.n_actions)
+        self.rewards: dict[int, FloatArray] = {}
+        self.known: dict[int, np.ndarray] = {}
+        for player in (1, 2):  # R^i on the largest rectangle any W_1 of player i is computed on
+            depths = [d + spec.horizon - 1 for (i, k), d in demands.items() if i == player and k > 0]
+            if depths:
+                ne, nh = self.rect(max(depths))
+                self.rewards[player] = np.zeros((ne, nh, a1, a2))
+                self.known[player] = np.zeros((ne, nh, a1, a2), dtype=np.bool_)
+
+    def rect(self, depth: int) -> tuple[int, int]:
+        return self.lattices[0].size(depth), self.lattices[1].size(depth)
+
+    # -- the game's primitives ------------------------------------------------------------
+    def level0_table(self, player: int) -> None:
+        """pi^{player,0} on its rectangle, planned once per distinct key: a product state's key
+        is (its block of player 1, its block of player 2) read on ``game.level0_columns``, so
+        the keys of a rectangle are the product of each lattice's distinct projected blocks."""
+        t0 = time.perf_counter()
+        ne, nh = self.rect(self.demands[(player, 0)])
+        reads = set(int(c) for c in self.game.level0_columns(player))
+        keys = [_block_keys(lat.states[:size], [j for j, c in enumerate(lat.columns) if c in reads], self.backend)
+                for lat, size in zip(self.lattices, (ne, nh))]
+        (key_e, rep_e), (key_h, rep_h) = keys
+        grid = np.empty((len(rep_e) * len(rep_h), int(self.game.n_actions[player - 1])))
+        for start in range(0, len(grid), _LEVEL0_ROWS):
+            ge, gh = np.divmod(np.arange(start, min(start + _LEVEL0_ROWS, len(grid))), len(rep_h))
+            rows = joined_rows(self.game, self.lattices[0].states[rep_e[ge]], self.lattices[1].states[rep_h[gh]])
+            grid[start: start + len(rows)] = np.asarray(self.game.level0_policy(player, rows),
+                                                        dtype=np.float64).reshape(len(rows), -1)
+        self.entries["level0"] += len(grid)
+        values = grid.reshape(len(rep_e), len(rep_h), -1)[key_e][:, key_h]
+        self.tables[(player, 0)] = LatticeTable(values, np.ones((ne, nh), dtype=np.bool_))
+        self.seconds["level0"] += time.perf_counter() - t0
+
+    def ensure_rewards(self, player: int, ne: int, nh: int, other: LatticeTable) -> None:
+        """R^player at every entry (e, h, u^1, u^2) of [0, ne) x [0, nh) where the other's
+        policy is valid and takes its action with positive probability, not yet known."""
+        t0 = time.perf_counter()
+        store, known = self.rewards[player], self.known[player]
+        rows_per = max(1, _MASK_STATES // max(1, nh))
+        for e0 in range(0, ne, rows_per):
+            e1 = min(ne, e0 + rows_per)
+            taken = other.ok[e0:e1, :nh, None] & (other.values[e0:e1, :nh] > 0.0)
+            need = taken[:, :, None, :] if player == 1 else taken[:, :, :, None]
+            ei, hi, u1, u2 = np.nonzero(need & ~known[e0:e1, :nh])
+            ei += e0
+            for start in range(0, len(ei), _REWARD_ROWS):
+                sl = slice(start, start + _REWARD_ROWS)
+                rows = joined_rows(self.game, self.lattices[0].states[ei[sl]], self.lattices[1].states[hi[sl]])
+                store[ei[sl], hi[sl], u1[sl], u2[sl]] = np.asarray(
+                    self.game.reward(player, rows, u1[sl], u2[sl]), dtype=np.float64)
+            known[ei, hi, u1, u2] = True
+            self.entries[f"reward{player}"] += len(ei)
+        self.seconds["rewards"] += time.perf_counter() - t0
+
+    # -- the W recursion ------------------------------------------------------------------
+    def model(self, player: int, k: int) -> None:
+        """pi^{player,k} and Q^{player,k} on their rectangle, W_1 .. W_N in turn; W_{N-1}, the
+        widest table, is not stored (unless kept) but computed where W_N reads it."""
+        spec, n = self.spec, self.spec.horizon
+        other = self.tables[(3 - player, k - 1)]
+        a_own = int(self.game.n_actions[player - 1])
+        t1, t2 = self.lattices[0].next, self.lattices[1].next
+        d0 = self.demands[(player, k)]
+        fuse = n >= 2 and not self.keep_w
+        prev = LatticeTable(np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.bool_))  # W_0: never read
+        for m in range(1, n + 1):
+            ne, nh = self.rect(d0 + n - m)
+            self.ensure_rewards(player, ne, nh, other)
+            if fuse and m == n - 1:
+                continue
+            t0 = time.perf_counter()
+            rew = self.rewards[player]
+            out = np.empty((ne, nh, a_own if m == n else a_own ** m))
+            ok = np.empty((ne, nh), dtype=np.bool_)
+            if m == n and fuse:
+                mid_ne, mid_nh = self.rect(d0 + 1)
+                self.kern["fused_q_table"](player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok,
+                                           mid_ne, mid_nh, a_own ** (n - 1), n == 2, spec.discount, out, ok)
+            elif m == 1:
+                self.kern["last_table"](player, other.values, other.ok, rew, out, ok)
+            else:
+                kernel = self.kern["step_q_table" if m == n else "step_table"]
+                kernel(player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok, spec.discount, out, ok)
+            prev = LatticeTable(out, ok)
+            if m < n and self.keep_w:
+                self.w[(player, k, m)] = prev
+            self.seconds["recursion"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        q = prev
+        pi = np.full(q.values.shape, np.nan)
+        pi[q.ok] = softmax(q.values[q.ok], spec.temperature)
+        self.q[(player, k)] = q
+        self.tables[(player, k)] = LatticeTable(pi, q.ok)
+        self.seconds["softmax"] += time.perf_counter() - t0
+
+
+def build_lattice(game: Game, spec: GameSpec, starts: FloatArray, depth: int,
+                  lattice_depth: int | None = None, backend: str = "auto", keep_w: bool = False) -> LatticeTables:
+    """pi^{2,k} for k in K (and all it rests on) on every product state within ``depth`` steps
+    of ``starts`` (rows), by player (see the module docstring); the per-player lattices go
+    ``lattice_depth`` steps deep (default :func:`default_lattice_depth`: everything valid).
+    ``backend``: "auto" / "numba" (the compiled loops) or "numpy" (the references).
+    ConfigError for a game that is not factored or bad arguments."""
+    factored = require_factored(game)
+    if not isinstance(spec, GameSpec):
+        raise ConfigError("spec", f"must be a GameSpec, got {type(spec).__name__}")
+    if not (is_int(depth) and depth >= 0):
+        raise ConfigError("depth", f"must be an integer >= 0, got {depth!r}")
+    lattice_depth = default_lattice_depth(spec, int(depth)) if lattice_depth is None else lattice_depth
+    if not (is_int(lattice_depth) and lattice_depth >= 0):
+        raise ConfigError("lattice_depth", f"must be an integer >= 0, got {lattice_depth!r}")
+    rows = np.asarray(starts, dtype=np.float64)
+    rows = rows.reshape(1, -1) if rows.ndim == 1 else rows
+    if rows.ndim != 2 or rows.shape[1] != game.state_dim or len(rows) == 0 or not np.all(np.isfinite(rows)):
+        raise ConfigError("starts", f"must be finite rows of {game.state_dim} numbers, got shape {np.shape(starts)}")
+    compiled = use_compiled(backend)
+    t0 = time.perf_counter()
+    lattices = (player_lattice(factored, 1, rows, int(lattice_depth), backend),
+                player_lattice(factored, 2, rows, int(lattice_depth), backend))
+    demands = model_demands(spec, int(depth), int(lattice_depth))
+    builder = _Builder(factored, spec, lattices, demands, compiled, keep_w)
+    builder.seconds["lattice"] = time.perf_counter() - t0
+    for player, k in sorted(demands, key=lambda key: (key[1], key[0])):
+        if k == 0:
+            builder.level0_table(player)
+        else:
+            builder.model(player, k)
+    return LatticeTables(factored, spec, int(depth), lattices, demands,
+                         {key: t for key, t in builder.tables.items() if key[1] > 0}, builder.q,
+                         {key[0]: t for key, t in builder.tables.items() if key[1] == 0}, builder.w,
+                         builder.rewards, builder.known, builder.seconds, builder.entries)
