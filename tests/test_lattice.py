@@ -261,26 +261,36 @@ def test_invalid_states_are_those_whose_closure_leaves_the_lattice(name):
 # -- loaded into the memo -----------------------------------------------------------------
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)
 def test_loaded_tables_are_hit_and_decide_as_fresh_models(name):
+    """Built with the ego's step data to depth N - 1 = 2: a decision at a start reads only
+    what was loaded (the graph computes nothing), and decides as fresh models do; a state
+    beyond the tables is computed on the spot, exactly."""
     sc = SCENARIOS[name]
     rng = np.random.default_rng(5)
-    starts = starts_of(name, rng, 2)
+    starts = starts_of(name, rng, 1)
     backend = BACKENDS[-1]
-    tab = build_lattice(sc.game, sc.spec, starts, depth=2, backend=backend)
+    tab = build_lattice(sc.game, sc.spec, starts, depth=2, backend=backend, ego_steps=True)
     models = lattice_models(tab, backend=backend)
-    n_states = models.graph.n_states
-    assert n_states == tab.policy[(2, 1)].ok.size  # P_2, all of it valid
+    assert models.graph.n_states == tab.policy[(2, 1)].ok.size  # P_2, all of it valid
     e, h = sample_valid(tab.policy[(2, 1)], rng, 40)
     rows = tab.rows(e, h)
-    for k in sc.spec.levels:  # lookups only: no state added, the tables' numbers
+    a1, a2 = sc.game.n_actions
+    u1, u2 = np.repeat(np.arange(a1), a2), np.tile(np.arange(a2), a1)
+    flat = np.repeat(rows, a1 * a2, axis=0), np.tile(u1, len(rows)), np.tile(u2, len(rows))
+    ids = models.graph.intern(rows)
+    np.testing.assert_array_equal(models.graph.rewards(1, ids).ravel(), sc.game.reward(1, *flat))
+    np.testing.assert_array_equal(models.graph.step_safe(ids, 0).ravel(), sc.game.step_is_safe(*flat, 0))
+    for k in sc.spec.levels:
         np.testing.assert_array_equal(models.policy(2, k, rows), tab.policy[(2, k)].values[e, h])
-    assert models.graph.n_states == n_states
     fresh = LevelKModels(sc.game, sc.spec, backend=backend)
     b = np.asarray(sc.spec.prior)
+    before = models.graph.state_arrays()
     for x in starts:
         d1, d2 = decide(models, x, b), decide(fresh, x, b)
         assert d1.action == d2.action and d1.value == d2.value and np.array_equal(d1.gamma, d2.gamma)
+    after = models.graph.state_arrays()
+    assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
     far = tab.rows(np.array([len(tab.lattices[0].states) - 1]), np.array([len(tab.lattices[1].states) - 1]))
-    for k in sc.spec.levels:  # a state beyond the tables: computed on the spot, exactly
+    for k in sc.spec.levels:
         np.testing.assert_array_equal(models.policy(2, k, far), fresh.policy(2, k, far))
 
 
@@ -303,3 +313,9 @@ def test_bad_arguments_are_named():
         build_lattice(sc.game, sc.spec, np.zeros((2, 5)), 1)
     with pytest.raises(ConfigError, match="^spec"):
         build_lattice(sc.game, "spec", sc.x0, 1)
+
+    class TimeVarying(type(sc.game)):
+        time_invariant_safety = False
+
+    with pytest.raises(ConfigError, match="^ego_steps"):
+        build_lattice(TimeVarying(sc.config), sc.spec, sc.x0, 1, ego_steps=True)

@@ -32,7 +32,9 @@ softmax), and :func:`chmpc.engine.lattice_load.lattice_models` loads them into i
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,7 +159,9 @@ class LatticeTables:
     """The level-k models on the product lattice of ``lattices``: policy[(i, k)] and q[(i, k)]
     (|U^i| wide) for k >= 1, level0[i], and with ``keep_w`` the W_m tables w[(i, k, m)] for m < N;
     the reward entries computed (rewards[i], known[i]: R^i on a rectangle, indexed
-    [e, h, u^1, u^2]); ``seconds`` per phase and ``entries`` per primitive called."""
+    [e, h, u^1, u^2]); with ``ego_steps`` the step safety on P_depth (``safe``, int8, indexed
+    alike; else None); ``seconds`` / ``cpu_seconds`` (wall / CPU) per phase and ``entries``
+    per primitive called."""
 
     game: FactoredGame
     spec: GameSpec
@@ -170,7 +174,9 @@ class LatticeTables:
     w: dict[tuple[int, int, int], LatticeTable]
     rewards: dict[int, FloatArray]
     known: dict[int, np.ndarray]
+    safe: np.ndarray | None
     seconds: dict[str, float]
+    cpu_seconds: dict[str, float]
     entries: dict[str, int]
 
     @property
@@ -205,26 +211,50 @@ def _block_keys(blocks: FloatArray, columns: list[int], backend: str) -> tuple[I
     return key, first
 
 
-class _Builder:
-    """The bulk computation behind :func:`build_lattice`, one model at a time."""
+def _timed(phase: str) -> Callable:
+    """Adds a builder method's wall and CPU seconds to ``seconds`` / ``cpu_seconds`` of ``phase``."""
+    def wrap(method: Callable) -> Callable:
+        @functools.wraps(method)
+        def timed(self: _Builder, *args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            wall, cpu = time.perf_counter(), time.process_time()
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                self.seconds[phase] = self.seconds.get(phase, 0.0) + time.perf_counter() - wall
+                self.cpu_seconds[phase] = self.cpu_seconds.get(phase, 0.0) + time.process_time() - cpu
+        return timed
+    return wrap
 
-    def __init__(self, game: FactoredGame, spec: GameSpec, lattices: tuple[PlayerLattice, PlayerLattice],
-                 demands: dict[tuple[int, int], int], compiled: bool, keep_w: bool) -> None:
-        self.game, self.spec, self.lattices, self.demands = game, spec, lattices, demands
-        self.keep_w = keep_w
+
+class _Builder:
+    """The bulk computation behind :func:`build_lattice`: the lattices, then one model at a time."""
+
+    def __init__(self, game: FactoredGame, spec: GameSpec, compiled: bool, keep_w: bool) -> None:
+        self.game, self.spec, self.keep_w = game, spec, keep_w
         self.backend = "numba" if compiled else "numpy"
         self.kern = {name: getattr(kernels, f"{name}_{'compiled' if compiled else 'numpy'}")
                      for name in ("last_table", "step_table", "step_q_table", "fused_q_table")}
+        self.lattices: tuple[PlayerLattice, ...] = ()
+        self.demands: dict[tuple[int, int], int] = {}
         self.tables: dict[tuple[int, int], LatticeTable] = {}
         self.q: dict[tuple[int, int], LatticeTable] = {}
         self.w: dict[tuple[int, int, int], LatticeTable] = {}
-        self.seconds = {"lattice": 0.0, "level0": 0.0, "rewards": 0.0, "recursion": 0.0, "softmax": 0.0}
-        self.entries = {"level0": 0, "reward1": 0, "reward2": 0}
-        a1, a2 = (int(a) for a in game.n_actions)
         self.rewards: dict[int, FloatArray] = {}
         self.known: dict[int, np.ndarray] = {}
-        for player in (1, 2):  # R^i on the largest rectangle any W_1 of player i is computed on
-            depths = [d + spec.horizon - 1 for (i, k), d in demands.items() if i == player and k > 0]
+        self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
+        self.entries = {"level0": 0, "reward1": 0, "reward2": 0}
+
+    @_timed("lattice")
+    def prepare(self, starts: FloatArray, depth: int, lattice_depth: int, ego_depth: int | None) -> None:
+        """The per-player lattices, the models' rectangles, and R^i's store on the largest
+        rectangle any W_1 of player i (or the ego's steps) reads."""
+        self.lattices = tuple(player_lattice(self.game, p, starts, lattice_depth, self.backend) for p in (1, 2))
+        self.demands = model_demands(self.spec, depth, lattice_depth)
+        a1, a2 = (int(a) for a in self.game.n_actions)
+        for player in (1, 2):
+            depths = [d + self.spec.horizon - 1 for (i, k), d in self.demands.items() if i == player and k > 0]
+            depths += [ego_depth] if player == 1 and ego_depth is not None else []
             if depths:
                 ne, nh = self.rect(max(depths))
                 self.rewards[player] = np.zeros((ne, nh, a1, a2))
@@ -234,11 +264,11 @@ class _Builder:
         return self.lattices[0].size(depth), self.lattices[1].size(depth)
 
     # -- the game's primitives ------------------------------------------------------------
+    @_timed("level0")
     def level0_table(self, player: int) -> None:
         """pi^{player,0} on its rectangle, planned once per distinct key: a product state's key
         is (its block of player 1, its block of player 2) read on ``game.level0_columns``, so
         the keys of a rectangle are the product of each lattice's distinct projected blocks."""
-        t0 = time.perf_counter()
         ne, nh = self.rect(self.demands[(player, 0)])
         reads = set(int(c) for c in self.game.level0_columns(player))
         keys = [_block_keys(lat.states[:size], [j for j, c in enumerate(lat.columns) if c in reads], self.backend)
@@ -253,18 +283,21 @@ class _Builder:
         self.entries["level0"] += len(grid)
         values = grid.reshape(len(rep_e), len(rep_h), -1)[key_e][:, key_h]
         self.tables[(player, 0)] = LatticeTable(values, np.ones((ne, nh), dtype=np.bool_))
-        self.seconds["level0"] += time.perf_counter() - t0
 
-    def ensure_rewards(self, player: int, ne: int, nh: int, other: LatticeTable) -> None:
+    @_timed("rewards")
+    def ensure_rewards(self, player: int, ne: int, nh: int, other: LatticeTable | None) -> None:
         """R^player at every entry (e, h, u^1, u^2) of [0, ne) x [0, nh) where the other's
-        policy is valid and takes its action with positive probability, not yet known."""
-        t0 = time.perf_counter()
+        policy is valid and takes its action with positive probability (every entry when
+        ``other`` is None), not yet known."""
         store, known = self.rewards[player], self.known[player]
         rows_per = max(1, _MASK_STATES // max(1, nh))
         for e0 in range(0, ne, rows_per):
             e1 = min(ne, e0 + rows_per)
-            taken = other.ok[e0:e1, :nh, None] & (other.values[e0:e1, :nh] > 0.0)
-            need = taken[:, :, None, :] if player == 1 else taken[:, :, :, None]
+            if other is None:
+                need = np.ones(known[e0:e1, :nh].shape, dtype=np.bool_)
+            else:
+                taken = other.ok[e0:e1, :nh, None] & (other.values[e0:e1, :nh] > 0.0)
+                need = taken[:, :, None, :] if player == 1 else taken[:, :, :, None]
             ei, hi, u1, u2 = np.nonzero(need & ~known[e0:e1, :nh])
             ei += e0
             for start in range(0, len(ei), _REWARD_ROWS):
@@ -274,16 +307,34 @@ class _Builder:
                     self.game.reward(player, rows, u1[sl], u2[sl]), dtype=np.float64)
             known[ei, hi, u1, u2] = True
             self.entries[f"reward{player}"] += len(ei)
-        self.seconds["rewards"] += time.perf_counter() - t0
+
+    def ego_steps(self, depth: int) -> np.ndarray:
+        """What the ego's decisions read of each step on P_depth besides the policies: R^1 at
+        every entry (into the reward store) and whether the step is safe (time-invariant
+        safety), as int8 (n_1, n_2, |U^1|, |U^2|)."""
+        ne, nh = self.rect(depth)
+        self.ensure_rewards(1, ne, nh, None)
+        return self.step_safety(ne, nh)
+
+    @_timed("safety")
+    def step_safety(self, ne: int, nh: int) -> np.ndarray:
+        a1, a2 = (int(a) for a in self.game.n_actions)
+        safe = np.empty(ne * nh * a1 * a2, dtype=np.int8)
+        for start in range(0, len(safe), _REWARD_ROWS):
+            code = np.arange(start, min(start + _REWARD_ROWS, len(safe)))
+            state, pair = np.divmod(code, a1 * a2)
+            e, h = np.divmod(state, nh)
+            rows = joined_rows(self.game, self.lattices[0].states[e], self.lattices[1].states[h])
+            safe[code] = np.asarray(self.game.step_is_safe(rows, pair // a2, pair % a2, 0), dtype=np.bool_)
+        self.entries["safety"] = len(safe)
+        return safe.reshape(ne, nh, a1, a2)
 
     # -- the W recursion ------------------------------------------------------------------
     def model(self, player: int, k: int) -> None:
         """pi^{player,k} and Q^{player,k} on their rectangle, W_1 .. W_N in turn; W_{N-1}, the
         widest table, is not stored (unless kept) but computed where W_N reads it."""
-        spec, n = self.spec, self.spec.horizon
+        n = self.spec.horizon
         other = self.tables[(3 - player, k - 1)]
-        a_own = int(self.game.n_actions[player - 1])
-        t1, t2 = self.lattices[0].next, self.lattices[1].next
         d0 = self.demands[(player, k)]
         fuse = n >= 2 and not self.keep_w
         prev = LatticeTable(np.zeros((1, 1, 1)), np.zeros((1, 1), dtype=np.bool_))  # W_0: never read
@@ -292,38 +343,50 @@ class _Builder:
             self.ensure_rewards(player, ne, nh, other)
             if fuse and m == n - 1:
                 continue
-            t0 = time.perf_counter()
-            rew = self.rewards[player]
-            out = np.empty((ne, nh, a_own if m == n else a_own ** m))
-            ok = np.empty((ne, nh), dtype=np.bool_)
-            if m == n and fuse:
-                mid_ne, mid_nh = self.rect(d0 + 1)
-                self.kern["fused_q_table"](player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok,
-                                           mid_ne, mid_nh, a_own ** (n - 1), n == 2, spec.discount, out, ok)
-            elif m == 1:
-                self.kern["last_table"](player, other.values, other.ok, rew, out, ok)
-            else:
-                kernel = self.kern["step_q_table" if m == n else "step_table"]
-                kernel(player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok, spec.discount, out, ok)
-            prev = LatticeTable(out, ok)
+            prev = self.w_step(player, m, (ne, nh), other, prev, self.rect(d0 + 1) if m == n and fuse else None)
             if m < n and self.keep_w:
                 self.w[(player, k, m)] = prev
-            self.seconds["recursion"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        q = prev
+        self.q[(player, k)] = prev
+        self.tables[(player, k)] = self.policy_of(prev)
+
+    @_timed("recursion")
+    def w_step(self, player: int, m: int, rect: tuple[int, int], other: LatticeTable, prev: LatticeTable,
+               fused_mid: tuple[int, int] | None) -> LatticeTable:
+        """W_m on ``rect`` from W_{m-1} = ``prev`` (m = N: Q); with ``fused_mid`` (W_{N-1}'s
+        rectangle), Q from W_{N-2} = ``prev`` with W_{N-1} computed where read."""
+        n, lam = self.spec.horizon, self.spec.discount
+        a_own = int(self.game.n_actions[player - 1])
+        t1, t2 = self.lattices[0].next, self.lattices[1].next
+        rew = self.rewards[player]
+        out = np.empty((*rect, a_own if m == n else a_own ** m))
+        ok = np.empty(rect, dtype=np.bool_)
+        if fused_mid is not None:
+            self.kern["fused_q_table"](player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok,
+                                       *fused_mid, a_own ** (n - 1), n == 2, lam, out, ok)
+        elif m == 1:
+            self.kern["last_table"](player, other.values, other.ok, rew, out, ok)
+        else:
+            kernel = self.kern["step_q_table" if m == n else "step_table"]
+            kernel(player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok, lam, out, ok)
+        return LatticeTable(out, ok)
+
+    @_timed("softmax")
+    def policy_of(self, q: LatticeTable) -> LatticeTable:
+        """pi = softmax(Q / temperature) where valid (levelk.softmax, row by row), NaN elsewhere."""
         pi = np.full(q.values.shape, np.nan)
-        pi[q.ok] = softmax(q.values[q.ok], spec.temperature)
-        self.q[(player, k)] = q
-        self.tables[(player, k)] = LatticeTable(pi, q.ok)
-        self.seconds["softmax"] += time.perf_counter() - t0
+        pi[q.ok] = softmax(q.values[q.ok], self.spec.temperature)
+        return LatticeTable(pi, q.ok)
 
 
 def build_lattice(game: Game, spec: GameSpec, starts: FloatArray, depth: int,
-                  lattice_depth: int | None = None, backend: str = "auto", keep_w: bool = False) -> LatticeTables:
+                  lattice_depth: int | None = None, backend: str = "auto", keep_w: bool = False,
+                  ego_steps: bool = False) -> LatticeTables:
     """pi^{2,k} for k in K (and all it rests on) on every product state within ``depth`` steps
     of ``starts`` (rows), by player (see the module docstring); the per-player lattices go
     ``lattice_depth`` steps deep (default :func:`default_lattice_depth`: everything valid).
-    ``backend``: "auto" / "numba" (the compiled loops) or "numpy" (the references).
+    ``backend``: "auto" / "numba" (the compiled loops) or "numpy" (the references);
+    ``keep_w``: keep every W_m table; ``ego_steps``: also R^1 at every entry and the step
+    safety on P_depth (what a decision reads there besides pi^{2,k}; time-invariant safety only).
     ConfigError for a game that is not factored or bad arguments."""
     factored = require_factored(game)
     if not isinstance(spec, GameSpec):
@@ -337,19 +400,18 @@ def build_lattice(game: Game, spec: GameSpec, starts: FloatArray, depth: int,
     rows = rows.reshape(1, -1) if rows.ndim == 1 else rows
     if rows.ndim != 2 or rows.shape[1] != game.state_dim or len(rows) == 0 or not np.all(np.isfinite(rows)):
         raise ConfigError("starts", f"must be finite rows of {game.state_dim} numbers, got shape {np.shape(starts)}")
-    compiled = use_compiled(backend)
-    t0 = time.perf_counter()
-    lattices = (player_lattice(factored, 1, rows, int(lattice_depth), backend),
-                player_lattice(factored, 2, rows, int(lattice_depth), backend))
-    demands = model_demands(spec, int(depth), int(lattice_depth))
-    builder = _Builder(factored, spec, lattices, demands, compiled, keep_w)
-    builder.seconds["lattice"] = time.perf_counter() - t0
-    for player, k in sorted(demands, key=lambda key: (key[1], key[0])):
+    if ego_steps and not game.time_invariant_safety:
+        raise ConfigError("ego_steps", f"needs a time-invariant safe set; {type(game).__name__}'s changes with t")
+    ego_depth = min(int(depth), int(lattice_depth)) if ego_steps else None
+    builder = _Builder(factored, spec, use_compiled(backend), keep_w)
+    builder.prepare(rows, int(depth), int(lattice_depth), ego_depth)
+    for player, k in sorted(builder.demands, key=lambda key: (key[1], key[0])):
         if k == 0:
             builder.level0_table(player)
         else:
             builder.model(player, k)
-    return LatticeTables(factored, spec, int(depth), lattices, demands,
+    safe = builder.ego_steps(ego_depth) if ego_depth is not None else None
+    return LatticeTables(factored, spec, int(depth), builder.lattices, builder.demands,  # type: ignore[arg-type]
                          {key: t for key, t in builder.tables.items() if key[1] > 0}, builder.q,
                          {key[0]: t for key, t in builder.tables.items() if key[1] == 0}, builder.w,
-                         builder.rewards, builder.known, builder.seconds, builder.entries)
+                         builder.rewards, builder.known, safe, builder.seconds, builder.cpu_seconds, builder.entries)

@@ -73,6 +73,9 @@ def model_arrays(tables: LatticeTables, scope: str = "ego", with_w: bool = False
         known, _ = _rows_at(tables.known[player], None, e, h)
         out |= {f"graph/r{player}": values, f"graph/known_r{player}": known,
                 f"graph/has_r{player}": known.all(axis=(1, 2))}
+    if tables.safe is not None:  # the graph's int8 flags, -1 where not computed
+        flags, known = _rows_at(tables.safe, None, e, h)
+        out["graph/safe_-1"] = np.where(np.broadcast_to(known.reshape(len(e), 1, 1), flags.shape), flags, -1).astype(np.int8)
     for player, table in tables.level0.items():
         out[f"graph/pi0_{player}"], out[f"graph/has_pi0_{player}"] = _rows_at(table.values, table.ok, e, h)
     memos: list[tuple[str, dict]] = [("policy", tables.policy), ("q", tables.q)]
