@@ -15,6 +15,11 @@ so the compiled loops here give the compiled memo's numbers bit for bit, and the
 :func:`~chmpc.engine.levelk_kernels.last_step_numpy` on it, with the memo's array layout) the
 numpy memo's.
 
+W_N itself is only needed through Q^i = max over the continuation, and W_{N-1} (the widest
+table) only where W_N reads it: :func:`fused_q_table_compiled` computes each W_{N-1} row it
+reads on the spot by the same per-state function a stored table uses, so its numbers are those
+of :func:`step_q_table_compiled` on a stored W_{N-1}, without holding it.
+
 Validity: a state's W_m is *valid* when the other's policy is valid there and every successor a
 taken term reads lies in W_{m-1}'s rectangle and is valid; a successor index of -1 (outside
 the lattice) or beyond the rectangle makes the state invalid. Invalid rows are NaN.
