@@ -26,3 +26,26 @@ def test_junction_example_yields_to_level2_and_goes_first_against_level1():
         assert trace.beliefs[-1][level - 1] > 0.9
         outcome[level] = first_past(s, 0, ex.JUNCTION) < first_past(s, 1, ex.JUNCTION)
     assert outcome == {1: True, 2: False}  # the ego goes first against level-1, yields to level-2
+
+
+def test_policy_loop_example_merges_inside_the_section_and_stays_safe():
+    """CHPolicy in a plain loop on noisy Euler-integrated states: it merges within the section,
+    every state in Omega, the projection error reported at each step."""
+    from chmpc.gym import CHPolicy
+
+    log = load_example("policy_loop").main()
+    game = CHPolicy("merging").scenario.game
+    states = np.array([entry["state"] for entry in log])
+    assert game.in_lane(states[-1, 1], "left") and game.road.section.contains(float(states[-1, 0]))
+    assert game.is_safe(states, 0).all()
+    errors = np.array([entry["position_error"] for entry in log])
+    assert np.all(np.isfinite(errors)) and errors.max() > 0.0  # noisy states are off the lattice: reported
+
+
+def test_highway_env_example_merges_the_ramp_car_without_a_crash():
+    import pytest
+
+    pytest.importorskip("highway_env")
+    result = load_example("highway_env_merge").main()
+    assert result == {"crashed": False, "merged": True, "x": result["x"]}
+    assert 230.0 < result["x"] < 310.0  # merged in the ramp's parallel section, before its end

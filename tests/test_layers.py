@@ -9,6 +9,7 @@ of another.
     eval      <- core, engine, scenarios (not viz, studies or the CLI)
     viz       <- anything but the CLI, the engine and gym
     gym       <- core, engine, scenarios, eval, viz (the Gymnasium environments and the policy)
+    adapters  <- core, engine, scenarios, eval, gym (other simulators: highway-env)
     cli       <- anything
     chmpc     (the facade, chmpc/__init__.py) <- core, engine, eval's episode API
 
@@ -36,7 +37,8 @@ ALLOWED: dict[str, frozenset[str]] = {
     "eval": frozenset({"core", "engine", "scenarios", "eval"}),
     "viz": frozenset({"core", "scenarios", "studies", "eval", "viz"}),
     "gym": frozenset({"core", "engine", "scenarios", "eval", "viz", "gym"}),
-    "cli": frozenset({"core", "engine", "scenarios", "studies", "eval", "viz", "gym", "cli", FACADE}),
+    "adapters": frozenset({"core", "engine", "scenarios", "eval", "gym", "adapters"}),
+    "cli": frozenset({"core", "engine", "scenarios", "studies", "eval", "viz", "gym", "adapters", "cli", FACADE}),
     FACADE: frozenset({"core", "engine"}),
 }
 #: Modules outside those layers that the facade may import too: eval's episode API.

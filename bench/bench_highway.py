@@ -1,0 +1,173 @@
+"""The CH controller in highway-env: seeded campaigns against highway-env's own IDM ego and a
+constant-speed ego, and the measurements the adapter's tables rest on.
+
+Needs the ``highway`` extra (``pip install -e '.[highway,fast]'``). Usage (from the repository root)::
+
+    python bench/bench_highway.py --scenario merging --episodes 50          # one campaign table
+    python bench/bench_highway.py --scenario all --episodes 200 --out hw.csv
+    python bench/bench_highway.py --scenario intersection --density default --episodes 50
+    python bench/bench_highway.py --replay intersection:ch:17               # one episode, step by step
+    python bench/bench_highway.py --lane-change                             # the marking-crossing time
+    python bench/bench_highway.py --merge-end                               # the ramp obstacle's margin
+    python bench/bench_highway.py --gif merging:ch:0 --gif-out merge.gif    # highway-env's renderer
+
+A campaign prints the markdown table of the README (``chmpc.adapters.highway_env.campaign``) and,
+for every CH collision, the seed and what it hit; ``--out`` writes one CSV row per episode.
+``--lane-change`` commands one lane change on a straight two-lane road at several speeds and
+prints when the car's centre crosses the marking (interpolated between 15 Hz frames) and how far
+over it is at the end of the period. ``--merge-end`` places the ego in the ramp's parallel
+section at several x and speeds, commands the merge, and prints the latest x (at the command and
+half a period later, the model's lane-change instant) that does not hit the obstacle at 310 m.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from chmpc.adapters.highway_env import SCENARIOS, make_env, run_episode  # noqa: E402
+from chmpc.adapters.highway_env.campaign import TABLE_HEADER, run_campaign, summarize, table_row  # noqa: E402
+from chmpc.adapters.highway_env.control import CommandedVehicle  # noqa: E402
+from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
+
+CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
+              "time_to_complete", "closest_gap", "unsafe_steps", "crossing", "humans", "position_error",
+              "speed_error", "decision_median", "decision_max")
+
+
+def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None) -> None:
+    started = time.perf_counter()
+    eps = run_campaign(scenario, range(seed0, seed0 + episodes), density=density,
+                       progress=lambda e: print(f"  {e.ego:8s} seed {e.seed:4d}: {'CRASH ' + str(e.crash_with) if e.crashed else 'ok'}",
+                                                file=sys.stderr) if e.crashed and e.ego == "ch" else None)
+    wall = time.perf_counter() - started
+    print(f"\n### {scenario}, density {density}: seeds {seed0}..{seed0 + episodes - 1} ({wall:.0f} s)\n")
+    print(TABLE_HEADER)
+    for ego in ("ch", "idm", "constant"):
+        print(table_row(summarize(eps, ego)))
+    s = summarize(eps, "ch")
+    if scenario == "intersection":
+        print(f"\nEpisodes with a crossing car mapped as the human: {s.crossing} of {s.episodes}.")
+    print(f"CH decisions: {s.decisions}; over the 1 s period: "
+          f"{sum(t > 1.0 for e in eps if e.ego == 'ch' for t in e.decision_times)}.")
+    for e in eps:
+        if e.ego == "ch" and e.crashed:
+            print(f"CH collision: seed {e.seed}, with the {e.crash_with} ({e.crash_kind}) after {e.steps} steps; "
+                  f"replay: python bench/bench_highway.py --replay {scenario}:ch:{e.seed} --density {density}")
+    if writer is not None:
+        for e in eps:
+            times = np.array(e.decision_times) if e.decision_times else np.zeros(1)
+            writer.writerow({**{k: getattr(e, k) for k in CSV_FIELDS if hasattr(e, k)},
+                             "decision_median": float(np.median(times)), "decision_max": float(times.max())})
+
+
+def replay(spec: str, density: str) -> None:
+    scenario, ego, seed = spec.split(":")
+    ep = run_episode(scenario, ego, int(seed), density=density)
+    print("step | mapped row (x1, y1, v1, x2, y2, v2) | action (a, change lane)")
+    for i, row in enumerate(ep.rows):
+        act = ep.actions[i] if i < len(ep.actions) else ""
+        print(f"{i:4d} | {np.array2string(np.round(row, 2), max_line_width=200)} | {act}")
+    print(ep)
+
+
+def lane_change(frequency: int = 15) -> None:
+    from highway_env.road.road import Road, RoadNetwork
+    print("| speed [m/s] | centre crosses the marking [s] | lateral move at the period's end [m] (of 4) |\n|---|---|---|")
+    for speed in (4.0, 6.0, 8.0, 10.0, 12.0, 20.0, 25.0, 30.0):
+        road = Road(RoadNetwork.straight_road_network(2, speed_limit=30), np_random=np.random.RandomState(0))
+        lane = road.network.get_lane(("0", "1", 0))
+        car = CommandedVehicle(road, lane.position(100.0, 0.0), lane.heading_at(100.0), speed)
+        road.vehicles.append(car)
+        car.command(0.0, True, frequency, 1.0 / frequency)
+        ys = [car.position[1]]
+        for _ in range(frequency):
+            road.act()
+            road.step(1.0 / frequency)
+            ys.append(car.position[1])
+        y = np.array(ys)
+        k = int(np.argmax(y >= 2.0))
+        crossing = (k - 1 + (2.0 - y[k - 1]) / (y[k] - y[k - 1])) / frequency
+        print(f"| {speed:g} | {crossing:.3f} | {y[-1]:.2f} |")
+
+
+def merge_end() -> None:
+    env = make_env("merging")
+    print("| speed [m/s] | latest command x [m] | x half a period later [m] |\n|---|---|---|")
+    for speed in (4.0, 6.0, 8.0, 10.0, 12.0):
+        latest = None
+        for x in np.arange(290.0, 312.0, 0.5):
+            env.reset(seed=0)
+            ego = env.vehicle
+            index = ("b", "c", 2)
+            lane = env.road.network.get_lane(index)
+            ego.position = lane.position(x - 230.0, 0.0).astype(float)
+            ego.heading, ego.speed = lane.heading_at(0.0), speed
+            ego.lane_index, ego.lane, ego.target_lane_index, ego.route = index, lane, index, None
+            env.road.vehicles = [ego]
+            env.step(np.array([0.0, 1.0]))
+            for _ in range(2):
+                env.step(np.array([0.0, 0.0]))
+            if ego.crashed:
+                break
+            latest = float(x)
+        print(f"| {speed:g} | {latest} | {latest + 0.5 * speed} |")
+
+
+def gif(spec: str, density: str, out: str) -> None:
+    from PIL import Image
+    scenario, ego, seed = spec.split(":")
+    frames: list = []
+    ep = run_episode(scenario, ego, int(seed), density=density, render_mode="rgb_array", frames=frames)
+    images = [Image.fromarray(f) for f in frames if f is not None]
+    images[0].save(out, save_all=True, append_images=images[1:], duration=500, loop=0)
+    print(f"{out}: {len(images)} frames; crashed {ep.crashed}, completed {ep.completed}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="all", help="intersection, overtaking, merging or all")
+    ap.add_argument("--density", default="one", help="a traffic preset of chmpc.adapters.highway_env.DENSITIES")
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed0", type=int, default=0)
+    ap.add_argument("--out", help="CSV file, one row per episode")
+    ap.add_argument("--replay", help="SCENARIO:EGO:SEED, one episode printed step by step")
+    ap.add_argument("--lane-change", action="store_true")
+    ap.add_argument("--merge-end", action="store_true")
+    ap.add_argument("--gif", help="SCENARIO:EGO:SEED drawn by highway-env's renderer")
+    ap.add_argument("--gif-out", default="highway.gif")
+    args = ap.parse_args()
+    print(f"python {platform.python_version()} on {platform.machine()}, {platform.node()}", file=sys.stderr)
+    if args.lane_change:
+        return lane_change()
+    if args.merge_end:
+        return merge_end()
+    if args.replay:
+        return replay(args.replay, args.density)
+    if args.gif:
+        return gif(args.gif, args.density, args.gif_out)
+    scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
+    handle = open(args.out, "w", newline="") if args.out else None
+    writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS) if handle else None
+    if writer:
+        writer.writeheader()
+    try:
+        for sc in scenarios:
+            if args.density not in DENSITIES[sc]:
+                raise SystemExit(f"--density must be one of {sorted(DENSITIES[sc])} for {sc}")
+            campaign(sc, args.density, args.episodes, args.seed0, writer)
+    finally:
+        if handle:
+            handle.close()
+
+
+if __name__ == "__main__":
+    main()

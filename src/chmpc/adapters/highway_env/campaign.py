@@ -1,0 +1,89 @@
+"""Seeded highway-env campaigns: every ego on the same seeds, and the table of what happened.
+
+Seed i is ``env.reset(seed=i)`` for each ego, so the CH, IDM and constant-speed egos start from
+the same highway-env draw (start positions, speeds, traffic); the traffic then reacts to each
+ego as highway-env's IDM/MOBIL cars do. The CH controller of a campaign is one
+:class:`chmpc.gym.CHPolicy` whose level-k memo carries over from episode to episode, as a
+deployed controller's would.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.adapters.highway_env.episode import EGOS, HighwayEpisode, make_policy, run_episode
+from chmpc.core.errors import ConfigError
+
+
+def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EGOS, density: str = "one",
+                 progress: Callable[[HighwayEpisode], None] | None = None) -> list[HighwayEpisode]:
+    """Every ego of ``egos`` on every seed (seed-major), ``progress`` called after each episode."""
+    unknown = [e for e in egos if e not in EGOS]
+    if unknown:
+        raise ConfigError("egos", f"must be among {list(EGOS)}, got {unknown}")
+    policy = make_policy(scenario) if "ch" in egos else None
+    episodes = []
+    for seed in seeds:
+        for ego in egos:
+            ep = run_episode(scenario, ego, int(seed), density=density, policy=policy if ego == "ch" else None)
+            episodes.append(ep)
+            if progress is not None:
+                progress(ep)
+    return episodes
+
+
+@dataclass(frozen=True)
+class EgoSummary:
+    """One ego's campaign: counts over episodes, times over completed episodes, gaps over
+    all, decision times over every decision (seconds)."""
+
+    ego: str
+    episodes: int
+    crossing: int
+    collisions: int
+    with_human: int
+    with_other: int
+    with_obstacle: int
+    outside_omega: int
+    completed: int
+    time_to_complete: float | None
+    closest_gap_min: float
+    closest_gap_median: float
+    decision_median: float
+    decision_p99: float
+    decision_max: float
+    decisions: int
+
+
+def summarize(episodes: list[HighwayEpisode], ego: str) -> EgoSummary:
+    """The summary of ``ego``'s episodes."""
+    mine = [e for e in episodes if e.ego == ego]
+    if not mine:
+        raise ConfigError("ego", f"no episode of {ego!r}")
+    times = np.array([t for e in mine for t in e.decision_times]) if any(e.decision_times for e in mine) else np.zeros(1)
+    done = [e.time_to_complete for e in mine if e.completed]
+    gaps = np.array([e.closest_gap for e in mine])
+    crash = [e for e in mine if e.crashed]
+    return EgoSummary(ego, len(mine), sum(e.crossing for e in mine), len(crash),
+                      sum(e.crash_with == "human" for e in crash), sum(e.crash_with == "other car" for e in crash),
+                      sum(e.crash_with == "obstacle" for e in crash), sum(e.unsafe_steps > 0 for e in mine),
+                      len(done), float(np.median(done)) if done else None, float(gaps.min()), float(np.median(gaps)),
+                      float(np.median(times)), float(np.percentile(times, 99)), float(times.max()),
+                      sum(len(e.decision_times) for e in mine))
+
+
+TABLE_HEADER = ("| ego | episodes | collisions (human / other car / obstacle) | outside chmpc's Omega | completed | "
+                "time to complete, median [s] | closest gap min / median [m] | decision median / p99 / max [ms] |\n"
+                "|---|---|---|---|---|---|---|---|")
+
+
+def table_row(s: EgoSummary) -> str:
+    """A markdown row of :data:`TABLE_HEADER`."""
+    ttc = "-" if s.time_to_complete is None else f"{s.time_to_complete:.0f}"
+    dec = (f"{1000 * s.decision_median:.0f} / {1000 * s.decision_p99:.0f} / {1000 * s.decision_max:.0f}"
+           if s.ego == "ch" else "-")
+    return (f"| {s.ego} | {s.episodes} | {s.collisions} ({s.with_human} / {s.with_other} / {s.with_obstacle}) | "
+            f"{s.outside_omega} | {s.completed} | {ttc} | {s.closest_gap_min:.2f} / {s.closest_gap_median:.2f} | {dec} |")

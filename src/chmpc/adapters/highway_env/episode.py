@@ -1,0 +1,255 @@
+"""One highway-env episode with a chosen ego, and what happened in it.
+
+Egos (:data:`EGOS`): ``"ch"``, the paper's controller (:class:`CHDriver`: the mapping, then
+:class:`chmpc.gym.CHPolicy` on the adapter's tables :data:`~chmpc.adapters.highway_env.configs.OVERRIDES`,
+then :meth:`~chmpc.gym.CHPolicy.command` to the commanded vehicle); ``"idm"``, highway-env's
+own IDM/MOBIL driver as the ego; ``"constant"``, the commanded vehicle at a = 0 that never
+changes lane. All three follow the same route on the same seeded start.
+
+Collision checking, both ways, every episode: highway-env's own crash flag (its 5 x 2 m
+rectangles, ``vehicle.crashed``), with the car or obstacle hit and how (the ego's front into
+the other's back, the other's front into the ego's back, or side / crossing; other cars may
+crash into each other or into a stopped ego, highway-env issue #76); and chmpc's safe set
+Omega (``game.is_safe``) on the mapped state of every decision instant, projected onto the
+lattice (the state the controller decides at). A frame hook on the episode's road records
+the closest gap between the ego's rectangle and any other car's at every simulation frame
+(15 Hz), not only at decision instants.
+
+Completion: intersection, highway-env's own ``has_arrived`` (25 m into the exit lane);
+overtaking, the chmpc task on the mapped state (back in the overtaken car's lane, ahead of
+it); merge, the mapped ego in the main road's lane. An episode ends at a crash, at completion,
+or when highway-env terminates or truncates it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from chmpc.adapters.highway_env.configs import OVERRIDES
+from chmpc.adapters.highway_env.envs import make_env
+from chmpc.adapters.highway_env.geometry import rectangles_gap
+from chmpc.adapters.highway_env.mapping import MAPPINGS, MappedState, Mapping
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
+from chmpc.gym import CHPolicy, project_state
+from chmpc.gym.loading import load
+from chmpc.scenarios import Scenario
+
+#: The egos an episode can run.
+EGOS: tuple[str, ...] = ("ch", "idm", "constant")
+#: Cars farther than this [m] (centre to centre) are not measured for the closest gap.
+GAP_RANGE = 20.0
+
+
+def make_policy(scenario: str) -> CHPolicy:
+    """The CH controller on the adapter's tables for ``scenario`` (its own level-k memo)."""
+    return CHPolicy(adapter_scenario(scenario))
+
+
+class CHDriver:
+    """The CH controller behind the mapping: a mapped state in, a command row out."""
+
+    def __init__(self, policy: CHPolicy) -> None:
+        self.policy = policy
+
+    def start(self, mapped: MappedState) -> None:
+        self.policy.reset(mapped.row)
+
+    def act(self, mapped: MappedState) -> FloatArray:
+        if mapped.new_human:  # another driver: a fresh belief
+            self.policy.reset(mapped.row)
+        action = self.policy.act(mapped.row)
+        a, change = self.policy.command(action)
+        return np.array([a, 1.0 if change else 0.0])
+
+
+class ConstantDriver:
+    """a = 0, no lane change."""
+
+    def start(self, mapped: MappedState) -> None:
+        return None
+
+    def act(self, mapped: MappedState) -> FloatArray:
+        return np.array([0.0, 0.0])
+
+
+class IDMDriver:
+    """highway-env's IDM ego decides by itself; the action is ignored."""
+
+    def start(self, mapped: MappedState) -> None:
+        return None
+
+    def act(self, mapped: MappedState) -> int:
+        return 0
+
+
+@dataclass
+class FrameWatch:
+    """Per simulation frame: the closest gap from the ego to another car, and the first crash
+    (its partner and kind). Installed on one episode's road (``road.step`` of that instance)."""
+
+    ego: Any
+    closest_gap: float = np.inf
+    crash_with: str | None = None
+    crash_kind: str | None = None
+    crash_partner: Any = None
+
+    def install(self, road: Any) -> None:
+        inner = road.step
+
+        def step(dt: float) -> None:
+            inner(dt)
+            self.observe(road)
+        road.step = step
+
+    def observe(self, road: Any) -> None:
+        ego = self.ego
+        poly = ego.polygon()[:4]
+        for v in road.vehicles:
+            if v is ego or np.linalg.norm(v.position - ego.position) > GAP_RANGE:
+                continue
+            self.closest_gap = min(self.closest_gap, rectangles_gap(poly, v.polygon()[:4]))
+        if ego.crashed and self.crash_kind is None:
+            self.crash_partner, self.crash_kind = crash_partner(ego, road)
+
+
+def crash_partner(ego: Any, road: Any) -> tuple[Any, str]:
+    """The car or obstacle the ego hit (the nearest crashed or touching one) and how."""
+    candidates = [o for o in list(road.vehicles) + list(road.objects) if o is not ego]
+    if not candidates:
+        return None, "unknown"
+    poly = ego.polygon()[:4]
+    other = min(candidates, key=lambda o: (not getattr(o, "crashed", False) and not getattr(o, "hit", False),
+                                           rectangles_gap(poly, o.polygon()[:4])))
+    rel = other.position - ego.position
+    ahead = float(rel @ ego.direction)
+    aligned = abs(float(np.cos(other.heading - ego.heading))) > np.cos(np.radians(30.0))
+    if not hasattr(other, "route"):  # a static obstacle
+        return other, "into an obstacle"
+    if aligned and ahead > 0:
+        return other, "ego into the other's back"
+    if aligned and ahead < 0:
+        return other, "the other into the ego's back"
+    return other, "side or crossing"
+
+
+@dataclass(frozen=True)
+class HighwayEpisode:
+    """What happened in one episode (module docstring).
+
+    ``crashed``: highway-env's flag on the ego; ``crash_with``: "human" (the car mapped as the
+    game's human), "other car" or "obstacle"; ``crash_kind``: see :func:`crash_partner`;
+    ``unsafe_steps``: decision instants whose mapped state is outside chmpc's Omega;
+    ``closest_gap`` [m]: least gap between the ego's and another car's rectangles over every
+    frame; ``crossing``: a crossing car was mapped as the human at some instant (intersection;
+    always True elsewhere); ``decision_times`` [s]: per decision of the ego, the mapping and
+    the policy; ``position_error`` / ``speed_error``: the largest projection errors;
+    ``rows``: the mapped rows at the decision instants (and the last state).
+    """
+
+    scenario: str
+    ego: str
+    density: str
+    seed: int
+    steps: int
+    crashed: bool
+    crash_with: str | None
+    crash_kind: str | None
+    completed: bool
+    time_to_complete: float | None
+    closest_gap: float
+    unsafe_steps: int
+    crossing: bool
+    humans: int
+    decision_times: tuple[float, ...]
+    position_error: float
+    speed_error: float
+    rows: tuple[tuple[float, ...], ...] = field(repr=False)
+    actions: tuple[tuple[float, ...], ...] = field(repr=False)
+
+
+def completed(scenario: str, env: Any, projected: FloatArray, game: Any) -> bool:
+    """The task done (module docstring) at the current state."""
+    if scenario == "intersection":
+        return bool(env.has_arrived(env.vehicle))
+    if scenario == "overtaking":
+        return bool(game.in_lane(projected[1], "right") and projected[0] > projected[3])
+    return bool(game.in_lane(projected[1], "left"))
+
+
+def adapter_scenario(scenario: str) -> Scenario:
+    """The packaged scenario with the adapter's tables (:data:`OVERRIDES`), loaded once per process."""
+    if scenario not in OVERRIDES:
+        raise ConfigError("scenario", f"must be one of {sorted(OVERRIDES)}, got {scenario!r}")
+    if scenario not in _SCENARIOS:
+        _SCENARIOS[scenario] = load(scenario, OVERRIDES[scenario])
+    return _SCENARIOS[scenario]
+
+
+_SCENARIOS: dict[str, Scenario] = {}
+
+
+def run_episode(scenario: str, ego: str, seed: int, density: str = "one", policy: CHPolicy | None = None,
+                render_mode: str | None = None, frames: list | None = None) -> HighwayEpisode:
+    """One seeded episode of ``scenario`` with ``ego`` (:data:`EGOS`) at ``density``
+    (:data:`~chmpc.adapters.highway_env.envs.DENSITIES`). ``policy``: the CH controller to
+    reuse (its memo carries over between episodes; :func:`make_policy` by default);
+    ``frames``: a list to append ``env.render()`` images to (with ``render_mode="rgb_array"``)."""
+    if ego not in EGOS:
+        raise ConfigError("ego", f"must be one of {list(EGOS)}, got {ego!r}")
+    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario)), "idm": IDMDriver, "constant": ConstantDriver}
+    driver = drivers[ego]()
+    sc = driver.policy.scenario if ego == "ch" else adapter_scenario(scenario)
+    env = make_env(scenario, ego="idm" if ego == "idm" else "commanded", density=density, render_mode=render_mode)
+    try:
+        return drive(env, sc, ego, density, seed, driver, frames)
+    finally:
+        env.close()
+
+
+def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any,
+          frames: list | None = None) -> HighwayEpisode:
+    """Run ``driver`` in ``env`` from ``reset(seed=seed)`` to the episode's end (module docstring)."""
+    scenario = sc.name
+    env.reset(seed=seed)
+    mapping: Mapping = MAPPINGS[scenario](sc)
+    watch = FrameWatch(env.vehicle)
+    watch.install(env.road)
+    mapped = mapping.reset(env)
+    driver.start(mapped)
+    game = sc.game
+    rows, actions, times, humans = [], [], [], set()
+    unsafe, pos_err, speed_err, done_at, ended, t = 0, 0.0, 0.0, None, False, 0
+    while True:
+        if frames is not None:
+            frames.append(env.render())
+        projection = project_state(sc, mapped.row)
+        pos_err, speed_err = max(pos_err, projection.position_error), max(speed_err, projection.speed_error)
+        unsafe += int(not game.is_safe(projection.state.reshape(1, -1), t)[0])
+        rows.append(tuple(float(x) for x in mapped.row))
+        if mapped.human is not None:
+            humans.add(id(mapped.human))
+        if completed(scenario, env, projection.state, game):
+            done_at = float(env.time)
+        if env.vehicle.crashed or done_at is not None or ended:
+            break
+        t0 = time.perf_counter()
+        action = driver.act(mapped)
+        times.append(time.perf_counter() - t0)
+        actions.append(tuple(np.atleast_1d(np.asarray(action, dtype=np.float64)).tolist()))
+        _, _, terminated, truncated, _ = env.step(action)
+        ended = bool(terminated or truncated)
+        t += 1
+        mapped = mapping.map(env)
+    crash_with = None
+    if env.vehicle.crashed:
+        crash_with = ("obstacle" if watch.crash_kind == "into an obstacle"
+                      else "human" if watch.crash_partner is mapping.human else "other car")
+    return HighwayEpisode(scenario, ego, density, seed, t, bool(env.vehicle.crashed), crash_with, watch.crash_kind,
+                          done_at is not None and not env.vehicle.crashed, done_at, float(watch.closest_gap),
+                          unsafe, bool(humans) if scenario == "intersection" else True, len(humans),
+                          tuple(times), pos_err, speed_err, tuple(rows), tuple(actions))

@@ -1,0 +1,220 @@
+"""The state mapping: highway-env's vehicles onto a chmpc state row (x1, y1, v1, x2, y2, v2).
+
+The mapping reads exact states from ``env.road.vehicles`` (not the normalised observation):
+``position``, ``speed``, ``lane_index``, ``route``. It chooses which of highway-env's cars is
+the game's human (the game has two players; the others are not in the model) and expresses
+both cars in the game's frame. The row is continuous; :class:`chmpc.gym.CHPolicy` projects
+it onto the game's lattice (:mod:`chmpc.gym.projection`) and reports the error, which here
+includes everything the frame does not represent (a lateral offset from a lane centre, a
+lane change under way).
+
+- **Intersection** (:class:`IntersectionMapping`): each car's route is a path with arc length
+  (:class:`~chmpc.adapters.highway_env.geometry.RoutePath`); where the ego's path and a car's
+  path cross is that pair's conflict point, the game's origin. The row is (s1 - s1*, lateral
+  offset of the ego, v1, -lateral offset of the human, s2 - s2*, v2): signed arc lengths past
+  the conflict point along each route, so the game's right angle stands for highway-env's
+  crossing angle (90 degrees for the straight crossings). The human is the crossing car that
+  reaches the conflict point first, among those neither it nor the ego has passed by the
+  safe distance; it is kept while it has not passed, then the next such car is taken (the
+  policy restarts its belief for a new driver: :attr:`MappedState.new_human`). Cars whose
+  paths do not cross the ego's (the opposite road going straight, a car in the ego's own
+  lane, a car joining the ego's exit lane) are not in the game. With no crossing car the human
+  is a phantom parked past the crossing (x2 = 0, y2 = approach, speed 0), so the game sees a
+  free road; the ego's origin is then the point of its route nearest the intersection's centre.
+- **Overtaking** (:class:`OvertakingMapping`): x is highway-env's x minus the human's x at the
+  start (the game is invariant to a shift along the road, but not mid-episode: the belief
+  update compares consecutive rows). The human is the nearest car ahead of the ego at the
+  start, kept for the episode. Lanes are mapped relative to the human's: its lane is the game's
+  right lane (y = w / 2), the other lane the left (y = 3 w / 2), so the game's "back in the right
+  lane, ahead" is "in front of the overtaken car, in its lane", on whichever side it drives,
+  and follows it if MOBIL moves it.
+- **Merge** (:class:`MergeMapping`): x is highway-env's x minus
+  :data:`~chmpc.adapters.highway_env.configs.MERGE_X_OFFSET` (the parallel section 230-310 m is
+  the game's 20-100 m); y is 10 - y on highway-env's straight lanes (the ramp's section at
+  y = 8 is the game's right lane at 2, the main road's right lane at 4 its left lane at 6), and
+  on the ramp's curved approach 2 minus the offset from the ramp's centre line. The human is
+  the main road's right-lane car nearest the ego at the start, kept for the episode.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from chmpc.adapters.highway_env.configs import MERGE_X_OFFSET
+from chmpc.adapters.highway_env.geometry import RoutePath, crossing
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
+from chmpc.scenarios import Scenario
+
+
+@dataclass(frozen=True, eq=False)
+class MappedState:
+    """The row (x1, y1, v1, x2, y2, v2) in the game's frame, the highway-env vehicle mapped as
+    the human (None: none, a phantom), and whether it is another driver than at the last
+    mapping (the first mapping of an episode is not)."""
+
+    row: FloatArray
+    human: Any
+    new_human: bool
+
+
+class Mapping(ABC):
+    """highway-env's state onto one chmpc scenario's rows; :meth:`reset` at each episode start."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.human: Any = None
+
+    @abstractmethod
+    def reset(self, env: Any) -> MappedState:
+        """Choose the human of a new episode and map its start."""
+
+    @abstractmethod
+    def map(self, env: Any) -> MappedState:
+        """Map the current state."""
+
+
+def route_lanes(vehicle: Any) -> list:
+    """The lanes a vehicle will drive: its current lane, then its route's lanes that chain on."""
+    net = vehicle.road.network
+    current = vehicle.lane_index
+    lanes = [net.get_lane(current)]
+    for entry in vehicle.route or []:
+        if entry[:2] == current[:2]:
+            continue
+        if entry[0] == current[1]:
+            lanes.append(net.get_lane(entry))
+            current = entry
+    return lanes
+
+
+class IntersectionMapping(Mapping):
+    """Conflict-point coordinates along both routes (module docstring)."""
+
+    def reset(self, env: Any) -> MappedState:
+        self.ego = env.vehicle
+        self.ego_path = RoutePath.from_lanes(route_lanes(self.ego))
+        self.paths: dict[int, RoutePath] = {}      # per car (by id), its route at first sight
+        self.crossings: dict[int, tuple[float, float] | None] = {}
+        self.centre_s = self.ego_path.locate(np.zeros(2))[0]  # the phantom's crossing: nearest the centre
+        self.human = None
+        self.human = self.choose(env)
+        return MappedState(self.row(), self.human, False)
+
+    def conflict(self, vehicle: Any) -> tuple[float, float] | None:
+        key = id(vehicle)
+        if key not in self.crossings:
+            self.paths[key] = RoutePath.from_lanes(route_lanes(vehicle))
+            self.crossings[key] = crossing(self.ego_path, self.paths[key])
+        return self.crossings[key]
+
+    def offsets(self, vehicle: Any) -> tuple[float, float, float, float]:
+        """(ego's arc past the conflict, ego's lateral, car's arc past it, car's lateral)."""
+        s_e_star, s_h_star = self.crossings[id(vehicle)]
+        s_e, lat_e = self.ego_path.locate(self.ego.position)
+        s_h, lat_h = self.paths[id(vehicle)].locate(vehicle.position)
+        return s_e - s_e_star, lat_e, s_h - s_h_star, lat_h
+
+    def choose(self, env: Any) -> Any:
+        sep = self.scenario.game.separation
+        if self.human is not None and self.human in env.road.vehicles:
+            _, _, past, _ = self.offsets(self.human)
+            if past < sep:
+                return self.human  # still before or in the conflict zone: the same driver
+        best, best_time = None, np.inf
+        for v in env.road.vehicles:
+            if v is self.ego or self.conflict(v) is None:
+                continue
+            ego_past, _, past, _ = self.offsets(v)
+            if past >= sep or ego_past >= sep:
+                continue
+            arrival = max(-past, 0.0) / max(float(v.speed), 0.1)
+            if arrival < best_time:
+                best, best_time = v, arrival
+        if best is None and self.human is not None and self.human in env.road.vehicles:
+            return self.human  # nobody new: keep the one passed (its row is still the truth)
+        return best
+
+    def row(self) -> FloatArray:
+        if self.human is None:
+            s_e, lat_e = self.ego_path.locate(self.ego.position)
+            approach = self.scenario.game.road.approach
+            return np.array([s_e - self.centre_s, lat_e, self.ego.speed, 0.0, approach, 0.0])
+        ego_past, lat_e, past, lat_h = self.offsets(self.human)
+        return np.array([ego_past, lat_e, self.ego.speed, -lat_h, past, self.human.speed])
+
+    def map(self, env: Any) -> MappedState:
+        previous = self.human
+        self.human = self.choose(env)
+        return MappedState(self.row(), self.human, self.human is not previous)
+
+
+class OvertakingMapping(Mapping):
+    """Lanes relative to the overtaken car's, x from its start (module docstring)."""
+
+    def reset(self, env: Any) -> MappedState:
+        self.ego = env.vehicle
+        others = [v for v in env.road.vehicles if v is not self.ego]
+        if not others:
+            raise ConfigError("density", "the overtaking mapping needs a car to overtake")
+        ahead = [v for v in others if v.position[0] > self.ego.position[0]]
+        pool = ahead or others
+        self.human = min(pool, key=lambda v: abs(v.position[0] - self.ego.position[0]))
+        self.anchor = float(self.human.position[0])
+        self.lane_width = float(self.scenario.game.highway.lane_width)
+        return MappedState(self.row(), self.human, False)
+
+    def row(self) -> FloatArray:
+        w = self.lane_width
+        lane_h = float(np.clip(np.round(self.human.position[1] / w), 0, 1)) * w  # its lane's centre
+        side = 1.0 if lane_h == 0.0 else -1.0  # towards the other lane, in highway-env's y
+        right = w / 2
+        def y(v: Any) -> float:
+            return right + side * (float(v.position[1]) - lane_h)
+        return np.array([self.ego.position[0] - self.anchor, y(self.ego), self.ego.speed,
+                         self.human.position[0] - self.anchor, y(self.human), self.human.speed])
+
+    def map(self, env: Any) -> MappedState:
+        return MappedState(self.row(), self.human, False)
+
+
+class MergeMapping(Mapping):
+    """The ramp as the game's right lane, the main road's right lane as its left (module docstring)."""
+
+    RAMP = (("j", "k", 0), ("k", "b", 0))
+    MAIN_RIGHT = 1      # highway-env's id of the main road's right lane
+
+    def reset(self, env: Any) -> MappedState:
+        self.ego = env.vehicle
+        highway = self.scenario.game.highway
+        self.right = float(highway.right_lane_y)
+        main_y = float(env.road.network.get_lane(("a", "b", self.MAIN_RIGHT)).position(0.0, 0.0)[1])
+        self.mirror = float(highway.left_lane_y) + main_y  # y_game = mirror - y_highway on straight lanes
+        main = [v for v in env.road.vehicles if v is not self.ego and v.lane_index[2] == self.MAIN_RIGHT
+                and v.lane_index[:2] in (("a", "b"), ("b", "c"), ("c", "d"))]
+        if not main:
+            raise ConfigError("start", "the merge mapping needs a car on the main road's right lane")
+        self.human = min(main, key=lambda v: abs(v.position[0] - self.ego.position[0]))
+        return MappedState(self.row(), self.human, False)
+
+    def y(self, vehicle: Any) -> float:
+        if tuple(vehicle.lane_index) in self.RAMP:
+            lateral = vehicle.lane.local_coordinates(vehicle.position)[1]
+            return self.right - float(lateral)
+        return self.mirror - float(vehicle.position[1])
+
+    def row(self) -> FloatArray:
+        e, h = self.ego, self.human
+        return np.array([e.position[0] - MERGE_X_OFFSET, self.y(e), e.speed,
+                         h.position[0] - MERGE_X_OFFSET, self.y(h), h.speed])
+
+    def map(self, env: Any) -> MappedState:
+        return MappedState(self.row(), self.human, False)
+
+
+MAPPINGS: dict[str, type[Mapping]] = {"intersection": IntersectionMapping, "overtaking": OvertakingMapping,
+                                      "merging": MergeMapping}

@@ -1,0 +1,97 @@
+"""Episodes in highway-env: a short seeded episode of each scenario runs end to end with the CH
+ego, the three egos start from the same draw, and the policy takes a few hundred real
+highway-env observations without raising, reporting its projection error."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+pytest.importorskip("highway_env")
+
+from chmpc.adapters.highway_env import ENV_IDS, OVERRIDES, make_policy, run_episode  # noqa: E402
+from chmpc.adapters.highway_env.campaign import run_campaign, summarize, table_row  # noqa: E402
+from chmpc.adapters.highway_env.episode import adapter_scenario  # noqa: E402
+from chmpc.core.errors import ConfigError  # noqa: E402
+from chmpc.gym import CHPolicy  # noqa: E402
+from chmpc.gym.inference import MODES  # noqa: E402
+
+SCENARIOS = ("intersection", "overtaking", "merging")
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_a_seeded_ch_episode_runs_end_to_end(scenario):
+    ep = run_episode(scenario, "ch", seed=0)
+    assert not ep.crashed and ep.completed and ep.time_to_complete == ep.steps
+    assert ep.unsafe_steps == 0  # every decision instant's mapped state inside chmpc's Omega
+    assert len(ep.rows) == ep.steps + 1 and len(ep.decision_times) == len(ep.actions) == ep.steps
+    assert all(np.isfinite(ep.rows).ravel()) and ep.closest_gap > 0.0
+    game = adapter_scenario(scenario).game
+    accels = set(game.cars[0].actions.accelerations)
+    assert all(a in accels and change in (0.0, 1.0) for a, change in ep.actions)  # CHPolicy.command's rows
+
+
+def test_every_ego_starts_from_the_same_seeded_draw_and_the_baselines_differ():
+    eps = run_campaign("merging", [1], egos=("idm", "constant"))
+    assert eps[0].rows[0] == eps[1].rows[0]
+    constant = eps[1]
+    assert constant.crashed and constant.crash_with == "obstacle"  # it keeps to the ramp, which ends
+    assert all(a == (0.0, 0.0) for a in constant.actions)
+    row = table_row(summarize(eps, "constant"))
+    assert row.startswith("| constant | 1 | 1 (0 / 0 / 1) |")
+
+
+def real_observations() -> dict[str, list[tuple]]:
+    """Mapped rows of whole highway-env episodes per scenario, driven by highway-env's IDM ego
+    and the constant-speed ego, in the one-car and the dense traffic presets (crashes too)."""
+    dense = {"intersection": "default", "overtaking": "traffic", "merging": "traffic"}
+    out = {}
+    for scenario in SCENARIOS:
+        out[scenario] = [run_episode(scenario, ego, seed, density=density).rows for ego in ("idm", "constant")
+                         for seed, density in ((0, "one"), (1, "one"), (0, dense[scenario]))]
+    return out
+
+
+def test_the_policy_never_raises_on_hundreds_of_real_highway_env_observations():
+    """Horizon N = 1 keeps each decision at a few ms so that several hundred fit in the suite;
+    the projection and the tolerant update, what is tested here, do not depend on N (the
+    episodes above run the adapter's N = 3)."""
+    total = 0
+    for scenario, episodes in real_observations().items():
+        overrides = {**OVERRIDES[scenario], "solver": {"horizon": 1}}
+        policy = CHPolicy(scenario, overrides=overrides)
+        errors = []
+        for rows in episodes:
+            policy.reset(rows[0])
+            for row in rows:
+                action = policy.act(row)
+                step = policy.last
+                assert 0 <= action < policy.scenario.game.n_actions[0]
+                assert step.update is None or step.update.mode in MODES
+                assert np.isclose(step.belief.sum(), 1.0) and np.all(step.belief >= 0.0)
+                info = step.as_info()
+                errors.append((info["position_error"], info["speed_error"]))
+                assert np.allclose(step.projection.error, np.abs(np.asarray(row) - step.projection.state))
+                total += 1
+        errors = np.array(errors)
+        assert np.all(np.isfinite(errors)) and errors.max() > 0.0  # real states are off the lattice, and it says so
+        print(f"{scenario}: {len(errors)} observations, projection error max {errors[:, 0].max():.2f} m, "
+              f"{errors[:, 1].max():.2f} m/s")
+    assert total >= 300
+
+
+def test_the_environments_are_registered_with_gymnasium():
+    env = gymnasium.make(ENV_IDS["merging"], config={"ego": "commanded"})
+    obs, info = env.reset(seed=0)
+    assert env.action_space.shape == (2,) and "crashed" in info
+    env.close()
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(ConfigError, match="ego"):
+        run_episode("merging", "mpc", 0)
+    with pytest.raises(ConfigError, match="scenario"):
+        make_policy("parking")
+    with pytest.raises(ConfigError, match="egos"):
+        run_campaign("merging", [0], egos=("ch", "mdp"))

@@ -1,0 +1,134 @@
+"""The state mapping: routes as paths (against dense sampling), crossings, rectangle gaps, and
+the rows of each scenario against coordinates worked out by hand from highway-env's roads."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fast
+
+pytest.importorskip("highway_env")
+
+from highway_env.road.lane import CircularLane, StraightLane  # noqa: E402
+
+from chmpc.adapters.highway_env import MAPPINGS, make_env  # noqa: E402
+from chmpc.adapters.highway_env.configs import MERGE_X_OFFSET  # noqa: E402
+from chmpc.adapters.highway_env.episode import adapter_scenario  # noqa: E402
+from chmpc.adapters.highway_env.geometry import RoutePath, crossing, rectangles_gap  # noqa: E402
+
+TURN = [StraightLane([0.0, 0.0], [20.0, 0.0]), CircularLane([20.0, 10.0], 10.0, -np.pi / 2, 0.0),
+        StraightLane([30.0, 10.0], [30.0, 40.0])]
+
+
+@fast(25)
+@given(x=st.floats(-5.0, 35.0), y=st.floats(-4.0, 45.0))
+def test_locate_is_the_nearest_point_of_a_densely_sampled_route(x, y):
+    path = RoutePath.from_lanes(TURN)
+    dense = RoutePath.from_lanes(TURN, step=0.01)
+    s, lateral = path.locate(np.array([x, y]))
+    d = np.linalg.norm(dense.points - np.array([x, y]), axis=1)
+    i = int(np.argmin(d))
+    if 0.5 < dense.arc[i] < dense.length - 0.5:  # inside the route (outside, s extends the end segments)
+        assert abs(lateral) == pytest.approx(d[i], abs=0.02)
+        assert s == pytest.approx(dense.arc[i], abs=0.05 + 0.2 * abs(lateral))
+
+
+def test_arc_length_of_a_turn_is_its_geometry():
+    assert RoutePath.from_lanes(TURN).length == pytest.approx(20.0 + np.pi * 10.0 / 2 + 30.0, abs=0.01)
+
+
+def test_crossings_are_found_where_they_are_and_joins_are_not_crossings():
+    north = RoutePath.from_lanes([StraightLane([2.0, -50.0], [2.0, 50.0])])
+    east = RoutePath.from_lanes([StraightLane([-50.0, 3.0], [50.0, 3.0])])
+    assert crossing(east, north) == pytest.approx((52.0, 53.0))
+    joining = RoutePath.from_lanes([StraightLane([-50.0, 3.5], [0.0, 3.0]), StraightLane([0.0, 3.0], [50.0, 3.0])])
+    assert crossing(east, joining) is None  # meets at 0.6 degrees and runs on in the same lane
+    parallel = RoutePath.from_lanes([StraightLane([-50.0, 7.0], [50.0, 7.0])])
+    assert crossing(east, parallel) is None
+
+
+def test_rectangle_gaps():
+    box = np.array([[0, 0], [0, 2], [5, 2], [5, 0]], dtype=float)
+    assert rectangles_gap(box, box + [8.0, 0.0]) == pytest.approx(3.0)
+    assert rectangles_gap(box, box + [0.0, 4.0]) == pytest.approx(2.0)
+    assert rectangles_gap(box, box + [8.0, 6.0]) == pytest.approx(5.0)
+    assert rectangles_gap(box, box + [2.0, 1.0]) == 0.0
+
+
+def place(vehicle, lane_index, s: float, speed: float) -> None:  # noqa: ANN001
+    lane = vehicle.road.network.get_lane(lane_index)
+    vehicle.position = lane.position(s, 0.0).astype(float)
+    vehicle.heading, vehicle.speed = lane.heading_at(s), speed
+    vehicle.lane_index, vehicle.lane = lane_index, lane
+
+
+def test_intersection_row_is_the_arc_past_the_conflict_point_along_each_route():
+    """intersection-v0's ego comes down x = 2 (from y = 111), a car from the west along y = 2:
+    their straight routes cross at (2, 2)."""
+    sc = adapter_scenario("intersection")
+    for seed in range(30):  # a seed whose challenger comes from the west and is kept
+        env = make_env("intersection")
+        env.reset(seed=seed)
+        others = [v for v in env.road.vehicles if v is not env.vehicle]
+        if others and others[0].lane_index[0] == "o1":
+            break
+        env.close()
+    else:
+        pytest.fail("no challenger from the west in 30 seeds")
+    human = others[0]
+    mapping = MAPPINGS["intersection"](sc)
+    mapping.reset(env)
+    ego_y, human_x = float(env.vehicle.position[1]), float(human.position[0])
+    row = mapping.map(env).row
+    assert row[0] == pytest.approx(-(ego_y - 2.0), abs=1e-6)  # the ego 'x' is metres past (2, 2) along its road
+    assert row[4] == pytest.approx(human_x - 2.0, abs=1e-6)
+    assert row[1] == pytest.approx(0.0, abs=1e-6) and row[3] == pytest.approx(0.0, abs=1e-6)
+    assert (row[2], row[5]) == (env.vehicle.speed, human.speed)
+    assert mapping.human is human
+
+
+def test_intersection_without_a_crossing_car_maps_a_phantom_past_the_crossing():
+    sc = adapter_scenario("intersection")
+    env = make_env("intersection")
+    env.reset(seed=0)
+    env.road.vehicles = [env.vehicle]
+    mapped = MAPPINGS["intersection"](sc).reset(env)
+    assert mapped.human is None
+    assert mapped.row[3:].tolist() == [0.0, sc.game.road.approach, 0.0]
+    assert mapped.row[0] == pytest.approx(-float(env.vehicle.position[1]), abs=0.01)  # from the point nearest (0, 0)
+
+
+@pytest.mark.parametrize("human_lane", [0, 1])
+def test_overtaking_lanes_are_relative_to_the_overtaken_cars(human_lane):
+    sc = adapter_scenario("overtaking")
+    right, left = sc.game.highway.lane_centres
+    env = make_env("overtaking")
+    env.reset(seed=0)
+    ego, human = env.vehicle, [v for v in env.road.vehicles if v is not env.vehicle][0]
+    place(human, ("0", "1", human_lane), 300.0, 22.0)
+    place(ego, ("0", "1", 1 - human_lane), 280.0, 25.0)
+    mapping = MAPPINGS["overtaking"](sc)
+    row = mapping.reset(env).row
+    assert row.tolist() == pytest.approx([-20.0, left, 25.0, 0.0, right, 22.0])
+    ego.position[0] += 40.0
+    ego.position[1] = human.position[1]
+    row = mapping.map(env).row
+    assert row.tolist() == pytest.approx([20.0, right, 25.0, 0.0, right, 22.0])  # ahead, in its lane: the task done
+
+
+def test_merge_rows_shift_x_and_mirror_y():
+    sc = adapter_scenario("merging")
+    right, left = sc.game.highway.lane_centres
+    env = make_env("merging")
+    env.reset(seed=0)
+    ego, human = env.road.vehicles
+    mapping = MAPPINGS["merging"](sc)
+    place(ego, ("b", "c", 2), 10.0, 9.0)     # in the parallel section, x = 240
+    place(human, ("a", "b", 1), 235.0, 8.0)  # the main road's right lane, x = 235
+    mapping.reset(env)
+    row = mapping.map(env).row
+    assert row.tolist() == pytest.approx([240.0 - MERGE_X_OFFSET, right, 9.0, 235.0 - MERGE_X_OFFSET, left, 8.0])
+    place(ego, ("k", "b", 0), 40.0, 9.0)     # on the ramp's curve: its lane's centre is the right lane
+    assert mapping.map(env).row[1] == pytest.approx(right, abs=1e-9)
