@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import platform
 import sys
 import time
@@ -40,7 +41,7 @@ from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
               "time_to_complete", "closest_gap", "unsafe_steps", "crossing", "humans", "position_error",
-              "speed_error", "decision_median", "decision_max")
+              "speed_error", "decision_median", "decision_max", "cpu_median", "cpu_max")
 
 
 def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None) -> None:
@@ -56,17 +57,18 @@ def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv
     s = summarize(eps, "ch")
     if scenario == "intersection":
         print(f"\nEpisodes with a crossing car mapped as the human: {s.crossing} of {s.episodes}.")
-    print(f"CH decisions: {s.decisions}; over the 1 s period: "
-          f"{sum(t > 1.0 for e in eps if e.ego == 'ch' for t in e.decision_times)}.")
+    print(f"Load average (1, 5, 15 min) at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
+          f"on {os.cpu_count()} cores.")
     for e in eps:
         if e.ego == "ch" and e.crashed:
             print(f"CH collision: seed {e.seed}, with the {e.crash_with} ({e.crash_kind}) after {e.steps} steps; "
                   f"replay: python bench/bench_highway.py --replay {scenario}:ch:{e.seed} --density {density}")
     if writer is not None:
         for e in eps:
-            times = np.array(e.decision_times) if e.decision_times else np.zeros(1)
+            times, cpu = np.array(e.decision_times or [0.0]), np.array(e.decision_cpu_times or [0.0])
             writer.writerow({**{k: getattr(e, k) for k in CSV_FIELDS if hasattr(e, k)},
-                             "decision_median": float(np.median(times)), "decision_max": float(times.max())})
+                             "decision_median": float(np.median(times)), "decision_max": float(times.max()),
+                             "cpu_median": float(np.median(cpu)), "cpu_max": float(cpu.max())})
 
 
 def replay(spec: str, density: str) -> None:

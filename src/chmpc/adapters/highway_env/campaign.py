@@ -17,6 +17,9 @@ import numpy as np
 from chmpc.adapters.highway_env.episode import EGOS, HighwayEpisode, make_policy, run_episode
 from chmpc.core.errors import ConfigError
 
+#: The policy period [s] (highway-env's policy_frequency = 1 Hz).
+PERIOD = 1.0
+
 
 def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EGOS, density: str = "one",
                  progress: Callable[[HighwayEpisode], None] | None = None) -> list[HighwayEpisode]:
@@ -38,7 +41,8 @@ def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EG
 @dataclass(frozen=True)
 class EgoSummary:
     """One ego's campaign: counts over episodes, times over completed episodes, gaps over
-    all, decision times over every decision (seconds)."""
+    all, decision times over every decision (seconds; wall clock and CPU, and how many took
+    longer than the 1 s policy period on the wall clock)."""
 
     ego: str
     episodes: int
@@ -55,6 +59,10 @@ class EgoSummary:
     decision_median: float
     decision_p99: float
     decision_max: float
+    cpu_median: float
+    cpu_p99: float
+    cpu_max: float
+    over_period: int
     decisions: int
 
 
@@ -63,7 +71,8 @@ def summarize(episodes: list[HighwayEpisode], ego: str) -> EgoSummary:
     mine = [e for e in episodes if e.ego == ego]
     if not mine:
         raise ConfigError("ego", f"no episode of {ego!r}")
-    times = np.array([t for e in mine for t in e.decision_times]) if any(e.decision_times for e in mine) else np.zeros(1)
+    times = np.array([t for e in mine for t in e.decision_times] or [0.0])
+    cpu = np.array([t for e in mine for t in e.decision_cpu_times] or [0.0])
     done = [e.time_to_complete for e in mine if e.completed]
     gaps = np.array([e.closest_gap for e in mine])
     crash = [e for e in mine if e.crashed]
@@ -72,18 +81,23 @@ def summarize(episodes: list[HighwayEpisode], ego: str) -> EgoSummary:
                       sum(e.crash_with == "obstacle" for e in crash), sum(e.unsafe_steps > 0 for e in mine),
                       len(done), float(np.median(done)) if done else None, float(gaps.min()), float(np.median(gaps)),
                       float(np.median(times)), float(np.percentile(times, 99)), float(times.max()),
-                      sum(len(e.decision_times) for e in mine))
+                      float(np.median(cpu)), float(np.percentile(cpu, 99)), float(cpu.max()),
+                      int(np.sum(times > PERIOD)), sum(len(e.decision_times) for e in mine))
 
 
 TABLE_HEADER = ("| ego | episodes | collisions (human / other car / obstacle) | outside chmpc's Omega | completed | "
-                "time to complete, median [s] | closest gap min / median [m] | decision median / p99 / max [ms] |\n"
-                "|---|---|---|---|---|---|---|---|")
+                "time to complete, median [s] | closest gap min / median [m] | decision wall median / p99 / max [ms] "
+                "| decision CPU median / p99 / max [ms] | decisions over 1 s |\n"
+                "|---|---|---|---|---|---|---|---|---|---|")
 
 
 def table_row(s: EgoSummary) -> str:
     """A markdown row of :data:`TABLE_HEADER`."""
     ttc = "-" if s.time_to_complete is None else f"{s.time_to_complete:.0f}"
-    dec = (f"{1000 * s.decision_median:.0f} / {1000 * s.decision_p99:.0f} / {1000 * s.decision_max:.0f}"
-           if s.ego == "ch" else "-")
+    ch = s.ego == "ch"  # the baselines' decisions are highway-env's own or a constant: not timed here
+    wall = f"{1000 * s.decision_median:.0f} / {1000 * s.decision_p99:.0f} / {1000 * s.decision_max:.0f}" if ch else "-"
+    cpu = f"{1000 * s.cpu_median:.0f} / {1000 * s.cpu_p99:.0f} / {1000 * s.cpu_max:.0f}" if ch else "-"
+    over = f"{s.over_period} of {s.decisions}" if ch else "-"
     return (f"| {s.ego} | {s.episodes} | {s.collisions} ({s.with_human} / {s.with_other} / {s.with_obstacle}) | "
-            f"{s.outside_omega} | {s.completed} | {ttc} | {s.closest_gap_min:.2f} / {s.closest_gap_median:.2f} | {dec} |")
+            f"{s.outside_omega} | {s.completed} | {ttc} | {s.closest_gap_min:.2f} / {s.closest_gap_median:.2f} | "
+            f"{wall} | {cpu} | {over} |")

@@ -147,7 +147,9 @@ class HighwayEpisode:
     ``closest_gap`` [m]: least gap between the ego's and another car's rectangles over every
     frame; ``crossing``: a crossing car was mapped as the human at some instant (intersection;
     always True elsewhere); ``decision_times`` [s]: per decision of the ego, the mapping and
-    the policy; ``position_error`` / ``speed_error``: the largest projection errors;
+    the policy, wall clock (``time.perf_counter``), and ``decision_cpu_times`` the process's
+    CPU time over the same calls (``time.process_time``: on a machine shared with other
+    work, what the decision itself cost); ``position_error`` / ``speed_error``: the largest projection errors;
     ``rows``: the mapped rows at the decision instants (and the last state).
     """
 
@@ -166,6 +168,7 @@ class HighwayEpisode:
     crossing: bool
     humans: int
     decision_times: tuple[float, ...]
+    decision_cpu_times: tuple[float, ...]
     position_error: float
     speed_error: float
     rows: tuple[tuple[float, ...], ...] = field(repr=False)
@@ -222,7 +225,7 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
     mapped = mapping.reset(env)
     driver.start(mapped)
     game = sc.game
-    rows, actions, times, humans = [], [], [], set()
+    rows, actions, times, cpu, humans = [], [], [], [], set()
     unsafe, pos_err, speed_err, done_at, ended, t = 0, 0.0, 0.0, None, False, 0
     while True:
         if frames is not None:
@@ -237,9 +240,10 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
             done_at = float(env.time)
         if env.vehicle.crashed or done_at is not None or ended:
             break
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         action = driver.act(mapped)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         actions.append(tuple(np.atleast_1d(np.asarray(action, dtype=np.float64)).tolist()))
         _, _, terminated, truncated, _ = env.step(action)
         ended = bool(terminated or truncated)
@@ -252,4 +256,4 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
     return HighwayEpisode(scenario, ego, density, seed, t, bool(env.vehicle.crashed), crash_with, watch.crash_kind,
                           done_at is not None and not env.vehicle.crashed, done_at, float(watch.closest_gap),
                           unsafe, bool(humans) if scenario == "intersection" else True, len(humans),
-                          tuple(times), pos_err, speed_err, tuple(rows), tuple(actions))
+                          tuple(times), tuple(cpu), pos_err, speed_err, tuple(rows), tuple(actions))
