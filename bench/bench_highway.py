@@ -9,7 +9,8 @@ Needs the ``highway`` extra (``pip install -e '.[highway,fast]'``). Usage (from 
     python bench/bench_highway.py --replay intersection:ch:17               # one episode, step by step
     python bench/bench_highway.py --lane-change                             # the marking-crossing time
     python bench/bench_highway.py --merge-end                               # the ramp obstacle's margin
-    python bench/bench_highway.py --gif merging:ch:0 --gif-out merge.gif    # highway-env's renderer
+    python bench/bench_highway.py --gif intersection:ch:3 --gif-every 5 --gif-scale 0.5 \
+        --gif-out docs/figures/highway-env-intersection.gif             # highway-env's renderer
 
 A campaign prints the markdown table of the README (``chmpc.adapters.highway_env.campaign``) and,
 for every CH collision, the seed and what it hit; ``--out`` writes one CSV row per episode.
@@ -124,13 +125,19 @@ def merge_end() -> None:
         print(f"| {speed:g} | {latest} | {latest + 0.5 * speed} |")
 
 
-def gif(spec: str, density: str, out: str) -> None:
+def gif(spec: str, density: str, out: str, every: int, scale: float) -> None:
     from PIL import Image
     scenario, ego, seed = spec.split(":")
     frames: list = []
     ep = run_episode(scenario, ego, int(seed), density=density, render_mode="rgb_array", frames=frames)
-    images = [Image.fromarray(f) for f in frames if f is not None]
-    images[0].save(out, save_all=True, append_images=images[1:], duration=500, loop=0)
+    images = [Image.fromarray(f) for f in frames[::every] if f is not None]
+    if scale != 1.0:
+        images = [im.resize((round(im.width * scale), round(im.height * scale))) for im in images]
+    # a few flat colours: the drawing has no gradients, and an adaptive palette keeps the file small
+    images = [im.convert("P", palette=Image.Palette.ADAPTIVE, colors=32, dither=Image.Dither.NONE) for im in images]
+    # every ``every``-th simulation frame (15 Hz), shown in real time
+    images[0].save(out, save_all=True, append_images=images[1:], duration=round(1000 * every / 15), loop=0,
+                   optimize=True)
     print(f"{out}: {len(images)} frames; crashed {ep.crashed}, completed {ep.completed}")
 
 
@@ -146,6 +153,8 @@ def main() -> None:
     ap.add_argument("--merge-end", action="store_true")
     ap.add_argument("--gif", help="SCENARIO:EGO:SEED drawn by highway-env's renderer")
     ap.add_argument("--gif-out", default="highway.gif")
+    ap.add_argument("--gif-every", type=int, default=1, help="keep every n-th simulation frame")
+    ap.add_argument("--gif-scale", type=float, default=1.0)
     args = ap.parse_args()
     print(f"python {platform.python_version()} on {platform.machine()}, {platform.node()}", file=sys.stderr)
     if args.lane_change:
@@ -155,7 +164,7 @@ def main() -> None:
     if args.replay:
         return replay(args.replay, args.density)
     if args.gif:
-        return gif(args.gif, args.density, args.gif_out)
+        return gif(args.gif, args.density, args.gif_out, args.gif_every, args.gif_scale)
     scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
     handle = open(args.out, "w", newline="") if args.out else None
     writer = csv.DictWriter(handle, fieldnames=CSV_FIELDS) if handle else None

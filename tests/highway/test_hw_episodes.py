@@ -95,3 +95,16 @@ def test_bad_arguments_name_the_field():
         make_policy("parking")
     with pytest.raises(ConfigError, match="egos"):
         run_campaign("merging", [0], egos=("ch", "mdp"))
+
+
+def test_the_readme_highway_example_runs():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = text[text.index("### highway-env"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)  # noqa: S102  (the README's own code)
+    ep = scope["ep"]
+    assert not ep.crashed and ep.completed and ep.decision_cpu_times

@@ -36,6 +36,7 @@ from gymnasium import spaces
 from highway_env.envs.common.action import ActionType
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
+from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 
 from chmpc.core.errors import ConfigError
@@ -69,6 +70,10 @@ class CommandedVehicle(ControlledVehicle):
     """highway-env's controlled vehicle driven by commands (a, change lane) per period: it
     follows its lanes and route with highway-env's steering controller and applies the
     commanded acceleration through :func:`step_profile` (module docstring)."""
+
+    #: Drawn in highway-env's ego colour; a class attribute because intersection-v0's
+    #: ``RegulatedRoad`` deletes the instance's ``color`` after marking a car as yielding.
+    color = VehicleGraphics.EGO_COLOR
 
     def __init__(self, road, position, heading: float = 0, speed: float = 0, target_lane_index=None,  # noqa: ANN001
                  target_speed: float | None = None, route=None) -> None:  # noqa: ANN001

@@ -79,7 +79,7 @@ class AdapterEnvMixin:
 
     def _reset(self) -> None:
         super()._reset()
-        self.vehicle.color = VehicleGraphics.EGO_COLOR  # drawn as highway-env draws its own ego
+        self.vehicle.color = VehicleGraphics.EGO_COLOR  # drawn as highway-env draws its own ego (the IDM one too)
 
     def configure(self, config: dict | None) -> None:
         super().configure(config)

@@ -24,6 +24,7 @@ or when highway-env terminates or truncates it.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -89,10 +90,13 @@ class IDMDriver:
 
 @dataclass
 class FrameWatch:
-    """Per simulation frame: the closest gap from the ego to another car, and the first crash
-    (its partner and kind). Installed on one episode's road (``road.step`` of that instance)."""
+    """Per simulation frame: the closest gap from the ego to another car, the first crash (its
+    partner and kind), and with ``render`` an image. Installed on one episode's road
+    (``road.step`` of that instance)."""
 
     ego: Any
+    render: Callable[[], Any] | None = None  # called after every frame, its image kept in ``frames``
+    frames: list = field(default_factory=list)
     closest_gap: float = np.inf
     crash_with: str | None = None
     crash_kind: str | None = None
@@ -115,6 +119,8 @@ class FrameWatch:
             self.closest_gap = min(self.closest_gap, rectangles_gap(poly, v.polygon()[:4]))
         if ego.crashed and self.crash_kind is None:
             self.crash_partner, self.crash_kind = crash_partner(ego, road)
+        if self.render is not None:
+            self.frames.append(self.render())
 
 
 def crash_partner(ego: Any, road: Any) -> tuple[Any, str]:
@@ -201,7 +207,8 @@ def run_episode(scenario: str, ego: str, seed: int, density: str = "one", policy
     """One seeded episode of ``scenario`` with ``ego`` (:data:`EGOS`) at ``density``
     (:data:`~chmpc.adapters.highway_env.envs.DENSITIES`). ``policy``: the CH controller to
     reuse (its memo carries over between episodes; :func:`make_policy` by default);
-    ``frames``: a list to append ``env.render()`` images to (with ``render_mode="rgb_array"``)."""
+    ``frames``: a list to append an ``env.render()`` image to at the start and after every
+    simulation frame (with ``render_mode="rgb_array"``: highway-env's own renderer)."""
     if ego not in EGOS:
         raise ConfigError("ego", f"must be one of {list(EGOS)}, got {ego!r}")
     drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario)), "idm": IDMDriver, "constant": ConstantDriver}
@@ -220,16 +227,17 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
     scenario = sc.name
     env.reset(seed=seed)
     mapping: Mapping = MAPPINGS[scenario](sc)
-    watch = FrameWatch(env.vehicle)
+    watch = FrameWatch(env.vehicle, render=env.render if frames is not None else None,
+                       frames=frames if frames is not None else [])
     watch.install(env.road)
     mapped = mapping.reset(env)
     driver.start(mapped)
     game = sc.game
     rows, actions, times, cpu, humans = [], [], [], [], set()
     unsafe, pos_err, speed_err, done_at, ended, t = 0, 0.0, 0.0, None, False, 0
+    if frames is not None:
+        frames.append(env.render())
     while True:
-        if frames is not None:
-            frames.append(env.render())
         projection = project_state(sc, mapped.row)
         pos_err, speed_err = max(pos_err, projection.position_error), max(speed_err, projection.speed_error)
         unsafe += int(not game.is_safe(projection.state.reshape(1, -1), t)[0])
