@@ -42,7 +42,8 @@ from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
               "time_to_complete", "closest_gap", "unsafe_steps", "crossing", "humans", "position_error",
-              "speed_error", "decision_median", "decision_max", "cpu_median", "cpu_max")
+              "speed_error", "decisions", "decision_median", "decision_max", "cpu_median", "cpu_max",
+              "over_period_wall", "over_period_cpu")
 
 
 def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None) -> None:
@@ -69,7 +70,9 @@ def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv
             times, cpu = np.array(e.decision_times or [0.0]), np.array(e.decision_cpu_times or [0.0])
             writer.writerow({**{k: getattr(e, k) for k in CSV_FIELDS if hasattr(e, k)},
                              "decision_median": float(np.median(times)), "decision_max": float(times.max()),
-                             "cpu_median": float(np.median(cpu)), "cpu_max": float(cpu.max())})
+                             "cpu_median": float(np.median(cpu)), "cpu_max": float(cpu.max()),
+                             "decisions": len(e.decision_times), "over_period_wall": int(np.sum(times > 1.0)),
+                             "over_period_cpu": int(np.sum(cpu > 1.0))})
 
 
 def replay(spec: str, density: str) -> None:

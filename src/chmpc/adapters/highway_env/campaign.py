@@ -63,6 +63,7 @@ class EgoSummary:
     cpu_p99: float
     cpu_max: float
     over_period: int
+    cpu_over_period: int
     decisions: int
 
 
@@ -82,12 +83,12 @@ def summarize(episodes: list[HighwayEpisode], ego: str) -> EgoSummary:
                       len(done), float(np.median(done)) if done else None, float(gaps.min()), float(np.median(gaps)),
                       float(np.median(times)), float(np.percentile(times, 99)), float(times.max()),
                       float(np.median(cpu)), float(np.percentile(cpu, 99)), float(cpu.max()),
-                      int(np.sum(times > PERIOD)), sum(len(e.decision_times) for e in mine))
+                      int(np.sum(times > PERIOD)), int(np.sum(cpu > PERIOD)), sum(len(e.decision_times) for e in mine))
 
 
 TABLE_HEADER = ("| ego | episodes | collisions (human / other car / obstacle) | outside chmpc's Omega | completed | "
                 "time to complete, median [s] | closest gap min / median [m] | decision wall median / p99 / max [ms] "
-                "| decision CPU median / p99 / max [ms] | decisions over 1 s |\n"
+                "| decision CPU median / p99 / max [ms] | decisions over 1 s (wall / CPU) |\n"
                 "|---|---|---|---|---|---|---|---|---|---|")
 
 
@@ -97,7 +98,7 @@ def table_row(s: EgoSummary) -> str:
     ch = s.ego == "ch"  # the baselines' decisions are highway-env's own or a constant: not timed here
     wall = f"{1000 * s.decision_median:.0f} / {1000 * s.decision_p99:.0f} / {1000 * s.decision_max:.0f}" if ch else "-"
     cpu = f"{1000 * s.cpu_median:.0f} / {1000 * s.cpu_p99:.0f} / {1000 * s.cpu_max:.0f}" if ch else "-"
-    over = f"{s.over_period} of {s.decisions}" if ch else "-"
+    over = f"{s.over_period} / {s.cpu_over_period} of {s.decisions}" if ch else "-"
     return (f"| {s.ego} | {s.episodes} | {s.collisions} ({s.with_human} / {s.with_other} / {s.with_obstacle}) | "
             f"{s.outside_omega} | {s.completed} | {ttc} | {s.closest_gap_min:.2f} / {s.closest_gap_median:.2f} | "
             f"{wall} | {cpu} | {over} |")
