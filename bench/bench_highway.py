@@ -42,7 +42,7 @@ from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
               "time_to_complete", "closest_gap", "unsafe_steps", "crossing", "humans", "position_error",
-              "speed_error", "decisions", "decision_median", "decision_max", "cpu_median", "cpu_max",
+              "speed_error", "lane_changes_refused", "decisions", "decision_median", "decision_max", "cpu_median", "cpu_max",
               "over_period_wall", "over_period_cpu")
 
 

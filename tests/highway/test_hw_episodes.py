@@ -25,6 +25,7 @@ def test_a_seeded_ch_episode_runs_end_to_end(scenario):
     ep = run_episode(scenario, "ch", seed=0)
     assert not ep.crashed and ep.completed and ep.time_to_complete == ep.steps
     assert ep.unsafe_steps == 0  # every decision instant's mapped state inside chmpc's Omega
+    assert ep.lane_changes_refused == 0  # the game's road (the merge section) is highway-env's
     assert len(ep.rows) == ep.steps + 1 and len(ep.decision_times) == len(ep.actions) == ep.steps
     assert all(np.isfinite(ep.rows).ravel()) and ep.closest_gap > 0.0
     game = adapter_scenario(scenario).game

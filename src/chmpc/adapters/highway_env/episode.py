@@ -155,7 +155,9 @@ class HighwayEpisode:
     always True elsewhere); ``decision_times`` [s]: per decision of the ego, the mapping and
     the policy, wall clock (``time.perf_counter``), and ``decision_cpu_times`` the process's
     CPU time over the same calls (``time.process_time``: on a machine shared with other
-    work, what the decision itself cost); ``position_error`` / ``speed_error``: the largest projection errors;
+    work, what the decision itself cost); ``position_error`` / ``speed_error``: the largest
+    projection errors; ``lane_changes_refused``: lane changes the ego was commanded where
+    highway-env has no reachable neighbouring lane (the ramp before its section);
     ``rows``: the mapped rows at the decision instants (and the last state).
     """
 
@@ -177,6 +179,7 @@ class HighwayEpisode:
     decision_cpu_times: tuple[float, ...]
     position_error: float
     speed_error: float
+    lane_changes_refused: int
     rows: tuple[tuple[float, ...], ...] = field(repr=False)
     actions: tuple[tuple[float, ...], ...] = field(repr=False)
 
@@ -264,4 +267,5 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
     return HighwayEpisode(scenario, ego, density, seed, t, bool(env.vehicle.crashed), crash_with, watch.crash_kind,
                           done_at is not None and not env.vehicle.crashed, done_at, float(watch.closest_gap),
                           unsafe, bool(humans) if scenario == "intersection" else True, len(humans),
-                          tuple(times), tuple(cpu), pos_err, speed_err, tuple(rows), tuple(actions))
+                          tuple(times), tuple(cpu), pos_err, speed_err,
+                          int(getattr(env.vehicle, "lane_change_refused", 0)), tuple(rows), tuple(actions))
