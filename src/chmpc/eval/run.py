@@ -144,7 +144,7 @@ def run_scenario(scenario: str | Path | Scenario, *, ego: str = "ch", human: str
     seed = _seed(seed)
     level = human_level(human)
     human = canonical_human(str(human)) if level is None else str(level)
-    base = _loaded(scenario, overrides)
+    base = load_run_scenario(scenario, overrides)
     rng = np.random.default_rng(seed)
     run, x0 = _with_start(base, start, rng)
     if models is None:
@@ -179,8 +179,9 @@ def _seed(seed: object) -> int:
     return int(seed)
 
 
-def _loaded(scenario: str | Path | Scenario, overrides: Mapping[str, Any] | None) -> Scenario:
-    """The scenario to run, ``overrides`` merged over its tables."""
+def load_run_scenario(scenario: str | Path | Scenario, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """The Scenario of a registered name, a TOML path or a Scenario, ``overrides`` merged over
+    its tables (ConfigError naming the scenarios for a name that is neither)."""
     if overrides is not None and not isinstance(overrides, Mapping):
         raise ConfigError("overrides", f"must be a mapping of tables, got {type(overrides).__name__}")
     if isinstance(scenario, Scenario):

@@ -8,8 +8,8 @@ from typing import Any
 
 from chmpc.core.errors import ConfigError
 from chmpc.engine.levelk import LevelKModels
-from chmpc.eval.run import with_tables
-from chmpc.scenarios import Scenario, get_definition, load_scenario, scenario_names
+from chmpc.eval.run import load_run_scenario
+from chmpc.scenarios import Scenario
 
 #: What ``scenario`` takes: a registered name, a TOML path, or a loaded Scenario.
 ScenarioLike = str | Path | Scenario
@@ -17,17 +17,8 @@ ScenarioLike = str | Path | Scenario
 
 def load(scenario: ScenarioLike, overrides: Mapping[str, Any] | None = None) -> Scenario:
     """The Scenario of a registered name, a TOML path or a Scenario, ``overrides`` merged over
-    its tables (ConfigError naming the scenarios for a name that is neither)."""
-    if overrides is not None and not isinstance(overrides, Mapping):
-        raise ConfigError("overrides", f"must be a mapping of tables, got {type(overrides).__name__}")
-    if isinstance(scenario, Scenario):
-        return with_tables(scenario, overrides) if overrides else scenario
-    if not isinstance(scenario, (str, Path)):
-        raise ConfigError("scenario", f"must be a name, a TOML path or a Scenario, got {type(scenario).__name__}")
-    text = str(scenario)
-    if text not in scenario_names() and Path(text).suffix != ".toml" and not Path(text).exists():
-        get_definition(text)  # neither a scenario nor a file: ConfigError naming the scenarios
-    return load_scenario(scenario, overrides)
+    its tables: :func:`chmpc.eval.run.load_run_scenario`, the loading ``run_scenario`` does."""
+    return load_run_scenario(scenario, overrides)
 
 
 def models_for(scenario: Scenario, models: LevelKModels | None) -> LevelKModels:
