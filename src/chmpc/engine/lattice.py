@@ -302,11 +302,24 @@ class _Builder:
             ei += e0
             for start in range(0, len(ei), _REWARD_ROWS):
                 sl = slice(start, start + _REWARD_ROWS)
-                rows = joined_rows(self.game, self.lattices[0].states[ei[sl]], self.lattices[1].states[hi[sl]])
-                store[ei[sl], hi[sl], u1[sl], u2[sl]] = np.asarray(
-                    self.game.reward(player, rows, u1[sl], u2[sl]), dtype=np.float64)
-            known[ei, hi, u1, u2] = True
+                self.reward_entries(player, ei[sl], hi[sl], u1[sl], u2[sl])
             self.entries[f"reward{player}"] += len(ei)
+
+    def reward_entries(self, player: int, e: IntArray, h: IntArray, u1: IntArray, u2: IntArray) -> None:
+        """R^player at the entries into its store; from a game that computes both players'
+        rewards in one pass (``Game.rewards`` overridden), the other's too where its store holds them."""
+        rows = joined_rows(self.game, self.lattices[0].states[e], self.lattices[1].states[h])
+        other = 3 - player
+        if type(self.game).rewards is Game.rewards or other not in self.rewards:
+            self.rewards[player][e, h, u1, u2] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
+            self.known[player][e, h, u1, u2] = True
+            return
+        both = self.game.rewards(rows, u1, u2)
+        for p, values in ((player, both[player - 1]), (other, both[other - 1])):
+            inside = (e < self.rewards[p].shape[0]) & (h < self.rewards[p].shape[1])
+            at = (e[inside], h[inside], u1[inside], u2[inside])
+            self.rewards[p][at] = np.asarray(values, dtype=np.float64)[inside]
+            self.known[p][at] = True
 
     def ego_steps(self, depth: int) -> np.ndarray:
         """What the ego's decisions read of each step on P_depth besides the policies: R^1 at
