@@ -61,9 +61,9 @@ def rss_mb() -> float:
 
 def saved_bytes(tab, t: int) -> int:  # noqa: ANN001
     """Bytes np.savez writes for pi^{2,k} (k in K) at the valid states of P_t and their rows."""
-    ok = np.logical_and.reduce([tab.policy[(2, k)].ok for k in tab.spec.levels])
+    ok = np.logical_and.reduce([tab.table(2, k).ok for k in tab.spec.levels])
     e, h = np.nonzero(ok)
-    arrays = {f"pi2_{k}": tab.policy[(2, k)].values[e, h] for k in tab.spec.levels}
+    arrays = {f"pi2_{k}": tab.table(2, k).values[e, h] for k in tab.spec.levels}
     arrays["states"] = tab.rows(e, h)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "pi2.npz"
@@ -104,8 +104,8 @@ def one(name: str, episode: int, max_states: int, n_decisions: int) -> dict:
     tab = build_lattice(sc.game, spec, starts, t, ego_steps=True)
     row |= {"build_s": time.perf_counter() - t0, "build_cpu_s": time.process_time() - c0,
             "phases": tab.cpu_seconds, "entries": tab.entries,
-            "pi2_states": tab.policy[(2, spec.levels[0])].ok.size,
-            "pi2_valid": int(np.logical_and.reduce([tab.policy[(2, k)].ok for k in spec.levels]).sum()),
+            "pi2_states": tab.table(2, spec.levels[0]).ok.size,
+            "pi2_valid": int(np.logical_and.reduce([tab.table(2, k).ok for k in spec.levels]).sum()),
             "rss_build_mb": rss_mb(), "pi2_mb": tab.nbytes(2) / 1e6, "npz_mb": saved_bytes(tab, t) / 1e6}
     t0 = time.perf_counter()
     models = lattice_models(tab)

@@ -212,6 +212,10 @@ def test_other_settings_are_the_memos_numbers(solver):
     expect = {(2, k) for k in sc.spec.levels if k > 0} | {(1, k - 1) for k in sc.spec.levels if k > 1} | {(2, 1)}
     assert expect <= set(tab.policy)
     compare(tab, LevelKModels(sc.game, sc.spec, backend=backend), rng, 6, exact=True)
+    models = lattice_models(tab, backend=backend)  # pi^{2,k} for every k in K, level 0 included
+    e, h = sample_valid(tab.table(2, sc.spec.levels[-1]), rng, 6)
+    for k in sc.spec.levels:
+        np.testing.assert_array_equal(models.policy(2, k, tab.rows(e, h)), tab.table(2, k).values[e, h])
 
 
 def closure_valid(tab: LatticeTables, ref: LevelKModels) -> dict[tuple[int, int], np.ndarray]:

@@ -9,7 +9,9 @@ data the level-k recursion needs is integer indexing, and the recursion itself (
 recursion of :mod:`chmpc.engine.levelk`, Eq. levelk_policy) runs over whole rectangles of the
 product in compiled loops (:mod:`chmpc.engine.lattice_kernels`) instead of per state. The
 players couple through the rewards R^i(x, u^1, u^2) and level 0 only, which are the game's own
-(``game.reward``, ``game.level0_policy``) called in blocks on the entries the recursion reads.
+(``game.reward``, or ``game.rewards`` for both players at once where the game gives them
+together; ``game.level0_policy``, once per distinct ``game.level0_columns`` key) called in
+blocks on the entries the recursion reads.
 
 Layers. Each per-player lattice is kept in breadth-first order, so the blocks first reached
 within d steps are a prefix [0, n_i(d)) and the product states of depth <= d a rectangle
@@ -196,9 +198,10 @@ class LatticeTables:
         return self.level0[player] if k == 0 else self.policy[(player, k)]
 
     def nbytes(self, player: int = 2) -> int:
-        """Bytes of the policy tables of ``player`` for the levels K (player 2) or all levels, with their flags."""
-        keys = [(player, k) for k in self.spec.levels] if player == 2 else [key for key in self.policy if key[0] == player]
-        return sum(self.policy[key].values.nbytes + self.policy[key].ok.nbytes for key in keys if key in self.policy)
+        """Bytes of the tables pi^{player,k} (rows and flags): k in K for player 2, every level
+        computed for player 1."""
+        levels = self.spec.levels if player == 2 else sorted({k for i, k in self.policy if i == 1})
+        return sum(self.table(player, k).values.nbytes + self.table(player, k).ok.nbytes for k in levels)
 
 
 def _block_keys(blocks: FloatArray, columns: list[int], backend: str) -> tuple[IntArray, IntArray]:

@@ -38,7 +38,7 @@ def loaded_codes(tables: LatticeTables, scope: str) -> IntArray:
     n_h = len(tables.lattices[1].states)
     found = []
     for key in keys:
-        e, h = np.nonzero(tables.policy[key].ok)
+        e, h = np.nonzero(tables.table(*key).ok)
         found.append(e * n_h + h)
     return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
 
