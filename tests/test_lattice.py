@@ -200,11 +200,13 @@ def test_tables_are_the_memos_numbers(name, backend, seed, depth, n_starts, keep
         compare(tab, LevelKModels(sc.game, sc.spec, backend="numpy"), rng, 8, exact=False)
 
 
-@pytest.mark.parametrize("solver", [{"horizon": 2, "levels": [0, 1, 3], "prior": [0.25, 0.25, 0.5]},
-                                    {"horizon": 4, "discount": 0.9, "temperature": 2.0}])
-def test_other_settings_are_the_memos_numbers(solver):
-    """N = 2 (W_{N-1} computed from the rewards), levels 0 and 3 in K, N = 4 discounted."""
-    sc = load_scenario("intersection", {"solver": solver})
+@pytest.mark.parametrize("overrides", [{"solver": {"horizon": 2, "levels": [0, 1, 3], "prior": [0.25, 0.25, 0.5]}},
+                                       {"solver": {"horizon": 4, "discount": 0.9, "temperature": 2.0}},
+                                       {"reward": {"human_comfort_weight": 0.5}}])
+def test_other_settings_are_the_memos_numbers(overrides):
+    """N = 2 (W_{N-1} computed from the rewards), levels 0 and 3 in K, N = 4 discounted, a
+    human whose reward and level 0 weigh its own acceleration."""
+    sc = load_scenario("intersection", overrides)
     rng = np.random.default_rng(9)
     starts = np.array([sc.definition.starts.sample(rng, sc)])
     backend = BACKENDS[-1]
