@@ -135,3 +135,30 @@ def test_bad_arguments_name_the_field():
         env.step(np.array([7.0, 0.0]))
     with pytest.raises(ConfigError, match="frames"):
         step_profile(0)
+
+
+@pytest.mark.parametrize("speed", [4.0, 8.0, 12.0])
+def test_a_merge_at_the_tables_section_end_misses_the_ramps_obstacle(speed):
+    """The latest merge the game allows (the lane change at x_end, half a period after the
+    command) clears merge-v0's obstacle at the ramp's end; one whose change would come past
+    the obstacle does not (the check can fail)."""
+    from chmpc.adapters.highway_env.configs import MERGE_X_OFFSET
+
+    x_end = OVERRIDES["merging"]["merge"]["x_end"] + MERGE_X_OFFSET
+    crashed = []
+    for late in (False, True):
+        env = make_env("merging")
+        env.reset(seed=0)
+        x_change = float(env.road.objects[0].position[0]) + 5.0 if late else x_end
+        ego, index = env.vehicle, ("b", "c", 2)
+        lane = env.road.network.get_lane(index)
+        s = x_change - 0.5 * speed - lane.start[0]  # the command half a period before the change
+        ego.position, ego.heading, ego.speed = lane.position(s, 0.0).astype(float), lane.heading_at(s), speed
+        ego.lane_index, ego.lane, ego.target_lane_index, ego.route = index, lane, index, None
+        env.road.vehicles = [ego]
+        env.step(np.array([0.0, 1.0]))
+        for _ in range(2):
+            env.step(np.array([0.0, 0.0]))
+        crashed.append(ego.crashed)
+        env.close()
+    assert crashed == [False, True]

@@ -16,14 +16,16 @@ the values highway-env fixes, each with its reason.
   runs from x = -210 to 250 in chmpc's frame (highway-env's 0-460 m, shifted by 210 m so its
   parallel section 230-310 m is the game's 20 < x <= 100).
 - **lane_change_at = 0.5**: highway-env's lane change is gradual (the steering controller),
-  and the car's centre crosses the marking 0.43-0.50 s after the command at the scenarios'
-  speeds (``bench/bench_highway.py --lane-change`` measures it); with the packaged 1.0 (the
+  and the car's centre crosses the marking 0.37-0.47 s after the command at 6-30 m/s (0.61 s
+  at 4 m/s; ``bench/bench_highway.py --lane-change`` measures it); with the packaged 1.0 (the
   paper's jump at the end of the step) the model believes the ego is still in its old lane for
-  the whole step, and an ego cutting back in after an overtake did so while still beside the
-  other car.
-- **The merge section's end, x_end = 90** (highway-env 300 m): ``merge-v0``'s ramp ends in an
-  obstacle whose centre is at 310 m; the ego's centre must be over the marking before its 5 m
-  body reaches the obstacle, and the crossing comes half a period after the command.
+  the whole step: 20 of 50 CH overtakes crashed with it, some cutting back in while still
+  beside the other car, none of 200 with 0.5 (``bench_highway.py --lane-change-at 1.0``).
+- **The merge section's end, x_end = 95** (highway-env 305 m): ``merge-v0``'s ramp ends in an
+  obstacle whose centre is at 310 m. A merge whose lane-change instant (half a period after the
+  command, as the model places it) is at x <= 307 m misses it at 4-12 m/s; the latest that
+  does is 307 m at 4 m/s and 310 m at 12 m/s (``bench/bench_highway.py --merge-end``), so 305 m
+  keeps 2 m in hand.
 - **Episode lengths** of highway-env's episodes: 13 s at the intersection (its ``duration``),
   40 s on the highway, 30 s at the merge.
 """
