@@ -6,7 +6,8 @@ Needs the ``highway`` extra (``pip install -e '.[highway,fast]'``). Usage (from 
     python bench/bench_highway.py --scenario merging --episodes 50          # one campaign table
     python bench/bench_highway.py --scenario all --episodes 200 --out hw.csv
     python bench/bench_highway.py --scenario intersection --density default --episodes 50
-    python bench/bench_highway.py --replay intersection:ch:17               # one episode, step by step
+    python bench/bench_highway.py --replay intersection:ch:82               # one episode, step by step
+    python bench/bench_highway.py --scenario overtaking --egos ch --lane-change-at 1.0   # the packaged instant
     python bench/bench_highway.py --lane-change                             # the marking-crossing time
     python bench/bench_highway.py --merge-end                               # the ramp obstacle's margin
     python bench/bench_highway.py --gif intersection:ch:3 --gif-every 5 --gif-scale 0.5 \
@@ -35,10 +36,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from chmpc.adapters.highway_env import SCENARIOS, make_env, run_episode  # noqa: E402
+from chmpc.adapters.highway_env import OVERRIDES, SCENARIOS, make_env, run_episode  # noqa: E402
 from chmpc.adapters.highway_env.campaign import TABLE_HEADER, run_campaign, summarize, table_row  # noqa: E402
 from chmpc.adapters.highway_env.control import CommandedVehicle  # noqa: E402
 from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
+from chmpc.gym import CHPolicy  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
               "time_to_complete", "closest_gap", "unsafe_steps", "crossing", "humans", "position_error",
@@ -46,17 +48,29 @@ CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_w
               "over_period_wall", "over_period_cpu")
 
 
-def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None) -> None:
+def policy_for(scenario: str, lane_change_at: float | None) -> CHPolicy | None:
+    """None (the adapter's tables), or the CH controller on them with another lane-change instant."""
+    if lane_change_at is None:
+        return None
+    tables = {k: dict(v) for k, v in OVERRIDES[scenario].items()}
+    tables["safety"] = {**tables.get("safety", {}), "lane_change_at": lane_change_at}
+    return CHPolicy(scenario, overrides=tables)
+
+
+def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None,
+             egos: tuple[str, ...], lane_change_at: float | None) -> None:
     started = time.perf_counter()
-    eps = run_campaign(scenario, range(seed0, seed0 + episodes), density=density,
+    policy = policy_for(scenario, lane_change_at)
+    eps = run_campaign(scenario, range(seed0, seed0 + episodes), egos=egos, density=density, policy=policy,
                        progress=lambda e: print(f"  {e.ego:8s} seed {e.seed:4d}: {'CRASH ' + str(e.crash_with) if e.crashed else 'ok'}",
                                                 file=sys.stderr) if e.crashed and e.ego == "ch" else None)
     wall = time.perf_counter() - started
-    print(f"\n### {scenario}, density {density}: seeds {seed0}..{seed0 + episodes - 1} ({wall:.0f} s)\n")
+    extra = "" if lane_change_at is None else f", lane_change_at = {lane_change_at}"
+    print(f"\n### {scenario}, density {density}{extra}: seeds {seed0}..{seed0 + episodes - 1} ({wall:.0f} s)\n")
     print(TABLE_HEADER)
-    for ego in ("ch", "idm", "constant"):
+    for ego in egos:
         print(table_row(summarize(eps, ego)))
-    s = summarize(eps, "ch")
+    s = summarize(eps, egos[0])
     if scenario == "intersection":
         print(f"\nEpisodes with a crossing car mapped as the human: {s.crossing} of {s.episodes}.")
     print(f"Load average (1, 5, 15 min) at the end: {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
@@ -64,7 +78,8 @@ def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv
     for e in eps:
         if e.ego == "ch" and e.crashed:
             print(f"CH collision: seed {e.seed}, with the {e.crash_with} ({e.crash_kind}) after {e.steps} steps; "
-                  f"replay: python bench/bench_highway.py --replay {scenario}:ch:{e.seed} --density {density}")
+                  f"replay: python bench/bench_highway.py --replay {scenario}:ch:{e.seed} --density {density}"
+                  + ("" if lane_change_at is None else f" --lane-change-at {lane_change_at}"))
     if writer is not None:
         for e in eps:
             times, cpu = np.array(e.decision_times or [0.0]), np.array(e.decision_cpu_times or [0.0])
@@ -75,9 +90,9 @@ def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv
                              "over_period_cpu": int(np.sum(cpu > 1.0))})
 
 
-def replay(spec: str, density: str) -> None:
+def replay(spec: str, density: str, lane_change_at: float | None) -> None:
     scenario, ego, seed = spec.split(":")
-    ep = run_episode(scenario, ego, int(seed), density=density)
+    ep = run_episode(scenario, ego, int(seed), density=density, policy=policy_for(scenario, lane_change_at))
     print("step | mapped row (x1, y1, v1, x2, y2, v2) | action (a, change lane)")
     for i, row in enumerate(ep.rows):
         act = ep.actions[i] if i < len(ep.actions) else ""
@@ -151,6 +166,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed0", type=int, default=0)
     ap.add_argument("--out", help="CSV file, one row per episode")
+    ap.add_argument("--egos", default="ch,idm,constant", help="comma-separated, of ch, idm, constant")
+    ap.add_argument("--lane-change-at", type=float, help="the CH tables' safety.lane_change_at (default the adapter's 0.5)")
     ap.add_argument("--replay", help="SCENARIO:EGO:SEED, one episode printed step by step")
     ap.add_argument("--lane-change", action="store_true")
     ap.add_argument("--merge-end", action="store_true")
@@ -165,7 +182,7 @@ def main() -> None:
     if args.merge_end:
         return merge_end()
     if args.replay:
-        return replay(args.replay, args.density)
+        return replay(args.replay, args.density, args.lane_change_at)
     if args.gif:
         return gif(args.gif, args.density, args.gif_out, args.gif_every, args.gif_scale)
     scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
@@ -177,7 +194,7 @@ def main() -> None:
         for sc in scenarios:
             if args.density not in DENSITIES[sc]:
                 raise SystemExit(f"--density must be one of {sorted(DENSITIES[sc])} for {sc}")
-            campaign(sc, args.density, args.episodes, args.seed0, writer)
+            campaign(sc, args.density, args.episodes, args.seed0, writer, tuple(args.egos.split(",")), args.lane_change_at)
     finally:
         if handle:
             handle.close()

@@ -16,18 +16,22 @@ import numpy as np
 
 from chmpc.adapters.highway_env.episode import EGOS, HighwayEpisode, make_policy, run_episode
 from chmpc.core.errors import ConfigError
+from chmpc.gym import CHPolicy
 
 #: The policy period [s] (highway-env's policy_frequency = 1 Hz).
 PERIOD = 1.0
 
 
 def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EGOS, density: str = "one",
-                 progress: Callable[[HighwayEpisode], None] | None = None) -> list[HighwayEpisode]:
-    """Every ego of ``egos`` on every seed (seed-major), ``progress`` called after each episode."""
+                 progress: Callable[[HighwayEpisode], None] | None = None,
+                 policy: CHPolicy | None = None) -> list[HighwayEpisode]:
+    """Every ego of ``egos`` on every seed (seed-major), ``progress`` called after each episode;
+    ``policy``: the CH controller (:func:`make_policy` by default; another to try other tables)."""
     unknown = [e for e in egos if e not in EGOS]
     if unknown:
         raise ConfigError("egos", f"must be among {list(EGOS)}, got {unknown}")
-    policy = make_policy(scenario) if "ch" in egos else None
+    if policy is None and "ch" in egos:
+        policy = make_policy(scenario)
     episodes = []
     for seed in seeds:
         for ego in egos:
