@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
+from highway_env import utils
 from highway_env.envs.common.action import ActionType
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
@@ -165,8 +166,7 @@ class IDMEgoAction(ActionType):
 
     @property
     def vehicle_class(self) -> type:
-        from highway_env import utils  # the class the environment's other cars are made of
-        return utils.class_from_path(self.env.config["other_vehicles_type"])
+        return utils.class_from_path(self.env.config["other_vehicles_type"])  # the other cars' class
 
     def act(self, action) -> None:  # noqa: ANN001
         return None

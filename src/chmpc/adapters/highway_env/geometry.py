@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from highway_env.utils import are_polygons_intersecting  # the overlap test of highway-env's own collisions
 
 from chmpc.core.game import FloatArray
 
@@ -121,8 +122,6 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> float
 def rectangles_gap(first: FloatArray, second: FloatArray) -> float:
     """The distance [m] between two convex polygons (corners in order, (4, 2) each, as
     highway-env's ``polygon()[:4]``): 0 if they overlap, else the least corner-to-edge distance."""
-    from highway_env.utils import are_polygons_intersecting  # the collision test highway-env itself uses
-
     pa, pb = np.vstack([first, first[:1]]), np.vstack([second, second[:1]])
     if are_polygons_intersecting(pa, pb, np.zeros(2), np.zeros(2))[0]:
         return 0.0
