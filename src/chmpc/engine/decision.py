@@ -195,10 +195,10 @@ def _fallback(f: FloatArray, g: FloatArray, allowed: BoolArray | None, reach: fl
     """Nothing is feasible (``reach``: the largest safety of an allowed sequence, also the
     largest any allowed Gamma reaches): the rule of ``options.fallback``, feasible=False."""
     if options.fallback == "safest_then_value":
-        exact = SolverOptions(feasibility_tol=0.0, polish=options.polish, max_sweeps=options.max_sweeps,
-                              backend=options.backend, fallback=options.fallback)
-        inner = (_solve_at_level(f, g, reach, exact) if allowed is None
-                 else _solve_allowed(f, g, allowed, reach, exact))
+        # the level keeps feasibility_tol's slack: sequences whose safety ties with ``reach`` up
+        # to rounding take part, as the lexicographic fallback's ties do
+        inner = (_solve_at_level(f, g, reach, options) if allowed is None
+                 else _solve_allowed(f, g, allowed, reach, options))
         gamma, value, safety = inner.gamma, inner.value, inner.safety
     else:
         known = FallbackInputs(survival=(g,)) if inputs is None else inputs()
