@@ -15,13 +15,17 @@ steps of 1 on the highway).
 The level-k models are memoized as a campaign worker memoizes them: by default one memo per
 scenario and variant, shared by its episodes in order (``--memo warm``), so later episodes
 reuse the states earlier ones filled in; ``--memo cold`` gives every episode a fresh memo (a
-controller that starts from nothing each time).
+controller that starts from nothing each time); ``--memo region`` reads the scenario's region
+tables (:mod:`chmpc.eval.region`: every start of the distribution, ``--table-depth`` episode
+steps; built first into ``--tables-dir`` when absent, the build's time and size printed apart)
+through a fresh memo per episode, as a campaign worker's first episode would.
 
 Usage (from the repository root)::
 
     python bench/bench_realtime.py --quick                     # 10 starts, the paper's configs
     python bench/bench_realtime.py --starts 200 --variants paper,N4,A7
     python bench/bench_realtime.py --quick --backend numpy     # without the compiled kernels
+    python bench/bench_realtime.py --memo region --tables-dir /tmp/chmpc-tables
 """
 
 from __future__ import annotations
@@ -42,7 +46,9 @@ if "--backend" in sys.argv and sys.argv[sys.argv.index("--backend") + 1:][:1] ==
 
 from chmpc import LevelKModels, run_scenario  # noqa: E402
 from chmpc.engine.backend import AVAILABLE as NUMBA  # noqa: E402
+from chmpc.engine.tables import default_cache_dir  # noqa: E402
 from chmpc.eval.campaign import episode_seeds  # noqa: E402
+from chmpc.eval.region import build_region, open_region, region_depth  # noqa: E402
 from chmpc.scenarios import PAPER_SCENARIOS, load_scenario  # noqa: E402
 
 VARIANTS = {
@@ -64,6 +70,7 @@ class Row:
     seconds: float
     cpu_seconds: float
     rss_mb: float
+    build: str = "-"
 
 
 def stats(ms: list[float]) -> tuple[float, float, float]:
@@ -71,8 +78,15 @@ def stats(ms: list[float]) -> tuple[float, float, float]:
     return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
 
 
-def measure(name: str, variant: str, starts: int, humans: tuple[str, ...], root: int, memo: str) -> Row:
+def measure(name: str, variant: str, starts: int, humans: tuple[str, ...], root: int, memo: str,
+            tables_dir: Path | None = None, table_depth: int | None = None) -> Row:
     scenario = load_scenario(name, VARIANTS[variant](name))
+    build = "-"
+    if memo == "region":
+        made = build_region(scenario, tables_dir, table_depth)
+        build = (f"D={region_depth(scenario, table_depth)}: {made.cpu_seconds:.0f} CPU s, " if made.built
+                 else f"D={region_depth(scenario, table_depth)}: found, ") + f"{made.info.nbytes / 1e6:.0f} MB"
+        store = open_region(scenario, tables_dir, table_depth)
     models = LevelKModels(scenario.game, scenario.spec)
     steps, firsts = [], []
     began, began_cpu = time.perf_counter(), time.process_time()
@@ -81,6 +95,8 @@ def measure(name: str, variant: str, starts: int, humans: tuple[str, ...], root:
         for human in humans:
             if memo == "cold":
                 models = LevelKModels(scenario.game, scenario.spec)
+            elif memo == "region":
+                models = LevelKModels(scenario.game, scenario.spec, store=store)
             run = run_scenario(scenario, ego="ch", human=human, start="sample", seed=int(seed), models=models)
             ms = [1000.0 * t for t in run.trace.decision_times]
             steps += ms
@@ -88,17 +104,17 @@ def measure(name: str, variant: str, starts: int, humans: tuple[str, ...], root:
             episodes += 1
     seconds, cpu = time.perf_counter() - began, time.process_time() - began_cpu
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return Row(name, variant, episodes, len(steps), stats(steps), stats(firsts), seconds, cpu, rss)
+    return Row(name, variant, episodes, len(steps), stats(steps), stats(firsts), seconds, cpu, rss, build)
 
 
 def table(rows: list[Row]) -> str:
     lines = ["| scenario | variant | episodes | decisions | per step ms median / p99 / max "
-             "| first decision ms median / p99 / max | wall s | CPU s | RSS MB |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| first decision ms median / p99 / max | wall s | CPU s | RSS MB | region tables |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         fmt = lambda t: " / ".join(f"{v:.1f}" for v in t)  # noqa: E731
         lines.append(f"| {r.scenario} | {r.variant} | {r.episodes} | {r.decisions} | {fmt(r.step_ms)} "
-                     f"| {fmt(r.first_ms)} | {r.seconds:.1f} | {r.cpu_seconds:.1f} | {r.rss_mb:.0f} |")
+                     f"| {fmt(r.first_ms)} | {r.seconds:.1f} | {r.cpu_seconds:.1f} | {r.rss_mb:.0f} | {r.build} |")
     return "\n".join(lines)
 
 
@@ -110,7 +126,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="10 starts")
     ap.add_argument("--humans", default="1,2")
     ap.add_argument("--root", type=int, default=0, help="root seed of the starts")
-    ap.add_argument("--memo", choices=("warm", "cold"), default="warm")
+    ap.add_argument("--memo", choices=("warm", "cold", "region"), default="warm")
+    ap.add_argument("--tables-dir", type=Path, default=None, help="region tables' cache (--memo region)")
+    ap.add_argument("--table-depth", type=int, default=None, help="episode steps they cover (default: the scenario's)")
     ap.add_argument("--backend", choices=("auto", "numpy"), default="auto",
                     help="numpy: hide numba (run the numpy kernels)")
     args = ap.parse_args()
@@ -120,7 +138,8 @@ def main() -> None:
     rows = []
     for name in args.scenarios.split(","):
         for variant in args.variants.split(","):
-            rows.append(measure(name, variant, starts, tuple(args.humans.split(",")), args.root, args.memo))
+            rows.append(measure(name, variant, starts, tuple(args.humans.split(",")), args.root, args.memo,
+                                args.tables_dir or default_cache_dir(), args.table_depth))
             print(table(rows[-1:]).splitlines()[-1], flush=True)
     print()
     print(table(rows))

@@ -385,7 +385,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2-episode campaign, CH and level-0 egos against a level-2 human, made by ``chmpc eval``."""
     out = tmp_path_factory.mktemp("campaign") / "intersection"
     result = invoke("eval", "intersection", "--egos", "ch,level0", "--humans", "2", "--episodes", 2,
-                    "--workers", 1, "--out", out)
+                    "--workers", 1, "--no-tables", "--out", out)
     assert result.exit_code == 0, result.stderr
     return out
 

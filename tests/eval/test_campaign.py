@@ -285,7 +285,7 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: tuple[str, .
 
 def test_cli_runs_and_resumes_a_campaign(tmp_path: Path) -> None:
     args = ("intersection", "--egos", "levelk-2", "--humans", "1", "--episodes", 2, "--workers", 1,
-            "--out", tmp_path / "cli")
+            "--no-tables", "--out", tmp_path / "cli")
     first = invoke("eval", *args)
     assert first.exit_code == 0, first.stderr
     assert "| levelk-2 | 1 | 2 |" in first.stdout and "2 episodes run" in first.stdout

@@ -89,7 +89,7 @@ def test_robustness_command(following: ModuleType, tmp_path: Path) -> None:
 def test_eval_command(following: ModuleType, tmp_path: Path) -> None:
     out = tmp_path / "campaign"
     run_ok("eval", "following", "--egos", "ch,levelk-2", "--humans", "1,2", "--episodes", 2,
-           "--workers", 1, "--out", out)
+           "--workers", 1, "--no-tables", "--out", out)
     with open(out / "episodes.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 8 and {r["scenario"] for r in rows} == {"following"}

@@ -10,10 +10,13 @@ from pathlib import Path
 import click
 
 from chmpc.cli.common import main, user_errors
+from chmpc.engine.tables import default_cache_dir
 from chmpc.eval.backends import BACKENDS
 from chmpc.eval.campaign import DEFAULT_BATCH_SIZE, CampaignResult, CampaignSpec, run_campaign
 from chmpc.eval.egos import parse_egos
 from chmpc.eval.humans import parse_humans
+from chmpc.eval.region import region_unsupported
+from chmpc.scenarios import get_definition, load_scenario
 
 DEFAULT_OUT = Path("eval-out")
 
@@ -27,12 +30,27 @@ def default_workers() -> int:
 
 
 def build_spec(scenario: str, egos: str, humans: str, episodes: int, workers: int | None, backend: str,
-               out: Path | None, seed: int, batch_size: int) -> CampaignSpec:
+               out: Path | None, seed: int, batch_size: int, tables: Path | None = None,
+               table_depth: int | None = None) -> CampaignSpec:
     """The campaign the options describe (bad values raise ConfigError naming the option)."""
     return CampaignSpec(scenario=scenario, egos=parse_egos(egos), humans=parse_humans(humans),
                         episodes=episodes, seed=seed, workers=default_workers() if workers is None else workers,
                         backend=backend, out=out if out is not None else DEFAULT_OUT / scenario,
-                        batch_size=batch_size)
+                        batch_size=batch_size, tables=tables, table_depth=table_depth)
+
+
+def tables_directory(scenario: str, use: bool, tables_dir: Path | None) -> Path | None:
+    """Where the campaign's region tables live, or None: not asked for, or the scenario has
+    none (its game is not factored or its starts are not enumerable; said on stderr: the
+    records are the same, only computed more slowly)."""
+    if not use:
+        return None
+    get_definition(scenario)  # ConfigError naming the registered scenarios
+    reason = region_unsupported(load_scenario(scenario))
+    if reason is not None:
+        click.echo(f"no region tables for {scenario}: {reason}; the models are computed on the spot", err=True)
+        return None
+    return tables_dir if tables_dir is not None else default_cache_dir()
 
 
 def report(result: CampaignResult, seconds: float) -> None:
@@ -60,8 +78,16 @@ def report(result: CampaignResult, seconds: float) -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed.")
 @click.option("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, show_default=True,
               help="Episodes per task of a worker.")
+@click.option("--tables/--no-tables", default=True, show_default=True,
+              help="Read the level-k models from the scenario's region tables (built on first use, "
+                   "cached on disk, shared by the workers); the records are the same either way.")
+@click.option("--tables-dir", type=click.Path(path_type=Path), default=None,
+              help="The tables' cache directory (default: $XDG_CACHE_HOME/chmpc).")
+@click.option("--table-depth", type=int, default=None,
+              help="Episode steps the tables cover (default: the scenario's); later steps are computed on the spot.")
 def eval_command(scenario: str, egos: str, humans: str, episodes: int, workers: int | None, backend: str,
-                 out: Path | None, seed: int, batch_size: int) -> None:
+                 out: Path | None, seed: int, batch_size: int, tables: bool, tables_dir: Path | None,
+                 table_depth: int | None) -> None:
     """Run every ego against every human in SCENARIO, EPISODES times each, from seeded starts.
 
     Writes episodes.csv (one row per episode, appended as they finish), summary.md and
@@ -70,7 +96,9 @@ def eval_command(scenario: str, egos: str, humans: str, episodes: int, workers: 
     rerun with the same arguments runs only the missing episodes.
     """
     with user_errors("campaign"):
-        spec = build_spec(scenario, egos, humans, episodes, workers, backend, out, seed, batch_size)
+        directory = tables_directory(scenario, tables, tables_dir)
+        spec = build_spec(scenario, egos, humans, episodes, workers, backend, out, seed, batch_size,
+                          directory, table_depth)
     began = time.perf_counter()
     with user_errors("campaign"):
         result = run_campaign(spec, progress=True)

@@ -8,10 +8,15 @@ makes large lattices (the driving scenarios) and small tables (tabular games) th
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from chmpc.core.game import BoolArray, FloatArray, Game, IntArray, level0_columns_problem
 from chmpc.engine.intern import StateIndex
+
+if TYPE_CHECKING:  # the store reads lattices, which read the models, which read this module
+    from chmpc.engine.lattice_store import LatticeStore
 
 
 def distinct_ids(values: IntArray, bound: int) -> IntArray:
@@ -81,9 +86,13 @@ class GameGraph:
     per distinct value of the columns it reads (:meth:`Game.level0_columns`).
     """
 
-    def __init__(self, game: Game, backend: str = "auto") -> None:
-        """``backend``: the state index's ("auto", "numba" or "numpy": :class:`StateIndex`)."""
+    def __init__(self, game: Game, backend: str = "auto", store: LatticeStore | None = None) -> None:
+        """``backend``: the state index's ("auto", "numba" or "numpy": :class:`StateIndex`);
+        ``store``: a :class:`~chmpc.engine.lattice_store.LatticeStore` whose ego step data (R^1
+        and step safety) fills each new state that lies in its region."""
         self.game = game
+        self._store = store
+        self._codes = GrowingRows((2,), np.int64)  # each state's (e, h) in the store, -1: none
         self.n_actions: tuple[int, int] = tuple(int(a) for a in game.n_actions)  # type: ignore[assignment]
         a1, a2 = self.n_actions
         self._dim = int(game.state_dim)
@@ -189,6 +198,24 @@ class GameGraph:
         self._known_r2.extend(np.zeros((n, a1, a2), dtype=np.bool_))
         self._pi0[1].extend(np.zeros((n, a1)))
         self._pi0[2].extend(np.zeros((n, a2)))
+        if self._store is not None:
+            self._fill_from_store(self.n_states - n, rows)
+
+    def _fill_from_store(self, first: int, rows: FloatArray) -> None:
+        """R^1 and the step safety of new states (ids first, first + 1, ...) where the store
+        holds them: the numbers the game would give, bit for bit."""
+        e, h = self._store.locate(rows)  # type: ignore[union-attr]
+        self._codes.extend(np.stack([e, h], axis=1))
+        r1, safe, found = self._store.ego_steps_at(e, h)  # type: ignore[union-attr]
+        if not found.any():
+            return
+        ids = first + np.flatnonzero(found)
+        self._r1.view[ids] = r1[found]
+        self._known_r1.view[ids] = True
+        self._has_r1.view[ids] = True
+        if self.game.time_invariant_safety:  # the store's flags are X's, the same at every t
+            flags = self._safe_store(-1)
+            flags.view[ids] = safe[found]
 
     # -- one-step data, each computed lazily for the ids that need it ---------------------
     def _todo(self, done: GrowingRows, ids: IntArray) -> IntArray:
@@ -293,13 +320,8 @@ class GameGraph:
 
     def step_safe(self, ids: IntArray, t: int) -> BoolArray:
         """Whether each step (x, u1, u2) taken at time t stays safe, shape (M, |U^1|, |U^2|)."""
-        key = -1 if self.game.time_invariant_safety else int(t)
         a1, a2 = self.n_actions
-        store = self._safe.get(key)
-        if store is None:
-            store = self._safe[key] = GrowingRows((a1, a2), np.int8)
-        if store.n < self.n_states:  # unknown: -1
-            store.extend(np.full((self.n_states - store.n, a1, a2), -1, dtype=np.int8))
+        store = self._safe_store(-1 if self.game.time_invariant_safety else int(t))
         ids = np.asarray(ids, dtype=np.int64)
         got = store.view[ids]
         unknown = got[:, 0, 0] < 0  # a row is filled whole or not at all
@@ -313,3 +335,23 @@ class GameGraph:
             store.view[missing] = ok.reshape(m, a1, a2).astype(np.int8)
             got = store.view[ids]
         return got.astype(np.bool_)
+
+    @property
+    def store(self) -> LatticeStore | None:
+        """The store whose data fills new states, if any."""
+        return self._store
+
+    def store_codes(self, ids: IntArray) -> tuple[IntArray, IntArray]:
+        """(e, h) of each id's state in the store's lattices (-1 where it has none); only with a store."""
+        codes = self._codes.view[ids]
+        return codes[:, 0], codes[:, 1]
+
+    def _safe_store(self, key: int) -> GrowingRows:
+        """The step-safety flags of time ``key`` (-1: every time), one row per state (-1: unknown)."""
+        a1, a2 = self.n_actions
+        store = self._safe.get(key)
+        if store is None:
+            store = self._safe[key] = GrowingRows((a1, a2), np.int8)
+        if store.n < self.n_states:
+            store.extend(np.full((self.n_states - store.n, a1, a2), -1, dtype=np.int8))
+        return store

@@ -23,12 +23,17 @@ and rewards never computed (exact), and the last step computes no successors at 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from chmpc.core.game import FloatArray, Game, GameSpec, IntArray
 from chmpc.engine import levelk_kernels as kernels
 from chmpc.engine.backend import use_compiled
 from chmpc.engine.graph import GameGraph, GrowingRows, distinct_ids
+
+if TYPE_CHECKING:  # the store reads lattices, which read this module
+    from chmpc.engine.lattice_store import LatticeStore
 
 #: Largest number of floats one batch of the W recursion may hold at once.
 _CHUNK_FLOATS = 4_000_000
@@ -79,12 +84,18 @@ class LevelKModels:
     """
 
     def __init__(self, game: Game, spec: GameSpec, graph: GameGraph | None = None,
-                 backend: str = "auto") -> None:
+                 backend: str = "auto", store: LatticeStore | None = None) -> None:
         """``backend``: "auto" (the compiled loops of :mod:`chmpc.engine.levelk_kernels` and of the
-        graph's state index when numba is installed), "numba" or "numpy" (the references)."""
+        graph's state index when numba is installed), "numba" or "numpy" (the references).
+        ``store``: a :class:`~chmpc.engine.lattice_store.LatticeStore` of this game and spec:
+        its models (and, for a graph made here, the ego's step data) fill the memo at the
+        states of its region before anything is computed there."""
+        if store is not None and (store.game is not game or store.spec != spec):
+            raise ValueError("the store was opened for another game or spec")
         self.game = game
         self.spec = spec
-        self.graph = graph if graph is not None else GameGraph(game, backend)
+        self._store = store
+        self.graph = graph if graph is not None else GameGraph(game, backend, store)
         compiled = use_compiled(backend)
         self._last_step = kernels.last_step_compiled if compiled else kernels.last_step_numpy
         self._step = kernels.step_compiled if compiled else kernels.step_numpy
@@ -158,12 +169,28 @@ class LevelKModels:
         if pol is None:
             pol = self._policy[(player, k)] = _MemoRows(a_own)
         todo = pol.missing(ids)
+        if len(todo) and self._store is not None and (player, k) in self._store.models:
+            todo = self._fill_from_store(player, k, todo)
         if len(todo) == 0:
             return
         w_full = self._w_compute(player, k, self.spec.horizon, todo)
         q = w_full.reshape(len(todo), a_own, -1).max(axis=2)
         self._q.setdefault((player, k), _MemoRows(a_own)).store(todo, q)
         pol.store(todo, softmax(q, self.spec.temperature))
+
+    def _fill_from_store(self, player: int, k: int, todo: IntArray) -> IntArray:
+        """Memoize Q^{player,k} and pi^{player,k} = softmax(Q / temperature) at the ids the
+        store holds; returns the ids still to compute."""
+        if self.graph.store is self._store:  # located once, when the graph interned the state
+            q, found = self._store.q_at(player, k, *self.graph.store_codes(todo))  # type: ignore[union-attr]
+        else:
+            q, found = self._store.q_rows(player, k, self.graph.rows(todo))  # type: ignore[union-attr]
+        if found.any():
+            got = todo[found]
+            a_own = self.graph.n_actions[player - 1]
+            self._q.setdefault((player, k), _MemoRows(a_own)).store(got, q[found])
+            self._policy[(player, k)].store(got, softmax(q[found], self.spec.temperature))
+        return todo[~found]
 
     def step_terms_ids(self, levels: tuple[int, ...], ids: IntArray, lev: IntArray, t: int) -> FloatArray:
         """The one-step terms of Props. 1 and 2 at (x, k) = (ids[i], levels[lev[i]]), memoized per

@@ -24,6 +24,7 @@ as a RuntimeError carrying the worker's traceback.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import queue
@@ -31,6 +32,7 @@ import signal
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from chmpc.core.errors import ConfigError
@@ -89,11 +91,13 @@ class Runner:
     from_row: Callable[[dict[str, str]], Any]
 
 
-def default_runner() -> Runner:
-    """The real episodes of :mod:`chmpc.eval.episode`."""
+def default_runner(tables: Path | None = None, table_depth: int | None = None) -> Runner:
+    """The real episodes of :mod:`chmpc.eval.episode`, each worker's models reading the region
+    tables in ``tables`` when given (:class:`chmpc.eval.episode.ModelCache`)."""
     from chmpc.eval.episode import EpisodeRecord, ModelCache, run_record
 
-    return Runner(record=run_record, new_cache=ModelCache, from_row=EpisodeRecord.from_row)
+    cache = ModelCache if tables is None else functools.partial(ModelCache, tables=tables, table_depth=table_depth)
+    return Runner(record=run_record, new_cache=cache, from_row=EpisodeRecord.from_row)
 
 
 def run_batch(batch: Batch, runner: Runner, cache: Any = None) -> list[Any]:

@@ -31,6 +31,7 @@ import dataclasses
 import importlib.util
 import json
 import os
+import sys
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,7 @@ from chmpc.eval.backends import BACKENDS, Batch, EpisodeTask, Runner, default_ru
 from chmpc.eval.egos import ego_learns, make_ego, parse_egos
 from chmpc.eval.episode import pair_defined
 from chmpc.eval.humans import human_true_level, parse_humans
+from chmpc.eval.region import RegionBuild, build_region, region_depth
 from chmpc.eval.summary import CampaignSummary, summarize
 from chmpc.engine.levelk import LevelKModels
 from chmpc.core.jsonio import json_ready
@@ -88,7 +90,10 @@ class CampaignSpec:
     ``episodes`` per (ego, human) cell; ``seed`` the root of every episode seed;
     ``workers`` parallel workers (1: serial, in this process); ``backend`` one of
     :data:`chmpc.eval.backends.BACKENDS`; ``out`` the campaign directory; ``batch_size``
-    episodes per task of a worker.
+    episodes per task of a worker; ``tables`` a cache directory of region tables
+    (:mod:`chmpc.eval.region`, built there before the episodes start when absent) that every
+    worker reads through memory maps, or None (models computed on the spot: the same records,
+    only slower); ``table_depth`` the episode steps they cover (default: the scenario's).
     """
 
     scenario: str
@@ -100,6 +105,8 @@ class CampaignSpec:
     backend: str = "process"
     out: Path = Path("eval-out")
     batch_size: int = DEFAULT_BATCH_SIZE
+    tables: Path | None = None
+    table_depth: int | None = None
 
     def __post_init__(self) -> None:
         get_definition(self.scenario)  # ConfigError naming the registered scenarios
@@ -115,6 +122,10 @@ class CampaignSpec:
         if self.backend == "ray" and importlib.util.find_spec("ray") is None:
             raise ConfigError("backend", "ray is not installed; install it with: pip install 'chmpc[ray]'")
         object.__setattr__(self, "out", Path(self.out))
+        if self.tables is not None:
+            object.__setattr__(self, "tables", Path(self.tables))
+        if self.table_depth is not None and not (is_int(self.table_depth) and self.table_depth >= 0):
+            raise ConfigError("table_depth", f"must be an integer >= 0, got {self.table_depth!r}")
         if not self.cells:
             raise ConfigError("egos", f"no ego of {list(self.egos)} is defined against a human of {list(self.humans)}")
 
@@ -144,6 +155,7 @@ class CampaignSpec:
 
     def to_json(self) -> dict[str, Any]:
         return {"format": FORMAT, **self.identity(), "workers": self.workers, "backend": self.backend,
+                "tables": None if self.tables is None else str(self.tables), "table_depth": self.table_depth,
                 "batch_size": self.batch_size}
 
 
@@ -339,8 +351,11 @@ def run_campaign(spec: CampaignSpec, runner: Runner | None = None, *, progress: 
     ``runner`` defaults to the real episodes (:func:`chmpc.eval.backends.default_runner`);
     ``progress`` shows a progress bar with an ETA on stderr.
     """
-    runner = runner or default_runner()
     check_directory(spec)
+    if runner is None:
+        runner = default_runner(spec.tables, spec.table_depth)
+        if spec.tables is not None:  # once here, before any worker opens it
+            prepare_region(spec, progress)
     done = load_records(spec, runner)
     tasks = pending_tasks(spec, done)
     ran = sum(run_pending(spec, runner, make_batches(spec.scenario, tasks, spec.batch_size), len(done), progress))
@@ -353,6 +368,20 @@ def run_campaign(spec: CampaignSpec, runner: Runner | None = None, *, progress: 
                         identifiable_cells(spec))
     files = write_outputs(spec, summary)
     return CampaignResult(spec, summary, ordered, resumed=len(done), ran=ran, files=files)
+
+
+def prepare_region(spec: CampaignSpec, progress: bool) -> RegionBuild:
+    """The campaign's region tables, built into ``spec.tables`` when absent (a message on
+    stderr with ``progress``, the build can take minutes)."""
+    scenario = load_scenario(spec.scenario)
+    if progress:
+        tqdm.write(f"region tables of {spec.scenario} (D = {region_depth(scenario, spec.table_depth)}) "
+                   f"in {spec.tables} ...", file=sys.stderr)
+    build = build_region(scenario, spec.tables, spec.table_depth)  # type: ignore[arg-type]
+    if progress:
+        how = f"built in {build.seconds:.1f} s" if build.built else "found"
+        tqdm.write(f"region tables {how}: {build.info.nbytes / 1e6:.0f} MB, {build.starts} starts", file=sys.stderr)
+    return build
 
 
 def write_outputs(spec: CampaignSpec, summary: CampaignSummary) -> dict[str, Path]:

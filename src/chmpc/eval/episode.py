@@ -39,6 +39,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,7 @@ from chmpc.eval.humans import (HUMAN_NAMES, canonical_human, check_variant, huma
                                load_variant, make_human)
 from chmpc.core.game import BoolArray, FloatArray, Game
 from chmpc.engine.levelk import LevelKModels
+from chmpc.eval.region import region_models
 from chmpc.engine.simulate import run_episode
 from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
 from chmpc.core.validation import is_int, is_real, require
@@ -69,10 +71,16 @@ class ModelCache:
     worker near 2.5 GB.
     """
 
-    def __init__(self, max_states: int | None = 1_500_000) -> None:
+    def __init__(self, max_states: int | None = 1_500_000, tables: str | Path | None = None,
+                 table_depth: int | None = None) -> None:
+        """``tables``: a cache directory of region tables (:mod:`chmpc.eval.region`, built there
+        on first use) that the packaged models read; None: every model computed on the spot.
+        ``table_depth``: the episode steps they cover (default: the scenario's)."""
         if max_states is not None and max_states < 1:
             raise ConfigError("max_states", f"must be >= 1 or None, got {max_states}")
         self.max_states = max_states
+        self.tables = None if tables is None else Path(tables)
+        self.table_depth = table_depth
         self._scenarios: dict[tuple[str, str], Scenario] = {}
         self._models: dict[tuple[str, str], LevelKModels] = {}
 
@@ -90,7 +98,10 @@ class ModelCache:
         key = _cache_key(name, variant)
         if key not in self._models:
             scenario = self.scenario(name, variant)
-            self._models[key] = LevelKModels(scenario.game, scenario.spec)
+            if self.tables is not None and key[1] == "default":  # a variant's game is another game
+                self._models[key] = region_models(scenario, self.tables, self.table_depth)
+            else:
+                self._models[key] = LevelKModels(scenario.game, scenario.spec)
         return self._models[key]
 
     def get(self, scenario: str, variant: str = "default") -> tuple[Scenario, LevelKModels]:

@@ -91,10 +91,16 @@ class ScenarioDef:
     comparisons: tuple[LevelComparison, ...] = ()
     checks: tuple[OutcomeCheck, ...] = ()
     gap_leader: LeaderRule | None = None
+    #: The episode steps D the campaign's region tables cover (:mod:`chmpc.eval.region`):
+    #: pi^{2,k} on every state D + N - 1 steps from a start of ``starts``; a decision past
+    #: them is computed on the spot.
+    region_depth: int = 6
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("-", "").replace("_", "").isalnum():
             raise ConfigError("scenario.name", f"must be a non-empty word, got {self.name!r}")
+        if not (isinstance(self.region_depth, int) and self.region_depth >= 0):
+            raise ConfigError("scenario.region_depth", f"must be an integer >= 0, got {self.region_depth!r}")
         if ":" not in self.road_drawer:
             raise ConfigError("scenario.road_drawer", f"must be 'module:attribute', got {self.road_drawer!r}")
         for level in self.claims:

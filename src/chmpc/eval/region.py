@@ -1,0 +1,103 @@
+"""The level-k models over a scenario's whole start region, built once per configuration.
+
+A scenario's campaign starts (``definition.starts``) are finitely many lattice states
+(:meth:`~chmpc.scenarios.starts.StartDistribution.support`), so every state an episode of D
+steps can visit, and the N - 1 steps the ego predicts beyond it, is one finite region. The
+region's tables (:func:`chmpc.engine.lattice.build_lattice` from all the starts, saved by
+:func:`chmpc.engine.lattice_store.save_store`) are built on first use and cached on disk
+under a key of the configuration (the game's config, the model settings, the start
+distribution, D and the package version: a changed scenario never reads stale numbers).
+Models opened on them (:func:`region_models`) read every decision's numbers from memory maps
+shared by all the processes that open them; past D they compute on the spot, exactly.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.factored import FactoredGame
+from chmpc.core.validation import is_int
+from chmpc.engine.lattice import build_lattice
+from chmpc.engine.lattice_store import FORMAT, LatticeStore, StoreInfo, save_store
+from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.tables import fingerprint
+from chmpc.scenarios import Scenario
+
+
+@dataclass(frozen=True)
+class RegionBuild:
+    """A region's tables as built (or found): the store's info, the starts, the build's wall
+    and CPU seconds (0 when read from the cache) and whether it was built now."""
+
+    info: StoreInfo
+    starts: int
+    seconds: float
+    cpu_seconds: float
+    built: bool
+
+
+def region_unsupported(scenario: Scenario) -> str | None:
+    """Why the scenario can have no region tables (None: it can): its game must be factored
+    (:class:`~chmpc.core.factored.FactoredGame`) and its start distribution enumerable."""
+    if not isinstance(scenario.game, FactoredGame):
+        return "its game is not a FactoredGame"
+    try:
+        scenario.definition.starts.support(scenario)
+    except NotImplementedError:
+        return "its start distribution does not enumerate its starts (StartDistribution.support)"
+    return None
+
+
+def region_depth(scenario: Scenario, depth: int | None = None) -> int:
+    """D: ``depth``, or the scenario's default (``definition.region_depth``)."""
+    depth = scenario.definition.region_depth if depth is None else depth
+    if not (is_int(depth) and depth >= 0):
+        raise ConfigError("table_depth", f"must be an integer >= 0, got {depth!r}")
+    return int(depth)
+
+
+def region_directory(scenario: Scenario, cache_dir: str | Path, depth: int | None = None) -> Path:
+    """Where the region's store lives: ``cache_dir / "{name}-region-{key}"``."""
+    return Path(cache_dir) / f"{scenario.name}-region-{region_key(scenario, depth)}"
+
+
+def region_key(scenario: Scenario, depth: int | None = None) -> str:
+    """The store's key (module docstring)."""
+    d = region_depth(scenario, depth)
+    return fingerprint((scenario.config, repr(scenario.definition.starts), d, FORMAT, "region"), scenario.spec)
+
+
+def build_region(scenario: Scenario, cache_dir: str | Path, depth: int | None = None) -> RegionBuild:
+    """The region's store: found in ``cache_dir``, or built from every start and saved."""
+    directory = region_directory(scenario, cache_dir, depth)
+    starts = scenario.definition.starts.support(scenario)
+    if (directory / "meta.json").is_file():
+        return RegionBuild(open_region(scenario, cache_dir, depth).info(), len(starts), 0.0, 0.0, False)
+    t = region_depth(scenario, depth) + scenario.spec.horizon - 1
+    wall, cpu = time.perf_counter(), time.process_time()
+    tables = build_lattice(scenario.game, scenario.spec, np.asarray(starts), t, ego_steps=True)
+    info = save_store(tables, directory, region_key(scenario, depth))
+    return RegionBuild(info, len(starts), time.perf_counter() - wall, time.process_time() - cpu, True)
+
+
+def open_region(scenario: Scenario, cache_dir: str | Path, depth: int | None = None) -> LatticeStore:
+    """The region's store as memory maps (ConfigError when it was not built)."""
+    directory = region_directory(scenario, cache_dir, depth)
+    return LatticeStore(directory, scenario.game, scenario.spec, key=region_key(scenario, depth))
+
+
+def region_models(scenario: Scenario, cache_dir: str | Path, depth: int | None = None,
+                  backend: str = "auto") -> LevelKModels:
+    """Models of the scenario reading its region's store (built first if absent)."""
+    build_region(scenario, cache_dir, depth)
+    return LevelKModels(scenario.game, scenario.spec, backend=backend,
+                        store=open_region(scenario, cache_dir, depth))
+
+
+__all__ = ("RegionBuild", "build_region", "open_region", "region_depth", "region_directory", "region_key",
+           "region_models", "region_unsupported")

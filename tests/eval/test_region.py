@@ -1,0 +1,85 @@
+"""A scenario's region tables (:mod:`chmpc.eval.region`) and the campaigns that read them.
+
+- built once into the cache directory and found again under the same key; another depth or
+  another configuration is another key (never stale numbers);
+- a campaign reading the tables writes the same records, row for row except the timings, as
+  one computing every model on the spot, on one worker and on two processes;
+- a scenario that cannot have tables is named with the reason, on the CLI too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from chmpc.cli import main
+from chmpc.eval.campaign import CampaignSpec, run_campaign
+from chmpc.eval.episode import ModelCache
+from chmpc.eval.run import load_run_scenario
+from chmpc.eval.region import build_region, region_directory, region_key, region_unsupported
+from chmpc.scenarios import load_scenario
+
+NAME = "overtaking"  # the quickest region to build (84 starts)
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("tables")
+    first = build_region(load_scenario(NAME), directory, 0)
+    assert first.built and first.info.nbytes > 0 and first.starts == 84
+    return directory
+
+
+def test_a_region_is_built_once_and_found_under_its_key(cache_dir):
+    sc = load_scenario(NAME)
+    again = build_region(sc, cache_dir, 0)
+    assert not again.built and again.seconds == 0.0
+    assert region_directory(sc, cache_dir, 0).is_dir()
+    assert region_key(sc, 0) != region_key(sc, 1)
+    other = load_run_scenario(NAME, {"reward": {"collision_penalty": 50.0}})
+    assert region_key(other, 0) != region_key(sc, 0)
+    hotter = dataclasses.replace(sc, spec=dataclasses.replace(sc.spec, temperature=2 * sc.spec.temperature))
+    assert region_key(hotter, 0) != region_key(sc, 0)
+
+
+def _rows(result):
+    return [{k: v for k, v in r.to_row().items() if k != "decision_times_ms"} for r in result.records]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_campaign_on_the_tables_writes_the_same_records(cache_dir, tmp_path, workers):
+    base = CampaignSpec(scenario=NAME, egos=("ch", "oracle"), humans=("1", "2"), episodes=2, seed=3,
+                        out=tmp_path / "cold", workers=1)
+    cold = run_campaign(base)
+    warm = run_campaign(dataclasses.replace(base, out=tmp_path / "warm", tables=cache_dir, table_depth=0,
+                                            workers=workers))
+    assert _rows(warm) == _rows(cold)
+    assert any(r.decision_times_ms for r in warm.records)
+
+
+def test_the_model_cache_reads_the_store_for_the_packaged_game_only(cache_dir):
+    cache = ModelCache(tables=cache_dir, table_depth=0)
+    assert cache.models(NAME)._store is not None
+    assert cache.models(NAME, "cold")._store is None  # a variant is another game
+
+
+def test_a_scenario_without_tables_is_named(tmp_path):
+    sc = load_scenario(NAME)
+    assert region_unsupported(sc) is None
+    not_factored = dataclasses.replace(sc, game=object())
+    assert "FactoredGame" in region_unsupported(not_factored)
+
+
+def test_the_cli_reads_the_tables(cache_dir, tmp_path):
+    from click.testing import CliRunner
+
+    result = CliRunner().invoke(main, ["eval", NAME, "--egos", "ch", "--humans", "2", "--episodes", "1",
+                                       "--workers", "1", "--out", str(tmp_path / "cli"),
+                                       "--tables-dir", str(cache_dir), "--table-depth", "0"])
+    assert result.exit_code == 0, result.output
+    assert "region tables found" in result.output
+    bad = CliRunner().invoke(main, ["eval", NAME, "--egos", "ch", "--humans", "2", "--episodes", "1",
+                                    "--out", str(tmp_path / "bad"), "--tables-dir", str(cache_dir),
+                                    "--table-depth", "-1"])
+    assert bad.exit_code == 2 and "table_depth" in bad.output
