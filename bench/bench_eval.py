@@ -9,6 +9,11 @@ workers repeated (and, against the wall clock, how far a busy machine slowed the
 checks that every worker count produced the same records (up to the measured decision
 times), as the campaign's seeding promises.
 
+``--modes`` runs the campaign with the models computed on the spot (``cold``, the reference
+engine) and/or read from the scenario's region tables (``tables``: :mod:`chmpc.eval.region`,
+built into ``--tables-dir`` first when absent, the build timed apart and not counted in the
+campaign's seconds); every run must give the same records.
+
 Every worker keeps its own model cache, and the level-k models memoized for one start serve
 the next ones too, so each worker repeats much of the others' warm-up: on short campaigns
 the CPU seconds grow with the worker count and the speed-up stays well below it.
@@ -18,6 +23,7 @@ Usage (from the repository root)::
     python bench/bench_eval.py                                   # ~3-4 minutes on 2 cores
     python bench/bench_eval.py --episodes 10 --workers 1,2       # quicker
     python bench/bench_eval.py --egos ch,oracle --humans 1,2,idm --out bench-eval.md
+    python bench/bench_eval.py --modes cold,tables --workers 2 --episodes 150   # the tables against the reference
 
 ``--blas-threads`` (default 1) sets ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS`` /
 ``MKL_NUM_THREADS`` before numpy is imported (here and in the workers, which inherit the
@@ -50,6 +56,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=10)
     p.add_argument("--blas-threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
+    p.add_argument("--modes", default="cold", help="comma-separated: cold (models on the spot), tables (region tables)")
+    p.add_argument("--tables-dir", type=Path, default=None, help="the region tables' cache (default: chmpc's)")
+    p.add_argument("--table-depth", type=int, default=None, help="episode steps they cover (default: the scenario's)")
     return p.parse_args(argv)
 
 
@@ -58,6 +67,7 @@ class Timing:
     """One run of the campaign."""
 
     workers: int
+    mode: str
     episodes: int
     seconds: float
     cpu_seconds: float
@@ -78,20 +88,33 @@ def outcomes(records: Any) -> tuple[tuple[Any, ...], ...]:
     return tuple(sorted(rows))
 
 
-def time_campaign(args: argparse.Namespace, workers: int, root: Path) -> Timing:
-    """Run the campaign with ``workers`` into a fresh directory under ``root``."""
+def time_campaign(args: argparse.Namespace, workers: int, mode: str, root: Path) -> Timing:
+    """Run the campaign with ``workers`` in ``mode`` into a fresh directory under ``root``."""
     from chmpc.eval.campaign import CampaignSpec, run_campaign
     from chmpc.eval.egos import parse_egos
     from chmpc.eval.humans import parse_humans
 
     spec = CampaignSpec(scenario=args.scenario, egos=parse_egos(args.egos), humans=parse_humans(args.humans),
                         episodes=args.episodes, seed=args.seed, workers=workers, backend="process",
-                        out=root / f"workers-{workers}", batch_size=args.batch_size)
+                        out=root / f"{mode}-workers-{workers}", batch_size=args.batch_size,
+                        tables=args.tables_dir if mode == "tables" else None, table_depth=args.table_depth)
     cpu_before = cpu_seconds()
     began = time.perf_counter()
-    result = run_campaign(spec, plots=False, progress=True)
+    result = run_campaign(spec, progress=True)
     seconds = time.perf_counter() - began
-    return Timing(workers, result.ran, seconds, cpu_seconds() - cpu_before, outcomes(result.records))
+    return Timing(workers, mode, result.ran, seconds, cpu_seconds() - cpu_before, outcomes(result.records))
+
+
+def build_tables(args: argparse.Namespace) -> str:
+    """Build (or find) the region tables before any campaign is timed; one line on them."""
+    from chmpc.eval.region import build_region, region_depth
+    from chmpc.scenarios import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    made = build_region(scenario, args.tables_dir, args.table_depth)
+    how = f"built in {made.seconds:.1f} s wall, {made.cpu_seconds:.1f} s CPU" if made.built else "found in the cache"
+    return (f"Region tables (D = {region_depth(scenario, args.table_depth)}, {made.starts} starts): {how}, "
+            f"{made.info.nbytes / 1e6:.0f} MB on disk.")
 
 
 def cpu_seconds() -> float:
@@ -108,11 +131,12 @@ def table(args: argparse.Namespace, timings: list[Timing]) -> str:
                f"{os.cpu_count()} CPUs, Python {platform.python_version()}, BLAS threads "
                f"{args.blas_threads or 'as set'}.")
     lines = [heading, "",
-             "| workers | episodes | wall s | CPU s | episodes/s | speed-up |", "|---:|---:|---:|---:|---:|---:|"]
-    lines += [f"| {t.workers} | {t.episodes} | {t.seconds:.1f} | {t.cpu_seconds:.1f} | {t.rate:.2f} | "
+             "| models | workers | episodes | wall s | CPU s | episodes/s | speed-up |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {t.mode} | {t.workers} | {t.episodes} | {t.seconds:.1f} | {t.cpu_seconds:.1f} | {t.rate:.2f} | "
               f"{t.rate / base:.2f}x |" for t in timings]
     same = all(t.outcomes == timings[0].outcomes for t in timings)
-    lines += ["", f"Same records with every worker count (up to decision times): {'yes' if same else 'NO'}.", ""]
+    lines += ["", f"Same records in every run (up to decision times): {'yes' if same else 'NO'}.", ""]
     return "\n".join(lines)
 
 
@@ -122,9 +146,18 @@ def main(argv: list[str]) -> int:
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ[var] = str(args.blas_threads)
     counts = [int(w) for w in args.workers.split(",")]
+    modes = args.modes.split(",")
+    if "tables" in modes:
+        from chmpc.engine.tables import default_cache_dir
+
+        args.tables_dir = args.tables_dir or default_cache_dir()
+        built = build_tables(args)
+        print(built, flush=True)
     with tempfile.TemporaryDirectory(prefix="bench-eval-") as tmp:
-        timings = [time_campaign(args, w, Path(tmp)) for w in counts]
+        timings = [time_campaign(args, w, mode, Path(tmp)) for mode in modes for w in counts]
     text = table(args, timings)
+    if "tables" in modes:
+        text += "\n" + built + "\n"
     print(text)
     if args.out is not None:
         args.out.write_text(text)

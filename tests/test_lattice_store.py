@@ -109,3 +109,14 @@ def test_bad_stores_are_refused_by_name(tmp_path):
     other = SCENARIOS["overtaking"]
     with pytest.raises(ValueError, match="another game"):
         LevelKModels(other.game, other.spec, store=store)
+
+
+def test_the_build_reports_its_progress_part_by_part():
+    sc = SCENARIOS["overtaking"]
+    calls = []
+    tab = build_lattice(sc.game, sc.spec, starts_of("overtaking", np.random.default_rng(2), 1), depth=1,
+                        ego_steps=True, progress=lambda what, done, total: calls.append((what, done, total)))
+    models = [key for key in tab.demands]
+    assert [c[1] for c in calls] == list(range(len(models) + 1))  # each model, then the ego's steps
+    assert {c[2] for c in calls} == {len(models) + 1} and calls[-1][0] == "ego steps"
+    assert {c[0] for c in calls[:-1]} == {f"pi^{{{p},{k}}}" for p, k in models}

@@ -83,3 +83,16 @@ def test_the_cli_reads_the_tables(cache_dir, tmp_path):
                                     "--out", str(tmp_path / "bad"), "--tables-dir", str(cache_dir),
                                     "--table-depth", "-1"])
     assert bad.exit_code == 2 and "table_depth" in bad.output
+
+
+def test_the_tables_command_builds_then_finds(tmp_path):
+    from click.testing import CliRunner
+
+    args = ["tables", NAME, "--table-depth", "0", "--tables-dir", str(tmp_path)]
+    first = CliRunner().invoke(main, args)
+    assert first.exit_code == 0, first.output
+    assert "built in" in first.output and "from 84 starts" in first.output
+    again = CliRunner().invoke(main, args)
+    assert again.exit_code == 0 and "found in the cache" in again.output
+    bad = CliRunner().invoke(main, ["tables", "roundabout", "--tables-dir", str(tmp_path)])
+    assert bad.exit_code == 2 and "scenario" in bad.output

@@ -396,13 +396,15 @@ class _Builder:
 
 def build_lattice(game: Game, spec: GameSpec, starts: FloatArray, depth: int,
                   lattice_depth: int | None = None, backend: str = "auto", keep_w: bool = False,
-                  ego_steps: bool = False) -> LatticeTables:
+                  ego_steps: bool = False, progress: Callable[[str, int, int], None] | None = None
+                  ) -> LatticeTables:
     """pi^{2,k} for k in K (and all it rests on) on every product state within ``depth`` steps
     of ``starts`` (rows), by player (see the module docstring); the per-player lattices go
     ``lattice_depth`` steps deep (default :func:`default_lattice_depth`: everything valid).
     ``backend``: "auto" / "numba" (the compiled loops) or "numpy" (the references);
     ``keep_w``: keep every W_m table; ``ego_steps``: also R^1 at every entry and the step
-    safety on P_depth (what a decision reads there besides pi^{2,k}; time-invariant safety only).
+    safety on P_depth (what a decision reads there besides pi^{2,k}; time-invariant safety only);
+    ``progress(what, done, total)``: called before each part (a model, then the ego's steps).
     ConfigError for a game that is not factored or bad arguments."""
     factored = require_factored(game)
     if not isinstance(spec, GameSpec):
@@ -421,11 +423,16 @@ def build_lattice(game: Game, spec: GameSpec, starts: FloatArray, depth: int,
     ego_depth = min(int(depth), int(lattice_depth)) if ego_steps else None
     builder = _Builder(factored, spec, use_compiled(backend), keep_w)
     builder.prepare(rows, int(depth), int(lattice_depth), ego_depth)
-    for player, k in sorted(builder.demands, key=lambda key: (key[1], key[0])):
+    order = sorted(builder.demands, key=lambda key: (key[1], key[0]))
+    for done, (player, k) in enumerate(order):
+        if progress is not None:
+            progress(f"pi^{{{player},{k}}}", done, len(order) + (ego_depth is not None))
         if k == 0:
             builder.level0_table(player)
         else:
             builder.model(player, k)
+    if ego_depth is not None and progress is not None:
+        progress("ego steps", len(order), len(order) + 1)
     safe = builder.ego_steps(ego_depth) if ego_depth is not None else None
     return LatticeTables(factored, spec, int(depth), builder.lattices, builder.demands,  # type: ignore[arg-type]
                          {key: t for key, t in builder.tables.items() if key[1] > 0}, builder.q,

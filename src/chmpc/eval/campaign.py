@@ -377,7 +377,7 @@ def prepare_region(spec: CampaignSpec, progress: bool) -> RegionBuild:
     if progress:
         tqdm.write(f"region tables of {spec.scenario} (D = {region_depth(scenario, spec.table_depth)}) "
                    f"in {spec.tables} ...", file=sys.stderr)
-    build = build_region(scenario, spec.tables, spec.table_depth)  # type: ignore[arg-type]
+    build = build_region(scenario, spec.tables, spec.table_depth, progress)  # type: ignore[arg-type]
     if progress:
         how = f"built in {build.seconds:.1f} s" if build.built else "found"
         tqdm.write(f"region tables {how}: {build.info.nbytes / 1e6:.0f} MB, {build.starts} starts", file=sys.stderr)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.factored import FactoredGame
@@ -72,15 +73,25 @@ def region_key(scenario: Scenario, depth: int | None = None) -> str:
     return fingerprint((scenario.config, repr(scenario.definition.starts), d, FORMAT, "region"), scenario.spec)
 
 
-def build_region(scenario: Scenario, cache_dir: str | Path, depth: int | None = None) -> RegionBuild:
-    """The region's store: found in ``cache_dir``, or built from every start and saved."""
+def build_region(scenario: Scenario, cache_dir: str | Path, depth: int | None = None,
+                 progress: bool = False) -> RegionBuild:
+    """The region's store: found in ``cache_dir``, or built from every start and saved (with
+    ``progress``, a progress bar over the models on stderr)."""
     directory = region_directory(scenario, cache_dir, depth)
     starts = scenario.definition.starts.support(scenario)
     if (directory / "meta.json").is_file():
         return RegionBuild(open_region(scenario, cache_dir, depth).info(), len(starts), 0.0, 0.0, False)
     t = region_depth(scenario, depth) + scenario.spec.horizon - 1
     wall, cpu = time.perf_counter(), time.process_time()
-    tables = build_lattice(scenario.game, scenario.spec, np.asarray(starts), t, ego_steps=True)
+    with tqdm(desc=f"tables {scenario.name}", unit="part", disable=not progress, dynamic_ncols=True) as bar:
+        def advance(what: str, done: int, total: int) -> None:
+            bar.total = total
+            bar.set_postfix_str(what)
+            bar.update(done - bar.n)
+
+        tables = build_lattice(scenario.game, scenario.spec, np.asarray(starts), t, ego_steps=True,
+                               progress=advance)
+        bar.update(bar.total - bar.n if bar.total else 0)
     info = save_store(tables, directory, region_key(scenario, depth))
     return RegionBuild(info, len(starts), time.perf_counter() - wall, time.process_time() - cpu, True)
 
