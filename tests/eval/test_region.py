@@ -96,3 +96,13 @@ def test_the_tables_command_builds_then_finds(tmp_path):
     assert again.exit_code == 0 and "found in the cache" in again.output
     bad = CliRunner().invoke(main, ["tables", "roundabout", "--tables-dir", str(tmp_path)])
     assert bad.exit_code == 2 and "scenario" in bad.output
+
+
+def test_the_key_follows_the_code(tmp_path):
+    """Tables are keyed by the sources that compute them: another game module is another key."""
+    from chmpc.eval import region
+
+    other = tmp_path / "game.py"
+    other.write_text("# another reward\n")
+    assert region.code_digest() != region.code_digest(str(other))
+    assert region.code_digest() == region.code_digest()

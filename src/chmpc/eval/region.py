@@ -6,13 +6,17 @@ steps can visit, and the N - 1 steps the ego predicts beyond it, is one finite r
 region's tables (:func:`chmpc.engine.lattice.build_lattice` from all the starts, saved by
 :func:`chmpc.engine.lattice_store.save_store`) are built on first use and cached on disk
 under a key of the configuration (the game's config, the model settings, the start
-distribution, D and the package version: a changed scenario never reads stale numbers).
+distribution, D, the package version and a digest of the code that computes the numbers: a
+changed scenario never reads stale numbers).
 Models opened on them (:func:`region_models`) read every decision's numbers from memory maps
 shared by all the processes that open them; past D they compute on the spot, exactly.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import inspect
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,9 +72,28 @@ def region_directory(scenario: Scenario, cache_dir: str | Path, depth: int | Non
 
 
 def region_key(scenario: Scenario, depth: int | None = None) -> str:
-    """The store's key (module docstring)."""
+    """The store's key (module docstring), with a digest of the code that computes the numbers
+    (chmpc's core, engine and scenarios, and the module of the scenario's game), so an edited
+    reward or planner never reads tables built by the old one."""
     d = region_depth(scenario, depth)
-    return fingerprint((scenario.config, repr(scenario.definition.starts), d, FORMAT, "region"), scenario.spec)
+    code = code_digest(inspect.getsourcefile(type(scenario.game)) or "")
+    return fingerprint((scenario.config, repr(scenario.definition.starts), d, FORMAT, code), scenario.spec)
+
+
+@functools.cache
+def code_digest(extra: str = "") -> str:
+    """SHA-256 of the sources of chmpc.core, chmpc.engine, chmpc.scenarios (configs included)
+    and of the file ``extra``, in a fixed order."""
+    root = Path(__file__).resolve().parents[1]
+    files = sorted(f for sub in ("core", "engine", "scenarios") for f in (root / sub).rglob("*")
+                   if f.suffix in (".py", ".toml"))
+    if extra and Path(extra).is_file() and Path(extra).resolve() not in files:
+        files.append(Path(extra).resolve())
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(str(f.relative_to(root) if f.is_relative_to(root) else f.name).encode())
+        digest.update(f.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def build_region(scenario: Scenario, cache_dir: str | Path, depth: int | None = None,
