@@ -58,10 +58,32 @@ def test_a_campaign_on_the_tables_writes_the_same_records(cache_dir, tmp_path, w
     assert any(r.decision_times_ms for r in warm.records)
 
 
-def test_the_model_cache_reads_the_store_for_the_packaged_game_only(cache_dir):
+def test_a_model_variant_reads_its_own_region(cache_dir):
+    """A variant's models (lk2-cold: another temperature) are another configuration: their own
+    store, built on first use, never the packaged game's."""
     cache = ModelCache(tables=cache_dir, table_depth=0)
-    assert cache.models(NAME)._store is not None
-    assert cache.models(NAME, "cold")._store is None  # a variant is another game
+    default, cold = cache.models(NAME).graph.store, cache.models(NAME, "cold").graph.store
+    assert default is not None and cold is not None and default.key != cold.key
+    assert cold.key == region_key(cache.scenario(NAME, "cold"), 0)
+
+
+def test_a_store_built_twice_keeps_the_first(cache_dir, tmp_path):
+    """Two builders of one key (two workers): the second finds a complete store in place and
+    keeps it; an incomplete directory is replaced."""
+    from chmpc.engine.lattice import build_lattice
+    from chmpc.engine.lattice_store import LatticeStore, save_store
+
+    sc = load_scenario(NAME)
+    tab = build_lattice(sc.game, sc.spec, sc.x0, depth=1, ego_steps=True)
+    first = save_store(tab, tmp_path / "s", "k")
+    stamp = (tmp_path / "s" / "meta.json").stat().st_mtime_ns
+    again = save_store(tab, tmp_path / "s", "k")
+    assert again == first and (tmp_path / "s" / "meta.json").stat().st_mtime_ns == stamp
+    assert [p.name for p in tmp_path.iterdir()] == ["s"]  # no temporary left
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "junk").write_text("half written")
+    save_store(tab, tmp_path / "t", "k")
+    assert LatticeStore(tmp_path / "t", sc.game, sc.spec, key="k").key == "k"
 
 
 def test_a_scenario_without_tables_is_named(tmp_path):
@@ -106,3 +128,11 @@ def test_the_key_follows_the_code(tmp_path):
     other.write_text("# another reward\n")
     assert region.code_digest() != region.code_digest(str(other))
     assert region.code_digest() == region.code_digest()
+
+
+def test_a_variant_human_on_its_tables_writes_the_same_records(cache_dir, tmp_path):
+    base = CampaignSpec(scenario=NAME, egos=("ch",), humans=("lk2-cold",), episodes=2, seed=4,
+                        out=tmp_path / "cold", workers=1)
+    cold = run_campaign(base)
+    warm = run_campaign(dataclasses.replace(base, out=tmp_path / "warm", tables=cache_dir, table_depth=0))
+    assert _rows(warm) == _rows(cold)

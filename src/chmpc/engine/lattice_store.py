@@ -87,9 +87,22 @@ def save_store(tables: LatticeTables, directory: str | Path, key: str, scope: st
             "state_dim": int(tables.game.state_dim), "rect": [int(ne), int(nh)],
             "models": [list(m) for m in keys]}
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
-    shutil.rmtree(directory, ignore_errors=True)
-    tmp.replace(directory)
+    _move_into_place(tmp, directory)
     return StoreInfo(key, int(tables.depth), tuple(keys), _directory_bytes(directory))
+
+
+def _move_into_place(tmp: Path, directory: Path) -> None:
+    """Rename the complete store ``tmp`` to ``directory``. A complete store already there (a
+    concurrent builder of the same key finished first) is kept and ``tmp`` dropped; an
+    incomplete one (no meta.json) is replaced."""
+    if directory.exists() and not (directory / "meta.json").is_file():
+        shutil.rmtree(directory, ignore_errors=True)
+    try:
+        tmp.replace(directory)
+    except OSError:
+        if not (directory / "meta.json").is_file():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _code_dtype(n_values: int) -> type:

@@ -44,8 +44,8 @@ from chmpc.scenarios import get_definition, load_scenario
 from chmpc.core.errors import ConfigError
 from chmpc.eval.backends import BACKENDS, Batch, EpisodeTask, Runner, default_runner, run_batches
 from chmpc.eval.egos import ego_learns, make_ego, parse_egos
-from chmpc.eval.episode import pair_defined
-from chmpc.eval.humans import human_true_level, parse_humans
+from chmpc.eval.episode import ModelCache, pair_defined
+from chmpc.eval.humans import human_true_level, human_variant, parse_humans
 from chmpc.eval.region import RegionBuild, build_region, region_depth
 from chmpc.eval.summary import CampaignSummary, summarize
 from chmpc.engine.levelk import LevelKModels
@@ -370,18 +370,25 @@ def run_campaign(spec: CampaignSpec, runner: Runner | None = None, *, progress: 
     return CampaignResult(spec, summary, ordered, resumed=len(done), ran=ran, files=files)
 
 
-def prepare_region(spec: CampaignSpec, progress: bool) -> RegionBuild:
-    """The campaign's region tables, built into ``spec.tables`` when absent (a message on
-    stderr with ``progress``, the build can take minutes)."""
-    scenario = load_scenario(spec.scenario)
-    if progress:
-        tqdm.write(f"region tables of {spec.scenario} (D = {region_depth(scenario, spec.table_depth)}) "
-                   f"in {spec.tables} ...", file=sys.stderr)
-    build = build_region(scenario, spec.tables, spec.table_depth, progress)  # type: ignore[arg-type]
-    if progress:
-        how = f"built in {build.seconds:.1f} s" if build.built else "found"
-        tqdm.write(f"region tables {how}: {build.info.nbytes / 1e6:.0f} MB, {build.starts} starts", file=sys.stderr)
-    return build
+def prepare_region(spec: CampaignSpec, progress: bool) -> list[RegionBuild]:
+    """The campaign's region tables, built into ``spec.tables`` when absent: the packaged
+    game's and each model variant's its humans use (``lk2-cold``, ...), once here before any
+    worker opens them (a message on stderr with ``progress``: a build can take minutes)."""
+    cache = ModelCache()
+    builds = []
+    for variant in sorted({human_variant(h) for h in spec.humans} | {"default"}):
+        scenario = cache.scenario(spec.scenario, variant)
+        what = spec.scenario + ("" if variant == "default" else f" ({variant})")
+        if progress:
+            tqdm.write(f"region tables of {what} (D = {region_depth(scenario, spec.table_depth)}) "
+                       f"in {spec.tables} ...", file=sys.stderr)
+        build = build_region(scenario, spec.tables, spec.table_depth, progress)  # type: ignore[arg-type]
+        if progress:
+            how = f"built in {build.seconds:.1f} s" if build.built else "found"
+            tqdm.write(f"region tables {how}: {build.info.nbytes / 1e6:.0f} MB, {build.starts} starts",
+                       file=sys.stderr)
+        builds.append(build)
+    return builds
 
 
 def write_outputs(spec: CampaignSpec, summary: CampaignSummary) -> dict[str, Path]:

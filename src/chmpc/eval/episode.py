@@ -53,7 +53,7 @@ from chmpc.eval.humans import (HUMAN_NAMES, canonical_human, check_variant, huma
                                load_variant, make_human)
 from chmpc.core.game import BoolArray, FloatArray, Game
 from chmpc.engine.levelk import LevelKModels
-from chmpc.eval.region import region_models
+from chmpc.eval.region import region_models, region_unsupported
 from chmpc.engine.simulate import run_episode
 from chmpc.core.trace import IDENTIFY_THRESHOLD, Trace, identification_step
 from chmpc.core.validation import is_int, is_real, require
@@ -98,7 +98,7 @@ class ModelCache:
         key = _cache_key(name, variant)
         if key not in self._models:
             scenario = self.scenario(name, variant)
-            if self.tables is not None and key[1] == "default":  # a variant's game is another game
+            if self.tables is not None and region_unsupported(scenario) is None:  # a variant: its own region
                 self._models[key] = region_models(scenario, self.tables, self.table_depth)
             else:
                 self._models[key] = LevelKModels(scenario.game, scenario.spec)
