@@ -19,6 +19,7 @@ from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
 from chmpc.scenarios.vehicle import displacement
 
 MERGING = load_scenario("merging")
+INTERSECTION = load_scenario("intersection")
 
 
 def brute_stopping_distance(car, v: float, depth: int = 12) -> float:  # noqa: ANN001
@@ -77,6 +78,28 @@ def test_merging_terminal_set_by_brute_force(seed: int) -> None:
         assert bool(ok[i]) == expect
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_intersection_terminal_set_by_brute_force(seed: int) -> None:
+    """Past the human's road by the separation, or able to stop that far before it, checked
+    sequence by sequence (the human's actions drawn at random: they do not move the ego)."""
+    rng = np.random.default_rng(seed)
+    sc = INTERSECTION
+    game, n = sc.game, sc.spec.horizon
+    stop = stopping_distances(game.cars[0])
+    state = sc.x0.copy()
+    state[0] = rng.integers(-100, 60) / 2
+    state[2] = float(rng.choice(sorted(stop)))
+    ok = game.ego_terminal_ok(state, n)
+    sep, lane_x = game.separation, game.road.human_lane_x
+    for i, seq in enumerate(itertools.product(range(game.n_actions[0]), repeat=n)):
+        row = state[None, :]
+        for u in seq:
+            row = game.step(row, np.array([u]), rng.integers(0, game.n_actions[1], 1))
+        x, v = row[0, 0] - lane_x, float(row[0, 2])
+        assert bool(ok[i]) == (x >= sep or x + stop.get(v, np.inf) <= -sep)
+
+
 def test_ego_final_rows_do_not_depend_on_the_human() -> None:
     game = MERGING.game
     rng = np.random.default_rng(1)
@@ -107,7 +130,7 @@ def test_decide_with_the_terminal_set_is_dm3_on_the_masked_safety(seed: int) -> 
 
 
 def test_a_game_without_a_terminal_set_decides_as_before() -> None:
-    sc = load_scenario("intersection")
+    sc = load_scenario("overtaking")
     models = LevelKModels(sc.game, sc.spec)
     belief = np.array([0.5, 0.5])
     plain = decide(models, sc.x0, belief)

@@ -27,6 +27,7 @@ from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
 from chmpc.scenarios.road import Intersection
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
+from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
 from chmpc.scenarios.vehicle import ActionSet, braking_distance
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
@@ -103,6 +104,19 @@ class IntersectionGame(DrivingGame):
     def exact_pair_safe(self, p1: StepPath, p2: StepPath) -> BoolArray:
         """||s^1(t) - s^2(t)|| >= separation at every t of the step (closed form)."""
         return intersection_step_pair_safe(p1, p2, self.separation)
+
+    def ego_terminal_ok(self, state: FloatArray, horizon: int) -> BoolArray:
+        """The terminal set (chmpc.scenarios.terminal): the ego ends the horizon past the
+        human's road by the safe distance (x_N >= separation: moving on, it only gets farther
+        from every point of that road), or able to stop at least the safe distance before it
+        (x_N + d_stop(v_N) <= -separation, d_stop the least stopping distance through unmasked
+        accelerations). The ego on its road at x is |x| from every point of the human's, so
+        either way ||s^1 - s^2|| >= separation can be kept for good, whatever the human does."""
+        end = ego_final_rows(self, state, horizon)
+        stop = stopping_distances(self.cars[0])
+        d_stop = np.array([stop.get(float(v), np.inf) for v in end[:, 2]])
+        x = end[:, 0] - self.road.human_lane_x
+        return (x >= self.separation) | (x + d_stop <= -self.separation)
 
     def road_box(self, player: int) -> RoadBox:
         """Each car's two-lane road up to ``approach`` m from the conflict point (see
