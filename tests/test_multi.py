@@ -226,3 +226,22 @@ def test_decisions_meet_the_joint_constraint_and_never_fall_below_the_union_boun
         if d.decision.feasible:
             assert d.safety >= 1.0 - spec.epsilon - 1e-9
             assert d.decision.upper_bound >= d.value - 1e-9
+
+
+def test_the_readme_example_runs_as_written():
+    import contextlib
+    import io
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text[text.index("## Several other agents (the finite-game core)"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    scope: dict = {}
+    with contextlib.redirect_stdout(io.StringIO()):
+        exec(compile(code, "README.md", "exec"), scope)  # noqa: S102  (the README's own code)
+    d, dj, spec = scope["d"], scope["dj"], scope["spec"]
+    for decision in (d, dj):
+        assert decision.decision.feasible and decision.safety >= 1.0 - spec.epsilon - 1e-9
+        assert decision.union_bound <= decision.safety + 1e-12
+    assert all(abs(b.sum() - 1.0) < 1e-12 for b in scope["beliefs"])

@@ -6,6 +6,8 @@
 - :mod:`~chmpc.engine.prediction`: Eq. ``state_prediction`` and Propositions 1 and 2;
 - :mod:`~chmpc.engine.solver`: the solver of Eq. ``DM_3`` on the pure-sequence tables;
 - :mod:`~chmpc.engine.decision`: Eq. ``DM_3`` put together (``decide``);
+- :mod:`~chmpc.engine.multi`: the same with M = 1..4 other agents (pairwise and joint level-k
+  models, one belief per agent, the chance constraint over all agents jointly);
 - :mod:`~chmpc.engine.agent`, :mod:`~chmpc.engine.simulate`, :mod:`~chmpc.engine.baselines`:
   the receding-horizon agent, the closed loop, and the egos CH is compared with;
 - :mod:`~chmpc.engine.tables`: offline tables of the level-k models (an exact memo);
