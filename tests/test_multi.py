@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -18,9 +20,10 @@ from multi_oracles import (
 from strategies import fast
 
 from chmpc.core.errors import ConfigError
-from chmpc.core.multigame import MultiSpec
+from chmpc.core.multigame import MultiGame, MultiSpec
 from chmpc.core.multitabular import MultiTabularGame
-from chmpc.engine.decision import decide
+from chmpc.core.tabular import TabularGame
+from chmpc.engine.decision import SolverOptions, decide, multilinear
 from chmpc.engine.multi import (
     JointModels,
     PairwiseModels,
@@ -245,3 +248,94 @@ def test_the_readme_example_runs_as_written():
         assert decision.decision.feasible and decision.safety >= 1.0 - spec.epsilon - 1e-9
         assert decision.union_bound <= decision.safety + 1e-12
     assert all(abs(b.sum() - 1.0) < 1e-12 for b in scope["beliefs"])
+
+
+# -- masks and terminal sets of the pair games carry over ------------------------------------------
+@dataclass(frozen=True, eq=False)
+class MaskedPair(TabularGame):
+    """A pair game whose ego sequences are masked and whose terminal set is given as tables."""
+
+    mask: np.ndarray | None = None
+    ends: np.ndarray | None = None
+
+    def ego_sequences_available(self, state, horizon):
+        return self.mask
+
+    def ego_terminal_ok(self, state, horizon):
+        return self.ends
+
+
+class MaskedMulti(MultiGame):
+    """A tabular game with M agents whose pair games mask the ego's sequences and state terminal sets."""
+
+    def __init__(self, base: MultiTabularGame, masks, ends) -> None:
+        self.base = base
+        self.pairs = [MaskedPair(**{f: getattr(base.pair_game(j), f) for f in
+                                    ("next_state", "reward1", "reward2", "safe", "pi1_level0", "pi2_level0")},
+                                 mask=masks[j - 1], ends=ends[j - 1]) for j in range(1, base.n_agents + 1)]
+
+    @property
+    def n_agents(self):
+        return self.base.n_agents
+
+    def pair_game(self, j):
+        return self.pairs[self.check_agent(j) - 1]
+
+    def pair_state(self, state, j):
+        return self.base.pair_state(state, j)
+
+    def own_return(self, state, horizon, discount):
+        return self.base.own_return(state, horizon, discount)
+
+
+def _masked(game: MultiTabularGame, spec: MultiSpec, rng: np.random.Generator) -> MaskedMulti:
+    n_seq = game.n_actions[0] ** spec.horizon
+    masks, ends = [], []
+    for _ in range(game.n_agents):
+        mask = rng.random(n_seq) < 0.7
+        mask[rng.integers(n_seq)] = True
+        masks.append(mask if rng.random() < 0.8 else None)
+        ends.append(rng.random(n_seq) < 0.8 if rng.random() < 0.5 else None)
+    if all(mk is not None for mk in masks) and not np.logical_and.reduce(masks).any():
+        masks[0] = None  # keep one sequence allowed
+    return MaskedMulti(game, masks, ends)
+
+
+@fast(30)
+@given(multi_cases(m_values=(1,), max_states=3, max_actions=3, max_horizon=3))
+def test_one_agent_with_masks_and_terminal_set_is_the_two_player_decision_bit_for_bit(case):
+    game, spec, rng = case
+    masked = _masked(game, spec, rng)
+    models = PairwiseModels(masked, spec)
+    beliefs, x = draw_beliefs(spec, rng), np.array(random_state(game, rng), float)
+    for options in (SolverOptions(), SolverOptions(terminal=True), SolverOptions(fallback="safest_then_value")):
+        ours = decide_pairwise(models, x, beliefs, options=options)
+        theirs = decide(models.pair(1), masked.pair_state(x, 1), beliefs[0], options=options)
+        np.testing.assert_array_equal(ours.gamma, theirs.gamma)
+        assert (ours.value, ours.safety, ours.decision.upper_bound, ours.decision.fallback) == \
+            (theirs.value, theirs.safety, theirs.upper_bound, theirs.fallback)
+
+
+@fast(30)
+@given(multi_cases(m_values=(2, 3), max_states=2, max_actions=3, max_horizon=2))
+def test_masks_of_every_pair_bind_and_terminal_sets_join_the_joint_constraint(case):
+    """The support holds only sequences every pair allows; with terminal=True the safety is that
+    of the enumerated tables times every pair's terminal indicator."""
+    game, spec, rng = case
+    masked = _masked(game, spec, rng)
+    models = PairwiseModels(masked, spec)
+    beliefs, x = draw_beliefs(spec, rng), random_state(game, rng)
+    _, g, _ = enumerate_tables(game, pairwise_policy(PairwiseModels(game, spec)), spec.levels, beliefs, x,
+                               spec.horizon, spec.discount)
+    allowed = np.ones(g.size, dtype=bool)
+    ends = np.ones(g.size)
+    for pair in masked.pairs:
+        allowed &= True if pair.mask is None else pair.mask
+        ends *= 1.0 if pair.ends is None else pair.ends
+    d = decide_pairwise(models, np.array(x, float), beliefs, options=SolverOptions(terminal=True))
+    support = np.ones(())
+    for row in d.gamma:
+        support = np.multiply.outer(support, row > 0)
+    support = support.ravel() > 0
+    assert not (support & ~allowed).any()
+    assert d.safety == pytest.approx(multilinear(g * ends.reshape(g.shape), d.gamma), abs=TOL)
