@@ -13,9 +13,12 @@ player, levels K = {1, 2}, priors 0.5 / 0.5 per agent, epsilon 0.1, discount 0.9
 2. joint (``chmpc.engine.multi.decide_joint``) for M = 1..4 and N = 1..4: the joint level-k
    models on every joint state (built once per game) plus the first decision, wall clock,
    skipped where the joint tables or one W step would exceed ``--joint-max-floats``; the
-   largest N deciding in under 1 s is printed for each M.
+   largest N deciding in under 1 s is printed for each M;
+3. pairwise against joint from the same starts (M = 2, N = 3; M = 3, N = 1 and 2): how often
+   the first action differs, and how often the pairwise rule, feasible by its own model, is
+   below 1 - epsilon by the joint model's prediction (and the lowest such safety).
 
-One untimed decision on a tiny game first, so numba's compilation is not in the timings.
+Untimed decisions on a tiny game first (each horizon), so numba's compilation is not in the timings.
 
 Usage (from the repository root)::
 
@@ -40,7 +43,14 @@ import numpy as np  # noqa: E402
 
 from chmpc.core.multigame import MultiSpec  # noqa: E402
 from chmpc.core.multitabular import MultiTabularGame  # noqa: E402
-from chmpc.engine.multi import JointModels, PairwiseModels, decide_joint, decide_pairwise  # noqa: E402
+from chmpc.engine.decision import multilinear  # noqa: E402
+from chmpc.engine.multi import (  # noqa: E402
+    JointModels,
+    PairwiseModels,
+    decide_joint,
+    decide_pairwise,
+    joint_tables,
+)
 
 LEVELS = (1, 2)
 EPSILON = 0.1
@@ -113,6 +123,38 @@ def bench_joint(m: int, horizon: int, args: argparse.Namespace) -> float | None:
     return time.perf_counter() - t0
 
 
+def compare_models(m: int, horizon: int, n_starts: int, args: argparse.Namespace) -> dict:
+    """Pairwise against joint decisions from the same starts of the game of M agents: how often
+    the first action differs, and the pairwise rule's joint safety under the joint model."""
+    rng = np.random.default_rng([args.seed, m])
+    game, spec = random_game(m, args.states, args.actions, rng), spec_for(m, horizon)
+    beliefs = tuple(np.array(p) for p in spec.priors)
+    pair, joint = PairwiseModels(game, spec), JointModels(game, spec)
+    differ, unsafe_under_joint, feasible, worst = 0, 0, 0, 1.0
+    for x in starts(game, n_starts, rng):
+        dp, dj = decide_pairwise(pair, x, beliefs), decide_joint(joint, x, beliefs)
+        differ += dp.action != dj.action
+        if dp.decision.feasible and dj.decision.feasible:
+            feasible += 1
+            walk = joint_tables(game, joint.policy, spec.levels, beliefs, x, horizon, spec.discount)
+            safety = multilinear(walk.tables.safety, dp.gamma)
+            unsafe_under_joint += safety < 1.0 - spec.epsilon - 1e-9
+            worst = min(worst, safety)
+    return {"m": m, "n": horizon, "starts": n_starts, "differ": differ, "both_feasible": feasible,
+            "unsafe": unsafe_under_joint, "worst": worst}
+
+
+def warm_up(args: argparse.Namespace) -> None:
+    """One decision of each kind per horizon on a tiny game, untimed: numba compiles (or loads
+    from its cache) the walk and the solver once per table dimension N."""
+    tiny = random_game(2, 2, args.actions, np.random.default_rng(0))
+    for n in sorted({*range(1, 5), args.horizon}):
+        spec = spec_for(2, n)
+        beliefs = tuple(np.array(p) for p in spec.priors)
+        decide_pairwise(PairwiseModels(tiny, spec), np.zeros(3), beliefs)
+        decide_joint(JointModels(tiny, spec), np.zeros(3), beliefs)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--states", type=int, default=6, help="states per block (ego and each agent)")
@@ -121,19 +163,21 @@ def main() -> None:
     parser.add_argument("--decisions", type=int, default=200, help="decisions per M (pairwise)")
     parser.add_argument("--joint-max-floats", type=float, default=1e8,
                         help="skip a joint (M, N) whose W tables would hold more floats")
+    parser.add_argument("--compare-starts", type=int, default=50,
+                        help="starts of the pairwise-against-joint comparison (a fifth of them at M = 3, N = 2)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="50 decisions per M")
     parser.add_argument("--blas-threads", type=int, default=1)
     args = parser.parse_args()
     if args.quick:
         args.decisions = 50
+        args.compare_starts = 20
     print(f"# bench_multi: {args.states} states per block, |A| = {args.actions}, K = {LEVELS}, "
           f"epsilon = {EPSILON}, seed {args.seed}")
     print(f"\n## Pairwise model, N = {args.horizon}, {args.decisions} decisions from random joint starts (ms)\n")
     print("| M | cold median | cold p99 | warm median | warm p99 | warm median / M=1 | feasible | max safety - union bound |")
     print("|---|---|---|---|---|---|---|---|")
-    warm_up = random_game(2, 2, 2, np.random.default_rng(0))  # numba's compilation, untimed
-    decide_pairwise(PairwiseModels(warm_up, spec_for(2, args.horizon)), np.zeros(3), (np.full(2, 0.5),) * 2)
+    warm_up(args)
     base = None
     for m in range(1, 5):
         r = bench_pairwise(m, args)
@@ -154,6 +198,12 @@ def main() -> None:
         print(f"| {m} | " + " | ".join(cells) + " |", flush=True)
     print("\nlargest N decided in under 1 s by the joint model, per M: "
           + (", ".join(f"M = {m}: N = {n}" for m, n in under.items()) or "none"))
+    print("\n## Pairwise against joint decisions from the same starts\n")
+    print("| M | N | starts | first action differs | both feasible | pairwise rule below 1 - eps under the joint model | its lowest joint-model safety |")
+    print("|---|---|---|---|---|---|---|")
+    for m, n, count in ((2, 3, args.compare_starts), (3, 1, args.compare_starts), (3, 2, max(1, args.compare_starts // 5))):
+        r = compare_models(m, n, count, args)
+        print(f"| {m} | {n} | {r['starts']} | {r['differ']} | {r['both_feasible']} | {r['unsafe']} | {r['worst']:.3f} |", flush=True)
 
 
 if __name__ == "__main__":
