@@ -35,6 +35,7 @@ from chmpc.engine.multi import (
     update_beliefs_joint,
     update_beliefs_pairwise,
 )
+from chmpc.engine.multi.tables import pairwise_survival
 
 TOL = 1e-9
 
@@ -200,7 +201,26 @@ def test_joint_walk_equals_plain_enumeration(case):
     np.testing.assert_allclose(walk.tables.safety, g, atol=TOL, rtol=0)
     for ours, ref in zip(walk.tables.agent_safety, gj):
         np.testing.assert_allclose(ours, ref, atol=TOL, rtol=0)
-    np.testing.assert_allclose(walk.survival[-1], g, atol=TOL, rtol=0)
+    _check_survival(walk.survival, game, joint_policy(models), spec, beliefs, x)
+
+
+def _check_survival(survival, game, policy, spec, beliefs, x):
+    """S_k(s) = P(safe at steps 1..k | s): the enumeration cut at horizon k, constant in s_k.."""
+    for k, table in enumerate(survival, start=1):
+        _, g_k, _ = enumerate_tables(game, policy, spec.levels, beliefs, x, k, spec.discount)
+        np.testing.assert_allclose(table, np.broadcast_to(g_k.reshape(g_k.shape + (1,) * (spec.horizon - k)),
+                                                          table.shape), atol=TOL, rtol=0)
+
+
+@fast(20)
+@given(multi_cases(m_values=(2, 3), max_states=2, max_actions=2, max_horizon=3))
+def test_pairwise_survival_equals_plain_enumeration(case):
+    """The lexicographic fallback's S_1..S_N with several agents: prod_j S^j_k."""
+    game, spec, rng = case
+    models = PairwiseModels(game, spec)
+    beliefs, x = draw_beliefs(spec, rng), random_state(game, rng)
+    _check_survival(pairwise_survival(models, np.array(x, float), beliefs), game, pairwise_policy(models),
+                    spec, beliefs, x)
 
 
 @fast(40)
