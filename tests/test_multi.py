@@ -156,6 +156,16 @@ def test_joint_model_with_one_agent_is_the_two_player_model(case):
             np.testing.assert_allclose(joint.policy(p, k), ours, atol=1e-12, rtol=0)
 
 
+def test_joint_model_refuses_a_game_too_large_to_enumerate():
+    game = random_multi_game(np.random.default_rng(0), 2, 3, [3, 3], 3, [3, 3], sparse=False,
+                             integer_rewards=False, safe_p=1.0, cross=False)
+    spec = MultiSpec(horizon=2, discount=1.0, epsilon=0.1, levels=(1,), priors=((1.0,), (1.0,)))
+    size = 27 * 27 * 4  # joint states x joint actions x (successors and three rewards)
+    with pytest.raises(ConfigError, match="pairwise"):
+        JointModels(game, spec, max_floats=size - 1)
+    JointModels(game, spec, max_floats=size)
+
+
 def test_pairwise_model_ignores_the_other_agents_and_joint_model_does_not():
     """Documented rule: a pairwise agent's policy reads its own pair only (the other blocks and
     the cross rewards are absent); the joint model's answers the others."""

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MultiGame, MultiSpec
 from chmpc.core.multitabular import MultiTabularGame
@@ -35,6 +36,9 @@ from chmpc.engine.levelk import LevelKModels, softmax
 
 #: Largest number of floats one block of the joint W recursion may hold at once.
 _CHUNK_FLOATS = 8_000_000
+#: Default cap on the joint game's tables (successors and M + 1 rewards over every joint state
+#: and joint action): 2e8 floats are 1.6 GB.
+MAX_JOINT_FLOATS = 2e8
 
 
 class PairwiseModels:
@@ -60,8 +64,14 @@ class JointModels:
     memoized; ``policy(p, k)`` has shape (n joint states, |U^p|) in the joint index of
     :class:`~chmpc.core.multitabular.JointTables`."""
 
-    def __init__(self, game: MultiTabularGame, spec: MultiSpec) -> None:
+    def __init__(self, game: MultiTabularGame, spec: MultiSpec, max_floats: float = MAX_JOINT_FLOATS) -> None:
+        """``max_floats``: refuse (ConfigError) a game whose joint tables would hold more."""
         spec.for_agents(game.n_agents)
+        size = int(np.prod(game.n_states)) * int(np.prod(game.n_actions)) * (game.n_agents + 2)
+        if size > max_floats:
+            raise ConfigError("game", f"the joint model's tables would hold {size:.3g} floats "
+                                      f"(more than max_floats = {max_floats:.3g}): it enumerates every joint "
+                                      "state and joint action, for small games; use the pairwise model")
         self.game = game
         self.spec = spec
         self.joint = game.joint
