@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,7 @@ from multi_oracles import (
 from strategies import fast
 
 from chmpc.core.errors import ConfigError
-from chmpc.core.multigame import MultiGame, MultiSpec
+from chmpc.core.multigame import MultiGame, MultiSpec, reward_decomposition_error
 from chmpc.core.multitabular import MultiTabularGame
 from chmpc.core.tabular import TabularGame
 from chmpc.engine.decision import SolverOptions, decide, multilinear
@@ -317,6 +318,9 @@ class MaskedMulti(MultiGame):
     def own_return(self, state, horizon, discount):
         return self.base.own_return(state, horizon, discount)
 
+    def joint_ego_reward(self, state, actions):
+        return self.base.joint_ego_reward(state, actions)
+
 
 def _masked(game: MultiTabularGame, spec: MultiSpec, rng: np.random.Generator) -> MaskedMulti:
     n_seq = game.n_actions[0] ** spec.horizon
@@ -369,3 +373,28 @@ def test_masks_of_every_pair_bind_and_terminal_sets_join_the_joint_constraint(ca
     support = support.ravel() > 0
     assert not (support & ~allowed).any()
     assert d.safety == pytest.approx(multilinear(g * ends.reshape(g.shape), d.gamma), abs=TOL)
+
+
+class ForgetsOwnTerm(MaskedMulti):
+    """A game whose own_return forgets that every pair game holds the own term: it breaks the
+    decomposition, and the check says so."""
+
+    def own_return(self, state, horizon, discount):
+        return 0.0 * self.base.own_return(state, horizon, discount)
+
+
+@fast(20)
+@given(multi_cases(m_values=(1, 2, 3), max_states=2, max_actions=3, max_horizon=1))
+def test_reward_decomposition_is_checked_on_every_joint_state_and_action(case):
+    """The ego's joint reward, read off the raw tables, equals the pair games' R^1 summed less
+    the own term counted M - 1 times; a game that gets the own term wrong is caught."""
+    game, spec, rng = case
+    wrong = ForgetsOwnTerm(game, [None] * game.n_agents, [None] * game.n_agents)
+    caught = False
+    for x in all_states(game):
+        for u in itertools.product(*(range(a) for a in game.n_actions)):
+            assert reward_decomposition_error(game, np.array(x, float), u) <= 1e-12
+            own = abs(float(game.ego_reward[x[0], u[0]]))
+            caught |= game.n_agents > 1 and own > 1e-9 and reward_decomposition_error(wrong, np.array(x, float), u) > 1e-9
+    if game.n_agents > 1 and np.abs(game.ego_reward).max() > 1e-9:
+        assert caught

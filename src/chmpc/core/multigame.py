@@ -58,6 +58,12 @@ class MultiGame(ABC):
         """sum_{tau<N} lambda^tau r^own(x^0_tau, s_tau) for every ego sequence s (shape
         (|U^ego|,)*N, u_0 most significant): the ego's trajectory is fixed by s alone."""
 
+    @abstractmethod
+    def joint_ego_reward(self, state: FloatArray, actions: tuple[int, ...]) -> float:
+        """R^ego(x, u) of the joint game at one joint state row and joint action (u^0, u^1..u^M),
+        computed as the game defines it (not from the pair games): what
+        :func:`reward_decomposition_error` holds the decomposition to."""
+
     def check_agent(self, j: object) -> int:
         """j as an agent number in 1..M, or a ValueError."""
         if not is_int(j) or not 1 <= int(j) <= self.n_agents:
@@ -110,3 +116,18 @@ class MultiSpec:
     def for_agents(self, n: int) -> None:
         """Raise ConfigError unless the spec has one prior per agent of a game with n agents."""
         require(self.n_agents == n, "priors", f"has {self.n_agents} priors but the game has {n} agents")
+
+
+def reward_decomposition_error(game: MultiGame, state: FloatArray, actions: tuple[int, ...]) -> float:
+    """|R^ego(x, u) - (sum_j R^1_j((x^0, x^j), u^0, u^j) - (M - 1) r^own(x^0, u^0))|: how far the
+    game's ego reward is from the decomposition the pairwise tables rely on, at one joint state
+    and joint action (r^own read off :meth:`MultiGame.own_return` with N = 1). Zero up to
+    rounding for a game that meets the restriction."""
+    m = game.n_agents
+    if len(actions) != m + 1:
+        raise ValueError(f"actions must hold the ego's and {m} agents' actions, got {actions!r}")
+    u0 = np.array([int(actions[0])])
+    pairs = sum(float(game.pair_game(j).reward(1, game.pair_state(state, j)[None, :], u0,
+                                               np.array([int(actions[j])]))[0]) for j in range(1, m + 1))
+    own = float(game.own_return(state, 1, 1.0)[int(actions[0])])
+    return abs(game.joint_ego_reward(state, actions) - (pairs - (m - 1) * own))

@@ -148,6 +148,15 @@ class MultiTabularGame(MultiGame):
             x = self.ego_next[x, seqs[tau]]
         return total.reshape((a0,) * horizon)
 
+    def joint_ego_reward(self, state: FloatArray, actions: tuple[int, ...]) -> float:
+        """r^own(x^0, u^0) + sum_j r^{ego,j}(x^0, x^j, u^0, u^j), from the tables."""
+        x = self.check_state("state", state)
+        u = tuple(int(a) for a in actions)
+        total = float(self.ego_reward[x[0], u[0]])
+        for j in range(1, self.n_agents + 1):
+            total += float(self.ego_pair_reward[j - 1][x[0], x[j], u[0], u[j]])
+        return total
+
     # -- states -----------------------------------------------------------------------------
     def check_state(self, field_name: str, state: object) -> tuple[int, ...]:
         """A joint state row as block indices, or a ConfigError naming ``field_name``."""
