@@ -38,7 +38,12 @@ MAX_AGENTS = 4
 class MultiGame(ABC):
     """What the pairwise decision reads of a game with M other agents: the pair games, how a
     joint state row splits into pair rows, and the ego's own return (counted once, while
-    every pair game's R^1 holds it too)."""
+    every pair game's R^1 holds it too).
+
+    The contract the pairwise tables rest on (module docstring): in every pair game the ego's
+    block moves by the ego's action alone and identically, agent j's block by (x^0, x^j, u^0,
+    u^j), X^j reads the pair only, and the ego's reward decomposes (check it with
+    :func:`reward_decomposition_error`)."""
 
     @property
     @abstractmethod
