@@ -249,7 +249,7 @@ def test_one_agent_is_the_two_player_decision_bit_for_bit(case):
 
 
 @fast(30)
-@given(multi_cases(m_values=(2, 3), max_states=3, max_actions=3, max_horizon=2))
+@given(multi_cases(m_values=(2, 3, 4), max_states=2, max_actions=3, max_horizon=2))
 def test_decisions_meet_the_joint_constraint_and_never_fall_below_the_union_bound(case):
     game, spec, rng = case
     beliefs, x = draw_beliefs(spec, rng), np.array(random_state(game, rng), float)
@@ -327,11 +327,12 @@ def _masked(game: MultiTabularGame, spec: MultiSpec, rng: np.random.Generator) -
     masks, ends = [], []
     for _ in range(game.n_agents):
         mask = rng.random(n_seq) < 0.7
-        mask[rng.integers(n_seq)] = True
         masks.append(mask if rng.random() < 0.8 else None)
         ends.append(rng.random(n_seq) < 0.8 if rng.random() < 0.5 else None)
-    if all(mk is not None for mk in masks) and not np.logical_and.reduce(masks).any():
-        masks[0] = None  # keep one sequence allowed
+    keep = int(rng.integers(n_seq))  # one sequence every pair allows, so the problem has one
+    for mk in masks:
+        if mk is not None:
+            mk[keep] = True
     return MaskedMulti(game, masks, ends)
 
 
