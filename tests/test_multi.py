@@ -399,3 +399,12 @@ def test_reward_decomposition_is_checked_on_every_joint_state_and_action(case):
             caught |= game.n_agents > 1 and own > 1e-9 and reward_decomposition_error(wrong, np.array(x, float), u) > 1e-9
     if game.n_agents > 1 and np.abs(game.ego_reward).max() > 1e-9:
         assert caught
+
+
+def test_masks_that_exclude_each_other_are_a_clear_error():
+    game = random_multi_game(np.random.default_rng(1), 2, 2, [2, 2], 2, [2, 2], sparse=False,
+                             integer_rewards=False, safe_p=1.0, cross=False)
+    spec = MultiSpec(horizon=1, discount=1.0, epsilon=0.1, levels=(1,), priors=((1.0,), (1.0,)))
+    masked = MaskedMulti(game, [np.array([True, False]), np.array([False, True])], [None, None])
+    with pytest.raises(ConfigError, match="together allow no ego sequence"):
+        decide_pairwise(PairwiseModels(masked, spec), np.zeros(3), (np.ones(1), np.ones(1)))

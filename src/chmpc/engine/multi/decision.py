@@ -72,6 +72,9 @@ def decide_pairwise(models: PairwiseModels, state: FloatArray, beliefs: Sequence
              for j, row in enumerate(pair_rows, start=1)]
     known = [np.asarray(mk, dtype=bool) for mk in masks if mk is not None]
     allowed = reduce(np.logical_and, known[1:], known[0]) if known else None
+    if allowed is not None and not allowed.any():
+        raise ConfigError("allowed", "the pair games' ego_sequences_available masks together allow no "
+                                     "ego sequence")
     terminal = None
     if options.terminal:
         ends = [terminal_table(models.pair(j), row, tables.safety.shape) for j, row in enumerate(pair_rows, start=1)]
