@@ -67,13 +67,15 @@ import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray, IntArray
+from chmpc.scenarios import exact_kernels as kernels
 from chmpc.scenarios.vehicle import path_along, step_units
 
 if TYPE_CHECKING:  # base may import this module to wire the exact check in: no import cycle
     from chmpc.scenarios.base import DrivingGame
 
-#: Halvings of a bracket around a minimiser of D: width 2^-40, D error ~ 1e-24 |D''|.
-BISECTIONS = 40
+#: Halvings of a bracket around a minimiser of D: width 2^-40, D error ~ 1e-24 |D''| (one
+#: constant for the numpy path and the compiled one).
+BISECTIONS = kernels.BISECTIONS
 #: The largest amount min_distance_sq may exceed the true minimum by [m^2] (module docstring).
 MIN_DISTANCE_SQ_BOUND = 1e-9
 
@@ -304,8 +306,16 @@ def intersection_step_pair_safe(p1: StepPath, p2: StepPath, separation: float) -
     """||s_1(t) - s_2(t)|| >= separation for every t of the step (>= as pair_safe compares).
 
     Rows whose triangle-inequality lower bound |r0| - |w| - |q|/2 clears the separation by a
-    rounding margin are safe without root finding; the others get min_distance_sq.
+    rounding margin are safe without root finding; the others get min_distance_sq. Compiled
+    row by row where :data:`exact_kernels.ENABLED` (the same flags, bit for bit).
     """
+    if kernels.ENABLED and p1.n == p2.n:
+        out = np.empty(p1.n, dtype=np.bool_)
+        bad = kernels.distance_pair_safe(p1.x, p1.y, p1.v, p1.a, p1.y_new, *p1.heading,
+                                         p2.x, p2.y, p2.v, p2.a, p2.y_new, *p2.heading, float(separation), out)
+        if bad:
+            raise ConfigError(f"p{bad}.y_new", "the distance safe set has no lane changes: y_new must equal y")
+        return out
     (h1x, h1y), (h2x, h2y) = p1.heading, p2.heading
     r0 = np.hypot(p1.x - p2.x, p1.y - p2.y)
     w = np.hypot(h1x * p1.v - h2x * p2.v, h1y * p1.v - h2y * p2.v)
@@ -358,6 +368,12 @@ def highway_step_pair_safe(p1: StepPath, p2: StepPath, separation: float, lane_w
     c = float(lane_change_at)
     if not 0.0 <= c <= 1.0:
         raise ConfigError("lane_change_at", f"must lie in [0, 1], got {lane_change_at}")
+    if kernels.ENABLED and p1.n == p2.n:  # compiled row by row: the same flags, bit for bit
+        out = np.empty(p1.n, dtype=np.bool_)
+        kernels.highway_pair_safe(p1.x, p1.y, p1.v, p1.a, p1.y_new, p1.heading[0], p2.x, p2.y, p2.v, p2.a,
+                                  p2.y_new, p2.heading[0], float(separation), float(lane_width), float(lane_tol),
+                                  c, out)
+        return out
 
     def share(ya: FloatArray, yb: FloatArray) -> BoolArray:
         return np.abs(ya - yb) < lane_width - lane_tol
@@ -397,6 +413,11 @@ def merging_step_road_safe(p1: StepPath, x_start: float, x_end: float, lane_widt
     c = float(lane_change_at)
     if not 0.0 <= c <= 1.0:
         raise ConfigError("lane_change_at", f"must lie in [0, 1], got {lane_change_at}")
+    if kernels.ENABLED:  # compiled row by row: the same flags, bit for bit
+        out = np.empty(p1.n, dtype=np.bool_)
+        kernels.merging_road_safe(p1.x, p1.y, p1.v, p1.a, p1.y_new, p1.heading[0], float(x_start), float(x_end),
+                                  float(lane_width), c, out)
+        return out
     n = p1.n
     zero, c_a, one = np.zeros(n), np.full(n, c), np.ones(n)
     lo_new, hi_new = _x_range(p1, c_a, one)
