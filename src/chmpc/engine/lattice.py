@@ -234,6 +234,7 @@ class _Builder:
 
     def __init__(self, game: FactoredGame, spec: GameSpec, compiled: bool, keep_w: bool) -> None:
         self.game, self.spec, self.keep_w = game, spec, keep_w
+        self.depth = 0
         self.backend = "numba" if compiled else "numpy"
         self.kern = {name: getattr(kernels, f"{name}_{'compiled' if compiled else 'numpy'}")
                      for name in ("last_table", "step_table", "step_q_table", "fused_q_table")}
@@ -253,6 +254,7 @@ class _Builder:
         """The per-player lattices, the models' rectangles, and R^i's store on the largest
         rectangle any W_1 of player i (or the ego's steps) reads."""
         self.lattices = tuple(player_lattice(self.game, p, starts, lattice_depth, self.backend) for p in (1, 2))
+        self.depth = depth
         self.demands = model_demands(self.spec, depth, lattice_depth)
         a1, a2 = (int(a) for a in self.game.n_actions)
         for player in (1, 2):
@@ -267,25 +269,79 @@ class _Builder:
         return self.lattices[0].size(depth), self.lattices[1].size(depth)
 
     # -- the game's primitives ------------------------------------------------------------
+    def level0_depths(self, player: int) -> tuple[int, int]:
+        """(where pi^{player,0} is read at every state, its rectangle's depth d): every state of
+        P_d0 for the model against it (W_N on P_d0; d0 the model's depth) and of P_depth when
+        0 is in K; deeper (up to d = d0 + N - 1) only at what that model's W_{N-1}, ..., W_1
+        read: the successors of the other's every action and this player's level-0 actions
+        (level 0 reads no W, so nothing else is needed deeper). With ``keep_w`` (every W_m kept
+        on its whole rectangle) all of P_d."""
+        deepest = self.demands[(player, 0)]
+        if self.keep_w:
+            return deepest, deepest
+        full = [self.demands[(3 - player, 1)]] if (3 - player, 1) in self.demands else []
+        full += [min(self.depth, self.lattices[0].depth)] if player == 2 and 0 in self.spec.levels else []
+        return min(max(full, default=deepest), deepest), deepest
+
     @_timed("level0")
     def level0_table(self, player: int) -> None:
-        """pi^{player,0} on its rectangle, planned once per distinct key: a product state's key
-        is (its block of player 1, its block of player 2) read on ``game.level0_columns``, so
-        the keys of a rectangle are the product of each lattice's distinct projected blocks."""
-        ne, nh = self.rect(self.demands[(player, 0)])
+        """pi^{player,0} on its rectangle, planned once per distinct key where it is read
+        (:meth:`level0_depths`; invalid, NaN, elsewhere): a product state's key is (its block
+        of player 1, its block of player 2) read on ``game.level0_columns``, so the keys of a
+        rectangle are the product of each lattice's distinct projected blocks. Each deeper
+        layer is the successors of the last: the model against level 0 weighs only the
+        actions level 0 takes with positive probability (one, for a one-hot level 0)."""
+        full, deepest = self.level0_depths(player)
+        ne, nh = self.rect(deepest)
         reads = set(int(c) for c in self.game.level0_columns(player))
         keys = [_block_keys(lat.states[:size], [j for j, c in enumerate(lat.columns) if c in reads], self.backend)
                 for lat, size in zip(self.lattices, (ne, nh))]
         (key_e, rep_e), (key_h, rep_h) = keys
-        grid = np.empty((len(rep_e) * len(rep_h), int(self.game.n_actions[player - 1])))
-        for start in range(0, len(grid), _LEVEL0_ROWS):
-            ge, gh = np.divmod(np.arange(start, min(start + _LEVEL0_ROWS, len(grid))), len(rep_h))
+        a = int(self.game.n_actions[player - 1])
+        grid = np.full((len(rep_e) * len(rep_h), a), np.nan)
+        planned = np.zeros(len(grid), dtype=np.bool_)
+        ok = np.zeros(ne * nh, dtype=np.bool_)
+        fe, fh = self.rect(full)
+        ok.reshape(ne, nh)[:fe, :fh] = True
+        # keys are numbered by first appearance: those of P_full are a rectangle of the key grid
+        ke, kh = int(key_e[:fe].max(initial=-1)) + 1, int(key_h[:fh].max(initial=-1)) + 1
+        self._plan_keys(player, (np.arange(ke)[:, None] * len(rep_h) + np.arange(kh)).ravel(), rep_e, rep_h,
+                        grid, planned)
+        frontier = np.flatnonzero(ok)
+        t1, t2 = self.lattices[0].next, self.lattices[1].next
+        for _ in range(self.spec.horizon - 1 if full < deepest else 0):  # W_{N-1}, ..., W_1's states
+            e, h = np.divmod(frontier, nh)
+            fi, act = np.nonzero(grid[key_e[e] * len(rep_h) + key_h[h]] > 0.0)  # the actions level 0 takes
+            if player == 1:
+                e2, h2 = t1[e[fi], act][:, None], t2[h[fi]]
+            else:
+                e2, h2 = t1[e[fi]], t2[h[fi], act][:, None]
+            inside = (e2 >= 0) & (h2 >= 0) & (e2 < ne) & (h2 < nh)
+            new = np.zeros(ne * nh, dtype=np.bool_)
+            new[(e2 * nh + h2)[inside]] = True
+            new &= ~ok
+            ok |= new
+            frontier = np.flatnonzero(new)
+            e, h = np.divmod(frontier, nh)
+            self._plan_keys(player, key_e[e] * len(rep_h) + key_h[h], rep_e, rep_h, grid, planned)
+        values = grid.reshape(len(rep_e), len(rep_h), a)[key_e][:, key_h]
+        ok = ok.reshape(ne, nh)
+        values[~ok] = np.nan
+        self.tables[(player, 0)] = LatticeTable(values, ok)
+
+    def _plan_keys(self, player: int, codes: IntArray, rep_e: IntArray, rep_h: IntArray, grid: FloatArray,
+                   planned: np.ndarray) -> None:
+        """game.level0_policy at the keys ``codes`` (ke |keys_h| + kh) not planned yet, into ``grid``."""
+        todo = np.zeros(len(planned), dtype=np.bool_)
+        todo[codes] = True
+        todo = np.flatnonzero(todo & ~planned)
+        for start in range(0, len(todo), _LEVEL0_ROWS):
+            ge, gh = np.divmod(todo[start: start + _LEVEL0_ROWS], len(rep_h))
             rows = joined_rows(self.game, self.lattices[0].states[rep_e[ge]], self.lattices[1].states[rep_h[gh]])
-            grid[start: start + len(rows)] = np.asarray(self.game.level0_policy(player, rows),
-                                                        dtype=np.float64).reshape(len(rows), -1)
-        self.entries["level0"] += len(grid)
-        values = grid.reshape(len(rep_e), len(rep_h), -1)[key_e][:, key_h]
-        self.tables[(player, 0)] = LatticeTable(values, np.ones((ne, nh), dtype=np.bool_))
+            grid[todo[start: start + _LEVEL0_ROWS]] = np.asarray(self.game.level0_policy(player, rows),
+                                                                 dtype=np.float64).reshape(len(rows), -1)
+        planned[todo] = True
+        self.entries["level0"] += len(todo)
 
     @_timed("rewards")
     def ensure_rewards(self, player: int, ne: int, nh: int, other: LatticeTable | None) -> None:

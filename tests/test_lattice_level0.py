@@ -1,0 +1,82 @@
+"""Level 0 planned on demand in the bulk builder, held to level 0 planned on every state.
+
+Without ``keep_w`` the builder plans pi^{i,0} on the whole rectangle the model against it
+reads in full (P_d0) and, deeper, only at the successors its W_{N-1}, ..., W_1 read (the other
+player's every action, level 0's actions of positive probability); ``keep_w`` plans every
+state of the rectangle (all W_m kept in full). Both must give the same pi^{i,k} and Q^{i,k}
+bit for bit at every state, the same level 0 wherever it was planned, the same reward
+entries where both computed them, and the on-demand build must plan fewer keys. A level 0
+that is not one-hot (a driving game whose level 0 splits its weight over two actions)
+exercises the several-successor case.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fast
+
+from chmpc import LevelKModels
+from chmpc.engine.backend import AVAILABLE
+from chmpc.engine.lattice import build_lattice
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
+from chmpc.scenarios.intersection import IntersectionGame
+
+SCENARIOS = {name: load_scenario(name) for name in PAPER_SCENARIOS}
+BACKEND = "numba" if AVAILABLE else "numpy"
+
+
+class SplitLevel0(IntersectionGame):
+    """The intersection with a level 0 that puts 0.75 on its plan's first action and 0.25 on
+    the next action (cyclically): still a function of level0_columns, no longer one-hot."""
+
+    def level0_policy(self, player: int, states: np.ndarray) -> np.ndarray:
+        one_hot = super().level0_policy(player, states)
+        return 0.75 * one_hot + 0.25 * np.roll(one_hot, 1, axis=1)
+
+
+def starts_of(sc, rng: np.random.Generator, n: int) -> np.ndarray:  # noqa: ANN001
+    return np.array([sc.definition.starts.sample(rng, sc) for _ in range(n)])
+
+
+def assert_same_tables(game, spec, starts: np.ndarray, depth: int) -> None:  # noqa: ANN001
+    lazy = build_lattice(game, spec, starts, depth, backend=BACKEND, ego_steps=True)
+    full = build_lattice(game, spec, starts, depth, backend=BACKEND, ego_steps=True, keep_w=True)
+    assert set(lazy.policy) == set(full.policy) and set(lazy.level0) == set(full.level0)
+    for key in lazy.policy:
+        for a, b in ((lazy.policy[key], full.policy[key]), (lazy.q[key], full.q[key])):
+            np.testing.assert_array_equal(a.ok, b.ok, err_msg=str(key))
+            np.testing.assert_array_equal(a.values, b.values, err_msg=str(key))
+    for player, table in lazy.level0.items():
+        assert full.level0[player].ok.all()
+        np.testing.assert_array_equal(table.values[table.ok], full.level0[player].values[table.ok])
+        assert np.isnan(table.values[~table.ok]).all()
+    for player, store in lazy.rewards.items():
+        both = lazy.known[player] & full.known[player]
+        np.testing.assert_array_equal(store[both], full.rewards[player][both])
+    np.testing.assert_array_equal(lazy.safe, full.safe)
+    assert lazy.entries["level0"] < full.entries["level0"]
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+@fast(2)
+@given(seed=st.integers(0, 2**32 - 1), depth=st.integers(0, 1), n_starts=st.integers(1, 2))
+def test_level0_on_demand_gives_the_same_tables(name, seed, depth, n_starts):  # noqa: ANN001
+    sc = SCENARIOS[name]
+    assert_same_tables(sc.game, sc.spec, starts_of(sc, np.random.default_rng(seed), n_starts), depth)
+
+
+def test_level0_on_demand_follows_every_action_of_a_mixed_level0():
+    sc = SCENARIOS["intersection"]
+    game = SplitLevel0(sc.config)
+    starts = starts_of(sc, np.random.default_rng(3), 2)
+    assert_same_tables(game, sc.spec, starts, 1)
+    tab = build_lattice(game, sc.spec, starts, 1, backend=BACKEND)  # and the memo's numbers
+    ref = LevelKModels(game, sc.spec, backend=BACKEND)
+    rng = np.random.default_rng(4)
+    for (player, k), table in tab.policy.items():
+        e, h = np.nonzero(table.ok)
+        pick = rng.choice(len(e), 10, replace=False)
+        np.testing.assert_array_equal(table.values[e[pick], h[pick]], ref.policy(player, k, tab.rows(e[pick], h[pick])))
