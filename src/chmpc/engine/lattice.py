@@ -214,6 +214,12 @@ def _block_keys(blocks: FloatArray, columns: list[int], backend: str) -> tuple[I
     return key, first
 
 
+def _flat_entries(shape: tuple[int, ...], e: IntArray, h: IntArray, u1: IntArray, u2: IntArray) -> IntArray:
+    """Flat indices of entries [e, h, u1, u2] of a C-ordered store of ``shape`` (one gather
+    instead of four-array fancy indexing, several times faster on large batches)."""
+    return ((e * shape[1] + h) * shape[2] + u1) * shape[3] + u2
+
+
 def _timed(phase: str) -> Callable:
     """Adds a builder method's wall and CPU seconds to ``seconds`` / ``cpu_seconds`` of ``phase``."""
     def wrap(method: Callable) -> Callable:
@@ -370,15 +376,24 @@ class _Builder:
         rows = joined_rows(self.game, self.lattices[0].states[e], self.lattices[1].states[h])
         other = 3 - player
         if type(self.game).rewards is Game.rewards or other not in self.rewards:
-            self.rewards[player][e, h, u1, u2] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
-            self.known[player][e, h, u1, u2] = True
+            at = _flat_entries(self.rewards[player].shape, e, h, u1, u2)
+            self.rewards[player].reshape(-1)[at] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
+            self.known[player].reshape(-1)[at] = True
             return
         both = self.game.rewards(rows, u1, u2)
         for p, values in ((player, both[player - 1]), (other, both[other - 1])):
-            inside = (e < self.rewards[p].shape[0]) & (h < self.rewards[p].shape[1])
-            at = (e[inside], h[inside], u1[inside], u2[inside])
-            self.rewards[p][at] = np.asarray(values, dtype=np.float64)[inside]
-            self.known[p][at] = True
+            shape = self.rewards[p].shape
+            values = np.asarray(values, dtype=np.float64)
+            if p != player:  # the other's store may be a smaller rectangle
+                inside = (e < shape[0]) & (h < shape[1])
+                if not inside.all():
+                    at = _flat_entries(shape, e[inside], h[inside], u1[inside], u2[inside])
+                    self.rewards[p].reshape(-1)[at] = values[inside]
+                    self.known[p].reshape(-1)[at] = True
+                    continue
+            at = _flat_entries(shape, e, h, u1, u2)
+            self.rewards[p].reshape(-1)[at] = values
+            self.known[p].reshape(-1)[at] = True
 
     def ego_steps(self, depth: int) -> np.ndarray:
         """What the ego's decisions read of each step on P_depth besides the policies: R^1 at

@@ -175,7 +175,11 @@ def car_step(car: CarModel, sub: FloatArray, u: IntArray) -> FloatArray:
     """One car's step of the double integrator from its rows (x, y, v) under its actions u:
     (x + h_x d, y' + h_y d, v + a dt) with d the step's displacement and y' the lane after u."""
     x, y, v = sub[:, 0], sub[:, 1], sub[:, 2]
-    m = Motion.of(car, y, v, np.asarray(u, dtype=np.int64))
+    return moved(car, x, v, Motion.of(car, y, v, np.asarray(u, dtype=np.int64)))
+
+
+def moved(car: CarModel, x: FloatArray, v: FloatArray, m: Motion) -> FloatArray:
+    """:func:`car_step`'s rows from x, v and the step's motion ``m`` (:meth:`Motion.of`)."""
     d = displacement(v, m.a, 1.0, car.dt)
     return np.stack([x + car.heading[0] * d, m.y_new + car.heading[1] * d, v + m.a * car.dt], axis=1)
 
@@ -470,11 +474,11 @@ class DrivingGame(FactoredGame):
         and for the human minus its comfort term w a^2 (RewardConfig; w = 0 in the paper's).
         ``shared``: :meth:`_reward_parts` of these arguments, when already computed."""
         s = np.asarray(states, dtype=np.float64)
-        pair_ok, road_ok, m1, m2, nxt = self._reward_parts(s, u1, u2) if shared is None else shared
+        pair_ok, road_ok, m1, m2, nxt, samples = self._reward_parts(s, u1, u2) if shared is None else shared
         i = 3 * (player - 1)
         ok = pair_ok & road_ok if player == 1 else pair_ok
         if self.exact:
-            ok = self._uncharged(player, ok, s, nxt)
+            ok = self._uncharged(player, ok, s, nxt, samples)
         avail = m1.available if player == 1 else m2.available
         return (self.progress(player, nxt[:, i], nxt[:, i + 1])
                 - self.collision_penalty * (~ok) - self.mask_penalty * (~avail)
@@ -492,14 +496,23 @@ class DrivingGame(FactoredGame):
         ok = self.pair_safe(x1, y1, x2, y2)
         return ok & self.road_safe(x1, y1) if player == 1 else ok
 
-    def _uncharged(self, player: int, step_ok: BoolArray, s: FloatArray, nxt: FloatArray) -> BoolArray:
+    def _uncharged(self, player: int, step_ok: BoolArray, s: FloatArray, nxt: FloatArray,
+                   samples: dict | None = None) -> BoolArray:
         """Whether a step escapes the collision charge C under the exact check: a violation is
         charged at each sample instant it covers (the paper's count) and once more only if it
         begins between the samples. A step is charged iff x' is unsafe, or x is safe and the
         step is not (a violation running on from x, charged at x already, is not charged
-        again as it ends)."""
-        start_ok = self._sample_safe(player, s[:, 0], s[:, 1], s[:, 3], s[:, 4])
-        end_ok = self._sample_safe(player, nxt[:, 0], nxt[:, 1], nxt[:, 3], nxt[:, 4])
+        again as it ends). ``samples``: a memo of pair_safe / road_safe at x and x' that both
+        players' rewards of one step share (the same booleans as :meth:`_sample_safe`'s)."""
+        samples = {} if samples is None else samples
+        if "pair" not in samples:
+            samples["pair"] = (self.pair_safe(s[:, 0], s[:, 1], s[:, 3], s[:, 4]),
+                               self.pair_safe(nxt[:, 0], nxt[:, 1], nxt[:, 3], nxt[:, 4]))
+        start_ok, end_ok = samples["pair"]
+        if player == 1:
+            if "road" not in samples:
+                samples["road"] = (self.road_safe(s[:, 0], s[:, 1]), self.road_safe(nxt[:, 0], nxt[:, 1]))
+            start_ok, end_ok = start_ok & samples["road"][0], end_ok & samples["road"][1]
         return end_ok & (step_ok | ~start_ok)
 
     def rewards(self, states: FloatArray, u1: IntArray, u2: IntArray) -> tuple[FloatArray, FloatArray]:
@@ -538,8 +551,17 @@ class DrivingGame(FactoredGame):
 
     # -- helpers ----------------------------------------------------------------------
     def _reward_parts(self, s: FloatArray, u1: IntArray, u2: IntArray) -> tuple:
-        """What R^1_model and R^2_model read of a step: :meth:`_step_parts` and x' = T(x, u^1, u^2)."""
-        return (*self._step_parts(s, u1, u2), self.step(s, u1, u2))
+        """What R^1_model and R^2_model read of a step: :meth:`_step_parts`, x' = T(x, u^1, u^2)
+        (from the step's motions, unless a subclass changes ``step``) and an empty memo of the
+        samples' safety (:meth:`_uncharged`)."""
+        pair_ok, road_ok, m1, m2 = self._step_parts(s, u1, u2)
+        if type(self).step is DrivingGame.step:  # the same arithmetic as step, motions reused
+            nxt = np.empty_like(s)
+            nxt[:, 0:3] = moved(self.cars[0], s[:, 0], s[:, 2], m1)
+            nxt[:, 3:6] = moved(self.cars[1], s[:, 3], s[:, 5], m2)
+        else:
+            nxt = self.step(s, u1, u2)
+        return pair_ok, road_ok, m1, m2, nxt, {}
 
     def _step_parts(self, states: FloatArray, u1: IntArray, u2: IntArray
                     ) -> tuple[BoolArray, BoolArray, Motion, Motion]:
