@@ -243,7 +243,7 @@ class _Builder:
         self.depth = 0
         self.backend = "numba" if compiled else "numpy"
         self.kern = {name: getattr(kernels, f"{name}_{'compiled' if compiled else 'numpy'}")
-                     for name in ("last_table", "step_table", "step_q_table", "fused_q_table")}
+                     for name in ("last_table", "step_table", "step_q_table", "fused_q_table", "needed_entries")}
         self.lattices: tuple[PlayerLattice, ...] = ()
         self.demands: dict[tuple[int, int], int] = {}
         self.tables: dict[tuple[int, int], LatticeTable] = {}
@@ -354,17 +354,12 @@ class _Builder:
         """R^player at every entry (e, h, u^1, u^2) of [0, ne) x [0, nh) where the other's
         policy is valid and takes its action with positive probability (every entry when
         ``other`` is None), not yet known."""
-        store, known = self.rewards[player], self.known[player]
+        known = self.known[player]
         rows_per = max(1, _MASK_STATES // max(1, nh))
+        pi, pi_ok = (other.values, other.ok) if other is not None else (np.zeros((1, 1, 1)), np.zeros((1, 1), np.bool_))
         for e0 in range(0, ne, rows_per):
-            e1 = min(ne, e0 + rows_per)
-            if other is None:
-                need = np.ones(known[e0:e1, :nh].shape, dtype=np.bool_)
-            else:
-                taken = other.ok[e0:e1, :nh, None] & (other.values[e0:e1, :nh] > 0.0)
-                need = taken[:, :, None, :] if player == 1 else taken[:, :, :, None]
-            ei, hi, u1, u2 = np.nonzero(need & ~known[e0:e1, :nh])
-            ei += e0
+            ei, hi, u1, u2 = self.kern["needed_entries"](player, pi, pi_ok, known, e0, min(ne, e0 + rows_per), nh,
+                                                         other is None)
             for start in range(0, len(ei), _REWARD_ROWS):
                 sl = slice(start, start + _REWARD_ROWS)
                 self.reward_entries(player, ei[sl], hi[sl], u1[sl], u2[sl])

@@ -101,15 +101,21 @@ class StepPath:
 
     def __post_init__(self) -> None:
         arrays = [np.asarray(getattr(self, f), dtype=np.float64) for f in ("x", "y", "v", "a", "y_new")]
-        try:
-            arrays = [np.ascontiguousarray(b) for b in np.broadcast_arrays(*arrays)]
-        except ValueError:
-            raise ConfigError("x", "x, y, v, a and y_new must have broadcastable shapes") from None
+        if arrays[0].ndim == 1 and all(arr.shape == arrays[0].shape for arr in arrays):
+            arrays = [np.ascontiguousarray(b) for b in arrays]  # what broadcasting equal shapes gives
+        else:
+            try:
+                arrays = [np.ascontiguousarray(b) for b in np.broadcast_arrays(*arrays)]
+            except ValueError:
+                raise ConfigError("x", "x, y, v, a and y_new must have broadcastable shapes") from None
         if arrays[0].ndim != 1:
             raise ConfigError("x", f"must be one-dimensional (one row per step), got shape {arrays[0].shape}")
+        # a finite sum has finite terms: one check where all is well, each array's otherwise
+        if not np.isfinite(arrays[0] + arrays[1] + arrays[2] + arrays[3] + arrays[4]).all():
+            for name, arr in zip(("x", "y", "v", "a", "y_new"), arrays):
+                if not np.isfinite(arr).all():
+                    raise ConfigError(name, "must be finite")
         for name, arr in zip(("x", "y", "v", "a", "y_new"), arrays):
-            if not np.all(np.isfinite(arr)):
-                raise ConfigError(name, "must be finite")
             object.__setattr__(self, name, arr)
         hx, hy = (float(h) for h in self.heading)
         if not (np.isfinite(hx) and np.isfinite(hy)):
@@ -130,9 +136,12 @@ class StepPath:
         return len(self.x)
 
     def take(self, rows: IntArray) -> StepPath:
-        """The same paths restricted to the given rows."""
-        return StepPath(self.x[rows], self.y[rows], self.v[rows], self.a[rows], self.y_new[rows],
-                        self.heading)
+        """The same paths restricted to the given rows (checked already: not checked again)."""
+        out = object.__new__(StepPath)
+        for name in ("x", "y", "v", "a", "y_new"):
+            object.__setattr__(out, name, np.ascontiguousarray(getattr(self, name)[rows]))
+        object.__setattr__(out, "heading", self.heading)
+        return out
 
     def x_at(self, t: FloatArray) -> FloatArray:
         """x(t) = x + h_x (v t + a t^2 / 2), t of shape (n,) or (n, K), as car_points computes it."""

@@ -1,4 +1,6 @@
-"""Level 0 planned on demand in the bulk builder, held to level 0 planned on every state.
+"""The bulk builder's shortcuts held to the plain computation.
+
+Level 0 planned on demand, held to level 0 planned on every state.
 
 Without ``keep_w`` the builder plans pi^{i,0} on the whole rectangle the model against it
 reads in full (P_d0) and, deeper, only at the successors its W_{N-1}, ..., W_1 read (the other
@@ -8,6 +10,8 @@ bit for bit at every state, the same level 0 wherever it was planned, the same r
 entries where both computed them, and the on-demand build must plan fewer keys. A level 0
 that is not one-hot (a driving game whose level 0 splits its weight over two actions)
 exercises the several-successor case.
+
+The reward entries still needed (a compiled pass) are the numpy masks' np.nonzero, in order.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from hypothesis import strategies as st
 from strategies import fast
 
 from chmpc import LevelKModels
+from chmpc.engine import lattice_kernels as lk
 from chmpc.engine.backend import AVAILABLE
 from chmpc.engine.lattice import build_lattice
 from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
@@ -80,3 +85,23 @@ def test_level0_on_demand_follows_every_action_of_a_mixed_level0():
         e, h = np.nonzero(table.ok)
         pick = rng.choice(len(e), 10, replace=False)
         np.testing.assert_array_equal(table.values[e[pick], h[pick]], ref.policy(player, k, tab.rows(e[pick], h[pick])))
+
+
+@pytest.mark.skipif(not AVAILABLE, reason="numba is not installed")
+@fast(30)
+@given(seed=st.integers(0, 2**32 - 1), player=st.integers(1, 2), every=st.booleans(),
+       a1=st.integers(1, 4), a2=st.integers(1, 4))
+def test_needed_entries_are_the_masks_nonzero(seed, player, every, a1, a2):  # noqa: ANN001
+    rng = np.random.default_rng(seed)
+    ne, nh = int(rng.integers(1, 9)), int(rng.integers(1, 9))
+    a_other = a2 if player == 1 else a1
+    pi = np.where(rng.random((ne, nh, a_other)) < 0.5, 0.0, rng.random((ne, nh, a_other)))
+    pi[rng.random((ne, nh)) < 0.2] = np.nan
+    pi_ok = ~np.isnan(pi).any(axis=2)
+    known = rng.random((ne + 2, nh + 3, a1, a2)) < 0.3
+    e0 = int(rng.integers(0, ne))
+    e1, n_h = int(rng.integers(e0, ne + 1)), int(rng.integers(0, nh + 1))
+    got = lk.needed_entries_compiled(player, pi, pi_ok, known, e0, e1, n_h, every)
+    expect = lk.needed_entries_numpy(player, pi, pi_ok, known, e0, e1, n_h, every)
+    for g, x in zip(got, expect):
+        np.testing.assert_array_equal(g, x)
