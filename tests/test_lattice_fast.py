@@ -105,3 +105,27 @@ def test_needed_entries_are_the_masks_nonzero(seed, player, every, a1, a2):  # n
     expect = lk.needed_entries_numpy(player, pi, pi_ok, known, e0, e1, n_h, every)
     for g, x in zip(got, expect):
         np.testing.assert_array_equal(g, x)
+
+
+class StricterSafety(IntersectionGame):
+    """The intersection with a step safety of its own (unsafe also whenever the ego brakes
+    hardest): the builder must report this game's flags, not the ones its rewards read."""
+
+    def step_is_safe(self, states, u1, u2, t):  # noqa: ANN001, ANN201
+        return super().step_is_safe(states, u1, u2, t) & (np.asarray(u1) != 0)
+
+
+@pytest.mark.parametrize("name, stricter", [(name, False) for name in PAPER_SCENARIOS] + [("intersection", True)])
+def test_step_safety_from_the_reward_passes_is_step_is_safe(name, stricter):  # noqa: ANN001
+    """The ego's step safety on P_depth, filled by the reward passes, is game.step_is_safe at
+    every entry."""
+    sc = SCENARIOS[name]
+    game = StricterSafety(sc.config) if stricter else sc.game
+    tab = build_lattice(game, sc.spec, starts_of(sc, np.random.default_rng(8), 2), 1, backend=BACKEND, ego_steps=True)
+    ne, nh = tab.rect(1)
+    a1, a2 = game.n_actions
+    e, h, u1, u2 = (g.ravel() for g in np.indices((ne, nh, a1, a2)))
+    expect = game.step_is_safe(tab.rows(e, h), u1, u2, 0)
+    assert tab.safe.shape == (ne, nh, a1, a2)
+    np.testing.assert_array_equal(tab.safe.ravel(), expect.astype(np.int8))
+    assert 0 < expect.sum() < expect.size

@@ -254,6 +254,9 @@ class _Builder:
         self.seconds: dict[str, float] = {}
         self.cpu_seconds: dict[str, float] = {}
         self.entries = {"level0": 0, "reward1": 0, "reward2": 0}
+        #: The ego's step safety on P_ego_depth (int8, -1 until known), filled by the reward passes
+        #: of a game that gives it with both rewards (``rewards_and_step_safety``), else None.
+        self.safe: np.ndarray | None = None
 
     @_timed("lattice")
     def prepare(self, starts: FloatArray, depth: int, lattice_depth: int, ego_depth: int | None) -> None:
@@ -270,6 +273,9 @@ class _Builder:
                 ne, nh = self.rect(max(depths))
                 self.rewards[player] = np.zeros((ne, nh, a1, a2))
                 self.known[player] = np.zeros((ne, nh, a1, a2), dtype=np.bool_)
+        if (ego_depth is not None and callable(getattr(self.game, "rewards_and_step_safety", None))
+                and type(self.game).rewards is not Game.rewards):
+            self.safe = np.full((*self.rect(ego_depth), a1, a2), -1, dtype=np.int8)
 
     def rect(self, depth: int) -> tuple[int, int]:
         return self.lattices[0].size(depth), self.lattices[1].size(depth)
@@ -375,7 +381,14 @@ class _Builder:
             self.rewards[player].reshape(-1)[at] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
             self.known[player].reshape(-1)[at] = True
             return
-        both = self.game.rewards(rows, u1, u2)
+        if self.safe is not None:  # the ego's step safety from the same pass where it is stored
+            r1, r2, flags = self.game.rewards_and_step_safety(rows, u1, u2)
+            both = (r1, r2)
+            inside = (e < self.safe.shape[0]) & (h < self.safe.shape[1])
+            self.safe.reshape(-1)[_flat_entries(self.safe.shape, e[inside], h[inside], u1[inside], u2[inside])] = \
+                np.asarray(flags, dtype=np.bool_)[inside]
+        else:
+            both = self.game.rewards(rows, u1, u2)
         for p, values in ((player, both[player - 1]), (other, both[other - 1])):
             shape = self.rewards[p].shape
             values = np.asarray(values, dtype=np.float64)
@@ -400,15 +413,19 @@ class _Builder:
 
     @_timed("safety")
     def step_safety(self, ne: int, nh: int) -> np.ndarray:
+        """game.step_is_safe at every entry of [0, ne) x [0, nh) not known yet (all of them,
+        unless the reward passes gave them: ``safe``)."""
         a1, a2 = (int(a) for a in self.game.n_actions)
-        safe = np.empty(ne * nh * a1 * a2, dtype=np.int8)
-        for start in range(0, len(safe), _REWARD_ROWS):
-            code = np.arange(start, min(start + _REWARD_ROWS, len(safe)))
+        safe = np.full(ne * nh * a1 * a2, -1, dtype=np.int8) if self.safe is None else self.safe.reshape(-1)
+        todo = np.flatnonzero(safe < 0)
+        for start in range(0, len(todo), _REWARD_ROWS):
+            code = todo[start: start + _REWARD_ROWS]
             state, pair = np.divmod(code, a1 * a2)
             e, h = np.divmod(state, nh)
             rows = joined_rows(self.game, self.lattices[0].states[e], self.lattices[1].states[h])
             safe[code] = np.asarray(self.game.step_is_safe(rows, pair // a2, pair % a2, 0), dtype=np.bool_)
         self.entries["safety"] = len(safe)
+        self.entries["safety_checked"] = len(todo)
         return safe.reshape(ne, nh, a1, a2)
 
     # -- the W recursion ------------------------------------------------------------------

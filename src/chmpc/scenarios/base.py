@@ -517,15 +517,36 @@ class DrivingGame(FactoredGame):
 
     def rewards(self, states: FloatArray, u1: IntArray, u2: IntArray) -> tuple[FloatArray, FloatArray]:
         """(R^1_model, R^2_model) from one collision check of the step (both penalties read it)."""
+        r1, r2, _ = self._rewards_in_blocks(states, u1, u2, False)
+        return r1, r2
+
+    def rewards_and_step_safety(self, states: FloatArray, u1: IntArray, u2: IntArray
+                                ) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """(R^1_model, R^2_model, step_is_safe(states, u1, u2, 0)): the step's safety is the
+        check both penalties read, so a bulk builder that needs the ego's step safety too gets
+        it from the same pass. A subclass that changes reward, rewards or step_is_safe gets
+        its own methods' values, called separately."""
+        cls = type(self)
+        if not (cls.reward is DrivingGame.reward and cls.rewards is DrivingGame.rewards
+                and cls.step_is_safe is DrivingGame.step_is_safe):
+            r1, r2 = self.rewards(states, u1, u2)
+            return r1, r2, np.asarray(self.step_is_safe(states, u1, u2, 0), dtype=np.bool_)
+        return self._rewards_in_blocks(states, u1, u2, True)
+
+    def _rewards_in_blocks(self, states: FloatArray, u1: IntArray, u2: IntArray, with_safety: bool
+                           ) -> tuple[FloatArray, FloatArray, BoolArray | None]:
         s = np.asarray(states, dtype=np.float64)
         u1, u2 = np.asarray(u1, dtype=np.int64), np.asarray(u2, dtype=np.int64)
         r1, r2 = np.empty(len(s)), np.empty(len(s))
+        safe = np.empty(len(s), dtype=np.bool_) if with_safety else None
         block = max(1, _CHECK_BLOCK // self.checks.n)  # elementwise: blocks change no bit
         for start in range(0, len(s), block):
             b = slice(start, start + block)
             shared = self._reward_parts(s[b], u1[b], u2[b])
             r1[b], r2[b] = self.reward(1, s[b], u1[b], u2[b], shared), self.reward(2, s[b], u1[b], u2[b], shared)
-        return r1, r2
+            if safe is not None:
+                safe[b] = shared[0] & shared[1]  # step_is_safe: the pairwise part and the road constraint
+        return r1, r2, safe
 
     def level0_policy(self, player: int, states: FloatArray) -> FloatArray:
         """pi^{i,0}: one-hot on the first action of the best plan against the frozen other.
