@@ -43,7 +43,9 @@ import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
+from chmpc.scenarios import exact_kernels
 from chmpc.scenarios.exact import StepPath, has_exact_forms, pair_safe_over_step, road_safe_over_step
+from chmpc.scenarios.level0_kernels import Level0Spec, level0_totals
 from chmpc.scenarios.vehicle import (PAPER_DT, ActionSet, action_sequences, displacement,
                                    effective_acceleration, feasible, time_step_problem, toggle_lane)
 from chmpc.core.factored import FactoredGame
@@ -374,6 +376,12 @@ class DrivingGame(FactoredGame):
         """The ego's road constraint at every instant of the step: none by default."""
         return np.ones(p1.n, dtype=np.bool_)
 
+    def level0_spec(self) -> Level0Spec | None:
+        """The scenario's safe set and reward in the compiled level-0 planner's terms
+        (:mod:`chmpc.scenarios.level0_kernels`), stated by a scenario class beside the methods
+        it mirrors; None (the default): level 0 is planned by numpy."""
+        return None
+
     # -- Game interface ---------------------------------------------------------------
     @property
     def dt(self) -> float:
@@ -609,6 +617,9 @@ class DrivingGame(FactoredGame):
         vidx = np.rint(v0 - car.v_min).astype(np.int64)
         if np.any(vidx < 0) or np.any(vidx >= len(tab.speeds)) or np.any(tab.speeds[vidx] != v0):
             raise ValueError(f"level-0 needs integer speeds in [{car.v_min}, {car.v_max}]")
+        compiled = self._compiled_level0(player)
+        if compiled is not None:
+            return self._level0_values_compiled(player, s, vidx, compiled)
         xo = s[:, o, None, None]  # the frozen other, broadcast over (nodes, points)
         yo = s[:, o + 1, None, None]
         hx, hy = car.heading
@@ -634,6 +645,75 @@ class DrivingGame(FactoredGame):
                  - self.mask_penalty * ~tab.available[tau][vidx]
                  - self._comfort_cost(player, tab.accel[tau][vidx]))
             total += self.spec.discount**tau * r[:, tab.node_of_sequence[tau]]
+        return total
+
+    #: The methods a Level0Spec mirrors: a class below the one stating the spec that changes
+    #: any of them is planned by numpy.
+    _LEVEL0_SPEC_READS = ("progress", "pair_safe", "road_safe", "exact_pair_safe", "exact_road_safe", "_sample_safe",
+                          "_uncharged", "_frozen_step_safe", "_frozen_uncharged", "_comfort_cost", "_level0_values")
+
+    def _compiled_level0(self, player: int) -> tuple | None:
+        """(spec, padded plan tables) for :func:`level0_totals`, or None where the numpy planner
+        runs: numba missing or switched off (``exact_kernels.ENABLED``), the sampled check,
+        no spec, or a method the spec mirrors changed below the class that states it."""
+        if not (exact_kernels.ENABLED and self.exact):
+            return None
+        cache = self.__dict__.setdefault("_level0_compiled", {})
+        if player not in cache:
+            cache[player] = self._level0_tables(player)
+        return cache[player]
+
+    def _level0_tables(self, player: int) -> tuple | None:
+        mro = type(self).__mro__
+        owner = next(k for k in mro if "level0_spec" in vars(k))
+        spec = self.level0_spec()
+        if spec is None or not all(issubclass(owner, next(k for k in mro if name in vars(k)))
+                                   for name in self._LEVEL0_SPEC_READS):
+            return None
+        tab, n = self._plans[player], self.spec.horizon
+        nodes = np.array([tab.disp_end[tau].shape[1] for tau in range(n)], dtype=np.int64)
+        width, speeds = int(nodes.max()), len(tab.speeds)
+
+        def pad(arrays: tuple, dtype: type) -> np.ndarray:
+            out = np.zeros((n, speeds, width), dtype=dtype)
+            for tau, arr in enumerate(arrays):
+                out[tau, :, : arr.shape[1]] = arr
+            return out
+
+        def pad_nodes(arrays: tuple) -> np.ndarray:
+            out = np.zeros((n, width), dtype=np.int64)
+            for tau, arr in enumerate(arrays):
+                out[tau, : len(arr)] = arr
+            return out
+
+        return (spec, nodes, pad(tab.start_disp, np.float64), pad(tab.start_speed, np.float64),
+                pad(tab.accel, np.float64), pad(tab.disp_end, np.float64), pad(tab.available, np.bool_),
+                pad_nodes(tab.parity_start), pad_nodes(tab.parity_end),
+                np.ascontiguousarray(np.stack(tab.node_of_sequence), dtype=np.int64),
+                np.array([self.spec.discount**tau for tau in range(n)], dtype=np.float64))
+
+    def _level0_values_compiled(self, player: int, s: FloatArray, vidx: IntArray, compiled: tuple) -> FloatArray:
+        """:meth:`_level0_values` (exact check) by :func:`level0_totals`: the same floats."""
+        spec, nodes, sd, sv, acc, de, avail, par_s, par_e, nos, weights = compiled
+        car, other = self.cars[player - 1], self.cars[2 - player]
+        i, o = 3 * (player - 1), 3 * (2 - player)
+        x0, y0, xo, yo = (np.ascontiguousarray(s[:, c]) for c in (i, i + 1, o, o + 1))
+        # the numpy path's StepPaths refuse non-finite positions: the same errors, in its order
+        for name, arr in (("x", x0), ("y", None if car.lanes is not None else y0), ("x", xo), ("y", yo)):
+            if arr is not None and not np.isfinite(arr).all():
+                raise ConfigError(name, "must be finite")
+        if car.lanes is None:
+            lane0, lane_y = np.full(len(s), -1, dtype=np.int64), np.zeros(2)
+        else:
+            lane0 = (np.abs(y0 - car.lanes[1]) < np.abs(y0 - car.lanes[0])).astype(np.int64)
+            lane_y = np.asarray(car.lanes, dtype=np.float64)
+        comfort = self.human_comfort_weight if player == 2 else 0.0
+        total = np.empty((len(s), nos.shape[1]))
+        level0_totals(player, spec.pair, spec.road, spec.progress[player - 1], spec.params(), x0, y0,
+                      np.ascontiguousarray(vidx, dtype=np.int64), lane0, lane_y, xo, yo,
+                      np.asarray(car.heading, dtype=np.float64), np.asarray(other.heading, dtype=np.float64),
+                      float(car.dt), nodes, sd, sv, acc, de, avail, par_s, par_e, nos, weights,
+                      self.collision_penalty, self.mask_penalty, comfort, total)
         return total
 
     def _frozen_points_safe(self, player: int, tab: PlanTables, tau: int, vidx: IntArray, x0: FloatArray,

@@ -202,6 +202,18 @@ def _min_d2(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
 
 
 @_jit
+def distance_row_safe(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
+                      x2: float, y2: float, v2: float, a2: float, h2x: float, h2y: float, separation: float) -> bool:
+    """exact.intersection_step_pair_safe of one row without lane changes."""
+    r0 = math.hypot(x1 - x2, y1 - y2)
+    w = math.hypot(h1x * v1 - h2x * v2, h1y * v1 - h2y * v2)
+    q = math.hypot(h1x * a1 - h2x * a2, h1y * a1 - h2y * a2)
+    if r0 - w - 0.5 * q > separation * (1.0 + 1e-9) + 1e-9:
+        return True
+    return _min_d2(x1, y1, v1, a1, h1x, h1y, x2, y2, v2, a2, h2x, h2y) >= separation * separation
+
+
+@_jit
 def distance_pair_safe(x1, y1, v1, a1, yn1, h1x, h1y, x2, y2, v2, a2, yn2, h2x, h2y,  # noqa: ANN001, ANN201
                        separation, out):
     """exact.intersection_step_pair_safe into ``out`` (bool, per row). Returns 1 (2) when a
@@ -209,7 +221,6 @@ def distance_pair_safe(x1, y1, v1, a1, yn1, h1x, h1y, x2, y2, v2, a2, yn2, h2x, 
     (p1 reported first, as it checks p1 first), else 0."""
     bad1, bad2 = False, False
     lim = separation * (1.0 + 1e-9) + 1e-9
-    sep2 = separation * separation
     for i in range(len(out)):
         r0 = math.hypot(x1[i] - x2[i], y1[i] - y2[i])
         w = math.hypot(h1x * v1[i] - h2x * v2[i], h1y * v1[i] - h2y * v2[i])
@@ -219,8 +230,8 @@ def distance_pair_safe(x1, y1, v1, a1, yn1, h1x, h1y, x2, y2, v2, a2, yn2, h2x, 
             continue
         bad1 = bad1 or yn1[i] != y1[i]
         bad2 = bad2 or yn2[i] != y2[i]
-        d2 = _min_d2(x1[i], y1[i], v1[i], a1[i], h1x, h1y, x2[i], y2[i], v2[i], a2[i], h2x, h2y)
-        out[i] = d2 >= sep2
+        out[i] = distance_row_safe(x1[i], y1[i], v1[i], a1[i], h1x, h1y, x2[i], y2[i], v2[i], a2[i], h2x, h2y,
+                                   separation)
     return 1 if bad1 else 2 if bad2 else 0
 
 
@@ -240,20 +251,27 @@ def _gap_abs_min(x1: float, v1: float, a1: float, hx1: float, x2: float, v2: flo
 
 
 @_jit
+def highway_row_safe(x1: float, y1: float, v1: float, a1: float, yn1: float, hx1: float,
+                     x2: float, y2: float, v2: float, a2: float, yn2: float, hx2: float,
+                     separation: float, lane_width: float, lane_tol: float, c: float) -> bool:
+    """exact.highway_step_pair_safe of one row."""
+    limit = lane_width - lane_tol
+    ok = not (abs(yn1 - yn2) < limit) or (_gap_abs_min(x1, v1, a1, hx1, x2, v2, a2, hx2, c, 1.0) >= separation)
+    if c > 0.0:
+        ok = ok and (not (abs(y1 - y2) < limit) or (
+            _gap_abs_min(x1, v1, a1, hx1, x2, v2, a2, hx2, 0.0, c) >= separation))
+    far = abs(_along(x1, hx1, v1, a1, c) - _along(x2, hx2, v2, a2, c)) >= separation
+    ok = ok and (not (abs(y1 - yn2) < limit) or far)
+    return ok and (not (abs(yn1 - y2) < limit) or far)
+
+
+@_jit
 def highway_pair_safe(x1, y1, v1, a1, yn1, hx1, x2, y2, v2, a2, yn2, hx2,  # noqa: ANN001, ANN201
                       separation, lane_width, lane_tol, c, out):
     """exact.highway_step_pair_safe into ``out`` (bool, per row); headings east (checked by the caller)."""
-    limit = lane_width - lane_tol
     for i in range(len(out)):
-        ok = not (abs(yn1[i] - yn2[i]) < limit) or (
-            _gap_abs_min(x1[i], v1[i], a1[i], hx1, x2[i], v2[i], a2[i], hx2, c, 1.0) >= separation)
-        if c > 0.0:
-            ok = ok and (not (abs(y1[i] - y2[i]) < limit) or (
-                _gap_abs_min(x1[i], v1[i], a1[i], hx1, x2[i], v2[i], a2[i], hx2, 0.0, c) >= separation))
-        far = abs(_along(x1[i], hx1, v1[i], a1[i], c) - _along(x2[i], hx2, v2[i], a2[i], c)) >= separation
-        ok = ok and (not (abs(y1[i] - yn2[i]) < limit) or far)
-        ok = ok and (not (abs(yn1[i] - y2[i]) < limit) or far)
-        out[i] = ok
+        out[i] = highway_row_safe(x1[i], y1[i], v1[i], a1[i], yn1[i], hx1, x2[i], y2[i], v2[i], a2[i], yn2[i], hx2,
+                                  separation, lane_width, lane_tol, c)
 
 
 @_jit
@@ -266,17 +284,24 @@ def _x_lo_hi(x: float, v: float, a: float, hx: float, lo: float, hi: float) -> t
 
 
 @_jit
+def merging_row_safe(x: float, y: float, v: float, a: float, yn: float, hx: float, x_start: float, x_end: float,
+                     lane_width: float, c: float) -> bool:
+    """exact.merging_step_road_safe of one row."""
+    lo_new, hi_new = _x_lo_hi(x, v, a, hx, c, 1.0)
+    ok = lo_new > x_start if yn > lane_width else hi_new <= x_end
+    if c > 0.0:
+        lo_old, hi_old = _x_lo_hi(x, v, a, hx, 0.0, c)
+        u = hx * (v + a * 0.0)
+        leaves = (u >= 0.0) and (u + 0.5 * hx * a * (c - 0.0) > 0.0)
+        left_ok = (lo_old > x_start) or ((x == x_start) and leaves and (_along(x, hx, v, a, c) > x_start))
+    else:
+        lo_old = hi_old = x
+        left_ok = lo_old > x_start
+    return ok and (left_ok if y > lane_width else hi_old <= x_end)
+
+
+@_jit
 def merging_road_safe(x, y, v, a, yn, hx, x_start, x_end, lane_width, c, out):  # noqa: ANN001, ANN201
     """exact.merging_step_road_safe into ``out`` (bool, per row); heading east (checked by the caller)."""
     for i in range(len(out)):
-        lo_new, hi_new = _x_lo_hi(x[i], v[i], a[i], hx, c, 1.0)
-        ok = lo_new > x_start if yn[i] > lane_width else hi_new <= x_end
-        if c > 0.0:
-            lo_old, hi_old = _x_lo_hi(x[i], v[i], a[i], hx, 0.0, c)
-            u = hx * (v[i] + a[i] * 0.0)
-            leaves = (u >= 0.0) and (u + 0.5 * hx * a[i] * (c - 0.0) > 0.0)
-            left_ok = (lo_old > x_start) or ((x[i] == x_start) and leaves and (_along(x[i], hx, v[i], a[i], c) > x_start))
-        else:
-            lo_old = hi_old = x[i]
-            left_ok = lo_old > x_start
-        out[i] = ok and (left_ok if y[i] > lane_width else hi_old <= x_end)
+        out[i] = merging_row_safe(x[i], y[i], v[i], a[i], yn[i], hx, x_start, x_end, lane_width, c)

@@ -12,7 +12,7 @@ and the safe set is Eq. safety_merge: the pairwise set of Eq. safety_overtake, a
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
@@ -24,7 +24,8 @@ from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
 from chmpc.scenarios.exact import StepPath, merging_step_road_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
-from chmpc.scenarios.highway import (HighwayGame, HighwayRoadConfig, HighwayStart,
+from chmpc.scenarios.level0_kernels import PROGRESS_X_PLUS_CY, ROAD_MERGING, Level0Spec
+from chmpc.scenarios.highway import (HighwayGame, highway_level0_spec, HighwayRoadConfig, HighwayStart,
                                    check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
 from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
@@ -116,6 +117,13 @@ class MergingGame(HighwayGame):
         sec = self.road.section
         return merging_step_road_safe(p1, sec.x_start, sec.x_end, self.highway.lane_width,
                                       self.lane_change_at)
+
+    def level0_spec(self) -> Level0Spec:
+        """progress, road_safe and exact_road_safe above and HighwayGame's pair_safe /
+        exact_pair_safe for the compiled level-0 planner."""
+        sec = self.road.section
+        return replace(highway_level0_spec(self, (PROGRESS_X_PLUS_CY, PROGRESS_X_PLUS_CY), 10.0), road=ROAD_MERGING,
+                       x_start=float(sec.x_start), x_end=float(sec.x_end))
 
 
 @dataclass(frozen=True)
