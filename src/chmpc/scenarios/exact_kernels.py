@@ -39,13 +39,13 @@ ENABLED = AVAILABLE
 BISECTIONS = 40
 
 
-def _jit(fn):  # noqa: ANN001, ANN202
+def jit(fn):  # noqa: ANN001, ANN202
     """numba.njit with numpy's floating-point error model (division by zero gives inf, as in
     numpy; no exception), cached on disk; ``fn`` itself without numba."""
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn) if AVAILABLE else fn
 
 
-@_jit
+@jit
 def _clip(t: float, lo: float, hi: float) -> float:
     """np.clip of one float (NaN passes through)."""
     if t != t:
@@ -57,7 +57,7 @@ def _clip(t: float, lo: float, hi: float) -> float:
     return t
 
 
-@_jit
+@jit
 def _sign(g: float) -> float:
     """np.sign of one float."""
     if g > 0.0:
@@ -67,19 +67,19 @@ def _sign(g: float) -> float:
     return g  # 0.0, -0.0 or NaN, as np.sign returns them (a signed zero compares as zero)
 
 
-@_jit
+@jit
 def _along(x: float, h: float, v: float, a: float, t: float) -> float:
     """StepPath.x_at / y_at of one row: x + h (v t + 0.5 a t t) (path_along's order)."""
     return x + h * (v * t + 0.5 * a * t * t)
 
 
-@_jit
+@jit
 def _cubic(c3: float, c2: float, c1: float, c0: float, t: float) -> float:
     """exact._cubic_at of one row."""
     return ((c3 * t + c2) * t + c1) * t + c0
 
 
-@_jit
+@jit
 def _d2(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
         x2: float, y2: float, v2: float, a2: float, h2x: float, h2y: float, t: float) -> float:
     """exact.distance_sq_at of one row at t."""
@@ -88,7 +88,7 @@ def _d2(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
     return dx * dx + dy * dy
 
 
-@_jit
+@jit
 def _line_min(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
               x2: float, y2: float, v2: float, a2: float, h2x: float, h2y: float,
               wx: float, wy: float, qx: float, qy: float, lo: float, hi: float) -> float:
@@ -131,7 +131,7 @@ def _line_min(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float
     return best  # the two padding candidates are lo, already counted
 
 
-@_jit
+@jit
 def _curve_min(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
                x2: float, y2: float, v2: float, a2: float, h2x: float, h2y: float,
                wx: float, wy: float, qx: float, qy: float, lo: float, hi: float) -> float:
@@ -189,7 +189,7 @@ def _curve_min(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: floa
     return best
 
 
-@_jit
+@jit
 def _min_d2(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
             x2: float, y2: float, v2: float, a2: float, h2x: float, h2y: float) -> float:
     """exact.min_distance_sq of one row over [0, 1] (the least value; NaN where numpy's
@@ -201,7 +201,7 @@ def _min_d2(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
     return _curve_min(x1, y1, v1, a1, h1x, h1y, x2, y2, v2, a2, h2x, h2y, wx, wy, qx, qy, 0.0, 1.0)
 
 
-@_jit
+@jit
 def distance_row_safe(x1: float, y1: float, v1: float, a1: float, h1x: float, h1y: float,
                       x2: float, y2: float, v2: float, a2: float, h2x: float, h2y: float, separation: float) -> bool:
     """exact.intersection_step_pair_safe of one row without lane changes."""
@@ -213,7 +213,7 @@ def distance_row_safe(x1: float, y1: float, v1: float, a1: float, h1x: float, h1
     return _min_d2(x1, y1, v1, a1, h1x, h1y, x2, y2, v2, a2, h2x, h2y) >= separation * separation
 
 
-@_jit
+@jit
 def distance_pair_safe(x1, y1, v1, a1, yn1, h1x, h1y, x2, y2, v2, a2, yn2, h2x, h2y,  # noqa: ANN001, ANN201
                        separation, out):
     """exact.intersection_step_pair_safe into ``out`` (bool, per row). Returns 1 (2) when a
@@ -235,7 +235,7 @@ def distance_pair_safe(x1, y1, v1, a1, yn1, h1x, h1y, x2, y2, v2, a2, yn2, h2x, 
     return 1 if bad1 else 2 if bad2 else 0
 
 
-@_jit
+@jit
 def _gap_abs_min(x1: float, v1: float, a1: float, hx1: float, x2: float, v2: float, a2: float, hx2: float,
                  lo: float, hi: float) -> float:
     """exact.gap_abs_min of one row."""
@@ -250,7 +250,7 @@ def _gap_abs_min(x1: float, v1: float, a1: float, hx1: float, x2: float, v2: flo
     return min(min(abs(g_lo), abs(g_v)), abs(g_hi))
 
 
-@_jit
+@jit
 def highway_row_safe(x1: float, y1: float, v1: float, a1: float, yn1: float, hx1: float,
                      x2: float, y2: float, v2: float, a2: float, yn2: float, hx2: float,
                      separation: float, lane_width: float, lane_tol: float, c: float) -> bool:
@@ -265,7 +265,7 @@ def highway_row_safe(x1: float, y1: float, v1: float, a1: float, yn1: float, hx1
     return ok and (not (abs(yn1 - y2) < limit) or far)
 
 
-@_jit
+@jit
 def highway_pair_safe(x1, y1, v1, a1, yn1, hx1, x2, y2, v2, a2, yn2, hx2,  # noqa: ANN001, ANN201
                       separation, lane_width, lane_tol, c, out):
     """exact.highway_step_pair_safe into ``out`` (bool, per row); headings east (checked by the caller)."""
@@ -274,7 +274,7 @@ def highway_pair_safe(x1, y1, v1, a1, yn1, hx1, x2, y2, v2, a2, yn2, hx2,  # noq
                                   separation, lane_width, lane_tol, c)
 
 
-@_jit
+@jit
 def _x_lo_hi(x: float, v: float, a: float, hx: float, lo: float, hi: float) -> tuple[float, float]:
     """exact._x_range of one row: (min, max) of x(t) over [lo, hi]."""
     va, aa = hx * v, hx * a
@@ -283,7 +283,7 @@ def _x_lo_hi(x: float, v: float, a: float, hx: float, lo: float, hi: float) -> t
     return min(min(g0, g1), g2), max(max(g0, g1), g2)
 
 
-@_jit
+@jit
 def merging_row_safe(x: float, y: float, v: float, a: float, yn: float, hx: float, x_start: float, x_end: float,
                      lane_width: float, c: float) -> bool:
     """exact.merging_step_road_safe of one row."""
@@ -300,7 +300,7 @@ def merging_row_safe(x: float, y: float, v: float, a: float, yn: float, hx: floa
     return ok and (left_ok if y > lane_width else hi_old <= x_end)
 
 
-@_jit
+@jit
 def merging_road_safe(x, y, v, a, yn, hx, x_start, x_end, lane_width, c, out):  # noqa: ANN001, ANN201
     """exact.merging_step_road_safe into ``out`` (bool, per row); heading east (checked by the caller)."""
     for i in range(len(out)):

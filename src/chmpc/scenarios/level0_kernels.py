@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from chmpc.scenarios.exact_kernels import (_jit, distance_row_safe, highway_row_safe,
+from chmpc.scenarios.exact_kernels import (jit, distance_row_safe, highway_row_safe,
                                            merging_row_safe)
 
 #: The pairwise safe sets: ||s1 - s2|| >= sep (intersection); the highway's (Eq. safety_overtake).
@@ -59,7 +59,7 @@ class Level0Spec:
                          self.x_start, self.x_end, self.progress_coef], dtype=np.float64)
 
 
-@_jit
+@jit
 def _progress(kind: int, coef: float, x: float, y: float) -> float:
     if kind == 0:
         return x
@@ -70,7 +70,7 @@ def _progress(kind: int, coef: float, x: float, y: float) -> float:
     return x + coef * y
 
 
-@_jit
+@jit
 def _pair_sample(kind: int, p: np.ndarray, x1: float, y1: float, x2: float, y2: float) -> bool:
     """The scenario's pair_safe at one instant."""
     if kind == 0:
@@ -80,7 +80,7 @@ def _pair_sample(kind: int, p: np.ndarray, x1: float, y1: float, x2: float, y2: 
     return (abs(x1 - x2) >= p[0]) or (abs(y1 - y2) >= p[1] - p[2])
 
 
-@_jit
+@jit
 def _road_sample(kind: int, p: np.ndarray, x: float, y: float) -> bool:
     """The scenario's road_safe at one instant (MergingGame.road_safe; none: True)."""
     if kind == 0:
@@ -91,7 +91,7 @@ def _road_sample(kind: int, p: np.ndarray, x: float, y: float) -> bool:
     return (x <= p[5]) or left
 
 
-@_jit
+@jit
 def _pair_step(kind: int, p: np.ndarray, x1: float, y1: float, v1: float, a1: float, yn1: float, h1x: float,
                h1y: float, x2: float, y2: float, v2: float, a2: float, yn2: float, h2x: float, h2y: float) -> bool:
     """The scenario's exact_pair_safe of one step (car 1's path first)."""
@@ -100,7 +100,7 @@ def _pair_step(kind: int, p: np.ndarray, x1: float, y1: float, v1: float, a1: fl
     return highway_row_safe(x1, y1, v1, a1, yn1, h1x, x2, y2, v2, a2, yn2, h2x, p[0], p[1], p[2], p[3])
 
 
-@_jit
+@jit
 def level0_totals(player: int, pair: int, road: int, prog: int, p: np.ndarray, x0: np.ndarray, y0: np.ndarray,
                   vidx: np.ndarray, lane0: np.ndarray, lane_y: np.ndarray, xo: np.ndarray, yo: np.ndarray,
                   heading: np.ndarray, other_heading: np.ndarray, dt: float, nodes: np.ndarray,
