@@ -4,8 +4,9 @@
 safety between both players; here R^i_model is written out plainly (module docstring of
 chmpc.scenarios.base): x' by ``game.step``, the step's check by ``step_safe_parts``, the
 exact check's charge from ``is_safe``-style sample checks at x and x', and the penalties.
-Bit for bit on random reachable states and actions of every scenario, with the compiled
-step checks and with the numpy ones.
+Bit for bit on random reachable states (a third with the human moved next to the ego) and
+actions of every scenario, with the compiled step checks and rewards and with the numpy ones;
+the step safety given with the rewards is step_is_safe's (numpy).
 """
 
 from __future__ import annotations
@@ -53,7 +54,12 @@ def steps(name: str, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.n
         for _ in range(int(rng.integers(0, 5))):
             x = sc.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))
         rows.append(x[0])
-    return np.array(rows), rng.integers(0, a1, n), rng.integers(0, a2, n)
+    s = np.array(rows)
+    near = rng.random(n) < 0.35  # the human put next to the ego: steps the checks decide
+    s[near, 3] = s[near, 0] + rng.integers(-16, 17, near.sum()) * 0.5
+    if name != "intersection":
+        s[near, 4] = np.where(rng.random(near.sum()) < 0.5, s[near, 1], s[near, 4])
+    return s, rng.integers(0, a1, n), rng.integers(0, a2, n)
 
 
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)
@@ -64,13 +70,17 @@ def test_rewards_are_the_written_out_reward(name: str, compiled: bool, seed: int
     if compiled and not exact_kernels.AVAILABLE:
         pytest.skip("numba is not installed")
     game = SCENARIOS[name].game
-    s, u1, u2 = steps(name, np.random.default_rng(seed), 60)
+    s, u1, u2 = steps(name, np.random.default_rng(seed), 200)
     before, exact_kernels.ENABLED = exact_kernels.ENABLED, compiled
     try:
         both = game.rewards(s, u1, u2)
+        r1, r2, safe = game.rewards_and_step_safety(s, u1, u2)
         for player in (1, 2):
             expect = reference(game, player, s, u1, u2)
             np.testing.assert_array_equal(game.reward(player, s, u1, u2), expect)
             np.testing.assert_array_equal(both[player - 1], expect)
+            np.testing.assert_array_equal((r1, r2)[player - 1], expect)
+        exact_kernels.ENABLED = False
+        np.testing.assert_array_equal(safe, game.step_is_safe(s, u1, u2, 0))
     finally:
         exact_kernels.ENABLED = before

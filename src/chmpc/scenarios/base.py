@@ -45,7 +45,8 @@ from chmpc.core.errors import ConfigError
 from chmpc.scenarios.config import Level0Config, RewardConfig, SafetyConfig
 from chmpc.scenarios import exact_kernels
 from chmpc.scenarios.exact import StepPath, has_exact_forms, pair_safe_over_step, road_safe_over_step
-from chmpc.scenarios.level0_kernels import Level0Spec, level0_totals
+from chmpc.scenarios.level0_kernels import KernelSpec, level0_totals
+from chmpc.scenarios.reward_kernels import rewards_and_safety
 from chmpc.scenarios.vehicle import (PAPER_DT, ActionSet, action_sequences, displacement,
                                    effective_acceleration, feasible, time_step_problem, toggle_lane)
 from chmpc.core.factored import FactoredGame
@@ -376,7 +377,7 @@ class DrivingGame(FactoredGame):
         """The ego's road constraint at every instant of the step: none by default."""
         return np.ones(p1.n, dtype=np.bool_)
 
-    def level0_spec(self) -> Level0Spec | None:
+    def kernel_spec(self) -> KernelSpec | None:
         """The scenario's safe set and reward in the compiled level-0 planner's terms
         (:mod:`chmpc.scenarios.level0_kernels`), stated by a scenario class beside the methods
         it mirrors; None (the default): level 0 is planned by numpy."""
@@ -545,6 +546,10 @@ class DrivingGame(FactoredGame):
                            ) -> tuple[FloatArray, FloatArray, BoolArray | None]:
         s = np.asarray(states, dtype=np.float64)
         u1, u2 = np.asarray(u1, dtype=np.int64), np.asarray(u2, dtype=np.int64)
+        compiled = self._compiled_rewards(s, u1, u2)
+        if compiled is not None:
+            r1, r2, safe = compiled
+            return r1, r2, (safe if with_safety else None)
         r1, r2 = np.empty(len(s)), np.empty(len(s))
         safe = np.empty(len(s), dtype=np.bool_) if with_safety else None
         block = max(1, _CHECK_BLOCK // self.checks.n)  # elementwise: blocks change no bit
@@ -647,7 +652,7 @@ class DrivingGame(FactoredGame):
             total += self.spec.discount**tau * r[:, tab.node_of_sequence[tau]]
         return total
 
-    #: The methods a Level0Spec mirrors: a class below the one stating the spec that changes
+    #: The methods a KernelSpec mirrors: a class below the one stating the spec that changes
     #: any of them is planned by numpy.
     _LEVEL0_SPEC_READS = ("progress", "pair_safe", "road_safe", "exact_pair_safe", "exact_road_safe", "_sample_safe",
                           "_uncharged", "_frozen_step_safe", "_frozen_uncharged", "_comfort_cost", "_level0_values")
@@ -665,8 +670,8 @@ class DrivingGame(FactoredGame):
 
     def _level0_tables(self, player: int) -> tuple | None:
         mro = type(self).__mro__
-        owner = next(k for k in mro if "level0_spec" in vars(k))
-        spec = self.level0_spec()
+        owner = next(k for k in mro if "kernel_spec" in vars(k))
+        spec = self.kernel_spec()
         if spec is None or not all(issubclass(owner, next(k for k in mro if name in vars(k)))
                                    for name in self._LEVEL0_SPEC_READS):
             return None
@@ -691,6 +696,48 @@ class DrivingGame(FactoredGame):
                 pad_nodes(tab.parity_start), pad_nodes(tab.parity_end),
                 np.ascontiguousarray(np.stack(tab.node_of_sequence), dtype=np.int64),
                 np.array([self.spec.discount**tau for tau in range(n)], dtype=np.float64))
+
+    #: What the compiled rewards mirror besides the KernelSpec's methods.
+    _REWARD_SPEC_READS = ("progress", "pair_safe", "road_safe", "exact_pair_safe", "exact_road_safe", "_sample_safe",
+                          "_uncharged", "_comfort_cost", "reward", "rewards", "_rewards_in_blocks", "_reward_parts",
+                          "_step_parts", "step", "step_is_safe")
+
+    def _compiled_rewards(self, s: FloatArray, u1: IntArray, u2: IntArray
+                          ) -> tuple[FloatArray, FloatArray, BoolArray] | None:
+        """(R^1_model, R^2_model, step safety) by :func:`rewards_and_safety`, or None where the
+        numpy path runs: as for :meth:`_compiled_level0`, and for rows the numpy path would
+        treat otherwise (not (M, 6) and finite, actions out of range: its own errors)."""
+        if not (exact_kernels.ENABLED and self.exact):
+            return None
+        cache = self.__dict__.setdefault("_level0_compiled", {})
+        if "rewards" not in cache:
+            mro = type(self).__mro__
+            owner = next(k for k in mro if "kernel_spec" in vars(k))
+            spec = self.kernel_spec()
+            ok = spec is not None and all(issubclass(owner, next(k for k in mro if name in vars(k)))
+                                          for name in self._REWARD_SPEC_READS)
+            cache["rewards"] = (spec, *(self._car_arrays())) if ok else None
+        compiled = cache["rewards"]
+        n1, n2 = self.n_actions
+        if (compiled is None or s.ndim != 2 or s.shape[1] != 6 or u1.shape != (len(s),) or u2.shape != (len(s),)
+                or not np.isfinite(s).all() or (len(s) and (u1.min() < 0 or u1.max() >= n1 or u2.min() < 0
+                                                             or u2.max() >= n2))):
+            return None
+        spec, acc1, chg1, acc2, chg2, bounds, lanes1, lanes2, heading = compiled
+        r1, r2, safe = np.empty(len(s)), np.empty(len(s)), np.empty(len(s), dtype=np.bool_)
+        rewards_and_safety(spec.pair, spec.road, spec.progress[0], spec.progress[1], spec.params(),
+                           np.ascontiguousarray(s), np.ascontiguousarray(u1), np.ascontiguousarray(u2),
+                           acc1, chg1, acc2, chg2, bounds, lanes1, lanes2, heading, float(self.dt),
+                           self.collision_penalty, self.mask_penalty, self.human_comfort_weight, r1, r2, safe)
+        return r1, r2, safe
+
+    def _car_arrays(self) -> tuple:
+        ego, human = self.cars
+        lanes = [np.asarray(c.lanes if c.lanes is not None else (np.nan, np.nan), dtype=np.float64) for c in self.cars]
+        return (ego.actions.accel_array, ego.actions.change_array, human.actions.accel_array,
+                human.actions.change_array,
+                np.array([ego.v_min, ego.v_max, human.v_min, human.v_max], dtype=np.float64), lanes[0], lanes[1],
+                np.array([*ego.heading, *human.heading], dtype=np.float64))
 
     def _level0_values_compiled(self, player: int, s: FloatArray, vidx: IntArray, compiled: tuple) -> FloatArray:
         """:meth:`_level0_values` (exact check) by :func:`level0_totals`: the same floats."""

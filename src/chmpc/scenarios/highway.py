@@ -18,7 +18,7 @@ import numpy as np
 from chmpc.scenarios.base import GEOMETRY_TOL, CarModel, DrivingGame, RoadBox
 from chmpc.scenarios.config import (CarConfig, Level0Config, LaneStart, RewardConfig, SafetyConfig)
 from chmpc.scenarios.exact import StepPath, highway_step_pair_safe
-from chmpc.scenarios.level0_kernels import PAIR_HIGHWAY, Level0Spec
+from chmpc.scenarios.level0_kernels import PAIR_HIGHWAY, KernelSpec
 from chmpc.scenarios.road import Highway
 from chmpc.scenarios.vehicle import ActionSet
 from chmpc.core.errors import ConfigError
@@ -146,9 +146,9 @@ def check_start_on_highway(scenario: Any, s: FloatArray) -> None:
         raise ConfigError("start.human.y", f"the human starts in its packaged lane (y = {scenario.x0[4]}), got {s[4]}")
 
 
-def highway_level0_spec(game: HighwayGame, progress: tuple[int, int], coef: float) -> Level0Spec:
+def highway_kernel_spec(game: HighwayGame, progress: tuple[int, int], coef: float) -> KernelSpec:
     """HighwayGame's pair_safe / exact_pair_safe (Eq. safety_overtake) in the compiled level-0
-    planner's terms, with a subclass's reward (``progress``, ``coef``: Level0Spec's)."""
-    return Level0Spec(PAIR_HIGHWAY, float(game.separation), progress, float(coef),
+    planner's terms, with a subclass's reward (``progress``, ``coef``: KernelSpec's)."""
+    return KernelSpec(PAIR_HIGHWAY, float(game.separation), progress, float(coef),
                       lane_width=float(game.highway.lane_width), lane_tol=GEOMETRY_TOL,
                       lane_change_at=float(game.safety.lane_change_at))

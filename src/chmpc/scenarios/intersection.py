@@ -22,7 +22,7 @@ import numpy as np
 
 from chmpc.scenarios.base import CarModel, DrivingGame, RoadBox, trajectory_safety
 from chmpc.scenarios.config import DrivingConfig, RoadStart
-from chmpc.scenarios.level0_kernels import PAIR_DISTANCE, PROGRESS_X, PROGRESS_Y, Level0Spec
+from chmpc.scenarios.level0_kernels import PAIR_DISTANCE, PROGRESS_X, PROGRESS_Y, KernelSpec
 from chmpc.scenarios.definition import Claim, ScenarioDef
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
@@ -106,9 +106,9 @@ class IntersectionGame(DrivingGame):
         """||s^1(t) - s^2(t)|| >= separation at every t of the step (closed form)."""
         return intersection_step_pair_safe(p1, p2, self.separation)
 
-    def level0_spec(self) -> Level0Spec:
+    def kernel_spec(self) -> KernelSpec:
         """progress, pair_safe and exact_pair_safe above for the compiled level-0 planner."""
-        return Level0Spec(PAIR_DISTANCE, float(self.separation), (PROGRESS_X, PROGRESS_Y))
+        return KernelSpec(PAIR_DISTANCE, float(self.separation), (PROGRESS_X, PROGRESS_Y))
 
     def ego_terminal_ok(self, state: FloatArray, horizon: int) -> BoolArray:
         """The terminal set (chmpc.scenarios.terminal): the ego ends the horizon past the

@@ -10,8 +10,8 @@ safety at both ends, the reward, then each sequence's total, with every operatio
 numpy path's order, so the totals are the same floats and the tie rule (numpy, on the totals)
 picks the same first action.
 
-The scenario's own parts enter as a :class:`Level0Spec` a scenario class states beside its
-``progress`` / ``pair_safe`` / ``road_safe`` and their exact forms (``DrivingGame.level0_spec``):
+The scenario's own parts enter as a :class:`KernelSpec` a scenario class states beside its
+``progress`` / ``pair_safe`` / ``road_safe`` and their exact forms (``DrivingGame.kernel_spec``):
 the pairwise safe set (distance, or the highway's lanes), the road constraint (none, or the
 merge section), and the reward R^i as one of a few linear forms. A class that changes any of
 those methods below the class stating the spec gets the numpy planner
@@ -36,7 +36,7 @@ PROGRESS_X, PROGRESS_Y, PROGRESS_CX_MINUS_Y, PROGRESS_X_PLUS_CY = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
-class Level0Spec:
+class KernelSpec:
     """A scenario's safe set and reward in the planner's terms (module docstring).
 
     pair: PAIR_*, with ``separation`` and for the highway ``lane_width``, ``lane_tol`` and the
@@ -60,7 +60,7 @@ class Level0Spec:
 
 
 @jit
-def _progress(kind: int, coef: float, x: float, y: float) -> float:
+def progress_of(kind: int, coef: float, x: float, y: float) -> float:
     if kind == 0:
         return x
     if kind == 1:
@@ -71,7 +71,7 @@ def _progress(kind: int, coef: float, x: float, y: float) -> float:
 
 
 @jit
-def _pair_sample(kind: int, p: np.ndarray, x1: float, y1: float, x2: float, y2: float) -> bool:
+def pair_sample_safe(kind: int, p: np.ndarray, x1: float, y1: float, x2: float, y2: float) -> bool:
     """The scenario's pair_safe at one instant."""
     if kind == 0:
         dx = x1 - x2
@@ -81,7 +81,7 @@ def _pair_sample(kind: int, p: np.ndarray, x1: float, y1: float, x2: float, y2: 
 
 
 @jit
-def _road_sample(kind: int, p: np.ndarray, x: float, y: float) -> bool:
+def road_sample_safe(kind: int, p: np.ndarray, x: float, y: float) -> bool:
     """The scenario's road_safe at one instant (MergingGame.road_safe; none: True)."""
     if kind == 0:
         return True
@@ -92,7 +92,7 @@ def _road_sample(kind: int, p: np.ndarray, x: float, y: float) -> bool:
 
 
 @jit
-def _pair_step(kind: int, p: np.ndarray, x1: float, y1: float, v1: float, a1: float, yn1: float, h1x: float,
+def pair_step_safe(kind: int, p: np.ndarray, x1: float, y1: float, v1: float, a1: float, yn1: float, h1x: float,
                h1y: float, x2: float, y2: float, v2: float, a2: float, yn2: float, h2x: float, h2y: float) -> bool:
     """The scenario's exact_pair_safe of one step (car 1's path first)."""
     if kind == 0:
@@ -133,17 +133,17 @@ def level0_totals(player: int, pair: int, road: int, prog: int, p: np.ndarray, x
                 acc = accel[tau, vi, j]
                 v_step, a_step = start_speed[tau, vi, j] * dt, acc * dt * dt
                 if player == 1:
-                    ok = _pair_step(pair, p, xs, ys, v_step, a_step, yn, hx, hy, xo[m], yo[m], 0.0, 0.0, yo[m], ox, oy)
+                    ok = pair_step_safe(pair, p, xs, ys, v_step, a_step, yn, hx, hy, xo[m], yo[m], 0.0, 0.0, yo[m], ox, oy)
                     if road == 1:
                         ok = ok and merging_row_safe(xs, ys, v_step, a_step, yn, hx, p[4], p[5], p[1], p[3])
-                    start_ok = _pair_sample(pair, p, xs, ys, xo[m], yo[m]) and _road_sample(road, p, xs, ys)
-                    end_ok = _pair_sample(pair, p, xe, ye, xo[m], yo[m]) and _road_sample(road, p, xe, ye)
+                    start_ok = pair_sample_safe(pair, p, xs, ys, xo[m], yo[m]) and road_sample_safe(road, p, xs, ys)
+                    end_ok = pair_sample_safe(pair, p, xe, ye, xo[m], yo[m]) and road_sample_safe(road, p, xe, ye)
                 else:
-                    ok = _pair_step(pair, p, xo[m], yo[m], 0.0, 0.0, yo[m], ox, oy, xs, ys, v_step, a_step, yn, hx, hy)
-                    start_ok = _pair_sample(pair, p, xo[m], yo[m], xs, ys)
-                    end_ok = _pair_sample(pair, p, xo[m], yo[m], xe, ye)
+                    ok = pair_step_safe(pair, p, xo[m], yo[m], 0.0, 0.0, yo[m], ox, oy, xs, ys, v_step, a_step, yn, hx, hy)
+                    start_ok = pair_sample_safe(pair, p, xo[m], yo[m], xs, ys)
+                    end_ok = pair_sample_safe(pair, p, xo[m], yo[m], xe, ye)
                 step_ok = end_ok and (ok or not start_ok)
-                value = (_progress(prog, p[6], xe, ye) - collision * (0.0 if step_ok else 1.0)
+                value = (progress_of(prog, p[6], xe, ye) - collision * (0.0 if step_ok else 1.0)
                          - mask * (0.0 if available[tau, vi, j] else 1.0))
                 if comfort_w != 0.0:
                     value = value - comfort_w * (acc * acc)

@@ -24,8 +24,8 @@ from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.definition import Claim, OutcomeCheck, ScenarioDef
 from chmpc.scenarios.exact import StepPath, merging_step_road_safe
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
-from chmpc.scenarios.level0_kernels import PROGRESS_X_PLUS_CY, ROAD_MERGING, Level0Spec
-from chmpc.scenarios.highway import (HighwayGame, highway_level0_spec, HighwayRoadConfig, HighwayStart,
+from chmpc.scenarios.level0_kernels import PROGRESS_X_PLUS_CY, ROAD_MERGING, KernelSpec
+from chmpc.scenarios.highway import (HighwayGame, highway_kernel_spec, HighwayRoadConfig, HighwayStart,
                                    check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
 from chmpc.scenarios.terminal import ego_final_rows, stopping_distances
@@ -118,11 +118,11 @@ class MergingGame(HighwayGame):
         return merging_step_road_safe(p1, sec.x_start, sec.x_end, self.highway.lane_width,
                                       self.lane_change_at)
 
-    def level0_spec(self) -> Level0Spec:
+    def kernel_spec(self) -> KernelSpec:
         """progress, road_safe and exact_road_safe above and HighwayGame's pair_safe /
         exact_pair_safe for the compiled level-0 planner."""
         sec = self.road.section
-        return replace(highway_level0_spec(self, (PROGRESS_X_PLUS_CY, PROGRESS_X_PLUS_CY), 10.0), road=ROAD_MERGING,
+        return replace(highway_kernel_spec(self, (PROGRESS_X_PLUS_CY, PROGRESS_X_PLUS_CY), 10.0), road=ROAD_MERGING,
                        x_start=float(sec.x_start), x_end=float(sec.x_end))
 
 

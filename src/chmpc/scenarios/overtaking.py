@@ -22,8 +22,8 @@ from chmpc.scenarios.base import trajectory_safety
 from chmpc.scenarios.config import DrivingConfig
 from chmpc.scenarios.definition import Claim, LevelComparison, ScenarioDef
 from chmpc.scenarios.grid import Start, StartGrid, check_axis, join_values
-from chmpc.scenarios.level0_kernels import PROGRESS_CX_MINUS_Y, Level0Spec
-from chmpc.scenarios.highway import (HighwayGame, highway_level0_spec, HighwayRoadConfig, HighwayStart,
+from chmpc.scenarios.level0_kernels import PROGRESS_CX_MINUS_Y, KernelSpec
+from chmpc.scenarios.highway import (HighwayGame, highway_kernel_spec, HighwayRoadConfig, HighwayStart,
                                    check_start_on_highway, check_start_on_road, gap_leader, idm_leader,
                                    make_highway_road, positions_along)
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
@@ -68,9 +68,9 @@ class OvertakingGame(HighwayGame):
         """R^i = 8 s^{i,x} - s^{i,y}."""
         return 8.0 * x - y
 
-    def level0_spec(self) -> Level0Spec:
+    def kernel_spec(self) -> KernelSpec:
         """progress above and HighwayGame's pair_safe / exact_pair_safe for the compiled level-0 planner."""
-        return highway_level0_spec(self, (PROGRESS_CX_MINUS_Y, PROGRESS_CX_MINUS_Y), 8.0)
+        return highway_kernel_spec(self, (PROGRESS_CX_MINUS_Y, PROGRESS_CX_MINUS_Y), 8.0)
 
 
 @dataclass(frozen=True)
