@@ -11,7 +11,8 @@ entries where both computed them, and the on-demand build must plan fewer keys. 
 that is not one-hot (a driving game whose level 0 splits its weight over two actions)
 exercises the several-successor case.
 
-The reward entries still needed (a compiled pass) are the numpy masks' np.nonzero, in order.
+The reward entries still needed (a compiled pass) are the numpy masks' np.nonzero, in order
+(as flat indices).
 """
 
 from __future__ import annotations
@@ -103,8 +104,8 @@ def test_needed_entries_are_the_masks_nonzero(seed, player, every, a1, a2):  # n
     e1, n_h = int(rng.integers(e0, ne + 1)), int(rng.integers(0, nh + 1))
     got = lk.needed_entries_compiled(player, pi, pi_ok, known, e0, e1, n_h, every)
     expect = lk.needed_entries_numpy(player, pi, pi_ok, known, e0, e1, n_h, every)
-    for g, x in zip(got, expect):
-        np.testing.assert_array_equal(g, x)
+    np.testing.assert_array_equal(got, expect)
+    assert np.all(np.diff(got) > 0) and not known.reshape(-1)[got].any()
 
 
 class StricterSafety(IntersectionGame):

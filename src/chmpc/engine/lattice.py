@@ -364,20 +364,24 @@ class _Builder:
         rows_per = max(1, _MASK_STATES // max(1, nh))
         pi, pi_ok = (other.values, other.ok) if other is not None else (np.zeros((1, 1, 1)), np.zeros((1, 1), np.bool_))
         for e0 in range(0, ne, rows_per):
-            ei, hi, u1, u2 = self.kern["needed_entries"](player, pi, pi_ok, known, e0, min(ne, e0 + rows_per), nh,
-                                                         other is None)
-            for start in range(0, len(ei), _REWARD_ROWS):
-                sl = slice(start, start + _REWARD_ROWS)
-                self.reward_entries(player, ei[sl], hi[sl], u1[sl], u2[sl])
-            self.entries[f"reward{player}"] += len(ei)
+            codes = self.kern["needed_entries"](player, pi, pi_ok, known, e0, min(ne, e0 + rows_per), nh, other is None)
+            _, n_h, a1, a2 = known.shape
+            for start in range(0, len(codes), _REWARD_ROWS):
+                at = codes[start: start + _REWARD_ROWS]
+                state, pair = np.divmod(at, a1 * a2)
+                e, h = np.divmod(state, n_h)
+                self.reward_entries(player, e, h, pair // a2, pair % a2, at)
+            self.entries[f"reward{player}"] += len(codes)
 
-    def reward_entries(self, player: int, e: IntArray, h: IntArray, u1: IntArray, u2: IntArray) -> None:
-        """R^player at the entries into its store; from a game that computes both players'
-        rewards in one pass (``Game.rewards`` overridden), the other's too where its store holds them."""
+    def reward_entries(self, player: int, e: IntArray, h: IntArray, u1: IntArray, u2: IntArray,
+                       at: IntArray | None = None) -> None:
+        """R^player at the entries (their flat indices in its store: ``at``) into its store; from
+        a game that computes both players' rewards in one pass (``Game.rewards`` overridden), the
+        other's too where its store holds them."""
         rows = joined_rows(self.game, self.lattices[0].states[e], self.lattices[1].states[h])
         other = 3 - player
+        at = _flat_entries(self.rewards[player].shape, e, h, u1, u2) if at is None else at
         if type(self.game).rewards is Game.rewards or other not in self.rewards:
-            at = _flat_entries(self.rewards[player].shape, e, h, u1, u2)
             self.rewards[player].reshape(-1)[at] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
             self.known[player].reshape(-1)[at] = True
             return
@@ -395,13 +399,13 @@ class _Builder:
             if p != player:  # the other's store may be a smaller rectangle
                 inside = (e < shape[0]) & (h < shape[1])
                 if not inside.all():
-                    at = _flat_entries(shape, e[inside], h[inside], u1[inside], u2[inside])
-                    self.rewards[p].reshape(-1)[at] = values[inside]
-                    self.known[p].reshape(-1)[at] = True
+                    part = _flat_entries(shape, e[inside], h[inside], u1[inside], u2[inside])
+                    self.rewards[p].reshape(-1)[part] = values[inside]
+                    self.known[p].reshape(-1)[part] = True
                     continue
-            at = _flat_entries(shape, e, h, u1, u2)
-            self.rewards[p].reshape(-1)[at] = values
-            self.known[p].reshape(-1)[at] = True
+            where = at if p == player or shape == self.rewards[player].shape else _flat_entries(shape, e, h, u1, u2)
+            self.rewards[p].reshape(-1)[where] = values
+            self.known[p].reshape(-1)[where] = True
 
     def ego_steps(self, depth: int) -> np.ndarray:
         """What the ego's decisions read of each step on P_depth besides the policies: R^1 at

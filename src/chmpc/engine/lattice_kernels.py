@@ -200,42 +200,46 @@ def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: 
 
 @jit
 def needed_entries_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, known: np.ndarray, e0: int, e1: int,
-                            nh: int, every: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                            nh: int, every: bool) -> np.ndarray:
     """The reward entries (e, h, u^1, u^2) of [e0, e1) x [0, nh) not ``known`` yet where the
     other player's policy ``pi`` is valid and takes its action with positive probability
-    (``every``: all entries), in C order: :func:`needed_entries_numpy`'s arrays, without its masks."""
-    a1, a2 = known.shape[2], known.shape[3]
-    out = np.empty((4, 0), dtype=np.int64)
+    (``every``: all entries), as flat indices into ``known`` (C order, ascending):
+    :func:`needed_entries_numpy`'s, without its masks."""
+    n_h, a1, a2 = known.shape[1], known.shape[2], known.shape[3]
+    flat = known.reshape(-1)
+    out = np.empty(0, dtype=np.int64)
     for fill in range(2):  # count, then write
         n = 0
         for e in range(e0, e1):
             for h in range(nh):
                 if not every and not pi_ok[e, h]:
                     continue
+                base = (e * n_h + h) * a1
                 for u1 in range(a1):
                     if not every and player == 2 and not pi[e, h, u1] > 0.0:
                         continue
+                    row = (base + u1) * a2
                     for u2 in range(a2):
-                        if known[e, h, u1, u2] or (not every and player == 1 and not pi[e, h, u2] > 0.0):
+                        if flat[row + u2] or (not every and player == 1 and not pi[e, h, u2] > 0.0):
                             continue
                         if fill:
-                            out[0, n], out[1, n], out[2, n], out[3, n] = e, h, u1, u2
+                            out[n] = row + u2
                         n += 1
         if not fill:
-            out = np.empty((4, n), dtype=np.int64)
-    return out[0], out[1], out[2], out[3]
+            out = np.empty(n, dtype=np.int64)
+    return out
 
 
 def needed_entries_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, known: np.ndarray, e0: int, e1: int,
-                         nh: int, every: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The reference of :func:`needed_entries_compiled`: np.nonzero of the masks."""
+                         nh: int, every: bool) -> np.ndarray:
+    """The reference of :func:`needed_entries_compiled`: np.nonzero of the masks, as flat indices."""
     if every:
         need = np.ones(known[e0:e1, :nh].shape, dtype=np.bool_)
     else:
         taken = pi_ok[e0:e1, :nh, None] & (pi[e0:e1, :nh] > 0.0)
         need = taken[:, :, None, :] if player == 1 else taken[:, :, :, None]
     ei, hi, u1, u2 = np.nonzero(need & ~known[e0:e1, :nh])
-    return ei + e0, hi, u1, u2
+    return np.ravel_multi_index((ei + e0, hi, u1, u2), known.shape)
 
 
 # -- numpy references -------------------------------------------------------------------
