@@ -26,8 +26,16 @@ Validity. A state's entry is *valid* when everything it rests on lies inside the
 other player's policy is valid there and every successor a term with positive probability
 reads is in the lattice and valid (terms the other player takes with probability 0 are skipped
 exactly as the memo skips them, so their successors are not needed). With the default lattice
-depth every state of every rectangle is valid; a shallower lattice leaves the states whose
-closure leaves it invalid (NaN, ``ok`` False). Valid entries are the numbers
+depth every state of every rectangle of pi^{i,k} and Q^{i,k} (k >= 1) is valid; a shallower
+lattice leaves the states whose closure leaves it invalid (NaN, ``ok`` False).
+
+Level 0 on demand. A model against level 0 reads pi^{-i,0} at every state of its own
+rectangle P_d0 (its Q) but deeper only where its W_{N-1}, ..., W_1 are read: at the
+successors of the states above under every own action and the actions level 0 takes with
+positive probability (one, for the driving games' one-hot level 0). So level 0 is planned on
+P_d0 in full (and on P_depth when 0 is in K) and then layer by layer on those successors only;
+elsewhere its table is invalid, and so are the W_m (m < N) of the model against it there,
+which nothing reads. With ``keep_w`` (every W_m kept) level 0 is planned on every state. Valid entries are the numbers
 :class:`~chmpc.engine.levelk.LevelKModels` computes, bit for bit (same terms, same order, same
 softmax), and :func:`chmpc.engine.lattice_load.lattice_models` loads them into its memo.
 """
@@ -159,7 +167,8 @@ def default_lattice_depth(spec: GameSpec, depth: int) -> int:
 @dataclass(frozen=True, eq=False)
 class LatticeTables:
     """The level-k models on the product lattice of ``lattices``: policy[(i, k)] and q[(i, k)]
-    (|U^i| wide) for k >= 1, level0[i], and with ``keep_w`` the W_m tables w[(i, k, m)] for m < N;
+    (|U^i| wide) for k >= 1, level0[i] (valid where planned: module docstring), and with
+    ``keep_w`` the W_m tables w[(i, k, m)] for m < N;
     the reward entries computed (rewards[i], known[i]: R^i on a rectangle, indexed
     [e, h, u^1, u^2]); with ``ego_steps`` the step safety on P_depth (``safe``, int8, indexed
     alike; else None); ``seconds`` / ``cpu_seconds`` (wall / CPU) per phase and ``entries``

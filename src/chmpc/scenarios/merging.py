@@ -281,6 +281,6 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:MergingDrawer",
-    region_depth=4,  # merges complete in 3-4 steps; D = 4 already takes about 125 CPU s, 155 MB (5.2 M product states)
+    region_depth=4,  # merges complete in 3-4 steps; D = 4 takes about 35 CPU s (125 before the compiled primitives), 155 MB (5.2 M product states)
     checks=(OutcomeCheck("merge_inside", "merged inside the section", merged_inside),),
 )
