@@ -12,7 +12,7 @@ that is not one-hot (a driving game whose level 0 splits its weight over two act
 exercises the several-successor case.
 
 The reward entries still needed (a compiled pass) are the numpy masks' np.nonzero, in order
-(as flat indices).
+(as flat indices); level 0's rows read per key (a compiled pass) are the numpy gathers.
 """
 
 from __future__ import annotations
@@ -130,3 +130,19 @@ def test_step_safety_from_the_reward_passes_is_step_is_safe(name, stricter):  # 
     assert tab.safe.shape == (ne, nh, a1, a2)
     np.testing.assert_array_equal(tab.safe.ravel(), expect.astype(np.int8))
     assert 0 < expect.sum() < expect.size
+
+
+@pytest.mark.skipif(not AVAILABLE, reason="numba is not installed")
+@fast(20)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_keyed_rows_are_the_gathers(seed):  # noqa: ANN001
+    rng = np.random.default_rng(seed)
+    ke, kh, a = (int(rng.integers(1, 6)) for _ in range(3))
+    ne, nh = int(rng.integers(0, 9)), int(rng.integers(0, 9))
+    grid = rng.random((ke, kh, a))
+    key_e, key_h = rng.integers(0, ke, ne), rng.integers(0, kh, nh)
+    ok = rng.random((ne, nh)) < 0.6
+    got, expect = np.empty((ne, nh, a)), np.empty((ne, nh, a))
+    lk.keyed_rows_compiled(grid, key_e, key_h, ok, got)
+    lk.keyed_rows_numpy(grid, key_e, key_h, ok, expect)
+    np.testing.assert_array_equal(got, expect)

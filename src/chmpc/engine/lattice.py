@@ -252,7 +252,8 @@ class _Builder:
         self.depth = 0
         self.backend = "numba" if compiled else "numpy"
         self.kern = {name: getattr(kernels, f"{name}_{'compiled' if compiled else 'numpy'}")
-                     for name in ("last_table", "step_table", "step_q_table", "fused_q_table", "needed_entries")}
+                     for name in ("last_table", "step_table", "step_q_table", "fused_q_table", "needed_entries",
+                                 "keyed_rows")}
         self.lattices: tuple[PlayerLattice, ...] = ()
         self.demands: dict[tuple[int, int], int] = {}
         self.tables: dict[tuple[int, int], LatticeTable] = {}
@@ -345,9 +346,9 @@ class _Builder:
             frontier = np.flatnonzero(new)
             e, h = np.divmod(frontier, nh)
             self._plan_keys(player, key_e[e] * len(rep_h) + key_h[h], rep_e, rep_h, grid, planned)
-        values = grid.reshape(len(rep_e), len(rep_h), a)[key_e][:, key_h]
         ok = ok.reshape(ne, nh)
-        values[~ok] = np.nan
+        values = np.empty((ne, nh, a))
+        self.kern["keyed_rows"](grid.reshape(len(rep_e), len(rep_h), a), key_e, key_h, ok, values)
         self.tables[(player, 0)] = LatticeTable(values, ok)
 
     def _plan_keys(self, player: int, codes: IntArray, rep_e: IntArray, rep_h: IntArray, grid: FloatArray,

@@ -230,6 +230,30 @@ def needed_entries_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, know
     return out
 
 
+@jit
+def keyed_rows_compiled(grid: np.ndarray, key_e: np.ndarray, key_h: np.ndarray, ok: np.ndarray,
+                        out: np.ndarray) -> None:
+    """out[e, h] = grid[key_e[e], key_h[h]] where ``ok``, NaN elsewhere: a table read per key
+    (:func:`keyed_rows_numpy`'s rows, in one pass)."""
+    for e in range(out.shape[0]):
+        ke = key_e[e]
+        for h in range(out.shape[1]):
+            if ok[e, h]:
+                kh = key_h[h]
+                for c in range(out.shape[2]):
+                    out[e, h, c] = grid[ke, kh, c]
+            else:
+                for c in range(out.shape[2]):
+                    out[e, h, c] = np.nan
+
+
+def keyed_rows_numpy(grid: np.ndarray, key_e: np.ndarray, key_h: np.ndarray, ok: np.ndarray,
+                     out: np.ndarray) -> None:
+    """The reference of :func:`keyed_rows_compiled`: two gathers and a mask."""
+    out[...] = grid[key_e][:, key_h]
+    out[~ok] = np.nan
+
+
 def needed_entries_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, known: np.ndarray, e0: int, e1: int,
                          nh: int, every: bool) -> np.ndarray:
     """The reference of :func:`needed_entries_compiled`: np.nonzero of the masks, as flat indices."""
