@@ -20,7 +20,7 @@ from chmpc.scenarios import get_definition, load_scenario
               help="The cache directory (default: $XDG_CACHE_HOME/chmpc).")
 def tables_command(scenario: str, table_depth: int | None, tables_dir: Path | None) -> None:
     """Build SCENARIO's region tables (every start of its campaign distribution, D steps) into
-    the cache, or find them there, and print where they are and what they cost. ``chmpc eval``
+    the cache, or find them there, and print where they are and what they cost. `chmpc eval`
     builds them on first use too; this does it ahead."""
     with user_errors("tables"):
         get_definition(scenario)

@@ -281,6 +281,6 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:MergingDrawer",
-    region_depth=4,  # merges complete in 3-4 steps; D = 4 takes about 35 CPU s (125 before the compiled primitives), 155 MB (5.2 M product states)
+    region_depth=6,  # merges complete in 3-4 steps, a few run longer: D = 6 covers them (D = 4 left 1-2% of the decisions past the tables); measured build in bench/README
     checks=(OutcomeCheck("merge_inside", "merged inside the section", merged_inside),),
 )
