@@ -345,5 +345,5 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:IntersectionDrawer",
-    region_depth=10,  # episodes complete in 5-8 steps (README findings); the tables build in about 40 CPU s to 160 MB
+    region_depth=10,  # episodes complete in 5-8 steps (README findings); the tables build in about 22 s to 160 MB
 )

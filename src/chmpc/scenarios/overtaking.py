@@ -220,6 +220,6 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:HighwayDrawer",
-    region_depth=8,  # overtakes complete in 3-5 steps; about 90 CPU s, 157 MB
+    region_depth=8,  # overtakes complete in 3-5 steps; about 27 s, 157 MB
     comparisons=(LevelComparison("quicker", "quicker vs level-1 than vs level-2", (1, 2), overtake_quicker),),
 )
