@@ -1,0 +1,422 @@
+"""A crossing with several human cars: the ego and M = 1..4 humans on the crossing road.
+
+The geometry is the intersection's (:mod:`chmpc.scenarios.intersection`): the ego drives east
+along y = 0, every human north along x = 0, one behind the other at different distances from
+the conflict point (0, 0). The game of the ego with the M humans is a
+:class:`chmpc.core.multigame.MultiGame` whose pair game j is the two-player
+:class:`~chmpc.scenarios.intersection.IntersectionGame` of the ego and human j, unchanged (one
+game object serves every pair: the pairs differ only in their states). A joint state row is
+(x^0, y^0, v^0, x^1, y^1, v^1, .., x^M, y^M, v^M): each car's (x, y, v), the ego first.
+
+**The ego's reward and its decomposition.** The pair game's R^1_model (:mod:`chmpc.scenarios.base`)
+is the ego's progress x^0' minus the mask penalty P 1[u^0 masked] minus the collision charge
+C 1[the step is charged for the pair]. In the joint game the ego's reward is defined as
+
+    R^ego(x, u) = x^0' - P 1[u^0 masked] - C sum_j 1[the step is charged for the pair (ego, j)],
+
+i.e. C once per human the step is charged with: r^own = x^0' - P 1[masked] and
+r^{ego,j} = -C 1[charged with j], so the decomposition the pairwise tables rely on holds
+exactly (:meth:`CrossingGame.joint_ego_reward`, checked by
+:func:`chmpc.core.multigame.reward_decomposition_error`). A charge "C once if the step is
+unsafe with any human" would read several cars at once (it differs from the above when one step
+is unsafe with two humans) and is not used. The intersection has no road constraint (Omega is
+the pairwise distance only), so the pair's charge reads the pair alone; a scenario with one
+(merging) would charge 1[road or car j violated] and break the decomposition there.
+
+**The humans' own reward** is their pair game's R^2 (the other humans absent): the pairwise
+model of :mod:`chmpc.engine.multi.models`. What keeps them apart in the simulated world is a
+stated rule, :func:`follow_action` (keep a safe gap to the car ahead on the same road), applied
+after each human's level-k draw; a human-human violation that happens anyway is counted in the
+outcome, never hidden.
+
+The scenario is one TOML file (``configs/crossing.toml``) and one :class:`CrossingDef` (a small
+multi-agent counterpart of :class:`~chmpc.scenarios.definition.ScenarioDef`: the config class,
+the factory, the file and the level mixes with the outcome the paper's logic predicts). It is
+not in the two-player registry (the CLI's reproduce/eval/figure commands are two-player).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray, IntArray
+from chmpc.core.multigame import MAX_AGENTS, MultiGame
+from chmpc.core.validation import require
+from chmpc.scenarios.base import Motion, car_step
+from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig, RoadStart,
+                                    SafetyConfig, SolverConfig, build, check_mask_vs_temperature,
+                                    check_speed, check_time_step)
+from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
+from chmpc.scenarios.intersection import (IntersectionConfig, IntersectionGame, IntersectionRoadConfig,
+                                          IntersectionStart)
+from chmpc.scenarios.terminal import stopping_distances
+from chmpc.scenarios.vehicle import action_sequences, effective_acceleration
+
+NAME = "crossing"
+CONFIG_FILE = Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}.toml"))
+
+
+@dataclass(frozen=True)
+class CrossingStart:
+    """The ego's and each human's position along its own road (signed distance past the
+    conflict point, negative before it) and speed; humans listed front to back or in any order."""
+
+    ego: RoadStart
+    humans: tuple[RoadStart, ...]
+
+    def __post_init__(self) -> None:
+        require(1 <= len(self.humans) <= MAX_AGENTS, "humans",
+                f"must list 1..{MAX_AGENTS} human cars, got {len(self.humans)}")
+
+
+@dataclass(frozen=True)
+class CrossingConfig:
+    """The crossing scenario's file: the intersection's sections with one start per human.
+    Every human shares the ``[human]`` car and the solver's prior (one prior per agent, equal)."""
+
+    NAME: ClassVar[str] = NAME
+
+    scenario: str
+    solver: SolverConfig
+    ego: CarConfig
+    human: CarConfig
+    safety: SafetyConfig
+    reward: RewardConfig
+    level0: Level0Config
+    road: IntersectionRoadConfig
+    initial: CrossingStart
+    episode: EpisodeConfig
+
+    def __post_init__(self) -> None:
+        require(self.scenario == NAME, "scenario", f"must be {NAME!r} for this file, got {self.scenario!r}")
+        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
+        for j, h in enumerate(self.initial.humans, start=1):
+            check_speed(h.speed, self.human, f"initial.humans[{j}].speed")
+        positions = sorted(h.position for h in self.initial.humans)
+        for a, b in zip(positions, positions[1:]):
+            require(b - a >= self.safety.separation, "initial.humans",
+                    f"humans on one road must start at least the separation {self.safety.separation:g} m "
+                    f"apart, got positions {positions}")
+        check_mask_vs_temperature(self.reward, self.solver)
+        check_time_step(self.episode, self.ego, self.human)
+        for j in range(1, len(self.initial.humans) + 1):
+            self.pair_config(j)  # the intersection's own checks (road, positions on it)
+
+    @property
+    def n_humans(self) -> int:
+        return len(self.initial.humans)
+
+    def pair_config(self, j: int) -> IntersectionConfig:
+        """The two-player intersection of the ego and human j (its start included)."""
+        try:
+            return IntersectionConfig(scenario="intersection", solver=self.solver, ego=self.ego, human=self.human,
+                                      safety=self.safety, reward=self.reward, level0=self.level0,
+                                      initial=IntersectionStart(self.initial.ego, self.initial.humans[j - 1]),
+                                      episode=self.episode, road=self.road)
+        except ConfigError as err:
+            field = err.field.replace("initial.human", f"initial.humans[{j}]")
+            raise ConfigError(field, err.problem) from None
+
+
+class CrossingGame(MultiGame):
+    """The ego and M humans at the crossing (module docstring): pair game j is ``self.pair``."""
+
+    def __init__(self, config: CrossingConfig) -> None:
+        self.config = config
+        self.pair = IntersectionGame(config.pair_config(1))
+        self.m = config.n_humans
+        self.separation = float(self.pair.separation)
+
+    # -- the MultiGame interface ------------------------------------------------------------
+    @property
+    def n_agents(self) -> int:
+        return self.m
+
+    @property
+    def state_dim(self) -> int:
+        return 3 * (self.m + 1)
+
+    def pair_game(self, j: int) -> IntersectionGame:
+        self.check_agent(j)
+        return self.pair
+
+    def pair_state(self, state: FloatArray, j: int) -> FloatArray:
+        """(x^0, y^0, v^0, x^j, y^j, v^j)."""
+        j = self.check_agent(j)
+        s = self._row(state)
+        return np.concatenate([s[:3], s[3 * j: 3 * j + 3]])
+
+    def own_return(self, state: FloatArray, horizon: int, discount: float) -> FloatArray:
+        """sum_tau lambda^tau (x^0_{tau+1} - P 1[s_tau masked]) along every ego sequence s."""
+        a0 = self.pair.n_actions[0]
+        seqs = action_sequences(a0, horizon)  # (|U|^N, N), u_0 most significant
+        ego = np.repeat(self._row(state)[None, :3], len(seqs), axis=0)
+        total = np.zeros(len(seqs))
+        for tau in range(horizon):
+            total += discount**tau * self._own_reward(ego, seqs[:, tau])
+            ego = car_step(self.pair.cars[0], ego, seqs[:, tau])
+        return total.reshape((a0,) * horizon)
+
+    def joint_ego_reward(self, state: FloatArray, actions: tuple[int, ...]) -> float:
+        """R^ego of the module docstring, from the ego's motion and each pair's safe set
+        (:meth:`~chmpc.scenarios.base.DrivingGame.is_safe` at both ends of the step,
+        :meth:`~chmpc.scenarios.base.DrivingGame.step_is_safe` along it), not from the pair
+        games' rewards. The charge rule is the pair game's (base module docstring): with the
+        exact check a step is charged iff its end is unsafe, or its start is safe and some
+        instant of it is not; with sampled checks iff some check instant is unsafe."""
+        if len(actions) != self.m + 1:
+            raise ValueError(f"actions must hold the ego's and {self.m} humans' actions, got {actions!r}")
+        s = self._row(state)
+        u0 = np.array([int(actions[0])])
+        total = float(self._own_reward(s[None, :3], u0)[0])
+        for j in range(1, self.m + 1):
+            row = self.pair_state(s, j)[None, :]
+            uj = np.array([int(actions[j])])
+            nxt = self.pair.step(row, u0, uj)
+            step_ok = bool(self.pair.step_is_safe(row, u0, uj, 0)[0])
+            if self.pair.exact:
+                start_ok, end_ok = bool(self.pair.is_safe(row, 0)[0]), bool(self.pair.is_safe(nxt, 0)[0])
+                charged = not (end_ok and (step_ok or not start_ok))
+            else:
+                charged = not step_ok
+            total -= self.pair.collision_penalty * float(charged)
+        return total
+
+    # -- the joint motion -------------------------------------------------------------------
+    def step(self, state: FloatArray, actions: tuple[int, ...]) -> FloatArray:
+        """Every car's own double-integrator step (the pair game's code, car by car)."""
+        s = self._row(state)
+        out = np.empty_like(s)
+        out[:3] = car_step(self.pair.cars[0], s[None, :3], np.array([int(actions[0])]))[0]
+        for j in range(1, self.m + 1):
+            out[3 * j: 3 * j + 3] = car_step(self.pair.cars[1], s[None, 3 * j: 3 * j + 3],
+                                             np.array([int(actions[j])]))[0]
+        return out
+
+    def initial_state(self, start: CrossingStart) -> FloatArray:
+        road = self.pair.road
+        rows = [start.ego.position, road.ego_lane_y, float(start.ego.speed)]
+        for h in start.humans:
+            rows += [road.human_lane_x, h.position, float(h.speed)]
+        return np.array(rows)
+
+    def ego_safe(self, state: FloatArray) -> tuple[bool, ...]:
+        """Whether the ego is in Omega with respect to each human at a sampling instant."""
+        return tuple(bool(self.pair.is_safe(self.pair_state(state, j)[None, :], 0)[0]) for j in range(1, self.m + 1))
+
+    def human_step_apart(self, state: FloatArray, actions: tuple[int, ...], i: int, j: int) -> bool:
+        """Whether humans i and j stay ``separation`` apart at every instant of the step (closed form)."""
+        s = self._row(state)
+        return bool(intersection_step_pair_safe(self._path(s, i, int(actions[i])), self._path(s, j, int(actions[j])),
+                                                self.separation)[0])
+
+    def _path(self, s: FloatArray, j: int, u: int) -> StepPath:
+        car = self.pair.cars[0 if j == 0 else 1]
+        x, y, v = s[3 * j: 3 * j + 3]
+        m = Motion.of(car, np.array([y]), np.array([v]), np.array([u]))
+        return StepPath.of_motion(np.array([x]), np.array([y]), np.array([v]), m.a, m.y_new, car.heading, car.dt)
+
+    def _own_reward(self, ego: FloatArray, u0: IntArray) -> FloatArray:
+        """r^own = x^0' - P 1[u^0 masked] on ego rows (x, y, v)."""
+        car = self.pair.cars[0]
+        m = Motion.of(car, ego[:, 1], ego[:, 2], np.asarray(u0, dtype=np.int64))
+        nxt = car_step(car, ego, u0)
+        return self.pair.progress(1, nxt[:, 0], nxt[:, 1]) - self.pair.mask_penalty * (~m.available)
+
+    def _row(self, state: FloatArray) -> FloatArray:
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        if s.shape != (self.state_dim,):
+            raise ConfigError("state", f"must hold {self.state_dim} numbers (x, y, v of the ego and "
+                                       f"{self.m} humans), got {s.shape[0]}")
+        return s
+
+
+# -- how the humans keep apart ----------------------------------------------------------------
+def leader(game: CrossingGame, state: FloatArray, j: int) -> int | None:
+    """The human directly ahead of human j on the north-bound road (the least y above its own),
+    or None."""
+    s = game._row(state)
+    ys = s[4::3]
+    ahead = [i for i in range(1, game.m + 1) if i != j and ys[i - 1] > ys[j - 1]]
+    return min(ahead, key=lambda i: ys[i - 1]) if ahead else None
+
+
+def follow_action(game: CrossingGame, state: FloatArray, j: int, drawn: int) -> int:
+    """The stated rule the simulated humans keep to each other: human j applies the largest
+    acceleration no larger than the one its level-k policy drew (``drawn``) and available at
+    its speed such that, against the car ahead braking as hard as it can from now,
+    (i) the two stay ``separation`` apart at every instant of the step (closed form) and
+    (ii) after the step j can still stop ``separation`` behind where the car ahead would stop
+    (least stopping distances, :func:`chmpc.scenarios.terminal.stopping_distances`).
+    With no car ahead it applies ``drawn``; when no action passes, its hardest available
+    braking. The ego's predictions do not know this rule (the pairwise model), and a human-human
+    violation it does not prevent is counted (:class:`CrossingOutcome`)."""
+    ahead = leader(game, state, j)
+    if ahead is None:
+        return int(drawn)
+    s = game._row(state)
+    car = game.pair.cars[1]
+    acc = car.actions.accel_array
+    stop = stopping_distances(car)
+    yl, vl = s[3 * ahead + 1], s[3 * ahead + 2]
+    hardest = int(np.argmin(acc))
+    a_l = float(effective_acceleration(np.array(vl), acc[hardest], car.v_min, car.v_max, car.dt))
+    lead_stop = yl + stop.get(float(vl), np.inf)
+    lead_path = StepPath.of_motion(np.array([s[3 * ahead]]), np.array([yl]), np.array([vl]), np.array([a_l]),
+                                   np.array([yl]), car.heading, car.dt)
+    v = s[3 * j + 2]
+    available = [u for u in range(car.actions.n) if car.v_min <= v + acc[u] * car.dt <= car.v_max]
+    for u in sorted((u for u in available if acc[u] <= acc[drawn]), key=lambda u: -acc[u]):
+        nxt = car_step(car, s[None, 3 * j: 3 * j + 3], np.array([u]))[0]
+        apart = bool(intersection_step_pair_safe(game._path(s, j, u), lead_path, game.separation)[0])
+        if apart and nxt[1] + stop.get(float(nxt[2]), np.inf) <= lead_stop - game.separation:
+            return u
+    return min(available, key=lambda u: acc[u])
+
+
+# -- what happened ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CrossingOutcome:
+    """A closed-loop run at the crossing.
+
+    ego_cross_step / human_cross_steps[j-1]: the first step index with the car past the conflict
+    point (None: never); ego_first[j-1]: the ego passed it before human j (on the same step: the
+    car further past the point; None: neither passed); safe: the ego kept Omega with every human
+    on every step taken (closed form along each step, the configured check); human_collisions:
+    the (step, i, j) at which humans i < j came closer than the separation during the step;
+    rule_applied: the steps x humans at which the following rule changed a human's drawn action."""
+
+    ego_cross_step: int | None
+    human_cross_steps: tuple[int | None, ...]
+    ego_first: tuple[bool | None, ...]
+    safe: bool
+    human_collisions: tuple[tuple[int, int, int], ...]
+    rule_applied: int
+
+    @property
+    def n_human_collisions(self) -> int:
+        return len(self.human_collisions)
+
+
+def crossing_outcome(game: CrossingGame, states: FloatArray, actions: FloatArray, rule_applied: int) -> CrossingOutcome:
+    """The outcome of a run: states (T + 1 rows), actions (T rows of (u^0, u^1..u^M))."""
+    s = np.asarray(states, dtype=np.float64).reshape(-1, game.state_dim)
+    u = np.asarray(actions, dtype=np.int64).reshape(-1, game.m + 1)
+    ego_k = _first(s[:, 0] > 0.0)
+    hum_k = tuple(_first(s[:, 3 * j + 1] > 0.0) for j in range(1, game.m + 1))
+    first = []
+    for j, hk in enumerate(hum_k, start=1):
+        if ego_k is None and hk is None:
+            first.append(None)
+        elif hk is None or (ego_k is not None and ego_k < hk):
+            first.append(True)
+        elif ego_k is None or hk < ego_k:
+            first.append(False)
+        else:
+            first.append(bool(s[ego_k, 0] >= s[hk, 3 * j + 1]))
+    safe = True
+    collisions = []
+    for t in range(len(u)):
+        for j in range(1, game.m + 1):
+            row = game.pair_state(s[t], j)[None, :]
+            safe &= bool(game.pair.step_is_safe(row, u[t, :1], u[t, j:j + 1], 0)[0])
+            for i in range(1, j):
+                if not game.human_step_apart(s[t], tuple(u[t]), i, j):
+                    collisions.append((t, i, j))
+    return CrossingOutcome(ego_k, hum_k, tuple(first), bool(safe), tuple(collisions), int(rule_applied))
+
+
+def crossing_done(game: CrossingGame, state: FloatArray) -> bool:
+    """Every car past the conflict point by the separation, or a car off the modelled road."""
+    s = game._row(state)
+    along = np.concatenate([[s[0]], s[4::3]])
+    return bool(np.all(along >= game.separation) or np.any(along > game.pair.road.approach))
+
+
+def _first(mask: np.ndarray) -> int | None:
+    idx = np.flatnonzero(mask)
+    return int(idx[0]) if len(idx) else None
+
+
+# -- the level mixes and their predicted outcomes --------------------------------------------
+def predicted_ego_first(levels: tuple[int, ...], positions: tuple[float, ...]) -> tuple[bool, ...]:
+    """The paper's logic per human: the ego goes before a level-1 car (which yields to it) and
+    yields to a level-2 car (which does not), except that a car behind one the ego goes before
+    is passed too (the humans share one lane and cannot overtake). ``positions``: the humans'
+    starts along their road (larger: nearer the crossing, ahead)."""
+    order = sorted(range(len(levels)), key=lambda j: -positions[j])  # front to back
+    out = [False] * len(levels)
+    before = False
+    for j in order:
+        before = before or levels[j] == 1
+        out[j] = before
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class MixClaim:
+    """The humans' levels (one per human, in the file's order) and the predicted ego_first."""
+
+    levels: tuple[int, ...]
+    ego_first: tuple[bool, ...]
+
+    def holds(self, outcome: CrossingOutcome) -> bool:
+        """The predicted order with every human, and the ego safe."""
+        return bool(outcome.safe) and tuple(outcome.ego_first) == self.ego_first
+
+
+@dataclass(frozen=True, eq=False)
+class CrossingDef:
+    """A small multi-agent counterpart of ScenarioDef: the config class, the factory, the
+    packaged file and the level mixes with their predicted outcome (:func:`mix_claims`)."""
+
+    name: str
+    config_class: type
+    make: Callable[[CrossingConfig], tuple[CrossingGame, FloatArray]]
+    config_file: Path
+    mixes: Callable[[CrossingConfig], tuple[MixClaim, ...]]
+
+
+def mix_claims(config: CrossingConfig) -> tuple[MixClaim, ...]:
+    """Every assignment of levels 1 and 2 to the humans, with :func:`predicted_ego_first`."""
+    import itertools
+
+    positions = tuple(h.position for h in config.initial.humans)
+    return tuple(MixClaim(levels, predicted_ego_first(levels, positions))
+                 for levels in itertools.product((1, 2), repeat=config.n_humans))
+
+
+def make(config: CrossingConfig) -> tuple[CrossingGame, FloatArray]:
+    game = CrossingGame(config)
+    return game, game.initial_state(config.initial)
+
+
+DEFINITION = CrossingDef(name=NAME, config_class=CrossingConfig, make=make, config_file=CONFIG_FILE,
+                         mixes=mix_claims)
+
+
+def load_crossing(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> CrossingConfig:
+    """The crossing config from ``path`` (the packaged file by default), ``overrides`` merged
+    over its tables (e.g. ``{"initial": {"humans": [...]}}``), validated (ConfigError naming
+    the dotted key)."""
+    from chmpc.scenarios.registry import merge_tables
+
+    file = CONFIG_FILE if path is None else Path(path)
+    try:
+        with open(file, "rb") as fh:
+            table = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError("config", f"no such file: {file}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError("config", f"{file}: not valid TOML: {err}") from None
+    if overrides:
+        table = merge_tables(table, overrides)
+    return build(CrossingConfig, table, "")

@@ -1,0 +1,106 @@
+"""The crossing with several human cars in closed loop: the CH ego against a mix of human levels.
+
+At every step the ego decides by Eq. DM_3 with the chance constraint over all humans jointly
+(:func:`chmpc.engine.multi.decide_pairwise`, its beliefs one per human) and applies the most
+likely first action of gamma. Each human j is a level-k_j pairwise human of its own pair game:
+u^j ~ pi^{j,k_j}(x^0, x^j) (:class:`chmpc.engine.multi.PairwiseModels`, the models the ego
+predicts with), drawn with the caller's seeded Generator in the order j = 1..M, then limited by
+the stated rule that keeps the humans apart (:func:`chmpc.scenarios.crossing.follow_action`).
+The ego then updates every belief from its human's own move (Eq. Bayesian per agent). The run's
+outcome counts the human-human violations and the steps the rule acted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.core.game import FloatArray
+from chmpc.core.multigame import MultiSpec
+from chmpc.engine.decision import SolverOptions
+from chmpc.engine.multi import MultiDecision, PairwiseModels, decide_pairwise, prior_beliefs, update_beliefs_pairwise
+from chmpc.scenarios.crossing import (CrossingConfig, CrossingGame, CrossingOutcome, MixClaim, crossing_done,
+                                      crossing_outcome, follow_action, make)
+
+
+def crossing_spec(config: CrossingConfig) -> MultiSpec:
+    """The solver's settings with the file's prior for every human (levels independent a priori)."""
+    s = config.solver
+    return MultiSpec(horizon=s.horizon, discount=s.discount, epsilon=s.epsilon, levels=tuple(s.levels),
+                     priors=(tuple(s.prior),) * config.n_humans, temperature=s.temperature)
+
+
+@dataclass(frozen=True)
+class MixRun:
+    """One closed-loop run: the humans' levels, the states (T + 1 rows), the joint actions
+    (T rows (u^0, u^1..u^M)), the beliefs before each step and after the last (T + 1 tuples of
+    one belief per human), the decisions, their times [s] and the outcome."""
+
+    levels: tuple[int, ...]
+    seed: int
+    states: tuple[tuple[float, ...], ...]
+    actions: tuple[tuple[int, ...], ...]
+    beliefs: tuple[tuple[tuple[float, ...], ...], ...]
+    decisions: tuple[MultiDecision, ...]
+    decision_times: tuple[float, ...]
+    outcome: CrossingOutcome
+
+
+def run_mix(config: CrossingConfig, levels: tuple[int, ...], seed: int = 0, models: PairwiseModels | None = None,
+            x0: FloatArray | None = None, options: SolverOptions = SolverOptions()) -> MixRun:
+    """The CH ego against humans of ``levels`` (one per human) from the file's start (or ``x0``)."""
+    game, start = make(config)
+    if len(levels) != game.n_agents:
+        raise ValueError(f"levels must hold one level per human ({game.n_agents}), got {levels!r}")
+    models = models or PairwiseModels(game, crossing_spec(config))
+    rng = np.random.default_rng(seed)
+    x = np.asarray(start if x0 is None else x0, dtype=np.float64).reshape(-1)
+    beliefs = prior_beliefs(models.spec.priors)
+    states, actions, trail, decisions, times = [tuple(x.tolist())], [], [_beliefs(beliefs)], [], []
+    applied = 0
+    for t in range(config.episode.steps):
+        if crossing_done(game, x):
+            break
+        tic = time.perf_counter()
+        d = decide_pairwise(models, x, beliefs, t, options)
+        times.append(time.perf_counter() - tic)
+        joint = [d.action]
+        for j, k in enumerate(levels, start=1):
+            p = models.policy(j, int(k), x)
+            drawn = int(rng.choice(len(p), p=p / p.sum()))
+            u = follow_action(game, x, j, drawn)
+            applied += u != drawn
+            joint.append(u)
+        x_next = game.step(x, tuple(joint))
+        beliefs = update_beliefs_pairwise(models, beliefs, x, d.action, x_next)
+        x = x_next
+        states.append(tuple(x.tolist()))
+        actions.append(tuple(joint))
+        trail.append(_beliefs(beliefs))
+        decisions.append(d)
+    outcome = crossing_outcome(game, np.array(states), np.array(actions).reshape(-1, game.n_agents + 1), applied)
+    return MixRun(tuple(int(k) for k in levels), seed, tuple(states), tuple(actions), tuple(trail),
+                  tuple(decisions), tuple(times), outcome)
+
+
+def check_mix(config: CrossingConfig, claim: MixClaim, seed: int = 0,
+              models: PairwiseModels | None = None) -> tuple[bool, MixRun]:
+    """Run the claim's mix and say whether the predicted order held, the ego safe throughout."""
+    run = run_mix(config, claim.levels, seed, models)
+    return claim.holds(run.outcome), run
+
+
+def describe_run(game: CrossingGame, run: MixRun) -> str:
+    """One line: the order with each human, safety, human-human violations, rule steps."""
+    order = ", ".join(f"human {j} (level {k}): ego {'first' if f else 'after' if f is not None else 'neither'}"
+                      for j, (k, f) in enumerate(zip(run.levels, run.outcome.ego_first), start=1))
+    o = run.outcome
+    return (f"{order}; {'ego safe' if o.safe else 'EGO SAFE SET VIOLATED'}; "
+            f"{o.n_human_collisions} human-human violations; following rule acted {o.rule_applied} times; "
+            f"{len(run.actions)} steps")
+
+
+def _beliefs(beliefs: tuple[FloatArray, ...]) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in b) for b in beliefs)
