@@ -218,3 +218,20 @@ def test_level_mixes_hold_on_the_default_start(claim, two) -> None:
     holds, run = check_mix(config, claim, seed=0, models=models)
     assert holds, run.outcome
     assert run.outcome.n_human_collisions == 0
+
+
+def test_seeded_starts_are_valid_and_too_many_humans_are_refused(three) -> None:
+    from chmpc.scenarios.crossing import CrossingStarts
+
+    _, game, _, _ = three
+    rng = np.random.default_rng(2)
+    dist = CrossingStarts()
+    rows = [dist.sample(rng, game) for _ in range(50)]
+    for x in rows:
+        dist.check_on_road(game, x)
+        ys = x[4::3]
+        assert np.all(np.diff(-ys) >= game.separation) and all(game.ego_safe(x))
+    assert np.array_equal(rows[0], CrossingStarts().sample(np.random.default_rng(2), game))
+    four, _ = make(load_crossing(overrides=humans(*[(-10.0 - 10 * k, 8) for k in range(4)])))
+    with pytest.raises(ConfigError, match="starts.crossing.spacing"):
+        dist.sample(rng, four)

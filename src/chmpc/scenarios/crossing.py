@@ -57,6 +57,7 @@ from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, Rewa
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.intersection import (IntersectionConfig, IntersectionGame, IntersectionRoadConfig,
                                           IntersectionStart)
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
 from chmpc.scenarios.terminal import stopping_distances
 from chmpc.scenarios.vehicle import action_sequences, effective_acceleration
 
@@ -344,6 +345,61 @@ def crossing_done(game: CrossingGame, state: FloatArray) -> bool:
 def _first(mask: np.ndarray) -> int | None:
     idx = np.flatnonzero(mask)
     return int(idx[0]) if len(idx) else None
+
+
+# -- seeded starts (the benchmark's) ------------------------------------------------------------
+@dataclass(frozen=True)
+class CrossingStarts(StartDistribution):
+    """The intersection's start distribution (:class:`~chmpc.scenarios.intersection.IntersectionStarts`)
+    for the ego and the first human, each further human ``spacing`` m behind the one before
+    (at least the separation, so the humans start apart): positions on the 0.5 m grid, speeds
+    those the car can brake to 0 from, every coordinate drawn independently in this order. The
+    farthest human can start ego_distance + human_offset + (M - 1) spacing (upper ends) before
+    the crossing, which must lie on the modelled road (M <= 3 with the defaults and a 60 m
+    approach); a game with more humans is refused before any draw."""
+
+    scenario: ClassVar[str] = NAME
+    ego_distance: tuple[float, float] = (18.0, 32.0)
+    human_offset: tuple[float, float] = (-4.0, 4.0)
+    spacing: tuple[float, float] = (8.0, 12.0)
+    ego_speed: tuple[int, int] = (5, 8)
+    human_speed: tuple[int, int] = (5, 8)
+
+    def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
+        """A joint start row of ``scenario`` (a :class:`CrossingGame`) drawn with ``rng``."""
+        game: CrossingGame = scenario
+        farthest = self.ego_distance[1] + self.human_offset[1] + (game.n_agents - 1) * self.spacing[1]
+        if farthest > game.pair.road.approach:
+            raise ConfigError("starts.crossing.spacing", f"with {game.n_agents} humans the farthest start is "
+                                                         f"{farthest:g} m before the crossing, past the road's "
+                                                         f"{game.pair.road.approach:g} m")
+        ego, human = game.pair.cars
+        d = draw_position(rng, *self.ego_distance)
+        row = [-d, 0.0, draw_speed(rng, *self.ego_speed, ego)]
+        along = d + draw_position(rng, *self.human_offset)
+        for j in range(game.n_agents):
+            if j:
+                along += draw_position(rng, *self.spacing)
+            row += [0.0, -along, draw_speed(rng, *self.human_speed, human)]
+        state = np.array(row)
+        self.check_on_road(game, state)
+        return state
+
+    def positions_along(self, state: FloatArray) -> tuple[float, ...]:
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        return (float(s[0]), *(float(y) for y in s[4::3]))
+
+    def check_on_road(self, scenario: Any, state: FloatArray) -> None:
+        """On the two roads within the approach, the ego in Omega with every human, the humans
+        the separation apart (ConfigError otherwise)."""
+        game: CrossingGame = scenario
+        s = game._row(state)
+        along = self.positions_along(s)
+        if not (s[1] == 0.0 and np.all(s[3::3] == 0.0) and max(abs(a) for a in along) <= game.pair.road.approach):
+            raise ConfigError("start", f"{s.tolist()} is not on the two roads (within +-{game.pair.road.approach} m)")
+        ys = sorted(along[1:])
+        if not all(game.ego_safe(s)) or any(b - a < game.separation for a, b in zip(ys, ys[1:])):
+            raise ConfigError("start", f"{s.tolist()} is outside the safe set (a car within {game.separation:g} m)")
 
 
 # -- the level mixes and their predicted outcomes --------------------------------------------
