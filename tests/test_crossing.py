@@ -8,6 +8,9 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fast
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.multigame import reward_decomposition_error
@@ -61,16 +64,20 @@ def test_the_ego_reward_decomposes_exactly_also_where_two_humans_are_charged_at_
     assert double_charges > 0
 
 
-def test_own_return_is_the_ego_part_of_the_pair_reward_along_sequences(two) -> None:
-    """V_own(s) equals the pair game's discounted R^1 along s with the human where it cannot
-    be charged (far behind, standing): the reference sums the pair reward step by step."""
-    config, game, x0, _ = two
-    x = x0.copy()
-    x[4], x[5], x[7], x[8] = -59.0, 0.0, -59.0, 0.0
-    n, lam = 3, 0.9
-    own = game.own_return(x, n, lam).reshape(-1)
+@fast(15)
+@given(x=st.integers(-60, 20), v=st.sampled_from([0, 2, 4, 6, 8]), n=st.integers(1, 3),
+       lam=st.sampled_from([1.0, 0.9, 0.5]))
+def test_own_return_is_the_ego_part_of_the_pair_reward_along_sequences(x: int, v: int, n: int, lam: float) -> None:
+    """V_own(s) equals the pair game's discounted R^1 along s, summed step by step, with the
+    human where it is never charged (standing 59 m before the crossing)."""
+    config = load_crossing(overrides={"solver": {"horizon": n}})
+    game, x0 = make(config)
+    state = x0.copy()
+    state[0], state[2] = x / 2, float(v)
+    state[4], state[5], state[7], state[8] = -59.0, 0.0, -52.0, 0.0
+    own = game.own_return(state, n, lam).reshape(-1)
     for k, seq in enumerate(itertools.product(range(5), repeat=n)):
-        row, total = game.pair_state(x, 1)[None, :], 0.0
+        row, total = game.pair_state(state, 1)[None, :], 0.0
         for tau, u in enumerate(seq):
             total += lam**tau * float(game.pair.reward(1, row, np.array([u]), np.array([2]))[0])
             row = game.pair.step(row, np.array([u]), np.array([2]))

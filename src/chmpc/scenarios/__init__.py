@@ -6,6 +6,9 @@ makes a new one a single module plus a TOML file.
 - :mod:`~chmpc.scenarios.intersection`, :mod:`~chmpc.scenarios.overtaking`,
   :mod:`~chmpc.scenarios.merging`: one module per scenario, each exporting its ``DEFINITION``;
   their parameters in ``configs/<name>.toml``;
+- :mod:`~chmpc.scenarios.crossing`: the ego and M = 1..4 human cars at the intersection, a
+  :class:`chmpc.core.multigame.MultiGame` of intersection pair games (``configs/crossing.toml``;
+  not in the two-player registry);
 - shared parts: :mod:`~chmpc.scenarios.base` (the driving game: motion, safety, level 0),
   :mod:`~chmpc.scenarios.vehicle` (kinematics, the lattice), :mod:`~chmpc.scenarios.road`,
   :mod:`~chmpc.scenarios.highway`, :mod:`~chmpc.scenarios.config` (TOML -> frozen dataclasses),
