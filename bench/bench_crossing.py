@@ -18,7 +18,7 @@ first, so numba's compilation is not in the timings.
 
 Usage (from the repository root)::
 
-    python bench/bench_crossing.py --quick    # 10 starts, 4 episodes per M (~1 minute)
+    python bench/bench_crossing.py --quick    # 10 starts, 4 episodes per M (~15 s)
     python bench/bench_crossing.py            # 40 starts, 12 episodes per M
 """
 

@@ -175,6 +175,10 @@ def test_joint_safety_matches_monte_carlo_rollouts(case: str, request: pytest.Fi
                     tol = 4.5 * np.sqrt(max(exact * (1 - exact), 1e-4) / n)
                     assert abs(est - exact) <= tol, (x, beliefs, exact, est)
                 checked += joint < 0.999
+                if x is all_near and gamma is uniform:  # the rollouts tell the exact G from the shortcuts
+                    tol = 4.5 * np.sqrt(max(joint * (1 - joint), 1e-4) / n)
+                    assert abs(mc - float(np.prod(per))) > tol  # product of the marginal safeties
+                    assert abs(mc - multilinear(tables.union_bound, uniform)) > tol  # union bound
     assert checked > 0  # some case has a joint safety away from 1, where a wrong G would show
 
 
