@@ -37,8 +37,12 @@ limit_blas_threads(sys.argv)
 import numpy as np  # noqa: E402
 
 from chmpc.engine.multi import PairwiseModels, decide_pairwise, prior_beliefs  # noqa: E402
-from chmpc.scenarios.crossing import (CrossingStarts, load_crossing, make,  # noqa: E402
-                                      predicted_ego_first)
+from chmpc.scenarios.crossing import (  # noqa: E402
+    CrossingStarts,
+    load_crossing,
+    make,
+    predicted_ego_first,
+)
 from chmpc.studies.crossing import crossing_spec, run_mix  # noqa: E402
 
 

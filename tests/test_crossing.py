@@ -19,8 +19,14 @@ from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.multi import PairwiseModels, decide_pairwise, pairwise_tables
 from chmpc.engine.solver.multilinear import multilinear
 from chmpc.scenarios import load_scenario
-from chmpc.scenarios.crossing import (crossing_outcome, follow_action, load_crossing, make, mix_claims,
-                                      predicted_ego_first)
+from chmpc.scenarios.crossing import (
+    crossing_outcome,
+    follow_action,
+    load_crossing,
+    make,
+    mix_claims,
+    predicted_ego_first,
+)
 from chmpc.scenarios.starts import sample_start
 from chmpc.studies.crossing import check_mix, crossing_spec
 
@@ -152,7 +158,7 @@ def rollout_safety(models: PairwiseModels, x: np.ndarray, beliefs, gamma: np.nda
 
 @pytest.mark.parametrize("case", ["two", "three"])
 def test_joint_safety_matches_monte_carlo_rollouts(case: str, request: pytest.FixtureRequest) -> None:
-    config, game, x0, models = request.getfixturevalue(case)
+    _, game, x0, models = request.getfixturevalue(case)
     rng = np.random.default_rng(5)
     n = 4000
     near = x0.copy()
@@ -225,7 +231,7 @@ def test_level_mixes_hold_on_the_default_start(claim, two) -> None:
     """The ego goes before the level-1 cars and after the level-2 cars (a level-2 car behind a
     level-1 car it goes before is passed too), safely, with no human-human violation (seed 0,
     the convention of the two-player cases)."""
-    config, game, _, models = two
+    config, _, _, models = two
     holds, run = check_mix(config, claim, seed=0, models=models)
     assert holds, run.outcome
     assert run.outcome.n_human_collisions == 0

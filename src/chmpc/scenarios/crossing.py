@@ -37,6 +37,7 @@ not in the two-player registry (the CLI's reproduce/eval/figure commands are two
 
 from __future__ import annotations
 
+import itertools
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -51,12 +52,27 @@ from chmpc.core.game import FloatArray, IntArray
 from chmpc.core.multigame import MAX_AGENTS, MultiGame
 from chmpc.core.validation import require
 from chmpc.scenarios.base import Motion, car_step
-from chmpc.scenarios.config import (CarConfig, EpisodeConfig, Level0Config, RewardConfig, RoadStart,
-                                    SafetyConfig, SolverConfig, build, check_mask_vs_temperature,
-                                    check_speed, check_time_step)
+from chmpc.scenarios.config import (
+    CarConfig,
+    EpisodeConfig,
+    Level0Config,
+    RewardConfig,
+    RoadStart,
+    SafetyConfig,
+    SolverConfig,
+    build,
+    check_mask_vs_temperature,
+    check_speed,
+    check_time_step,
+)
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
-from chmpc.scenarios.intersection import (IntersectionConfig, IntersectionGame, IntersectionRoadConfig,
-                                          IntersectionStart)
+from chmpc.scenarios.intersection import (
+    IntersectionConfig,
+    IntersectionGame,
+    IntersectionRoadConfig,
+    IntersectionStart,
+)
+from chmpc.scenarios.registry import merge_tables
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed
 from chmpc.scenarios.terminal import stopping_distances
 from chmpc.scenarios.vehicle import action_sequences, effective_acceleration
@@ -68,7 +84,8 @@ CONFIG_FILE = Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}
 @dataclass(frozen=True)
 class CrossingStart:
     """The ego's and each human's position along its own road (signed distance past the
-    conflict point, negative before it) and speed; humans listed front to back or in any order."""
+    conflict point, negative before it) and speed; the humans in any order (human j is the
+    j-th listed; the packaged file lists them front to back)."""
 
     ego: RoadStart
     humans: tuple[RoadStart, ...]
@@ -102,7 +119,7 @@ class CrossingConfig:
         for j, h in enumerate(self.initial.humans, start=1):
             check_speed(h.speed, self.human, f"initial.humans[{j}].speed")
         positions = sorted(h.position for h in self.initial.humans)
-        for a, b in zip(positions, positions[1:]):
+        for a, b in itertools.pairwise(positions):
             require(b - a >= self.safety.separation, "initial.humans",
                     f"humans on one road must start at least the separation {self.safety.separation:g} m "
                     f"apart, got positions {positions}")
@@ -398,7 +415,7 @@ class CrossingStarts(StartDistribution):
         if not (s[1] == 0.0 and np.all(s[3::3] == 0.0) and max(abs(a) for a in along) <= game.pair.road.approach):
             raise ConfigError("start", f"{s.tolist()} is not on the two roads (within +-{game.pair.road.approach} m)")
         ys = sorted(along[1:])
-        if not all(game.ego_safe(s)) or any(b - a < game.separation for a, b in zip(ys, ys[1:])):
+        if not all(game.ego_safe(s)) or any(b - a < game.separation for a, b in itertools.pairwise(ys)):
             raise ConfigError("start", f"{s.tolist()} is outside the safe set (a car within {game.separation:g} m)")
 
 
@@ -443,8 +460,6 @@ class CrossingDef:
 
 def mix_claims(config: CrossingConfig) -> tuple[MixClaim, ...]:
     """Every assignment of levels 1 and 2 to the humans, with :func:`predicted_ego_first`."""
-    import itertools
-
     positions = tuple(h.position for h in config.initial.humans)
     return tuple(MixClaim(levels, predicted_ego_first(levels, positions))
                  for levels in itertools.product((1, 2), repeat=config.n_humans))
@@ -463,8 +478,6 @@ def load_crossing(path: str | Path | None = None, overrides: Mapping[str, Any] |
     """The crossing config from ``path`` (the packaged file by default), ``overrides`` merged
     over its tables (e.g. ``{"initial": {"humans": [...]}}``), validated (ConfigError naming
     the dotted key)."""
-    from chmpc.scenarios.registry import merge_tables
-
     file = CONFIG_FILE if path is None else Path(path)
     try:
         with open(file, "rb") as fh:

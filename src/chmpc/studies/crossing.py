@@ -20,9 +20,23 @@ import numpy as np
 from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MultiSpec
 from chmpc.engine.decision import SolverOptions
-from chmpc.engine.multi import MultiDecision, PairwiseModels, decide_pairwise, prior_beliefs, update_beliefs_pairwise
-from chmpc.scenarios.crossing import (CrossingConfig, CrossingGame, CrossingOutcome, MixClaim, crossing_done,
-                                      crossing_outcome, follow_action, make)
+from chmpc.engine.multi import (
+    MultiDecision,
+    PairwiseModels,
+    decide_pairwise,
+    prior_beliefs,
+    update_beliefs_pairwise,
+)
+from chmpc.scenarios.crossing import (
+    CrossingConfig,
+    CrossingGame,
+    CrossingOutcome,
+    MixClaim,
+    crossing_done,
+    crossing_outcome,
+    follow_action,
+    make,
+)
 
 
 def crossing_spec(config: CrossingConfig) -> MultiSpec:
