@@ -68,3 +68,20 @@ def load_example(name: str) -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def reachable_states(scenario: object, rng: object, n: int, max_steps: int) -> object:
+    """n campaign starts of ``scenario`` (a loaded Scenario), each followed by 0..max_steps
+    steps of random actions, drawn with the numpy Generator ``rng``; shape (n, state_dim)."""
+    import numpy as np
+
+    from chmpc.scenarios.starts import sample_start
+
+    a1, a2 = scenario.game.n_actions  # type: ignore[attr-defined]
+    out = []
+    for _ in range(n):
+        x = sample_start(scenario, rng)[None, :]  # type: ignore[arg-type]
+        for _ in range(int(rng.integers(0, max_steps + 1))):  # type: ignore[attr-defined]
+            x = scenario.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))  # type: ignore[attr-defined]
+        out.append(x[0])
+    return np.array(out)

@@ -19,27 +19,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 from strategies import cases, fast
 
+import helpers
 from chmpc.core.game import Game
 from chmpc.engine.graph import GameGraph, level0_key_columns
 from chmpc.scenarios import load_scenario, scenario_names
 from chmpc.scenarios import base
 from chmpc.scenarios.base import Motion, car_points
-from chmpc.scenarios.starts import sample_start
 
 SCENARIOS = {name: load_scenario(name) for name in scenario_names()}
 
 
 def reachable_states(name: str, rng: np.random.Generator, n: int) -> np.ndarray:
     """n campaign starts of the scenario, each followed by 0-3 steps of random actions."""
-    sc = SCENARIOS[name]
-    a1, a2 = sc.game.n_actions
-    out = []
-    for _ in range(n):
-        x = sample_start(sc, rng)[None, :]
-        for _ in range(int(rng.integers(0, 4))):
-            x = sc.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))
-        out.append(x[0])
-    return np.array(out)
+    return helpers.reachable_states(SCENARIOS[name], rng, n, 3)
 
 
 def sharing_keys(states: np.ndarray, cols: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from helpers import reachable_states
 from chmpc.core.errors import ConfigError
 from chmpc.scenarios import PAPER_SCENARIOS, exact_kernels, load_scenario
 from chmpc.scenarios.intersection import IntersectionGame
-from chmpc.scenarios.starts import sample_start
 
 pytestmark = pytest.mark.skipif(not exact_kernels.AVAILABLE, reason="numba is not installed")
 PROPS = settings(max_examples=12, deadline=None)
@@ -41,15 +41,7 @@ def numpy_path(fn, *args):  # noqa: ANN001, ANN002, ANN201
 
 def states(name: str, rng: np.random.Generator, n: int) -> np.ndarray:
     """Campaign starts and 0-4 random steps; a third with the other car put near the own."""
-    sc = SCENARIOS[name]
-    a1, a2 = sc.game.n_actions
-    rows = []
-    for _ in range(n):
-        x = sample_start(sc, rng)[None, :]
-        for _ in range(int(rng.integers(0, 5))):
-            x = sc.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))
-        rows.append(x[0])
-    s = np.array(rows)
+    s = reachable_states(SCENARIOS[name], rng, n, 4)
     near = rng.random(n) < 0.35
     own = rng.integers(0, 2, n) * 3
     s[near, 3 - own[near]] = s[near, own[near]] + rng.integers(-24, 25, near.sum()) * 0.5

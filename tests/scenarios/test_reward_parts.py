@@ -16,8 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from helpers import reachable_states
 from chmpc.scenarios import PAPER_SCENARIOS, exact_kernels, load_scenario
-from chmpc.scenarios.starts import sample_start
 
 SCENARIOS = {name: load_scenario(name, {"reward": {"human_comfort_weight": 0.25}} if name == "merging" else None)
              for name in PAPER_SCENARIOS}
@@ -48,13 +48,7 @@ def steps(name: str, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.n
     """n reachable states (campaign starts and 0-4 random steps) with random action pairs."""
     sc = SCENARIOS[name]
     a1, a2 = sc.game.n_actions
-    rows = []
-    for _ in range(n):
-        x = sample_start(sc, rng)[None, :]
-        for _ in range(int(rng.integers(0, 5))):
-            x = sc.game.step(x, rng.integers(0, a1, 1), rng.integers(0, a2, 1))
-        rows.append(x[0])
-    s = np.array(rows)
+    s = reachable_states(sc, rng, n, 4)
     near = rng.random(n) < 0.35  # the human put next to the ego: steps the checks decide
     s[near, 3] = s[near, 0] + rng.integers(-16, 17, near.sum()) * 0.5
     if name != "intersection":
