@@ -102,3 +102,30 @@ def test_ch_ego_keeps_its_belief_on_an_observation_no_level_explains(models) -> 
     assert ego.impossible_observations == 0
     with pytest.raises(ImpossibleObservationError):  # a transition no human action produces
         ego.observe(u1, nxt + np.array([0.0, 0.0, 0.0, 100.0, 0.0, 0.0]))
+
+
+def test_the_robust_egos_update_with_the_likelihood_floor(models) -> None:
+    """ch-robust's belief after each step is Eq. Bayesian with every level's likelihood floored
+    at ROBUST_FLOOR (so after t steps every level keeps at least prior * floor^t: no level is
+    ruled out), where the strict update of ``ch`` may drive a level to 0; ch-robust-terminal
+    also asks for the terminal set."""
+    from chmpc.engine.belief import update_belief
+    from chmpc.eval.egos import ROBUST_FLOOR
+
+    sc = load_scenario("intersection")
+    m = models["intersection"]
+    robust = make_ego("ch-robust", m, 2)
+    assert robust.options.likelihood_floor == ROBUST_FLOOR and not robust.options.solver.terminal
+    assert make_ego("ch-robust-terminal", m, 2).options.solver.terminal
+    x = sc.x0
+    robust.reset(x)
+    rng = np.random.default_rng(3)
+    for t in range(1, 4):
+        u = robust.act()
+        human = rng.choice(m.game.n_actions[1], p=m.policy(2, 2, x[None, :])[0])
+        x_next = m.game.step(x[None, :], np.array([u]), np.array([human]))[0]
+        expected = update_belief(m, robust.belief, x, u, x_next, ROBUST_FLOOR)
+        robust.observe(u, x_next)
+        np.testing.assert_array_equal(robust.belief, expected)
+        assert np.all(robust.belief >= np.asarray(m.spec.prior) * ROBUST_FLOOR**t)
+        x = x_next

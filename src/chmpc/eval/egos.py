@@ -9,6 +9,9 @@ Names (:data:`EGO_NAMES`):
 - ``ch-terminal``: the paper's controller with the game's terminal set asked of the horizon's
   last state (``SolverOptions.terminal``, :mod:`chmpc.scenarios.terminal`; merging: able to
   stop before the lane ends), not the paper's; the same as ``ch`` where the game states none;
+- ``ch-robust``: the paper's controller with the robust belief update (each level's likelihood
+  of the observed action floored at :data:`ROBUST_FLOOR`, :func:`chmpc.engine.belief.update_belief`),
+  so no level is ruled out by one step; ``ch-robust-terminal``: the same with the terminal set;
 - ``oracle``: the same decision with the human's true level known (K = {sigma}, belief fixed
   on it); undefined for a human outside the model set (:class:`UndefinedEgoError`);
 - ``levelk-1``, ``levelk-2``, ``levelk-3``: a fixed level-k ego that answers a level-(k-1)
@@ -39,10 +42,18 @@ LEVELK_EGOS: dict[str, int] = {"levelk-1": 1, "levelk-2": 2, "levelk-3": 3}
 #: CH egos over other candidate levels than the scenario's K: name -> K (uniform prior).
 CH_LEVEL_EGOS: dict[str, tuple[int, ...]] = {"ch-k012": (0, 1, 2)}
 
-EGO_NAMES: tuple[str, ...] = ("ch", *CH_LEVEL_EGOS, "ch-terminal", "oracle", *LEVELK_EGOS, "maximin", "level0")
+EGO_NAMES: tuple[str, ...] = ("ch", *CH_LEVEL_EGOS, "ch-terminal", "ch-robust", "ch-robust-terminal", "oracle",
+                              *LEVELK_EGOS, "maximin", "level0")
 
 #: The CH ego with the game's terminal set (chmpc.scenarios.terminal).
 TERMINAL_OPTIONS = AgentOptions(solver=SolverOptions(terminal=True))
+#: The robust egos' likelihood floor: a round value, not tuned on any campaign. An action
+#: counts as at least 1/20 likely under every level, so one step moves the odds between two
+#: levels at most 20-fold and a level the human leaves can come back within a few steps.
+ROBUST_FLOOR = 0.05
+ROBUST_OPTIONS = {"ch-robust": AgentOptions(likelihood_floor=ROBUST_FLOOR),
+                  "ch-robust-terminal": AgentOptions(likelihood_floor=ROBUST_FLOOR,
+                                                     solver=SolverOptions(terminal=True))}
 
 
 class UndefinedEgoError(ChmpcError, ValueError):
@@ -106,6 +117,8 @@ def make_ego(name: str, models: LevelKModels, true_level: int | None) -> EgoAgen
         return CHEgo(models, levels=CH_LEVEL_EGOS[name])
     if name == "ch-terminal":
         return CHEgo(models, TERMINAL_OPTIONS)
+    if name in ROBUST_OPTIONS:
+        return CHEgo(models, ROBUST_OPTIONS[name])
     if name == "oracle":
         if true_level is None:
             raise UndefinedEgoError(name, "undefined against a human outside the model set "
@@ -135,5 +148,5 @@ def _check_name(name: str) -> None:
         raise ConfigError("ego", f"unknown ego {name!r}; expected one of {list(EGO_NAMES)}")
 
 
-__all__ = ["CHEgo", "CH_LEVEL_EGOS", "EGO_NAMES", "LEVELK_EGOS", "UndefinedEgoError", "ego_defined", "ego_learns",
+__all__ = ["CHEgo", "CH_LEVEL_EGOS", "EGO_NAMES", "LEVELK_EGOS", "ROBUST_FLOOR", "UndefinedEgoError", "ego_defined", "ego_learns",
            "make_ego", "parse_egos"]
