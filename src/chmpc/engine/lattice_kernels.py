@@ -122,6 +122,20 @@ def step_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.
 
 
 @jit
+def _store_q_row(good: bool, buf: np.ndarray, width: int, q: np.ndarray, e: int, h: int) -> None:
+    """q[e, h, a] = max over the continuations c of W_N((e, h), a c) = buf[a * width + c]
+    (NaN where the state is not ``good``)."""
+    for a in range(q.shape[2]):
+        if good:
+            best = buf[a * width]
+            for c in range(1, width):
+                best = max(best, buf[a * width + c])
+            q[e, h, a] = best
+        else:
+            q[e, h, a] = np.nan
+
+
+@jit
 def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
                           t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, lam: float,
                           q: np.ndarray, ok: np.ndarray) -> None:
@@ -134,14 +148,7 @@ def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: n
         for h in range(q.shape[1]):
             good = pi_ok[e, h] and _step_state(player, e, h, pi, rew, t1, t2, prev, prev_ok, lam, buf)
             ok[e, h] = good
-            for a in range(a_own):
-                if good:
-                    best = buf[a * width]
-                    for c in range(1, width):
-                        best = max(best, buf[a * width + c])
-                    q[e, h, a] = best
-                else:
-                    q[e, h, a] = np.nan
+            _store_q_row(good, buf, width, q, e, h)
 
 
 @jit
@@ -188,14 +195,7 @@ def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: 
             good = pi_ok[e, h] and _fused_state(player, e, h, pi, pi_ok, rew, t1, t2, prev, prev_ok,
                                                 mid_ne, mid_nh, mid_last, lam, inner, buf)
             ok[e, h] = good
-            for a in range(a_own):
-                if good:
-                    best = buf[a * mid_width]
-                    for c in range(1, mid_width):
-                        best = max(best, buf[a * mid_width + c])
-                    q[e, h, a] = best
-                else:
-                    q[e, h, a] = np.nan
+            _store_q_row(good, buf, mid_width, q, e, h)
 
 
 @jit
