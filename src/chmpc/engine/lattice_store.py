@@ -159,6 +159,8 @@ class LatticeStore:
         self._columns = [np.asarray(self.game.player_columns(p), dtype=np.int64) for p in (1, 2)]
         self._index = [_BlockIndex(np.load(directory / f"blocks{p}.npy")) for p in (1, 2)]
         self._q = {(int(p), int(k)): (self._map(f"q{p}_{k}"), self._map(f"ok{p}_{k}")) for p, k in meta["models"]}
+        #: The (player, level) models the store holds (read on every memo miss: kept, not rebuilt).
+        self.models: tuple[tuple[int, int], ...] = tuple(self._q)
         self._rect = tuple(int(n) for n in meta["rect"])
         self._r1_values = np.load(directory / "r1_values.npy")
         self._r1_codes = self._map("r1_codes")
@@ -167,11 +169,6 @@ class LatticeStore:
     def _map(self, name: str) -> np.ndarray:
         # a plain view of the map: indexing the memmap subclass costs more than the read
         return np.asarray(np.load(self.directory / f"{name}.npy", mmap_mode="r"))
-
-    @property
-    def models(self) -> tuple[tuple[int, int], ...]:
-        """The (player, level) models the store holds."""
-        return tuple(self._q)
 
     def info(self) -> StoreInfo:
         return StoreInfo(self.key, self.depth, self.models, _directory_bytes(self.directory))

@@ -128,7 +128,8 @@ def open_region(scenario: Scenario, cache_dir: str | Path, depth: int | None = N
 def region_models(scenario: Scenario, cache_dir: str | Path, depth: int | None = None,
                   backend: str = "auto") -> LevelKModels:
     """Models of the scenario reading its region's store (built first if absent)."""
-    build_region(scenario, cache_dir, depth)
+    if not (region_directory(scenario, cache_dir, depth) / "meta.json").is_file():
+        build_region(scenario, cache_dir, depth)
     return LevelKModels(scenario.game, scenario.spec, backend=backend,
                         store=open_region(scenario, cache_dir, depth))
 
