@@ -35,6 +35,7 @@ from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray, IntArray
 from chmpc.core.multigame import MAX_AGENTS, MultiGame
 from chmpc.core.tabular import TabularGame
+from chmpc.core.validation import bool_array, float_array, numeric_array
 
 ROW_ATOL = 1e-9
 
@@ -91,18 +92,18 @@ class MultiTabularGame(MultiGame):
             _in_range(f"agent_next[{j}]", nx, sj)
             sizes.append((sj, aj))
             nexts.append(nx)
-            epr.append(_float_table(f"ego_pair_reward[{j}]", self.ego_pair_reward[j - 1], nx.shape))
-            ar.append(_float_table(f"agent_reward[{j}]", self.agent_reward[j - 1], nx.shape))
+            epr.append(float_array(f"ego_pair_reward[{j}]", self.ego_pair_reward[j - 1], nx.shape))
+            ar.append(float_array(f"agent_reward[{j}]", self.agent_reward[j - 1], nx.shape))
             al0.append(_policy(f"agent_level0[{j}]", self.agent_level0[j - 1], (s0, sj, aj)))
-            safe.append(_bool_table(f"safe[{j}]", self.safe[j - 1], (s0, sj)))
+            safe.append(bool_array(f"safe[{j}]", self.safe[j - 1], (s0, sj)))
         cross = {}
         for key, table in dict(self.cross_reward).items():
             if not (isinstance(key, tuple) and len(key) == 2 and all(isinstance(v, int) for v in key)
                     and key[0] != key[1] and all(1 <= v <= m for v in key)):
                 raise ConfigError("cross_reward", f"keys must be pairs (j, i) of distinct agents in 1..{m}, got {key!r}")
             (sj, aj), (si, ai) = sizes[key[0] - 1], sizes[key[1] - 1]
-            cross[key] = _float_table(f"cross_reward[{key}]", table, (sj, si, aj, ai))
-        values = {"ego_next": en, "ego_reward": _float_table("ego_reward", self.ego_reward, (s0, a0)),
+            cross[key] = float_array(f"cross_reward[{key}]", table, (sj, si, aj, ai))
+        values = {"ego_next": en, "ego_reward": float_array("ego_reward", self.ego_reward, (s0, a0)),
                   "ego_level0": _policy("ego_level0", self.ego_level0, (s0, a0)),
                   "agent_next": tuple(nexts), "ego_pair_reward": tuple(epr), "agent_reward": tuple(ar),
                   "agent_level0": tuple(al0), "safe": tuple(safe)}
@@ -241,15 +242,8 @@ def _agent_count(game: MultiTabularGame, names: tuple[str, ...]) -> int:
     return m
 
 
-def _array(name: str, value: object) -> np.ndarray:
-    arr = np.array(value)
-    if arr.dtype == object:
-        raise ConfigError(name, "must be a numeric array, got objects")
-    return arr
-
-
 def _int_table(name: str, value: object, ndim: int) -> IntArray:
-    arr = _array(name, value)
+    arr = numeric_array(name, value)
     if arr.dtype.kind not in "iu":
         raise ConfigError(name, f"must have an integer dtype, got {arr.dtype}")
     if arr.ndim != ndim or min(arr.shape) < 1:
@@ -263,29 +257,8 @@ def _in_range(name: str, arr: IntArray, size: int) -> None:
         raise ConfigError(name, f"state index {bad} is out of range 0..{size - 1}")
 
 
-def _float_table(name: str, value: object, shape: tuple[int, ...]) -> FloatArray:
-    arr = _array(name, value)
-    if arr.dtype.kind not in "iuf":
-        raise ConfigError(name, f"must have a real (float) dtype, got {arr.dtype}")
-    if arr.shape != tuple(shape):
-        raise ConfigError(name, f"must have shape {tuple(shape)}, got {arr.shape}")
-    arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(name, "contains NaN or inf")
-    return arr
-
-
-def _bool_table(name: str, value: object, shape: tuple[int, ...]) -> BoolArray:
-    arr = _array(name, value)
-    if arr.shape != tuple(shape):
-        raise ConfigError(name, f"must have shape {tuple(shape)}, got {arr.shape}")
-    if arr.dtype.kind == "b" or (arr.dtype.kind in "iu" and np.isin(arr, (0, 1)).all()):
-        return arr.astype(np.bool_)
-    raise ConfigError(name, f"must have a bool dtype (or integers 0/1), got {arr.dtype}")
-
-
 def _policy(name: str, value: object, shape: tuple[int, ...]) -> FloatArray:
-    arr = _float_table(name, value, shape)
+    arr = float_array(name, value, shape)
     if (arr < 0).any():
         raise ConfigError(name, f"entry {tuple(int(v) for v in np.argwhere(arr < 0)[0])} is a negative probability")
     sums = arr.sum(axis=-1)

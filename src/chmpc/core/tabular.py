@@ -32,6 +32,7 @@ import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray, Game, GameSpec, IntArray
+from chmpc.core.validation import bool_array, float_array, numeric_array
 
 REQUIRED = ("next_state", "reward1", "reward2", "safe", "pi1_level0", "pi2_level0",
             "horizon", "discount", "epsilon", "levels", "prior")
@@ -59,9 +60,9 @@ class TabularGame(Game):
             bad = int(ns[(ns < 0) | (ns >= s_count)][0])
             raise ConfigError("next_state", f"index {bad} is out of range 0..{s_count - 1}")
         fields = {"next_state": ns,
-                  "reward1": _float_array("reward1", self.reward1, (s_count, a1, a2)),
-                  "reward2": _float_array("reward2", self.reward2, (s_count, a1, a2)),
-                  "safe": _bool_array("safe", self.safe, (s_count,)),
+                  "reward1": float_array("reward1", self.reward1, (s_count, a1, a2)),
+                  "reward2": float_array("reward2", self.reward2, (s_count, a1, a2)),
+                  "safe": bool_array("safe", self.safe, (s_count,)),
                   "pi1_level0": _policy_table("pi1_level0", self.pi1_level0, (s_count, a1)),
                   "pi2_level0": _policy_table("pi2_level0", self.pi2_level0, (s_count, a2))}
         for name, value in fields.items():
@@ -150,7 +151,7 @@ def tabular_from_arrays(arrays: dict[str, np.ndarray]) -> tuple[TabularGame, Gam
     game = TabularGame(**{k: arrays[k] for k in ("next_state", "reward1", "reward2", "safe",
                                                   "pi1_level0", "pi2_level0")})
     levels = _int_array("levels", arrays["levels"], ndim=1)
-    prior = _float_array("prior", arrays["prior"], levels.shape)
+    prior = float_array("prior", arrays["prior"], levels.shape)
     spec = GameSpec(horizon=_scalar_int("horizon", arrays["horizon"]),
                     discount=_scalar_float("discount", arrays["discount"]),
                     epsilon=_scalar_float("epsilon", arrays["epsilon"]),
@@ -169,15 +170,8 @@ def save_tabular(path: str | Path, game: TabularGame, spec: GameSpec) -> None:
 
 
 # -- validation --------------------------------------------------------------------------
-def _as_array(field: str, value: object) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.dtype == object:
-        raise ConfigError(field, "must be a numeric array, got objects")
-    return arr
-
-
 def _int_array(field: str, value: object, ndim: int) -> IntArray:
-    arr = _as_array(field, value)
+    arr = numeric_array(field, value)
     if arr.dtype.kind not in "iu":
         raise ConfigError(field, f"must have an integer dtype, got {arr.dtype}")
     if arr.ndim != ndim:
@@ -185,31 +179,8 @@ def _int_array(field: str, value: object, ndim: int) -> IntArray:
     return arr.astype(np.int64)
 
 
-def _float_array(field: str, value: object, shape: tuple[int, ...]) -> FloatArray:
-    arr = _as_array(field, value)
-    if arr.dtype.kind not in "iuf":
-        raise ConfigError(field, f"must have a real (float) dtype, got {arr.dtype}")
-    if arr.shape != tuple(shape):
-        raise ConfigError(field, f"must have shape {tuple(shape)}, got {arr.shape}")
-    arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(field, "contains NaN or inf")
-    return arr
-
-
-def _bool_array(field: str, value: object, shape: tuple[int, ...]) -> BoolArray:
-    arr = _as_array(field, value)
-    if arr.shape != tuple(shape):
-        raise ConfigError(field, f"must have shape {tuple(shape)}, got {arr.shape}")
-    if arr.dtype.kind == "b":
-        return arr.astype(np.bool_)
-    if arr.dtype.kind in "iu" and np.isin(arr, (0, 1)).all():
-        return arr.astype(np.bool_)
-    raise ConfigError(field, f"must have a bool dtype (or integers 0/1), got {arr.dtype}")
-
-
 def _policy_table(field: str, value: object, shape: tuple[int, ...]) -> FloatArray:
-    arr = _float_array(field, value, shape)
+    arr = float_array(field, value, shape)
     if (arr < 0).any():
         s = int(np.argwhere(arr < 0)[0, 0])
         raise ConfigError(field, f"row {s} has a negative probability")
@@ -221,7 +192,7 @@ def _policy_table(field: str, value: object, shape: tuple[int, ...]) -> FloatArr
 
 
 def _scalar(field: str, value: object) -> np.ndarray:
-    arr = _as_array(field, value)
+    arr = numeric_array(field, value)
     if arr.ndim != 0:
         raise ConfigError(field, f"must be a 0-d array (a single number), got shape {arr.shape}")
     return arr

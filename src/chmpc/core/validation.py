@@ -48,3 +48,34 @@ def parse_names(text: str, allowed: tuple[str, ...], field: str, kind: str) -> t
     if repeated:
         raise ConfigError(field, f"{kind} {repeated[0]!r} named more than once in {text!r}")
     return names
+
+
+def numeric_array(field: str, value: object) -> np.ndarray:
+    """``value`` as a numpy array, ConfigError(field) when it holds Python objects."""
+    arr = np.asarray(value)
+    if arr.dtype == object:
+        raise ConfigError(field, "must be a numeric array, got objects")
+    return arr
+
+
+def float_array(field: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (a copy), ConfigError(field) otherwise."""
+    arr = numeric_array(field, value)
+    if arr.dtype.kind not in "iuf":
+        raise ConfigError(field, f"must have a real (float) dtype, got {arr.dtype}")
+    if arr.shape != tuple(shape):
+        raise ConfigError(field, f"must have shape {tuple(shape)}, got {arr.shape}")
+    arr = arr.astype(np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(field, "contains NaN or inf")
+    return arr
+
+
+def bool_array(field: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a bool array of ``shape`` (a copy; integers 0/1 accepted), ConfigError(field) otherwise."""
+    arr = numeric_array(field, value)
+    if arr.shape != tuple(shape):
+        raise ConfigError(field, f"must have shape {tuple(shape)}, got {arr.shape}")
+    if arr.dtype.kind == "b" or (arr.dtype.kind in "iu" and np.isin(arr, (0, 1)).all()):
+        return arr.astype(np.bool_)
+    raise ConfigError(field, f"must have a bool dtype (or integers 0/1), got {arr.dtype}")
