@@ -37,9 +37,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from chmpc.adapters.highway_env import OVERRIDES, SCENARIOS, make_env, run_episode  # noqa: E402
-from chmpc.adapters.highway_env.campaign import TABLE_HEADER, run_campaign, summarize, table_row  # noqa: E402
+from chmpc.adapters.highway_env.campaign import (  # noqa: E402
+    TABLE_HEADER,
+    run_campaign,
+    summarize,
+    table_row,
+)
 from chmpc.adapters.highway_env.control import CommandedVehicle  # noqa: E402
 from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
+from chmpc.adapters.highway_env.episode import MEMO_LIMIT, make_policy  # noqa: E402
 from chmpc.gym import CHPolicy  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
@@ -48,24 +54,34 @@ CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_w
               "over_period_wall", "over_period_cpu")
 
 
-def policy_for(scenario: str, lane_change_at: float | None) -> CHPolicy | None:
-    """None (the adapter's tables), or the CH controller on them with another lane-change instant."""
+def policy_for(scenario: str, lane_change_at: float | None, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
+    """The CH controller on the adapter's tables (with another lane-change instant if given)."""
     if lane_change_at is None:
-        return None
+        return make_policy(scenario, memo_limit)
     tables = {k: dict(v) for k, v in OVERRIDES[scenario].items()}
     tables["safety"] = {**tables.get("safety", {}), "lane_change_at": lane_change_at}
-    return CHPolicy(scenario, overrides=tables)
+    return CHPolicy(scenario, overrides=tables, memo_limit=memo_limit)
+
+
+def memo_limit_arg(text: str) -> int | None:
+    """``--memo-limit``: a positive number of states, or "none"."""
+    if text.lower() == "none":
+        return None
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer or none, got {text!r}")
+    return int(text)
 
 
 def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None,
-             egos: tuple[str, ...], lane_change_at: float | None) -> None:
+             egos: tuple[str, ...], lane_change_at: float | None, memo_limit: int | None = MEMO_LIMIT) -> None:
     started = time.perf_counter()
-    policy = policy_for(scenario, lane_change_at)
+    policy = policy_for(scenario, lane_change_at, memo_limit) if "ch" in egos else None
     eps = run_campaign(scenario, range(seed0, seed0 + episodes), egos=egos, density=density, policy=policy,
                        progress=lambda e: print(f"  {e.ego:8s} seed {e.seed:4d}: {'CRASH ' + str(e.crash_with) if e.crashed else 'ok'}",
                                                 file=sys.stderr) if e.crashed and e.ego == "ch" else None)
     wall = time.perf_counter() - started
     extra = "" if lane_change_at is None else f", lane_change_at = {lane_change_at}"
+    extra += "" if memo_limit == MEMO_LIMIT else f", memo_limit = {memo_limit}"
     print(f"\n### {scenario}, density {density}{extra}: seeds {seed0}..{seed0 + episodes - 1} ({wall:.0f} s)\n")
     print(TABLE_HEADER)
     for ego in egos:
@@ -168,6 +184,8 @@ def main() -> None:
     ap.add_argument("--out", help="CSV file, one row per episode")
     ap.add_argument("--egos", default="ch,idm,constant", help="comma-separated, of ch, idm, constant")
     ap.add_argument("--lane-change-at", type=float, help="the CH tables' safety.lane_change_at (default the adapter's 0.5)")
+    ap.add_argument("--memo-limit", type=memo_limit_arg, default=MEMO_LIMIT,
+                    help=f"states the CH controller's memo keeps before it starts afresh, or none (default {MEMO_LIMIT})")
     ap.add_argument("--replay", help="SCENARIO:EGO:SEED, one episode printed step by step")
     ap.add_argument("--lane-change", action="store_true")
     ap.add_argument("--merge-end", action="store_true")
@@ -194,7 +212,8 @@ def main() -> None:
         for sc in scenarios:
             if args.density not in DENSITIES[sc]:
                 raise SystemExit(f"--density must be one of {sorted(DENSITIES[sc])} for {sc}")
-            campaign(sc, args.density, args.episodes, args.seed0, writer, tuple(args.egos.split(",")), args.lane_change_at)
+            campaign(sc, args.density, args.episodes, args.seed0, writer, tuple(args.egos.split(",")), args.lane_change_at,
+                     args.memo_limit)
     finally:
         if handle:
             handle.close()

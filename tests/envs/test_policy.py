@@ -111,6 +111,43 @@ def test_any_finite_observations_give_actions(name: str, seed: int, offsets: lis
         assert 0 <= action < n1 and np.isclose(policy.belief.sum(), 1.0)
 
 
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_a_memo_limit_changes_no_number(name: str) -> None:
+    """On the same noisy episode, a policy whose models start afresh whenever they hold more
+    than 50 states and one that keeps them all: the same actions, beliefs and decisions."""
+    sc = SCENARIOS[name]
+    runs = {}
+    for limit in (None, 50):
+        env = ScenarioEnv(sc, models=MODELS[name], human="2")
+        policy = CHPolicy(sc, memo_limit=limit)
+        rng = np.random.default_rng(8)
+        obs, _ = env.reset(seed=7)
+        policy.reset(noisy(obs, rng))
+        steps, models, done = [], [], False
+        while not done:
+            action = policy.act(noisy(obs, rng))
+            steps.append(policy.last)
+            models.append(policy.models)
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+        runs[limit] = steps, len({id(m) for m in models}), max(m.graph.n_states for m in models)
+    (kept, kept_models, kept_n), (bounded, n_models, n) = runs[None], runs[50]
+    assert [s.action for s in kept] == [s.action for s in bounded] and len(kept) >= 2
+    np.testing.assert_array_equal([s.belief for s in kept], [s.belief for s in bounded])
+    np.testing.assert_array_equal([s.decision.value for s in kept], [s.decision.value for s in bounded])
+    np.testing.assert_array_equal([s.decision.gamma for s in kept], [s.decision.gamma for s in bounded])
+    assert kept_models == 1 and n_models == len(bounded)  # fresh models before every decision but the first
+    assert kept_n > n
+
+
+def test_warm_up_loads_once_per_kind_of_game() -> None:
+    sc = SCENARIOS["overtaking"]
+    first = CHPolicy(sc, models=MODELS["overtaking"])
+    assert first.warm_up_seconds >= 0.0
+    assert CHPolicy(sc, models=MODELS["overtaking"]).warm_up_seconds == 0.0
+    assert CHPolicy(sc, models=MODELS["overtaking"], warm_up=False).warm_up_seconds == 0.0
+
+
 def test_the_robust_floor_and_the_levels_are_the_agents() -> None:
     sc, models = SCENARIOS["merging"], MODELS["merging"]
     policy = CHPolicy(sc, models=models, options=AgentOptions(likelihood_floor=0.05), levels=(1, 2))
@@ -132,7 +169,10 @@ def test_bad_arguments_name_the_field() -> None:
     sc, models = SCENARIOS["intersection"], MODELS["intersection"]
     for kwargs, field in (({"scenario": "nope"}, "scenario"), ({"scenario": sc, "models": MODELS["merging"]}, "models"),
                           ({"scenario": "intersection", "models": models}, "models"),
-                          ({"scenario": sc, "overrides": "x"}, "overrides")):
+                          ({"scenario": sc, "overrides": "x"}, "overrides"),
+                          ({"scenario": sc, "models": models, "memo_limit": 10}, "memo_limit"),
+                          ({"scenario": sc, "memo_limit": 0}, "memo_limit"),
+                          ({"scenario": sc, "memo_limit": 2.5}, "memo_limit")):
         with pytest.raises(ConfigError) as err:
             CHPolicy(**kwargs)
         assert err.value.field == field

@@ -17,6 +17,15 @@ error, the update and its likelihoods, the belief, the decision.
 
 On a chmpc episode (every observation a model transition) the policy is the campaigns' CH ego
 (:class:`chmpc.eval.egos.CHEgo`) step for step: the same belief, the same decisions.
+
+Time and memory, never the numbers: the level-k memo the policy makes keeps every state it has
+met, which pays off where states repeat (a chmpc episode stays on the lattice) and not where a
+simulator's continuous states rarely do (each projection is a new state): there the memo only
+grows, and a decision's bookkeeping with it. ``memo_limit`` starts the policy's own models
+afresh once they hold more states (checked before each decision; every number is the same with
+any limit, tested). The first decision of a process also loads numba's compiled kernels (about
+a second); ``warm_up=True`` pays that in the constructor, once per process and kind of game
+(:func:`chmpc.engine.warm.warm_up`), instead of in the first timed ``act``.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ from chmpc.core.validation import is_int
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.decision import Decision
 from chmpc.engine.levelk import LevelKModels
+from chmpc.engine.warm import warm_up as load_kernels
 from chmpc.gym.inference import BeliefUpdate, ObservationNoise, tolerant_update
 from chmpc.gym.loading import ScenarioLike, load, models_for
 from chmpc.gym.projection import Projection, project_state
@@ -69,13 +79,24 @@ class CHPolicy:
     over its tables); ``models``: level-k models to share (``LevelKModels(sc.game, sc.spec)``
     of the Scenario passed); ``options``: the agent's (argmax or a draw from gamma_0, the
     likelihood floor, the solver's); ``noise``: the observation noise model; ``levels``: the
-    candidate levels K (the scenario's by default, with its prior; uniform over others).
+    candidate levels K (the scenario's by default, with its prior; uniform over others);
+    ``memo_limit``: the most states the policy's own models keep before it starts them afresh
+    (None: no limit; not with ``models``, which are the caller's to share); ``warm_up``: load
+    the compiled kernels now (module docstring).
     """
 
     def __init__(self, scenario: ScenarioLike, *, overrides: Mapping[str, Any] | None = None,
                  models: LevelKModels | None = None, options: AgentOptions = AgentOptions(),
-                 noise: ObservationNoise = ObservationNoise(), levels: tuple[int, ...] | None = None) -> None:
+                 noise: ObservationNoise = ObservationNoise(), levels: tuple[int, ...] | None = None,
+                 memo_limit: int | None = None, warm_up: bool = True) -> None:
         self.scenario: Scenario = load(scenario, overrides)
+        if memo_limit is not None:
+            if models is not None:
+                raise ConfigError("memo_limit", "applies to the models the policy makes; with models= given, "
+                                                "pass memo_limit=None")
+            if not (is_int(memo_limit) and memo_limit >= 1):
+                raise ConfigError("memo_limit", f"must be a positive integer or None, got {memo_limit!r}")
+        self.memo_limit = None if memo_limit is None else int(memo_limit)
         self.models = models_for(self.scenario, models)
         if not isinstance(options, AgentOptions):
             raise TypeError(f"options must be AgentOptions, got {type(options).__name__}")
@@ -85,6 +106,8 @@ class CHPolicy:
         self.agent = CHAgent(self.models, options, levels=levels)
         self.last: PolicyStep | None = None
         self._started = False
+        #: Wall seconds the constructor spent loading compiled kernels (0.0: none to load).
+        self.warm_up_seconds = warm_up_once(self.scenario) if warm_up else 0.0
 
     @property
     def levels(self) -> tuple[int, ...]:
@@ -124,9 +147,29 @@ class CHPolicy:
                                      self.levels)
             belief = update.belief
         t = 0 if self.last is None else self.last.t + 1
+        self._bound_memo()
         self.agent.reset(projection.state, t, belief)
         action = self.agent.act(rng)
         decision = self.agent.last_decision
         assert decision is not None  # act() decided
         self.last = PolicyStep(t, projection, update, self.agent.belief.copy(), decision, action)
         return action
+
+    def _bound_memo(self) -> None:
+        """Fresh models once the policy's own hold more than ``memo_limit`` states."""
+        if self.memo_limit is not None and self.models.graph.n_states > self.memo_limit:
+            self.models = self.agent.models = LevelKModels(self.scenario.game, self.scenario.spec)
+
+
+_WARMED: set[type] = set()
+
+
+def warm_up_once(scenario: Scenario) -> float:
+    """Load the compiled kernels of ``scenario``'s kind of game, once per process: a decision
+    at its initial state on throwaway models (:func:`chmpc.engine.warm.warm_up`); returns the
+    wall seconds (0.0 when this kind was loaded before)."""
+    kind = type(scenario.game)
+    if kind in _WARMED:
+        return 0.0
+    _WARMED.add(kind)
+    return load_kernels(scenario.game, scenario.spec, scenario.x0)

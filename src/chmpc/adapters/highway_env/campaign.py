@@ -4,7 +4,8 @@ Seed i is ``env.reset(seed=i)`` for each ego, so the CH, IDM and constant-speed 
 the same highway-env draw (start positions, speeds, traffic); the traffic then reacts to each
 ego as highway-env's IDM/MOBIL cars do. The CH controller of a campaign is one
 :class:`chmpc.gym.CHPolicy` whose level-k memo carries over from episode to episode, as a
-deployed controller's would.
+deployed controller's would, and starts afresh past its ``memo_limit``
+(:data:`~chmpc.adapters.highway_env.episode.MEMO_LIMIT` states by default).
 """
 
 from __future__ import annotations

@@ -46,9 +46,17 @@ EGOS: tuple[str, ...] = ("ch", "idm", "constant")
 GAP_RANGE = 20.0
 
 
-def make_policy(scenario: str) -> CHPolicy:
-    """The CH controller on the adapter's tables for ``scenario`` (its own level-k memo)."""
-    return CHPolicy(adapter_scenario(scenario))
+#: The most states the adapter's CH controller keeps in its level-k memo (``CHPolicy(memo_limit=)``):
+#: highway-env's continuous states project onto new lattice states nearly every decision, so a
+#: memo kept across a campaign only grows (50-70 thousand states an episode at the merge) and
+#: its bookkeeping slows every decision; ``bench/bench_highway.py --memo-limit`` measures it.
+MEMO_LIMIT = 100_000
+
+
+def make_policy(scenario: str, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
+    """The CH controller on the adapter's tables for ``scenario`` (its own level-k memo, started
+    afresh past ``memo_limit`` states)."""
+    return CHPolicy(adapter_scenario(scenario), memo_limit=memo_limit)
 
 
 class CHDriver:
