@@ -33,6 +33,27 @@ def test_a_seeded_ch_episode_runs_end_to_end(scenario):
     assert all(a in accels and change in (0.0, 1.0) for a, change in ep.actions)  # CHPolicy.command's rows
 
 
+def test_in_traffic_the_ch_ego_decides_clear_of_the_cars_outside_the_game():
+    """The traffic guard: each decision in dense traffic gets the other cars' rows (and says
+    which sequences kept clear of them); without the guard it gets none."""
+    for guard in (True, False):
+        policy = make_policy("merging")
+        seen = []
+        act = policy.act
+
+        def watch(obs, rng=None, traffic=None):  # noqa: ANN001, ANN202
+            seen.append(traffic)
+            return act(obs, rng, traffic)
+        policy.act = watch
+        ep = run_episode("merging", "ch", seed=0, density="traffic", policy=policy, traffic_guard=guard)
+        assert len(seen) == ep.steps >= 2
+        if guard:
+            assert all(t is not None and t.shape[1] == 4 for t in seen) and any(len(t) for t in seen)
+            assert policy.last.clear is not None and policy.last.as_info()["clear_sequences"] >= 1
+        else:
+            assert all(t is None for t in seen) and policy.last.clear is None
+
+
 def test_every_ego_starts_from_the_same_seeded_draw_and_the_baselines_differ():
     eps = run_campaign("merging", [1], egos=("idm", "constant"))
     assert eps[0].rows[0] == eps[1].rows[0]

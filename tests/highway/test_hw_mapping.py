@@ -132,3 +132,48 @@ def test_merge_rows_shift_x_and_mirror_y():
     assert row.tolist() == pytest.approx([240.0 - MERGE_X_OFFSET, right, 9.0, 235.0 - MERGE_X_OFFSET, left, 8.0])
     place(ego, ("k", "b", 0), 40.0, 9.0)     # on the ramp's curve: its lane's centre is the right lane
     assert mapping.map(env).row[1] == pytest.approx(right, abs=1e-9)
+
+
+def test_traffic_rows_are_the_other_cars_in_the_games_frame():
+    """The cars the game does not model, as the traffic guard reads them: on the highway every
+    other car in range (lanes relative to the human's), at the merge x shifted (the main road's
+    left lane beyond the game's lanes), at the intersection only the cars on the ego's path."""
+    sc = adapter_scenario("overtaking")
+    right, left = sc.game.highway.lane_centres
+    env = make_env("overtaking", density="traffic")
+    env.reset(seed=0)
+    mapping = MAPPINGS["overtaking"](sc)
+    mapped = mapping.reset(env)
+    others = [v for v in env.road.vehicles if v is not env.vehicle and v is not mapping.human
+              and abs(v.position[0] - env.vehicle.position[0]) < 120.0]
+    assert len(others) >= 1 and mapped.traffic.shape == (len(others), 4)
+    for v, (x, y, speed, _) in zip(others, mapped.traffic):
+        assert x == pytest.approx(v.position[0] - mapping.anchor) and speed == v.speed
+        same = round(v.position[1] / 4.0) == round(mapping.human.position[1] / 4.0)
+        assert y == pytest.approx(right if same else left, abs=1.0)
+
+    sc = adapter_scenario("merging")
+    env = make_env("merging", density="traffic")
+    env.reset(seed=1)
+    mapping = MAPPINGS["merging"](sc)
+    mapping.reset(env)
+    car = next(v for v in env.road.vehicles if v is not env.vehicle and v is not mapping.human)
+    place(car, ("a", "b", 0), float(env.vehicle.position[0]) + 15.0, 9.0)  # the main road's left lane
+    row = next(r for r in mapping.map(env).traffic if r[0] == pytest.approx(car.position[0] - MERGE_X_OFFSET))
+    assert row[1] > sc.game.highway.lane_centres[1] + 2.0  # beyond the game's left lane
+
+    sc = adapter_scenario("intersection")
+    env = make_env("intersection")
+    env.reset(seed=0)
+    ego = env.vehicle
+    mapping = MAPPINGS["intersection"](sc)
+    mapped = mapping.reset(env)
+    assert mapped.traffic.shape == (0, 4)
+    idm = type(next(iter([v for v in env.road.vehicles if v is not ego]), ego))
+    ahead = idm(env.road, ego.lane.position(ego.lane.local_coordinates(ego.position)[0] + 20.0, 0.0), ego.heading, 3.0)
+    opposite = idm(env.road, ego.position + np.array([-4.0, -20.0]), ego.heading + np.pi, 8.0)
+    env.road.vehicles += [ahead, opposite]
+    traffic = mapping.map(env).traffic
+    row = mapping.map(env).row
+    assert traffic.shape == (1, 4) and traffic[0, 0] == pytest.approx(row[0] + 20.0, abs=1e-6)
+    assert traffic[0, 1] == row[1] and traffic[0, 2] == 3.0

@@ -14,7 +14,7 @@ import numpy as np
 
 from chmpc.engine.belief import prior_belief, update_belief
 from chmpc.engine.decision import Decision, SolverOptions, decide
-from chmpc.core.game import FloatArray
+from chmpc.core.game import BoolArray, FloatArray
 from chmpc.engine.levelk import LevelKModels
 
 
@@ -72,17 +72,18 @@ class CHAgent:
         self.belief = (self._initial_belief if belief is None else np.asarray(belief, float)).copy()
         self.last_decision = None
 
-    def decide(self) -> Decision:
-        """Solve DM_3 at the current state and belief."""
+    def decide(self, clear: BoolArray | None = None) -> Decision:
+        """Solve DM_3 at the current state and belief (``clear``: the ego sequences clear of
+        agents outside the game, :func:`chmpc.engine.decision.decide`)."""
         if self.state is None:
             raise RuntimeError("call reset(state) before decide()")
         self.last_decision = decide(self.models, self.state, self.belief, self.t, self.options.solver,
-                                    self.levels)
+                                    self.levels, clear)
         return self.last_decision
 
-    def act(self, rng: np.random.Generator | None = None) -> int:
-        """The action to apply now, from the last decision (deciding first if needed)."""
-        decision = self.last_decision or self.decide()
+    def act(self, rng: np.random.Generator | None = None, clear: BoolArray | None = None) -> int:
+        """The action to apply now, from the last decision (deciding first if needed, with ``clear``)."""
+        decision = self.last_decision or self.decide(clear)
         if self.options.act == "argmax":
             return decision.action
         if rng is None:

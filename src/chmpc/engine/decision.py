@@ -223,23 +223,46 @@ def fallback_inputs(models: LevelKModels, state: FloatArray, belief: FloatArray,
 
 
 def decide(models: LevelKModels, state: FloatArray, belief: FloatArray, t: int = 0,
-           options: SolverOptions = SolverOptions(), levels: tuple[int, ...] | None = None) -> Decision:
+           options: SolverOptions = SolverOptions(), levels: tuple[int, ...] | None = None,
+           clear: BoolArray | None = None) -> Decision:
     """Solve DM_3 at ``state`` at time t with ``belief`` over ``levels`` (the spec's K by default),
     over the rules that use the ego's available sequences only
-    (:meth:`chmpc.core.game.Game.ego_sequences_available`)."""
+    (:meth:`chmpc.core.game.Game.ego_sequences_available`). ``clear``: (N, |U^1|^N), whether
+    each ego sequence keeps clear of deterministic agents outside the game through step k
+    (:func:`chmpc.scenarios.traffic.clear_of_traffic`); the safety through step k is then
+    S_k times it, exactly, as for the terminal condition."""
     tables = sequence_tables(models, state, belief, t, levels, backend=options.backend)
     row = np.asarray(state, dtype=np.float64).reshape(-1)
     allowed = models.game.ego_sequences_available(row, models.spec.horizon)
     terminal = terminal_table(models, row, tables.safety.shape) if options.terminal else None
+    through = step_factors(clear, terminal, models.spec.horizon, tables.safety.shape)
 
     def inputs() -> FallbackInputs:
         known = fallback_inputs(models, state, belief, t, levels)
-        if terminal is None:
+        if through is None:
             return known
-        return FallbackInputs(survival=(*known.survival[:-1], known.survival[-1] * terminal), risk=known.risk)
+        return FallbackInputs(survival=tuple(s * f for s, f in zip(known.survival, through)), risk=known.risk)
 
-    safety = tables.safety if terminal is None else tables.safety * terminal
+    safety = tables.safety if through is None else tables.safety * through[-1]
     return solve_tables(tables.value, safety, models.spec.epsilon, options, allowed, inputs)
+
+
+def step_factors(clear: BoolArray | None, terminal: FloatArray | None, horizon: int,
+                 shape: tuple[int, ...]) -> list[FloatArray] | None:
+    """The 0/1 factors of the survival through steps 1..N from the ego's own sequence: the
+    ``clear`` table's rows, the terminal condition at the last step (None: none)."""
+    if clear is None and terminal is None:
+        return None
+    factors = [np.ones(shape) for _ in range(horizon)]
+    if clear is not None:
+        table = np.asarray(clear)
+        if table.dtype != np.bool_ or table.shape != (horizon, int(np.prod(shape))):
+            raise ValueError(f"clear must be a bool array of shape {(horizon, int(np.prod(shape)))}, "
+                             f"got {table.shape} {table.dtype}")
+        factors = [f * table[k].reshape(shape) for k, f in enumerate(factors)]
+    if terminal is not None:
+        factors[-1] = factors[-1] * terminal
+    return factors
 
 
 def terminal_table(models: LevelKModels, state: FloatArray, shape: tuple[int, ...]) -> FloatArray | None:

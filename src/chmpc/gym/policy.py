@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from chmpc.core.errors import ConfigError
-from chmpc.core.game import FloatArray
+from chmpc.core.game import BoolArray, FloatArray
 from chmpc.core.validation import is_int
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.decision import Decision
@@ -47,6 +47,7 @@ from chmpc.gym.inference import BeliefUpdate, ObservationNoise, tolerant_update
 from chmpc.gym.loading import ScenarioLike, load, models_for
 from chmpc.gym.projection import Projection, project_state
 from chmpc.scenarios import Scenario
+from chmpc.scenarios.traffic import clear_of_traffic
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +55,8 @@ class PolicyStep:
     """One step of the policy: ``t``; the ``projection`` of the observation (the state decided
     at, and the error); the belief ``update`` that took the observation in (None at the
     first step after ``reset``); the ``belief`` decided with; the ``decision`` (Eq. DM_3) and
-    the ``action`` applied."""
+    the ``action`` applied; ``clear``: with traffic given, which ego sequences kept clear of
+    it through the horizon (None: no traffic given)."""
 
     t: int
     projection: Projection
@@ -62,6 +64,7 @@ class PolicyStep:
     belief: FloatArray
     decision: Decision
     action: int
+    clear: BoolArray | None = None
 
     def as_info(self) -> dict[str, Any]:
         """Plain values for a log: t, action, belief, update mode, position / speed error,
@@ -69,7 +72,8 @@ class PolicyStep:
         return {"t": self.t, "action": self.action, "belief": self.belief.copy(),
                 "update": None if self.update is None else self.update.mode,
                 "position_error": self.projection.position_error, "speed_error": self.projection.speed_error,
-                "feasible": bool(self.decision.feasible)}
+                "feasible": bool(self.decision.feasible),
+                "clear_sequences": None if self.clear is None else int(self.clear.sum())}
 
 
 class CHPolicy:
@@ -134,8 +138,10 @@ class CHPolicy:
         self._started = True
         return projection
 
-    def act(self, obs: object, rng: np.random.Generator | None = None) -> int:
-        """The action at ``obs``; call once per step (``rng``: for ``options.act == "sample"``)."""
+    def act(self, obs: object, rng: np.random.Generator | None = None, traffic: object = None) -> int:
+        """The action at ``obs``; call once per step (``rng``: for ``options.act == "sample"``).
+        ``traffic``: rows (x, y, v, a) of cars outside the game, in its frame, kept clear of
+        as predicted by :func:`chmpc.scenarios.traffic.clear_of_traffic` (driving games)."""
         if not self._started:
             raise RuntimeError("call reset(obs) before act(obs)")
         projection = project_state(self.scenario, obs)
@@ -149,10 +155,13 @@ class CHPolicy:
         t = 0 if self.last is None else self.last.t + 1
         self._bound_memo()
         self.agent.reset(projection.state, t, belief)
-        action = self.agent.act(rng)
+        clear = None if traffic is None else clear_of_traffic(self.scenario.game, projection.state,
+                                                              self.models.spec.horizon, traffic)
+        action = self.agent.act(rng, clear)
         decision = self.agent.last_decision
         assert decision is not None  # act() decided
-        self.last = PolicyStep(t, projection, update, self.agent.belief.copy(), decision, action)
+        self.last = PolicyStep(t, projection, update, self.agent.belief.copy(), decision, action,
+                               None if clear is None else clear[-1])
         return action
 
     def _bound_memo(self) -> None:

@@ -25,9 +25,10 @@ PERIOD = 1.0
 
 def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EGOS, density: str = "one",
                  progress: Callable[[HighwayEpisode], None] | None = None,
-                 policy: CHPolicy | None = None) -> list[HighwayEpisode]:
+                 policy: CHPolicy | None = None, traffic_guard: bool = True) -> list[HighwayEpisode]:
     """Every ego of ``egos`` on every seed (seed-major), ``progress`` called after each episode;
-    ``policy``: the CH controller (:func:`make_policy` by default; another to try other tables)."""
+    ``policy``: the CH controller (:func:`make_policy` by default; another to try other tables);
+    ``traffic_guard``: the CH ego's guard against the cars the game does not model."""
     unknown = [e for e in egos if e not in EGOS]
     if unknown:
         raise ConfigError("egos", f"must be among {list(EGOS)}, got {unknown}")
@@ -36,7 +37,8 @@ def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EG
     episodes = []
     for seed in seeds:
         for ego in egos:
-            ep = run_episode(scenario, ego, int(seed), density=density, policy=policy if ego == "ch" else None)
+            ep = run_episode(scenario, ego, int(seed), density=density, policy=policy if ego == "ch" else None,
+                             traffic_guard=traffic_guard)
             episodes.append(ep)
             if progress is not None:
                 progress(ep)

@@ -60,10 +60,13 @@ def make_policy(scenario: str, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
 
 
 class CHDriver:
-    """The CH controller behind the mapping: a mapped state in, a command row out."""
+    """The CH controller behind the mapping: a mapped state in, a command row out; with
+    ``traffic_guard`` the cars the game does not model are kept clear of as predicted
+    (:func:`chmpc.scenarios.traffic.clear_of_traffic`)."""
 
-    def __init__(self, policy: CHPolicy) -> None:
+    def __init__(self, policy: CHPolicy, traffic_guard: bool = True) -> None:
         self.policy = policy
+        self.traffic_guard = traffic_guard
 
     def start(self, mapped: MappedState) -> None:
         self.policy.reset(mapped.row)
@@ -71,7 +74,7 @@ class CHDriver:
     def act(self, mapped: MappedState) -> FloatArray:
         if mapped.new_human:  # another driver: a fresh belief
             self.policy.reset(mapped.row)
-        action = self.policy.act(mapped.row)
+        action = self.policy.act(mapped.row, traffic=mapped.traffic if self.traffic_guard else None)
         a, change = self.policy.command(action)
         return np.array([a, 1.0 if change else 0.0])
 
@@ -214,15 +217,18 @@ _SCENARIOS: dict[str, Scenario] = {}
 
 
 def run_episode(scenario: str, ego: str, seed: int, density: str = "one", policy: CHPolicy | None = None,
-                render_mode: str | None = None, frames: list | None = None) -> HighwayEpisode:
+                render_mode: str | None = None, frames: list | None = None,
+                traffic_guard: bool = True) -> HighwayEpisode:
     """One seeded episode of ``scenario`` with ``ego`` (:data:`EGOS`) at ``density``
     (:data:`~chmpc.adapters.highway_env.envs.DENSITIES`). ``policy``: the CH controller to
     reuse (its memo carries over between episodes; :func:`make_policy` by default);
     ``frames``: a list to append an ``env.render()`` image to at the start and after every
-    simulation frame (with ``render_mode="rgb_array"``: highway-env's own renderer)."""
+    simulation frame (with ``render_mode="rgb_array"``: highway-env's own renderer);
+    ``traffic_guard``: the CH ego keeps clear of the cars the game does not model (:class:`CHDriver`)."""
     if ego not in EGOS:
         raise ConfigError("ego", f"must be one of {list(EGOS)}, got {ego!r}")
-    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario)), "idm": IDMDriver, "constant": ConstantDriver}
+    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario), traffic_guard), "idm": IDMDriver,
+               "constant": ConstantDriver}
     driver = drivers[ego]()
     sc = driver.policy.scenario if ego == "ch" else adapter_scenario(scenario)
     env = make_env(scenario, ego="idm" if ego == "idm" else "commanded", density=density, render_mode=render_mode)

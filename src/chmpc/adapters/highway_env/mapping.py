@@ -39,7 +39,7 @@ lane change under way).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -51,15 +51,32 @@ from chmpc.core.game import FloatArray
 from chmpc.scenarios import Scenario
 
 
+#: Cars farther than this [m] along the road from the ego are left out of the traffic rows.
+TRAFFIC_RANGE = 120.0
+
+
 @dataclass(frozen=True, eq=False)
 class MappedState:
     """The row (x1, y1, v1, x2, y2, v2) in the game's frame, the highway-env vehicle mapped as
-    the human (None: none, a phantom), and whether it is another driver than at the last
-    mapping (the first mapping of an episode is not)."""
+    the human (None: none, a phantom), whether it is another driver than at the last
+    mapping (the first mapping of an episode is not), and the ``traffic``: rows (x, y, v, a)
+    in the game's frame of the other cars the game does not model, for the traffic guard
+    (:func:`chmpc.scenarios.traffic.clear_of_traffic`; empty when there are none)."""
 
     row: FloatArray
     human: Any
     new_human: bool
+    traffic: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+
+
+def acceleration(vehicle: Any) -> float:
+    """The acceleration highway-env last commanded the vehicle (0 before its first action)."""
+    action = getattr(vehicle, "action", None) or {}
+    return float(action.get("acceleration", 0.0))
+
+
+def traffic_rows(rows: list[tuple[float, float, float, float]]) -> FloatArray:
+    return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
 
 class Mapping(ABC):
@@ -103,7 +120,8 @@ class IntersectionMapping(Mapping):
         self.centre_s = self.ego_path.locate(np.zeros(2))[0]  # the phantom's crossing: nearest the centre
         self.human = None
         self.human = self.choose(env)
-        return MappedState(self.row(), self.human, False)
+        row = self.row()
+        return MappedState(row, self.human, False, self.traffic(env, row))
 
     def conflict(self, vehicle: Any) -> tuple[float, float] | None:
         key = id(vehicle)
@@ -147,10 +165,27 @@ class IntersectionMapping(Mapping):
         ego_past, lat_e, past, lat_h = self.offsets(self.human)
         return np.array([ego_past, lat_e, self.ego.speed, -lat_h, past, self.human.speed])
 
+    def traffic(self, env: Any, row: FloatArray) -> FloatArray:
+        """The cars on the ego's path (within half a lane of it, heading its way) other than the
+        human: x = the ego's x plus the arc length between them along the ego's path."""
+        s_e, _ = self.ego_path.locate(self.ego.position)
+        half = self.scenario.game.road.lane_width / 2
+        rows = []
+        for v in env.road.vehicles:
+            if v is self.ego or v is self.human:
+                continue
+            s, lat = self.ego_path.locate(v.position)
+            heading = np.array([np.cos(v.heading), np.sin(v.heading)])
+            if (abs(lat) < half and abs(s - s_e) < TRAFFIC_RANGE and 0.0 <= s <= self.ego_path.length
+                    and float(heading @ self.ego_path.heading_at(s)) > np.cos(np.pi / 4)):
+                rows.append((row[0] + s - s_e, row[1], float(v.speed), acceleration(v)))
+        return traffic_rows(rows)
+
     def map(self, env: Any) -> MappedState:
         previous = self.human
         self.human = self.choose(env)
-        return MappedState(self.row(), self.human, self.human is not previous)
+        row = self.row()
+        return MappedState(row, self.human, self.human is not previous, self.traffic(env, row))
 
 
 class OvertakingMapping(Mapping):
@@ -166,20 +201,27 @@ class OvertakingMapping(Mapping):
         self.human = min(pool, key=lambda v: abs(v.position[0] - self.ego.position[0]))
         self.anchor = float(self.human.position[0])
         self.lane_width = float(self.scenario.game.highway.lane_width)
-        return MappedState(self.row(), self.human, False)
+        return MappedState(self.row(), self.human, False, self.traffic(env))
 
     def row(self) -> FloatArray:
+        return np.array([self.ego.position[0] - self.anchor, self.y(self.ego), self.ego.speed,
+                         self.human.position[0] - self.anchor, self.y(self.human), self.human.speed])
+
+    def y(self, vehicle: Any) -> float:
+        """The game's y of a car: lanes relative to the human's (module docstring)."""
         w = self.lane_width
         lane_h = float(np.clip(np.round(self.human.position[1] / w), 0, 1)) * w  # its lane's centre
         side = 1.0 if lane_h == 0.0 else -1.0  # towards the other lane, in highway-env's y
-        right = w / 2
-        def y(v: Any) -> float:
-            return right + side * (float(v.position[1]) - lane_h)
-        return np.array([self.ego.position[0] - self.anchor, y(self.ego), self.ego.speed,
-                         self.human.position[0] - self.anchor, y(self.human), self.human.speed])
+        return w / 2 + side * (float(vehicle.position[1]) - lane_h)
+
+    def traffic(self, env: Any) -> FloatArray:
+        """Every other car within range, in the game's frame."""
+        return traffic_rows([(float(v.position[0]) - self.anchor, self.y(v), float(v.speed), acceleration(v))
+                             for v in env.road.vehicles if v is not self.ego and v is not self.human
+                             and abs(float(v.position[0] - self.ego.position[0])) < TRAFFIC_RANGE])
 
     def map(self, env: Any) -> MappedState:
-        return MappedState(self.row(), self.human, False)
+        return MappedState(self.row(), self.human, False, self.traffic(env))
 
 
 class MergeMapping(Mapping):
@@ -199,7 +241,7 @@ class MergeMapping(Mapping):
         if not main:
             raise ConfigError("start", "the merge mapping needs a car on the main road's right lane")
         self.human = min(main, key=lambda v: abs(v.position[0] - self.ego.position[0]))
-        return MappedState(self.row(), self.human, False)
+        return MappedState(self.row(), self.human, False, self.traffic(env))
 
     def y(self, vehicle: Any) -> float:
         if tuple(vehicle.lane_index) in self.RAMP:
@@ -212,8 +254,15 @@ class MergeMapping(Mapping):
         return np.array([e.position[0] - MERGE_X_OFFSET, self.y(e), e.speed,
                          h.position[0] - MERGE_X_OFFSET, self.y(h), h.speed])
 
+    def traffic(self, env: Any) -> FloatArray:
+        """Every other car within range, in the game's frame (the main road's left lane is
+        beyond the game's lanes, so the guard leaves it alone)."""
+        return traffic_rows([(float(v.position[0]) - MERGE_X_OFFSET, self.y(v), float(v.speed), acceleration(v))
+                             for v in env.road.vehicles if v is not self.ego and v is not self.human
+                             and abs(float(v.position[0] - self.ego.position[0])) < TRAFFIC_RANGE])
+
     def map(self, env: Any) -> MappedState:
-        return MappedState(self.row(), self.human, False)
+        return MappedState(self.row(), self.human, False, self.traffic(env))
 
 
 MAPPINGS: dict[str, type[Mapping]] = {"intersection": IntersectionMapping, "overtaking": OvertakingMapping,

@@ -1,0 +1,129 @@
+"""Cars outside the game: their predicted paths and the ego sequences that keep clear of them.
+
+A simulator's scene holds cars the two-player game does not model: the traffic around the ego
+and its human. Each such car is given in the game's frame as a row (x, y, v, a): position
+along the road (at the intersection, the arc length along the *ego's* route, for a car on that
+route), lateral position, speed and its current acceleration. It is predicted to hold that
+acceleration over the horizon, stopping at speed 0 (never reversing): a deterministic,
+non-reacting agent. :func:`clear_of_traffic` marks, for every open-loop sequence of the ego's
+(C order, as the decision's tables), whether its exact path (Motion.of: the speed bounds, the
+lane change at ``safety.lane_change_at`` of its step) keeps the game's separation to every
+predicted car through each step:
+
+- a car that starts **ahead** of the ego (x >= the ego's x) must be at least ``separation``
+  from it, along the road, whenever they share a lane (a car's centre within a quarter lane of
+  a lane's centre occupies that lane, between lanes both);
+- a car that starts **behind** the ego binds only in a lane the ego has moved into during the
+  horizon (the ego cannot stop a car from running into its back; it must not cut in front of one);
+- on a road without lane changes (the intersection) every car given is on the ego's path.
+
+With the human independent of these predicted cars, P(safe with respect to the human and the
+traffic) = P(safe w.r.t. the human) x 1[the sequence is clear of the traffic], so the chance
+constraint of DM_3 over both is the tables' safety times this table, exactly
+(``decide(..., clear=...)``), as the terminal condition is. The check runs every
+``dt / substeps`` s, not in closed form: it is a guard against cars the game's reasoning does
+not cover, as good as their constant-acceleration prediction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import BoolArray, FloatArray
+from chmpc.scenarios.base import DrivingGame, Motion
+
+#: Check instants per step of the traffic guard (0.05 s at dt = 1 s).
+SUBSTEPS = 20
+
+
+def traffic_rows(traffic: object) -> FloatArray:
+    """``traffic`` as a (k, 4) float array of finite (x, y, v, a) rows (k may be 0)."""
+    rows = np.asarray(traffic, dtype=np.float64)
+    if rows.size == 0:
+        return rows.reshape(0, 4)
+    if rows.ndim != 2 or rows.shape[1] != 4:
+        raise ConfigError("traffic", f"must be rows (x, y, v, a), got shape {rows.shape}")
+    if not np.all(np.isfinite(rows)) or np.any(rows[:, 2] < 0.0):
+        raise ConfigError("traffic", "must be finite rows with speeds >= 0")
+    return rows
+
+
+def ego_paths(game: DrivingGame, state: FloatArray, horizon: int, substeps: int = SUBSTEPS
+              ) -> tuple[FloatArray, FloatArray]:
+    """The ego's position x and lateral position y along every open-loop sequence (C order,
+    u_0 most significant), at the instants j dt / substeps, j = 1..horizon * substeps:
+    arrays (|U^1|^N, horizon * substeps). y jumps at ``lane_change_at`` of a changing step."""
+    car = game.cars[0]
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    n_u = car.actions.n
+    seqs = np.indices((n_u,) * horizon).reshape(horizon, -1).T
+    x = np.full(len(seqs), s[0])
+    y = np.full(len(seqs), s[1])
+    v = np.full(len(seqs), s[2])
+    frac = np.arange(1, substeps + 1) / substeps
+    at = float(game.safety.lane_change_at)
+    xs, ys = [], []
+    for tau in range(horizon):
+        m = Motion.of(car, y, v, seqs[:, tau])
+        d = car.dt * frac[None, :]
+        xs.append(x[:, None] + v[:, None] * d + 0.5 * m.a[:, None] * d * d)
+        ys.append(np.where(frac[None, :] >= at, m.y_new[:, None], y[:, None]))
+        x = x + v * car.dt + 0.5 * m.a * car.dt * car.dt
+        v = v + m.a * car.dt
+        y = m.y_new
+    return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1)
+
+
+def predicted_x(traffic: FloatArray, times: FloatArray) -> FloatArray:
+    """Each car's position at ``times`` [s] holding its acceleration, stopped at speed 0: (k, T)."""
+    x, v, a = traffic[:, 0:1], traffic[:, 2:3], traffic[:, 3:4]
+    t = times[None, :]
+    braking = a < 0.0
+    t_stop = np.where(braking, v / np.where(braking, -a, 1.0), np.inf)
+    tc = np.minimum(t, t_stop)
+    return x + v * tc + 0.5 * a * tc * tc
+
+
+def lanes_occupied(game: DrivingGame, y: FloatArray) -> BoolArray:
+    """Which of the game's two lanes a lateral position occupies: (..., 2); within a quarter
+    lane of a centre that lane, between the two such bands both, beyond them neither (a lane
+    the game does not have). One lane (always occupied) without lane changes."""
+    lanes = game.cars[0].lanes
+    y = np.asarray(y, dtype=np.float64)
+    if lanes is None:
+        return np.ones((*y.shape, 1), dtype=np.bool_)
+    centres = np.asarray(lanes, dtype=np.float64)
+    quarter = abs(centres[1] - centres[0]) / 4.0
+    near = np.abs(y[..., None] - centres) <= quarter
+    between = (y > centres.min() + quarter) & (y < centres.max() - quarter)
+    return near | between[..., None]
+
+
+def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic: object,
+                     substeps: int = SUBSTEPS) -> BoolArray:
+    """clear[k - 1, s]: the ego's sequence s keeps clear of every car of ``traffic`` through
+    step k (module docstring): a (horizon, |U^1|^N) bool array, cumulative in k."""
+    if not isinstance(game, DrivingGame):
+        raise ConfigError("traffic", f"needs a driving game, got {type(game).__name__}")
+    rows = traffic_rows(traffic)
+    n_seq = game.cars[0].actions.n ** horizon
+    if len(rows) == 0:
+        return np.ones((horizon, n_seq), dtype=np.bool_)
+    ex, ey = ego_paths(game, state, horizon, substeps)
+    times = game.cars[0].dt * np.arange(1, horizon * substeps + 1) / substeps
+    cx = predicted_x(rows, times)                                       # (k, T)
+    ego_lanes = lanes_occupied(game, ey)                                 # (S, T, L)
+    start_lanes = lanes_occupied(game, np.asarray(state, dtype=np.float64).reshape(-1)[1])  # (L,)
+    car_lanes = lanes_occupied(game, rows[:, 1])                         # (k, L)
+    shared = ego_lanes[:, None, :, :] & car_lanes[None, :, None, :]      # (S, k, T, L)
+    s0 = np.asarray(state, dtype=np.float64).reshape(-1)
+    starts_ahead = (rows[:, 0] >= s0[0])[None, :, None]                 # (1, k, 1)
+    binds = np.where(starts_ahead, shared.any(axis=-1), (shared & ~start_lanes).any(axis=-1))
+    close = np.abs(cx[None, :, :] - ex[:, None, :]) < float(game.separation)  # (S, k, T)
+    hit = binds & close
+    bad = hit.any(axis=1).reshape(n_seq, horizon, substeps).any(axis=2)  # (S, N): within step k
+    return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+
+
+__all__ = ("SUBSTEPS", "clear_of_traffic", "ego_paths", "lanes_occupied", "predicted_x", "traffic_rows")

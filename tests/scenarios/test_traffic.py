@@ -1,0 +1,145 @@
+"""The traffic guard (:mod:`chmpc.scenarios.traffic`): cars outside the game, predicted, kept clear of.
+
+- the ego's paths end every step where the game's own ``step`` puts the ego;
+- the clear table is a plain per-sequence, per-instant, per-car loop of the stated rule, on
+  random states and cars (hypothesis);
+- what the rule means on the road: a car ahead binds, one behind only in a lane moved into;
+- decide(clear=) is decide on the tables' safety times the table: all-clear changes nothing,
+  a blocked road leaves the hardest braking.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fast, make_tables
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.tabular import TabularGame
+from chmpc.engine.decision import decide
+from chmpc.engine.levelk import LevelKModels
+from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
+from chmpc.scenarios.starts import sample_start
+from chmpc.scenarios.traffic import clear_of_traffic, ego_paths, lanes_occupied
+
+SCENARIOS = {name: load_scenario(name) for name in PAPER_SCENARIOS}
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_ego_paths_end_each_step_where_the_game_steps_the_ego(name: str) -> None:
+    sc = SCENARIOS[name]
+    game, n = sc.game, sc.spec.horizon
+    x0 = sample_start(sc, np.random.default_rng(2))
+    xs, ys = ego_paths(game, x0, n, substeps=4)
+    seqs = np.indices((game.n_actions[0],) * n).reshape(n, -1).T
+    for s, seq in enumerate(seqs):
+        x = x0[None]
+        for k, u in enumerate(seq):
+            x = game.step(x, np.array([u]), np.array([0]))
+            assert xs[s, 4 * k + 3] == pytest.approx(x[0, 0], abs=1e-12)
+            assert ys[s, 4 * k + 3] == x[0, 1]
+
+
+def plain_clear(game, state, horizon, cars, substeps):  # noqa: ANN001, ANN201
+    """The rule of the module docstring as loops over sequences, instants and cars."""
+    xs, ys = ego_paths(game, state, horizon, substeps)
+    lanes = game.cars[0].lanes
+
+    def occupied(y: float) -> set[int]:
+        if lanes is None:
+            return {0}
+        q = abs(lanes[1] - lanes[0]) / 4
+        near = {i for i, c in enumerate(lanes) if abs(y - c) <= q}
+        return near or ({0, 1} if min(lanes) < y < max(lanes) else set())
+
+    start = occupied(float(state[1]))
+    out = np.ones((horizon, len(xs)), dtype=bool)
+    for s in range(len(xs)):
+        blocked_from = horizon
+        for j in range(horizon * substeps):
+            t = game.cars[0].dt * (j + 1) / substeps
+            ego = occupied(float(ys[s, j]))
+            for x, y, v, a in cars:
+                tt = min(t, v / -a) if a < 0 else t
+                cx = x + v * tt + 0.5 * a * tt * tt
+                shared = ego & occupied(float(y))
+                binds = shared if x >= state[0] else shared - start
+                if binds and abs(cx - xs[s, j]) < game.separation:
+                    blocked_from = min(blocked_from, j // substeps)
+        out[blocked_from:, s] = False
+    return out
+
+
+@fast(15)
+@given(st.sampled_from(PAPER_SCENARIOS), st.integers(0, 2**32 - 1), st.integers(0, 4))
+def test_the_clear_table_is_the_rule_looped_over_sequences_instants_and_cars(name: str, seed: int, k: int) -> None:
+    sc = SCENARIOS[name]
+    rng = np.random.default_rng(seed)
+    x0 = sample_start(sc, rng)
+    lanes = sc.game.cars[0].lanes or (x0[1], x0[1])
+    w = lanes[1] - lanes[0]
+    cars = np.column_stack([x0[0] + rng.uniform(-25.0, 40.0, k), rng.choice(np.linspace(lanes[0] - w, lanes[1] + w, 9), k),
+                            rng.uniform(0.0, 12.0, k), rng.uniform(-4.0, 2.0, k)])
+    got = clear_of_traffic(sc.game, x0, sc.spec.horizon, cars, substeps=5)
+    np.testing.assert_array_equal(got, plain_clear(sc.game, x0, sc.spec.horizon, cars, 5))
+    assert np.all(got[1:] <= got[:-1])  # clear through step k+1 implies through step k
+
+
+def test_a_car_ahead_binds_and_one_behind_only_in_a_lane_moved_into() -> None:
+    sc = SCENARIOS["overtaking"]
+    game = sc.game
+    right, left = game.cars[0].lanes
+    x0 = np.array([0.0, right, 10.0, 200.0, left, 8.0])  # the human far ahead, out of the way
+    seqs = np.indices((game.n_actions[0],) * 3).reshape(3, -1).T
+    changes = np.array([[game.cars[0].actions.lane_change[u] for u in seq] for seq in seqs])
+    stays = ~changes.any(axis=1)
+    ahead = clear_of_traffic(game, x0, 3, [[20.0, right, 0.0, 0.0]])[-1]  # a stopped car 20 m ahead
+    assert not ahead[stays].any() and ahead.any()  # staying in lane runs into it within 3 s
+    behind_same = clear_of_traffic(game, x0, 3, [[-6.0, right, 10.0, 0.0]])[-1]
+    assert behind_same.all()  # a car close behind in the ego's lane: the ego cannot keep it off, it binds not
+    behind_other = clear_of_traffic(game, x0, 3, [[-4.0, left, 10.0, 0.0]])[-1]
+    assert behind_other[stays].all() and not behind_other[changes[:, 0]].any()  # no cutting in front
+    beside = lanes_occupied(game, np.array([right, (right + left) / 2, left, 2 * left - right]))
+    np.testing.assert_array_equal(beside, [[True, False], [True, True], [False, True], [False, False]])
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_decide_with_everything_clear_is_decide(name: str) -> None:
+    sc = SCENARIOS[name]
+    models = LevelKModels(sc.game, sc.spec)
+    x0 = sample_start(sc, np.random.default_rng(4))
+    b = np.asarray(sc.spec.prior)
+    everything = np.ones((sc.spec.horizon, sc.game.n_actions[0] ** sc.spec.horizon), dtype=bool)
+    d0, d1 = decide(models, x0, b), decide(models, x0, b, clear=everything)
+    assert d0.action == d1.action and d0.value == d1.value and np.array_equal(d0.gamma, d1.gamma)
+
+
+def test_a_stopped_car_just_ahead_leaves_only_braking() -> None:
+    sc = SCENARIOS["intersection"]
+    models = LevelKModels(sc.game, sc.spec)
+    x0 = sample_start(sc, np.random.default_rng(5))
+    b = np.asarray(sc.spec.prior)
+    brake = int(np.argmin(sc.game.cars[0].actions.accelerations))
+    v = x0[2]
+    stop = v * v / (2 * -sc.game.cars[0].actions.accelerations[brake])
+    car = [[x0[0] + stop + sc.game.separation + 0.5, x0[1], 0.0, 0.0]]  # just far enough for the hardest braking
+    clear = clear_of_traffic(sc.game, x0, sc.spec.horizon, car)
+    d = decide(models, x0, b, clear=clear)
+    assert d.action == brake and clear[-1].sum() < clear.shape[1]
+    assert d.safety <= float(np.max(clear[-1])) + 1e-12
+
+
+def test_traffic_is_refused_by_name() -> None:
+    sc = SCENARIOS["merging"]
+    for bad in ([[1.0, 2.0]], [[0.0, 0.0, -1.0, 0.0]], [[np.nan, 0.0, 1.0, 0.0]]):
+        with pytest.raises(ConfigError) as err:
+            clear_of_traffic(sc.game, sc.x0, 3, bad)
+        assert err.value.field == "traffic"
+    tab = TabularGame(**make_tables(np.random.default_rng(0), 3, 2, 2, integer_rewards=True, sparse=False,
+                                    safe_kind="all"))
+    with pytest.raises(ConfigError) as err:
+        clear_of_traffic(tab, np.zeros(1), 3, [[0.0, 0.0, 1.0, 0.0]])
+    assert err.value.field == "traffic"
+    assert clear_of_traffic(sc.game, sc.x0, 3, np.zeros((0, 4))).all()
