@@ -29,7 +29,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from gymnasium.envs.registration import register, registry
 from highway_env import utils
 from highway_env.envs.common.observation import observation_factory
