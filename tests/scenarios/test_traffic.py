@@ -4,6 +4,7 @@
 - the clear table is a plain per-sequence, per-instant, per-car loop of the stated rule, on
   random states and cars (hypothesis);
 - what the rule means on the road: a car ahead binds, one behind only in a lane moved into;
+- past the horizon the ego must be able to brake behind the cars then ahead of it;
 - decide(clear=) is decide on the tables' safety times the table: all-clear changes nothing,
   a blocked road leaves the hardest braking.
 """
@@ -69,6 +70,35 @@ def plain_clear(game, state, horizon, cars, substeps):  # noqa: ANN001, ANN201
                 if binds and abs(cx - xs[s, j]) < game.separation:
                     blocked_from = min(blocked_from, j // substeps)
         out[blocked_from:, s] = False
+    # the braking check after the horizon: the ego brakes hardest to its lowest speed
+    car = game.cars[0]
+    brake = -min(car.actions.accelerations)
+    seqs = np.indices((car.actions.n,) * horizon).reshape(horizon, -1).T
+    t_end = car.dt * horizon
+    ends = []
+    for seq in seqs:
+        x = np.asarray(state, dtype=np.float64)[None]
+        for u in seq:
+            x = game.step(x, np.array([u]), np.array([0]))
+        ends.append(x[0, 2])
+    span = max(v - car.v_min for v in ends) / brake
+    count = int(np.ceil(span / car.dt * substeps))
+    for s, v_end in enumerate(ends):
+        lane = occupied(float(ys[s, -1]))
+        for x, y, v, a in cars:
+            def at(t, x=x, v=v, a=a):  # noqa: ANN001, ANN202
+                tt = min(t, v / -a) if a < 0 else t
+                return x + v * tt + 0.5 * a * tt * tt
+            shared = lane & occupied(float(y))
+            binds = shared if x >= state[0] else shared - start
+            if not binds or at(t_end) < xs[s, -1]:
+                continue
+            for j in range(1, count + 1):
+                t = car.dt * j / substeps
+                tb = min(t, (v_end - car.v_min) / brake)
+                ego_x = xs[s, -1] + v_end * tb - 0.5 * brake * tb * tb + car.v_min * (t - tb)
+                if at(t_end + t) - ego_x < game.separation:
+                    out[-1, s] = False
     return out
 
 
@@ -97,6 +127,13 @@ def test_a_car_ahead_binds_and_one_behind_only_in_a_lane_moved_into() -> None:
     stays = ~changes.any(axis=1)
     ahead = clear_of_traffic(game, x0, 3, [[20.0, right, 0.0, 0.0]])[-1]  # a stopped car 20 m ahead
     assert not ahead[stays].any() and ahead.any()  # staying in lane runs into it within 3 s
+    far = clear_of_traffic(game, x0, 3, [[60.0, right, 0.0, 0.0]])  # 60 m: no contact within 3 s ...
+    ends = game.step(game.step(game.step(x0[None].repeat(len(seqs), 0), seqs[:, 0], np.zeros(len(seqs), int)),
+                               seqs[:, 1], np.zeros(len(seqs), int)), seqs[:, 2], np.zeros(len(seqs), int))
+    gap_end = 60.0 - ends[:, 0]
+    can_stop = gap_end - ends[:, 2] ** 2 / 4.0 >= game.separation  # braking at 2 m/s^2 from the end speed
+    np.testing.assert_array_equal(far[-1][stays], can_stop[stays])  # ... but the ego must be able to stop behind it
+    assert far[1][stays].all() and can_stop[stays].any() and not can_stop[stays].all()
     behind_same = clear_of_traffic(game, x0, 3, [[-6.0, right, 10.0, 0.0]])[-1]
     assert behind_same.all()  # a car close behind in the ego's lane: the ego cannot keep it off, it binds not
     behind_other = clear_of_traffic(game, x0, 3, [[-4.0, left, 10.0, 0.0]])[-1]

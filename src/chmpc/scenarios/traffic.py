@@ -15,7 +15,13 @@ predicted car through each step:
   a lane's centre occupies that lane, between lanes both);
 - a car that starts **behind** the ego binds only in a lane the ego has moved into during the
   horizon (the ego cannot stop a car from running into its back; it must not cut in front of one);
-- on a road without lane changes (the intersection) every car given is on the ego's path.
+- on a road without lane changes (the intersection) every car given is on the ego's path;
+- and at the horizon's end the ego can still **brake behind** every car that binds it then
+  and is ahead of it: braking hardest from its end state (to its lowest speed, then holding it), it
+  keeps the separation to each such car's continued prediction until it has stopped. A
+  sequence that ends too fast too close behind a slower car is not clear, though the collision
+  would come after the horizon (the terminal condition of :mod:`chmpc.scenarios.terminal`, for
+  these cars).
 
 With the human independent of these predicted cars, P(safe with respect to the human and the
 traffic) = P(safe w.r.t. the human) x 1[the sequence is clear of the traffic], so the chance
@@ -123,7 +129,47 @@ def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic
     close = np.abs(cx[None, :, :] - ex[:, None, :]) < float(game.separation)  # (S, k, T)
     hit = binds & close
     bad = hit.any(axis=1).reshape(n_seq, horizon, substeps).any(axis=2)  # (S, N): within step k
+    bad[:, -1] |= ~can_brake_behind(game, state, horizon, rows, ex[:, -1], binds[:, :, -1], times[-1], substeps)
     return ~np.cumsum(bad, axis=1).astype(np.bool_).T
 
 
-__all__ = ("SUBSTEPS", "clear_of_traffic", "ego_paths", "lanes_occupied", "predicted_x", "traffic_rows")
+def ego_end_speeds(game: DrivingGame, state: FloatArray, horizon: int) -> FloatArray:
+    """The ego's speed after each open-loop sequence (C order): (|U^1|^N,)."""
+    car = game.cars[0]
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    seqs = np.indices((car.actions.n,) * horizon).reshape(horizon, -1).T
+    v = np.full(len(seqs), s[2])
+    y = np.full(len(seqs), s[1])
+    for tau in range(horizon):
+        v = v + car.dt * Motion.of(car, y, v, seqs[:, tau]).a
+    return v
+
+
+def can_brake_behind(game: DrivingGame, state: FloatArray, horizon: int, traffic: FloatArray, x_end: FloatArray,
+                     binds_end: BoolArray, t_end: float, substeps: int = SUBSTEPS) -> BoolArray:
+    """Per ego sequence: braking hardest from its end (x_end and its end speed at t_end), to
+    its lowest speed, it keeps the separation to every car that binds it at the end
+    (``binds_end`` (S, k): the rule of the horizon) and is then ahead of it, each continuing its
+    prediction, until the ego's speed is at its lowest (module docstring). True where the ego
+    cannot brake (no negative acceleration)."""
+    car = game.cars[0]
+    brake = -min(car.actions.accelerations)
+    n_seq = len(x_end)
+    if brake <= 0.0 or len(traffic) == 0:
+        return np.ones(n_seq, dtype=np.bool_)
+    v_end = ego_end_speeds(game, state, horizon)
+    span = float(np.max(v_end - car.v_min)) / brake
+    if span <= 0.0:
+        return np.ones(n_seq, dtype=np.bool_)
+    after = car.dt * np.arange(1, int(np.ceil(span / car.dt * substeps)) + 1) / substeps  # (T',)
+    tb = np.minimum(after[None, :], ((v_end - car.v_min) / brake)[:, None])              # (S, T')
+    ex = x_end[:, None] + v_end[:, None] * tb - 0.5 * brake * tb * tb + car.v_min * (after[None, :] - tb)
+    cx = predicted_x(traffic, t_end + after)                                             # (k, T')
+    c_end = predicted_x(traffic, np.array([t_end]))[:, 0]                                # (k,)
+    ahead = binds_end & (c_end[None, :] >= x_end[:, None])                              # (S, k)
+    close = (cx[None, :, :] - ex[:, None, :]) < float(game.separation)                   # (S, k, T')
+    return ~(ahead[:, :, None] & close).any(axis=(1, 2))
+
+
+__all__ = ("SUBSTEPS", "can_brake_behind", "clear_of_traffic", "ego_end_speeds", "ego_paths", "lanes_occupied",
+           "predicted_x", "traffic_rows")
