@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import types
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,9 @@ from helpers import assert_input_error, assert_png, invoke, run_ok
 from chmpc.core.errors import ConfigError
 from chmpc.engine.multi import PairwiseModels, decide_pairwise
 from chmpc.eval.campaign import episode_seeds as two_player_seeds
-from chmpc.scenarios.crossing import CrossingStarts, load_crossing, make
+from chmpc.eval.idm import IDMHuman
+from chmpc.scenarios import intersection
+from chmpc.scenarios.crossing import CrossingStarts, follow_action, idm_action, load_crossing, make
 from chmpc.scenarios.vehicle import action_sequences
 from chmpc.studies.crossing import crossing_spec, run_mix
 from chmpc.studies.crossing_campaign import (
@@ -114,6 +117,79 @@ def test_unknown_egos_and_wrong_level_counts_are_refused_naming_the_field(two) -
         make_crossing_ego("oracle", models, (1,))
 
 
+# -- the IDM human per car -----------------------------------------------------------------
+def test_the_idm_car_is_the_intersections_idm_human_on_its_pair_state(two) -> None:
+    """idm_action against eval's IDMHuman (the two-player intersection's) given the pair state alone."""
+    _, game, _, _ = two
+    reference = IDMHuman(types.SimpleNamespace(game=game.pair, definition=intersection.DEFINITION))
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(60):
+        x = CrossingStarts().sample(rng, game)
+        x[2::3] = rng.integers(0, 11, size=3)  # any speeds, the IDM's yield/free branches both
+        for j in (1, 2):
+            u = idm_action(game, x, j)
+            assert u == reference.act(game.pair_state(x, j), rng)
+            seen.add(u)
+    assert len(seen) >= 2
+
+
+def test_an_idm_car_acts_by_the_idm_then_the_following_rule_and_ch_learns_over_k(two) -> None:
+    config, game, _, models = two
+    run = run_mix(config, (1, "idm"), seed=4, models=models)
+    assert run.levels == (1, "idm") and len(run.actions) > 2
+    for x, u in zip(run.states, run.actions):
+        assert u[2] == follow_action(game, np.array(x), 2, idm_action(game, np.array(x), 2))
+    assert all(len(b[1]) == 2 for b in run.beliefs) and run.beliefs[-1][1] != run.beliefs[0][1]
+    again = run_mix(config, (1, "idm"), seed=4, models=models)
+    assert (again.states, again.actions, again.beliefs) == (run.states, run.actions, run.beliefs)
+
+
+def test_the_oracle_is_refused_against_an_idm_car(two, tmp_path) -> None:
+    _, _, _, models = two
+    with pytest.raises(ConfigError) as err:
+        make_crossing_ego("oracle", models, (1, "idm"))
+    assert err.value.field == "egos"
+    for humans in ("1-idm", "1,idm", "idm", "2-2,idm-1"):
+        with pytest.raises(ConfigError) as err:
+            CrossingCampaignSpec(egos=("ch", "oracle"), humans=humans, episodes=1, cars=2, out=tmp_path)
+        assert err.value.field == "egos" and "oracle" in err.value.problem
+    for name in ("ch", "levelk-2", "level0"):  # the others do not read the levels
+        make_crossing_ego(name, models, (1, "idm"))
+
+
+def test_mixes_with_idm_cars_parse_per_car() -> None:
+    mixes = parse_mixes("1-2-idm,idm", 3, (1, 2))
+    assert [(m.name, m.choices, m.levels) for m in mixes] == [("idm", ("idm",), ()), ("1-2-idm", (), (1, 2, "idm"))]
+    assert [m.may_hold_idm for m in parse_mixes("1,2,1-1,idm-2", 2, (1, 2))] == [False, False, True]
+    assert parse_mixes("1,idm", 2, (1, 2))[0].choices == (1, "idm")
+    for text in ("1-idmx", "IDM", "idm,idm", "1-2-idm", "idm-"):
+        with pytest.raises(ConfigError, match="humans"):
+            parse_mixes(text, 2, (1, 2))
+
+
+def test_a_campaign_with_idm_cars_names_them_and_predicts_nothing_for_them(tmp_path) -> None:
+    spec = CrossingCampaignSpec(egos=("ch", "levelk-2"), humans="1,idm,2-idm,1-2", episodes=3, cars=2,
+                                seed=5, out=tmp_path)
+    records = run_records(spec)
+    assert [dataclasses.replace(r, decision_times_ms=()) for r in records] == \
+           [dataclasses.replace(r, decision_times_ms=()) for r in run_records(spec)]
+    assert {r.humans for r in records} == {"1,idm", "2-idm", "1-2"}
+    assert all(r.levels == (2, "idm") for r in records if r.humans == "2-idm")
+    for r in records:
+        assert set(r.levels) <= {1, "idm"} or r.humans != "1,idm"
+        assert (r.predicted is None) == ("idm" in r.levels) and (r.order_held is None) == (r.predicted is None)
+    cells = {(c.ego, c.humans): c for c in summarize(spec, records)}
+    assert cells[("ch", "2-idm")].predicted == 0 and not cells[("ch", "2-idm")].order_held_rate.defined
+    assert cells[("ch", "1-2")].predicted == 3
+    drawn = {r.levels for r in records if r.humans == "1,idm" and r.ego == "ch"}
+    split = [c.humans for c in by_levels(spec, records) if c.ego == "ch"]
+    assert split == [f"1,idm: {'-'.join(map(str, lv))}" for lv in sorted(drawn, key=lambda t: tuple(map(str, t)))]
+    files = write_campaign(spec, records)
+    assert read_records(files["episodes"]) == records
+    assert "| ch | 2-idm | 3 |" in files["summary_md"].read_text()
+
+
 # -- the campaign ------------------------------------------------------------------------------
 def test_mixes_parse_into_one_random_cell_and_explicit_cells() -> None:
     mixes = parse_mixes("1,2,1-2,2-2", 2, (1, 2))
@@ -201,6 +277,8 @@ def test_the_mix_figure_draws_a_level0_run_without_beliefs(two, tmp_path) -> Non
     (("--egos", "ch,foo", "--humans", "1,2", "--episodes", 2), "egos"),
     (("--egos", "ch", "--humans", "1,3", "--episodes", 2), "humans"),
     (("--egos", "ch", "--humans", "1-2-1", "--episodes", 2), "humans"),
+    (("--egos", "ch", "--humans", "1-gap", "--episodes", 2), "humans"),
+    (("--egos", "ch,oracle", "--humans", "1-idm", "--episodes", 2), "egos"),
     (("--egos", "ch", "--humans", "1,2", "--episodes", 0), "episodes"),
     (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--cars", 0), "cars"),
     (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--cars", 9), "cars"),

@@ -34,7 +34,10 @@ def crossing_group() -> None:
 @click.option("--humans", required=True, metavar="LIST",
               help="Human mixes: single levels together are one random mix (1,2: each car's level drawn "
                    "uniformly from {1, 2} per episode); levels joined by - are an explicit mix each "
-                   "(1-2: car 1 level 1, car 2 level 2).")
+                   "(1-2: car 1 level 1, car 2 level 2). idm may stand for a level: that car is the "
+                   "intersection's IDM human, outside the model set (1-2-idm: car 3 IDM; idm: every car "
+                   "IDM; 1,idm: each car level 1 or IDM). The oracle is refused with a mix that can hold "
+                   "an IDM car.")
 @click.option("--episodes", type=int, required=True, help="Episodes per (ego, mix) cell.")
 @click.option("--cars", type=int, default=None, help="Human cars M (default: the file's).")
 @click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed.")

@@ -29,6 +29,15 @@ stated rule, :func:`follow_action` (keep a safe gap to the car ahead on the same
 after each human's level-k draw; a human-human violation that happens anyway is counted in the
 outcome, never hidden.
 
+**A human outside the model set** (:data:`IDM`): :func:`idm_action` drives human j as the
+two-player intersection's IDM human (:class:`chmpc.eval.idm.IDMHuman` with the intersection's
+gap-acceptance leader :func:`~chmpc.scenarios.intersection.idm_leader`, the ``idm`` preset) on
+its pair state with the ego, (x^0, y^0, v^0, x^j, y^j, v^j): it reads the ego alone. The other
+humans reach it through the same :func:`follow_action` as a level-k human's (applied after the
+IDM's action); the IDM's own car-following law is not applied to the car ahead, so that every
+human keeps apart from the others by one stated rule and the mixes differ only in how each
+car answers the ego.
+
 The scenario is one TOML file (``configs/crossing.toml``) and one :class:`CrossingDef` (a small
 multi-agent counterpart of :class:`~chmpc.scenarios.definition.ScenarioDef`: the config class,
 the factory, the file and the level mixes with the outcome the paper's logic predicts). It is
@@ -66,11 +75,13 @@ from chmpc.scenarios.config import (
     check_time_step,
 )
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
+from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, idm_acceleration, snap_action
 from chmpc.scenarios.intersection import (
     IntersectionConfig,
     IntersectionGame,
     IntersectionRoadConfig,
     IntersectionStart,
+    idm_leader,
 )
 from chmpc.scenarios.registry import merge_tables
 from chmpc.scenarios.starts import (
@@ -306,6 +317,43 @@ def follow_action(game: CrossingGame, state: FloatArray, j: int, drawn: int) -> 
     return min(available, key=lambda u: acc[u])
 
 
+#: The crossing's human outside the model set, by name, beside the levels of K in a mix.
+IDM = "idm"
+#: What drives one human car: a level k of K (the pairwise level-k human) or :data:`IDM`.
+HumanKind = int | str
+
+
+def check_kinds(kinds: tuple[HumanKind, ...], m: int) -> tuple[HumanKind, ...]:
+    """One :data:`HumanKind` per human (an int level >= 0 or :data:`IDM`), as ints and names;
+    ConfigError naming ``levels`` otherwise."""
+    if len(kinds) != m:
+        raise ConfigError("levels", f"must hold one level (or {IDM!r}) per human ({m}), got {kinds!r}")
+    out: list[HumanKind] = []
+    for k in kinds:
+        if k == IDM:
+            out.append(IDM)
+        elif isinstance(k, (int, np.integer)) and not isinstance(k, bool) and k >= 0:
+            out.append(int(k))
+        else:
+            raise ConfigError("levels", f"a human is a level >= 0 or {IDM!r}, got {k!r} in {kinds!r}")
+    return tuple(out)
+
+
+def idm_action(game: CrossingGame, state: FloatArray, j: int, params: IDMParams = IDM_DEFAULT) -> int:
+    """Human j's action as the intersection's IDM human (module docstring): the IDM acceleration
+    (:func:`chmpc.scenarios.idm.idm_acceleration`, desired speed v0 = the car's v_max unless
+    ``params`` sets one) under the gap-acceptance leader
+    :func:`~chmpc.scenarios.intersection.idm_leader` read on the pair state (x^0, y^0, v^0, x^j,
+    y^j, v^j), snapped to the nearest admissible action (:func:`chmpc.scenarios.idm.snap_action`).
+    Deterministic; the other humans are not read (:func:`follow_action` keeps it apart from them)."""
+    pair = game.pair_state(state, j)
+    car = game.pair.cars[1]
+    gap, v_lead = idm_leader(game.pair, pair, params)
+    v = float(pair[5])
+    v0 = float(car.v_max if params.desired_speed is None else params.desired_speed)
+    return snap_action(car, v, idm_acceleration(v, v0, params, gap, v_lead))
+
+
 # -- what happened ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CrossingOutcome:
@@ -449,11 +497,15 @@ class CrossingStarts(StartDistribution):
 
 
 # -- the level mixes and their predicted outcomes --------------------------------------------
-def predicted_ego_first(levels: tuple[int, ...], positions: tuple[float, ...]) -> tuple[bool, ...]:
+def predicted_ego_first(levels: tuple[HumanKind, ...], positions: tuple[float, ...]
+                        ) -> tuple[bool, ...] | None:
     """The paper's logic per human: the ego goes before a level-1 car (which yields to it) and
     yields to a level-2 car (which does not), except that a car behind one the ego goes before
     is passed too (the humans share one lane and cannot overtake). ``positions``: the humans'
-    starts along their road (larger: nearer the crossing, ahead)."""
+    starts along their road (larger: nearer the crossing, ahead). None when a car is
+    :data:`IDM`: the paper's logic predicts nothing for a car outside the model set."""
+    if any(k == IDM for k in levels):
+        return None
     order = sorted(range(len(levels)), key=lambda j: -positions[j])  # front to back
     out = [False] * len(levels)
     before = False

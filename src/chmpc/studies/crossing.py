@@ -5,8 +5,11 @@ The CH ego (the default; the others, among them the oracle and the fixed level-k
 constraint over all humans jointly (:func:`chmpc.engine.multi.decide_pairwise`, its beliefs one
 per human) and applies the most likely first action of gamma. Each human j is a level-k_j pairwise human of its own pair game:
 u^j ~ pi^{j,k_j}(x^0, x^j) (:class:`chmpc.engine.multi.PairwiseModels`, the models the ego
-predicts with), drawn with the caller's seeded Generator in the order j = 1..M, then limited by
-the stated rule that keeps the humans apart (:func:`chmpc.scenarios.crossing.follow_action`).
+predicts with), drawn with the caller's seeded Generator in the order j = 1..M; or a car given
+as ``"idm"`` is the intersection's IDM human on its pair state with the ego
+(:func:`chmpc.scenarios.crossing.idm_action`, deterministic: it draws nothing). Every human's
+action is then limited by the stated rule that keeps the humans apart
+(:func:`chmpc.scenarios.crossing.follow_action`).
 The ego then updates every belief from its human's own move (Eq. Bayesian per agent). The run's
 outcome counts the human-human violations and the steps the rule acted.
 """
@@ -28,11 +31,15 @@ from chmpc.engine.multi import (
 from chmpc.scenarios.crossing import (
     CrossingConfig,
     CrossingGame,
+    IDM,
     CrossingOutcome,
+    HumanKind,
     MixClaim,
+    check_kinds,
     crossing_done,
     crossing_outcome,
     follow_action,
+    idm_action,
     make,
 )
 from chmpc.studies.crossing_egos import Level0Decision, make_crossing_ego
@@ -47,12 +54,12 @@ def crossing_spec(config: CrossingConfig) -> MultiSpec:
 
 @dataclass(frozen=True)
 class MixRun:
-    """One closed-loop run: the humans' levels, the states (T + 1 rows), the joint actions
+    """One closed-loop run: the humans' levels (a level of K, or ``"idm"``, per car), the states (T + 1 rows), the joint actions
     (T rows (u^0, u^1..u^M)), the beliefs before each step and after the last (T + 1 tuples of
     one belief per human; () for the level-0 ego, which has none), the decisions, their times [s],
     the outcome and the ego's name (:mod:`chmpc.studies.crossing_egos`)."""
 
-    levels: tuple[int, ...]
+    levels: tuple[HumanKind, ...]
     seed: int
     states: tuple[tuple[float, ...], ...]
     actions: tuple[tuple[int, ...], ...]
@@ -63,18 +70,17 @@ class MixRun:
     ego: str = "ch"
 
 
-def run_mix(config: CrossingConfig, levels: tuple[int, ...], seed: int = 0, models: PairwiseModels | None = None,
+def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0, models: PairwiseModels | None = None,
             x0: FloatArray | None = None, options: SolverOptions = SolverOptions(), ego: str = "ch",
             ego_models: dict[tuple[int, ...], PairwiseModels] | None = None) -> MixRun:
     """The ``ego`` (:mod:`chmpc.studies.crossing_egos`; the CH ego by default) against humans of
-    ``levels`` (one per human) from the file's start (or ``x0``). ``models``: the humans' pairwise
+    ``levels`` (one per human: a level, or ``"idm"``) from the file's start (or ``x0``). ``models``: the humans' pairwise
     models (the file's spec), which CH and the egos whose levels are in their K decide on too;
     ``ego_models``: the wider models of the other fixed-belief egos, by K, kept by the caller."""
     game, start = make(config)
-    if len(levels) != game.n_agents:
-        raise ValueError(f"levels must hold one level per human ({game.n_agents}), got {levels!r}")
+    levels = check_kinds(tuple(levels), game.n_agents)
     models = models or PairwiseModels(game, crossing_spec(config))
-    driver = make_crossing_ego(ego, models, tuple(int(k) for k in levels), options, ego_models)
+    driver = make_crossing_ego(ego, models, levels, options, ego_models)
     rng = np.random.default_rng(seed)
     x = np.asarray(start if x0 is None else x0, dtype=np.float64).reshape(-1)
     states, actions, trail, decisions, times = [tuple(x.tolist())], [], [_beliefs(driver.beliefs)], [], []
@@ -87,8 +93,11 @@ def run_mix(config: CrossingConfig, levels: tuple[int, ...], seed: int = 0, mode
         times.append(time.perf_counter() - tic)
         joint = [d.action]
         for j, k in enumerate(levels, start=1):
-            p = models.policy(j, int(k), x)
-            drawn = int(rng.choice(len(p), p=p / p.sum()))
+            if k == IDM:
+                drawn = idm_action(game, x, j)
+            else:
+                p = models.policy(j, int(k), x)
+                drawn = int(rng.choice(len(p), p=p / p.sum()))
             u = follow_action(game, x, j, drawn)
             applied += u != drawn
             joint.append(u)
@@ -100,7 +109,7 @@ def run_mix(config: CrossingConfig, levels: tuple[int, ...], seed: int = 0, mode
         trail.append(_beliefs(driver.beliefs))
         decisions.append(d)
     outcome = crossing_outcome(game, np.array(states), np.array(actions).reshape(-1, game.n_agents + 1), applied)
-    return MixRun(tuple(int(k) for k in levels), seed, tuple(states), tuple(actions), tuple(trail),
+    return MixRun(levels, seed, tuple(states), tuple(actions), tuple(trail),
                   tuple(decisions), tuple(times), outcome, ego)
 
 
@@ -113,7 +122,7 @@ def check_mix(config: CrossingConfig, claim: MixClaim, seed: int = 0,
 
 def describe_run(game: CrossingGame, run: MixRun) -> str:
     """One line: the order with each human, safety, human-human violations, rule steps."""
-    order = ", ".join(f"human {j} (level {k}): ego {'first' if f else 'after' if f is not None else 'neither'}"
+    order = ", ".join(f"human {j} ({'IDM' if k == IDM else f'level {k}'}): ego {'first' if f else 'after' if f is not None else 'neither'}"
                       for j, (k, f) in enumerate(zip(run.levels, run.outcome.ego_first), start=1))
     o = run.outcome
     return (f"{order}; {'ego safe' if o.safe else 'EGO SAFE SET VIOLATED'}; "

@@ -18,14 +18,22 @@ episode i therefore starts from the same state, and every ego meets the same lev
   ``1-2`` (car 1 level 1, car 2 level 2): each a cell of its own.
 
 ``1,2,1-2,2-2`` is three cells: the random mix, then ``1-2`` and ``2-2``. Levels are those of the
-file's K (the order the paper's logic predicts is stated for them).
+file's K (the order the paper's logic predicts is stated for them). Where a level may stand,
+``idm`` may too: that car is the intersection's IDM human against the ego
+(:func:`chmpc.scenarios.crossing.idm_action`; it keeps apart from the other humans by the
+level-k humans' own rule, :func:`~chmpc.scenarios.crossing.follow_action`): ``1-2-idm`` is car 1
+level 1, car 2 level 2, car 3 IDM; ``idm`` alone is every car IDM; ``1,idm`` draws each car
+uniformly from {level 1, IDM}. CH keeps its belief over K for an IDM car too (the car is outside
+its model set: that is what such a cell measures); the oracle has no level to know there and is
+refused with any mix that can hold an IDM car (ConfigError naming ``egos``). Records and
+summaries name a mix as given (``1-2-idm``) and a drawn one by its cars (``1,idm: idm-1``).
 
 **Records** (:class:`CrossingRecord`, one per episode): the ego's collision (Omega left with
 any human during a step), the human-human violations (counted, never hidden, also when the ego
 collides), success (the ego crossed the conflict point, with no collision of its own), steps,
 every decision's time, the decisions where no rule met the chance constraint, and whether the
 order with every human was the predicted one (:func:`~chmpc.scenarios.crossing.predicted_ego_first`
-at the episode's start). **Summaries** per cell (:class:`CrossingCell`): rates with Wilson 95%
+at the episode's start; no prediction, None, when a car is IDM). **Summaries** per cell (:class:`CrossingCell`): rates with Wilson 95%
 intervals (:mod:`chmpc.core.intervals`), written as markdown and json with the records.
 Episodes run serially in this process, sharing one set of models (an exact memo) across
 episodes: the campaign backends of :mod:`chmpc.eval.backends` run two-player episodes only, and
@@ -58,6 +66,8 @@ from chmpc.scenarios.crossing import (
     CrossingStarts,
     load_crossing,
     make,
+    IDM,
+    HumanKind,
     predicted_ego_first,
 )
 from chmpc.studies.crossing import crossing_spec, run_mix
@@ -74,33 +84,42 @@ ADDED_SPACING = 12.0
 
 @dataclass(frozen=True)
 class HumanMix:
-    """A cell's humans: ``name`` as given, and either the set every car's level is drawn from
-    uniformly (``choices``) or the explicit levels, one per car (``levels``)."""
+    """A cell's humans: ``name`` as given, and either the set every car's level (or ``"idm"``)
+    is drawn from uniformly (``choices``) or the explicit levels, one per car (``levels``)."""
 
     name: str
-    choices: tuple[int, ...] = ()
-    levels: tuple[int, ...] = ()
+    choices: tuple[HumanKind, ...] = ()
+    levels: tuple[HumanKind, ...] = ()
 
     def __post_init__(self) -> None:
         if bool(self.choices) == bool(self.levels):
             raise ConfigError("humans", f"a mix is either a set of levels or explicit levels, got {self}")
 
-    def draw(self, rng: np.random.Generator, cars: int) -> tuple[int, ...]:
+    @property
+    def may_hold_idm(self) -> bool:
+        """Whether an episode of this mix can have an IDM car."""
+        return IDM in self.choices or IDM in self.levels
+
+    def draw(self, rng: np.random.Generator, cars: int) -> tuple[HumanKind, ...]:
         """The cars' levels of one episode (explicit levels draw nothing)."""
         if self.levels:
             return self.levels
-        return tuple(int(self.choices[i]) for i in rng.integers(0, len(self.choices), size=cars))
+        return tuple(self.choices[i] for i in rng.integers(0, len(self.choices), size=cars))
 
 
 def parse_mixes(text: str, cars: int, allowed: Sequence[int]) -> tuple[HumanMix, ...]:
-    """The mixes of ``--humans`` (module docstring) for ``cars`` humans, levels in ``allowed``."""
+    """The mixes of ``--humans`` (module docstring) for ``cars`` humans, levels in ``allowed``
+    or ``idm``."""
     items = [t.strip() for t in str(text).split(",")]
     if not items or any(not t for t in items):
         raise ConfigError("humans", f"expected a comma-separated list of levels or mixes like 1-2, got {text!r}")
 
-    def level(token: str) -> int:
+    def level(token: str) -> HumanKind:
+        if token == IDM:
+            return IDM
         if not token.isdigit() or int(token) not in allowed:
-            raise ConfigError("humans", f"a human's level must be one of {list(allowed)}, got {token!r} in {text!r}")
+            raise ConfigError("humans", f"a human must be a level of {list(allowed)} or {IDM!r}, got {token!r} "
+                                        f"in {text!r}")
         return int(token)
 
     single = [level(t) for t in items if "-" not in t]
@@ -108,7 +127,7 @@ def parse_mixes(text: str, cars: int, allowed: Sequence[int]) -> tuple[HumanMix,
     if single:
         if len(set(single)) != len(single):
             raise ConfigError("humans", f"repeated level in {text!r}")
-        mixes.append(HumanMix(",".join(str(k) for k in single), choices=tuple(single)))
+        mixes.append(HumanMix(",".join(map(str, single)), choices=tuple(single)))
     for t in (t for t in items if "-" in t):
         levels = tuple(level(p) for p in t.split("-"))
         if len(levels) != cars:
@@ -166,6 +185,10 @@ class CrossingCampaignSpec:
         config = config_with_cars(load_crossing(), self.cars)
         object.__setattr__(self, "config", config)
         object.__setattr__(self, "mixes", parse_mixes(self.humans, config.n_humans, tuple(config.solver.levels)))
+        idm = [m.name for m in self.mixes if m.may_hold_idm]
+        if "oracle" in self.egos and idm:
+            raise ConfigError("egos", f"the oracle is undefined against a human outside the model set: "
+                                      f"--humans mix {idm[0]!r} can hold an {IDM!r} car; drop the oracle or the mix")
 
 
 @dataclass(frozen=True)
@@ -174,13 +197,13 @@ class CrossingRecord:
     :class:`~chmpc.scenarios.crossing.CrossingOutcome`, ``ego_cross_step`` its first step past the
     conflict point (None: never); ``predicted`` the order
     :func:`~chmpc.scenarios.crossing.predicted_ego_first` gives at the start; ``order_held``:
-    ``ego_first == predicted``."""
+    ``ego_first == predicted`` (both None when a car is IDM: no prediction)."""
 
     ego: str
     humans: str
     episode: int
     seed: int
-    levels: tuple[int, ...]
+    levels: tuple[HumanKind, ...]
     start: tuple[float, ...]
     ego_collision: bool
     human_collisions: int
@@ -188,8 +211,8 @@ class CrossingRecord:
     ego_cross_step: int | None
     steps: int
     ego_first: tuple[bool | None, ...]
-    predicted: tuple[bool, ...]
-    order_held: bool
+    predicted: tuple[bool, ...] | None
+    order_held: bool | None
     rule_applied: int
     infeasible_decisions: int
     decision_times_ms: tuple[float, ...]
@@ -217,7 +240,8 @@ def run_episode(config: CrossingConfig, models: PairwiseModels, ego: str, mix: H
         ego_collision=collision, human_collisions=o.n_human_collisions,
         success=o.ego_cross_step is not None and not collision, ego_cross_step=o.ego_cross_step,
         steps=len(run.actions), ego_first=o.ego_first,
-        predicted=predicted, order_held=tuple(o.ego_first) == predicted, rule_applied=o.rule_applied,
+        predicted=predicted, order_held=None if predicted is None else tuple(o.ego_first) == predicted,
+        rule_applied=o.rule_applied,
         infeasible_decisions=infeasible, decision_times_ms=tuple(1000.0 * t for t in run.decision_times))
 
 
@@ -248,7 +272,8 @@ def run_records(spec: CrossingCampaignSpec, progress: Callable[[CrossingRecord],
 class CrossingCell:
     """The summary of one (ego, mix) cell: counts and Wilson 95% intervals of the rates;
     human-human violations as the episodes with any (rate) and their total; steps' mean;
-    decision times' median and 99th percentile [ms] over every decision."""
+    decision times' median and 99th percentile [ms] over every decision. ``order_held`` and its
+    rate are over the ``predicted`` episodes with a predicted order (those without an IDM car)."""
 
     ego: str
     humans: str
@@ -257,6 +282,7 @@ class CrossingCell:
     ego_collision_rate: Estimate
     successes: int
     success_rate: Estimate
+    predicted: int
     order_held: int
     order_held_rate: Estimate
     human_collision_episodes: int
@@ -269,23 +295,25 @@ class CrossingCell:
     decision_ms_p99: float
 
     def __post_init__(self) -> None:
-        for name in ("ego_collisions", "successes", "order_held", "human_collision_episodes"):
+        for name in ("ego_collisions", "successes", "predicted", "human_collision_episodes"):
             if not 0 <= getattr(self, name) <= self.n:
                 raise ConfigError("cell", f"{name} = {getattr(self, name)} outside 0..{self.n} "
                                           f"in {self.ego} vs {self.humans}")
-        if self.successes + self.ego_collisions > self.n or self.human_collisions < self.human_collision_episodes:
+        if (self.successes + self.ego_collisions > self.n or self.human_collisions < self.human_collision_episodes
+                or not 0 <= self.order_held <= self.predicted):
             raise ConfigError("cell", f"inconsistent counts in {self.ego} vs {self.humans}")
 
 
 def summarize_cell(ego: str, humans: str, records: Sequence[CrossingRecord]) -> CrossingCell:
     """The cell's summary from its records."""
     times = np.asarray([t for r in records for t in r.decision_times_ms], dtype=np.float64)
+    held = [bool(r.order_held) for r in records if r.order_held is not None]
     return CrossingCell(
         ego=ego, humans=humans, n=len(records),
         ego_collisions=sum(r.ego_collision for r in records),
         ego_collision_rate=rate_estimate([r.ego_collision for r in records]),
         successes=sum(r.success for r in records), success_rate=rate_estimate([r.success for r in records]),
-        order_held=sum(r.order_held for r in records), order_held_rate=rate_estimate([r.order_held for r in records]),
+        predicted=len(held), order_held=sum(held), order_held_rate=rate_estimate(held),
         human_collision_episodes=sum(r.human_collisions > 0 for r in records),
         human_collision_rate=rate_estimate([r.human_collisions > 0 for r in records]),
         human_collisions=sum(r.human_collisions for r in records),
@@ -309,10 +337,15 @@ def by_levels(spec: CrossingCampaignSpec, records: Sequence[CrossingRecord]) -> 
     for e in spec.egos:
         for m in (m for m in spec.mixes if m.choices):
             rs = [r for r in records if (r.ego, r.humans) == (e, m.name)]
-            for levels in sorted({r.levels for r in rs}):
+            for levels in sorted({r.levels for r in rs}, key=level_key):
                 name = f"{m.name}: {'-'.join(map(str, levels))}"
                 out.append(summarize_cell(e, name, [r for r in rs if r.levels == levels]))
     return tuple(out)
+
+
+def level_key(levels: tuple[HumanKind, ...]) -> tuple[str, ...]:
+    """The lexicographic order of drawn levels, written as in cell names (``idm`` after the digits)."""
+    return tuple(str(k) for k in levels)
 
 
 @dataclass(frozen=True)
@@ -340,7 +373,7 @@ def agreements(spec: CrossingCampaignSpec, records: Sequence[CrossingRecord], re
         rs = [r for r in records if r.ego == e]
         groups = [(m.name, [r for r in rs if r.humans == m.name]) for m in spec.mixes]
         for m in (m for m in spec.mixes if m.choices):
-            for levels in sorted({r.levels for r in rs if r.humans == m.name}):
+            for levels in sorted({r.levels for r in rs if r.humans == m.name}, key=level_key):
                 groups.append((f"{m.name}: {'-'.join(map(str, levels))}",
                                [r for r in rs if r.humans == m.name and r.levels == levels]))
         for name, group in groups:
@@ -381,10 +414,12 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
                   "| ego | humans | n | same order % [95% CI] |", "|---|---|---:|---:|"]
         lines += [f"| {a.ego} | {a.humans} | {a.n} | {fmt_estimate(a.rate, 100)} |" for a in agree]
     lines += ["", f"Rates with Wilson {LEVEL:.0%} intervals. Humans: a set like 1,2 draws each car's level "
-                  "uniformly from it per episode; 1-2 is car 1 level 1, car 2 level 2. Ego collision: the ego "
+                  "uniformly from it per episode; 1-2 is car 1 level 1, car 2 level 2; idm a car driven by the "
+                  "intersection's IDM human (outside the model set). Ego collision: the ego "
                   "left the safe set with some human during a step; success: it crossed with none; predicted "
                   "order: its order with every human was the one predicted_ego_first gives at the start (before a "
-                  "level-1 car and every car behind it, after a level-2 car). Every cell starts from the same "
+                  "level-1 car and every car behind it, after a level-2 car), over the episodes without an IDM "
+                  "car (— where there is none). Every cell starts from the same "
                   "episode seeds (common random numbers).", ""]
     return "\n".join(lines)
 
@@ -393,7 +428,8 @@ def read_records(path: Path) -> tuple[CrossingRecord, ...]:
     """The records of an ``episodes.json`` (:func:`write_campaign`), as written."""
     rows = json.loads(Path(path).read_text())["records"]
     tuples = ("levels", "start", "ego_first", "predicted", "decision_times_ms")
-    return tuple(CrossingRecord(**{k: tuple(v) if k in tuples else v for k, v in row.items()}) for row in rows)
+    return tuple(CrossingRecord(**{k: tuple(v) if k in tuples and v is not None else v for k, v in row.items()})
+                 for row in rows)
 
 
 def write_campaign(spec: CrossingCampaignSpec, records: Sequence[CrossingRecord]) -> dict[str, Path]:

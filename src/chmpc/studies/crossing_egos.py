@@ -6,7 +6,11 @@ differ only in those beliefs (:data:`CROSSING_EGOS`):
 
 - ``ch``: the paper's controller: b^j starts at the file's prior over K and follows Eq. Bayesian
   from human j's own moves (:func:`chmpc.engine.multi.update_beliefs_pairwise`);
-- ``oracle``: every human's true level known: b^j one-hot on sigma^j, never updated;
+- ``oracle``: every human's true level known: b^j one-hot on sigma^j, never updated. A car
+  outside the model set (``idm``, :func:`chmpc.scenarios.crossing.idm_action`) has no level to
+  know, so the oracle is undefined against any mix that can hold one: it is refused
+  (ConfigError naming ``egos``), not replaced by CH for that car, which would report a learning
+  ego under the oracle's name;
 - ``levelk-1``, ``levelk-2`` (any ``levelk-k``, k >= 1): the level-k rule of Section III-A
   applied to every human: the ego assumes each human is level k-1, b^j one-hot on k-1 for
   every j, never updated (it answers level-(k-1) pair models of every human at once, under
@@ -52,7 +56,7 @@ from chmpc.engine.multi import (
     decide_pairwise,
     update_beliefs_pairwise,
 )
-from chmpc.scenarios.crossing import CrossingGame
+from chmpc.scenarios.crossing import IDM, CrossingGame, HumanKind
 
 #: The crossing's egos: name -> what it is (module docstring). ``levelk-k`` for any k >= 1 is accepted.
 CROSSING_EGOS: dict[str, str] = {
@@ -181,12 +185,13 @@ def one_hot(levels: tuple[int, ...], level: int) -> FloatArray:
     return out
 
 
-def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[int, ...],
+def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[HumanKind, ...],
                       options: SolverOptions = SolverOptions(),
                       cache: dict[tuple[int, ...], PairwiseModels] | None = None) -> CrossingEgo:
     """The named ego on ``models`` (the humans' and CH's pairwise models, the file's K and prior).
 
-    ``true_levels``: every human's level (only the oracle reads them); ``cache``: the wider
+    ``true_levels``: every human's level or ``"idm"`` (only the oracle reads them, and refuses
+    ``"idm"``: ConfigError naming ``egos``); ``cache``: the wider
     models of fixed-belief egos by K', kept across episodes by the caller (a fresh dict if None).
     """
     check_ego(name)
@@ -200,6 +205,9 @@ def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[int,
             raise ConfigError("egos", "the level0 ego is stated for the crossing's game only")
         return Level0Ego(game, models.spec)
     k = levelk_of(name)
+    if k is None and IDM in true_levels:
+        raise ConfigError("egos", f"the oracle is undefined against a human outside the model set "
+                                  f"({IDM!r} in {'-'.join(map(str, true_levels))}): it has no level to know")
     assumed = tuple(int(v) for v in true_levels) if k is None else (k - 1,) * game.n_agents
     used = models_over(models, set(assumed), {} if cache is None else cache)
     beliefs = tuple(one_hot(used.spec.levels, level) for level in assumed)
