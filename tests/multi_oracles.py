@@ -199,3 +199,28 @@ def joint_bayes(game: MultiTabularGame, policy: Policy, levels: Sequence[int], b
                 lik += math.prod(float(pis[j][ua[j]]) for j in range(m))
         post[tup] = prior * lik
     return post / post.sum()
+
+
+# -- the maximin ego by brute force over joint sequences -----------------------------------------
+def brute_maximin(game: MultiTabularGame, x0: Joint, horizon: int, discount: float
+                  ) -> tuple[np.ndarray, np.ndarray, int]:
+    """For every ego sequence s: the minimum over every joint open-loop sequence of the agents
+    (s_1..s_M) of sum_tau lambda^tau R^ego, and how many of those joint sequences keep every pair
+    safe at every step 1..N; and the number of joint sequences. Walks each joint sequence in the
+    joint game (no separability assumed)."""
+    m, a0 = game.n_agents, game.n_actions[0]
+    agent_seqs = [list(itertools.product(range(game.n_actions[j]), repeat=horizon)) for j in range(1, m + 1)]
+    joint_seqs = list(itertools.product(*agent_seqs))
+    ego_seqs = list(itertools.product(range(a0), repeat=horizon))
+    worst, count = np.full(len(ego_seqs), np.inf), np.zeros(len(ego_seqs), dtype=np.int64)
+    for si, s in enumerate(ego_seqs):
+        for seqs in joint_seqs:
+            x, total, ok = x0, 0.0, True
+            for tau in range(horizon):
+                u = (s[tau], *(q[tau] for q in seqs))
+                total += discount**tau * joint_reward(game, 0, x, u)
+                x = joint_step(game, x, u)
+                ok = ok and all(bool(game.safe[j][x[0], x[j + 1]]) for j in range(m))
+            worst[si] = min(worst[si], total)
+            count[si] += ok
+    return worst, count, len(joint_seqs)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import types
 from pathlib import Path
@@ -13,7 +14,8 @@ import pytest
 from helpers import assert_input_error, assert_png, invoke, run_ok
 
 from chmpc.core.errors import ConfigError
-from chmpc.engine.multi import PairwiseModels, decide_pairwise
+from chmpc.engine.baselines import MaximinAgent
+from chmpc.engine.multi import PairwiseModels, decide_maximin, decide_pairwise, maximin_tables
 from chmpc.eval.campaign import episode_seeds as two_player_seeds
 from chmpc.eval.idm import IDMHuman
 from chmpc.scenarios import intersection
@@ -115,6 +117,82 @@ def test_unknown_egos_and_wrong_level_counts_are_refused_naming_the_field(two) -
             make_crossing_ego(name, models, (1, 2))
     with pytest.raises(ConfigError, match="levels"):
         make_crossing_ego("oracle", models, (1,))
+
+
+# -- the maximin ego -------------------------------------------------------------------------
+def joint_walk(game, x, ego_seq, human_seqs) -> tuple[float, bool]:
+    """One joint open-loop sequence walked in the crossing's joint game: the ego's discounted
+    joint reward (CrossingGame.joint_ego_reward, not the pair games' rewards) and whether every
+    pair kept Omega along every step (the outcome's check)."""
+    total, ok, x = 0.0, True, np.asarray(x, dtype=np.float64)
+    for tau, u0 in enumerate(ego_seq):
+        u = (int(u0), *(int(q[tau]) for q in human_seqs))
+        total += crossing_spec_discount(game) ** tau * game.joint_ego_reward(x, u)
+        for j in range(1, game.n_agents + 1):
+            ok &= bool(game.pair.step_is_safe(game.pair_state(x, j)[None, :], u[:1], u[j:j + 1], tau)[0])
+        x = game.step(x, u)
+    return total, ok
+
+
+def crossing_spec_discount(game) -> float:
+    return crossing_spec(game.config).discount
+
+
+@pytest.mark.parametrize(("state", "horizon", "picks", "feasible"), [
+    ((-13, 0, 4, 0, -12, 5, 0, -20, 6), 2, (11, 14), True),  # safe against 625 and 133 of 625
+    ((-10, 0, 5, 0, -8, 6, 0, -16, 6, 0, -24, 6), 1, range(5), True),  # 125, 125, 25, 0, 0 of 125
+    ((-9, 0, 6, 0, -8, 4, 0, -16, 7, 0, -25, 8), 1, range(5), False),  # none robust
+])
+def test_the_crossing_maximin_equals_enumerating_joint_human_sequences(state, horizon, picks, feasible) -> None:
+    """The pair tables' worst case and safe counts against the joint game walked along every
+    joint human sequence (seconds per ego sequence with M = 2, N = 2: a few chosen ones)."""
+    cars = len(state) // 3 - 1
+    humans = [{"position": h.position, "speed": h.speed} for h in config_with_cars(load_crossing(), cars).initial.humans]
+    config = load_crossing(overrides={"solver": {"horizon": horizon}, "initial": {"humans": humans}})
+    game, _ = make(config)
+    models = PairwiseModels(game, crossing_spec(config))
+    x = np.array(state, dtype=np.float64)
+    a = game.pair.n_actions[1]
+    joint = list(itertools.product(*[list(itertools.product(range(a), repeat=horizon))] * cars))
+    tables = maximin_tables(models, x)
+    chosen = decide_maximin(models, x)
+    assert chosen.feasible == feasible and tables.total == len(joint)
+    seqs = action_sequences(game.pair.n_actions[0], horizon)
+    counts = set()
+    for i in sorted(set(picks) | {chosen.sequence}):
+        walks = [joint_walk(game, x, seqs[i], hs) for hs in joint]
+        assert tables.worst[i] == pytest.approx(min(w for w, _ in walks), abs=1e-9)
+        assert tables.safe_count[i] == sum(ok for _, ok in walks)
+        counts.add(int(tables.safe_count[i]))
+    assert len(counts) >= 2  # the safety counts are not all alike: the check can fail
+
+
+def test_the_crossing_maximin_with_one_human_is_the_two_player_maximin_agent() -> None:
+    config = config_with_cars(load_crossing(), 1)
+    game, _ = make(config)
+    models = PairwiseModels(game, crossing_spec(config))
+    rng = np.random.default_rng(8)
+    for _ in range(4):
+        x = CrossingStarts().sample(rng, game)
+        agent = MaximinAgent(models.pair(1))
+        agent.reset(game.pair_state(x, 1))
+        two = agent.decide()
+        d = decide_maximin(models, x)
+        assert (d.action, d.value, d.feasible) == (two.action, two.value, two.feasible)
+
+
+def test_the_maximin_ego_keeps_no_belief_and_counts_infeasible_decisions(two, tmp_path) -> None:
+    config, _, _, models = two
+    run = run_mix(config, (2, "idm"), seed=2, models=models, ego="maximin")
+    assert all(b == () for b in run.beliefs) and len(run.decisions) == len(run.actions) > 0
+    spec = CrossingCampaignSpec(egos=("maximin",), humans="1-idm", episodes=3, cars=2, seed=1, out=tmp_path)
+    records = run_records(spec)
+    assert [dataclasses.replace(r, decision_times_ms=()) for r in records] == \
+           [dataclasses.replace(r, decision_times_ms=()) for r in run_records(spec)]
+    for r in records:
+        again = run_mix(config, r.levels, int(np.random.SeedSequence(r.seed).spawn(2)[1].generate_state(1)[0]),
+                        models, x0=np.array(r.start), ego="maximin")
+        assert r.infeasible_decisions == sum(not d.feasible for d in again.decisions)
 
 
 # -- the IDM human per car -----------------------------------------------------------------
@@ -247,6 +325,15 @@ def test_the_campaign_is_deterministic_and_its_counts_are_consistent(tmp_path) -
 
 
 # -- the command line --------------------------------------------------------------------------
+def test_crossing_eval_runs_maximin_against_idm_cars(tmp_path) -> None:
+    out = run_ok("crossing", "eval", "--egos", "ch,maximin", "--humans", "idm", "--episodes", 1, "--cars", 1,
+                 "--out", tmp_path)
+    assert "| ch | idm | 1 |" in out and "| maximin | idm | 1 |" in out
+    records = json.loads((tmp_path / "episodes.json").read_text())["records"]
+    assert [(r["ego"], r["levels"], r["predicted"]) for r in records] == [("ch", ["idm"], None),
+                                                                         ("maximin", ["idm"], None)]
+
+
 def test_crossing_eval_writes_the_summary_and_records(tmp_path) -> None:
     out = run_ok("crossing", "eval", "--egos", "ch,levelk-2", "--humans", "1,2", "--episodes", 2, "--cars", 1,
                  "--out", tmp_path)

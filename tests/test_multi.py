@@ -11,6 +11,7 @@ from hypothesis import given
 from multi_oracles import (
     all_states,
     brute_joint_policies,
+    brute_maximin,
     enumerate_tables,
     joint_bayes,
     joint_step,
@@ -25,13 +26,16 @@ from chmpc.core.multigame import MultiGame, MultiSpec, reward_decomposition_erro
 from chmpc.core.multitabular import MultiTabularGame
 from chmpc.core.tabular import TabularGame
 from chmpc.engine.decision import SolverOptions, decide, multilinear
+from chmpc.engine.baselines import MaximinAgent
 from chmpc.engine.multi import (
     JointModels,
     PairwiseModels,
     decide_joint,
+    decide_maximin,
     decide_pairwise,
     joint_posterior,
     joint_tables,
+    maximin_tables,
     pairwise_tables,
     update_beliefs_joint,
     update_beliefs_pairwise,
@@ -408,3 +412,55 @@ def test_masks_that_exclude_each_other_are_a_clear_error():
     masked = MaskedMulti(game, [np.array([True, False]), np.array([False, True])], [None, None])
     with pytest.raises(ConfigError, match="together allow no ego sequence"):
         decide_pairwise(PairwiseModels(masked, spec), np.zeros(3), (np.ones(1), np.ones(1)))
+
+
+# -- the maximin ego against every agent jointly -------------------------------------------------
+@fast(40)
+@given(multi_cases(m_values=(1, 2, 3), max_states=3, max_actions=2, max_horizon=3))
+def test_maximin_from_pair_tables_equals_enumerating_joint_sequences(case):
+    """Worst case = sum of per-pair worst cases (less the own return counted M - 1 times too
+    often), safe against every joint sequence = safe against each agent's every sequence, the
+    safe count = the product of the per-pair counts: against plain enumeration of the joint
+    sequences; and the choice is the two-player rule's on those numbers."""
+    game, spec, rng = case
+    models = PairwiseModels(game, spec)
+    x = random_state(game, rng)
+    tables = maximin_tables(models, np.array(x, dtype=float))
+    worst, count, total = brute_maximin(game, x, spec.horizon, spec.discount)
+    np.testing.assert_allclose(tables.worst, worst, rtol=0, atol=1e-9)
+    assert tables.safe_count.tolist() == count.tolist() and tables.total == total
+    d = decide_maximin(models, np.array(x, dtype=float))
+    robust = count == total
+    assert d.feasible == bool(robust.any()) and d.robust == bool(robust[d.sequence])
+    if robust.any():
+        assert worst[d.sequence] == pytest.approx(worst[robust].max(), abs=1e-9)
+    else:
+        assert count[d.sequence] == count.max()
+        assert worst[d.sequence] == pytest.approx(worst[count == count.max()].max(), abs=1e-9)
+    assert d.action == d.sequence // game.n_actions[0] ** (spec.horizon - 1)
+    assert d.safe_count == count[d.sequence] and d.value == pytest.approx(worst[d.sequence], abs=1e-9)
+
+
+@fast(20)
+@given(multi_cases(m_values=(2,), max_states=2, max_actions=3, max_horizon=2, cross=True))
+def test_maximin_ignores_the_agents_cross_rewards_and_still_equals_enumeration(case):
+    """Three actions per agent; the agents' own rewards (cross terms included) play no part."""
+    game, spec, rng = case
+    x = random_state(game, rng)
+    worst, count, _ = brute_maximin(game, x, spec.horizon, spec.discount)
+    tables = maximin_tables(PairwiseModels(game, spec), np.array(x, dtype=float))
+    np.testing.assert_allclose(tables.worst, worst, rtol=0, atol=1e-9)
+    assert tables.safe_count.tolist() == count.tolist()
+
+
+@fast(30)
+@given(multi_cases(m_values=(1,), max_states=4, max_actions=3, max_horizon=3))
+def test_maximin_with_one_agent_is_the_two_player_maximin_agent(case):
+    game, spec, rng = case
+    models = PairwiseModels(game, spec)
+    x = np.array(random_state(game, rng), dtype=float)
+    agent = MaximinAgent(models.pair(1))
+    agent.reset(game.pair_state(x, 1))
+    two = agent.decide()
+    d = decide_maximin(models, x)
+    assert (d.action, d.value, d.feasible, float(d.robust)) == (two.action, two.value, two.feasible, two.safety)

@@ -30,7 +30,7 @@ def crossing_group() -> None:
 
 @crossing_group.command("eval")
 @click.option("--egos", required=True, metavar="LIST",
-              help="Comma-separated egos: ch, oracle, levelk-1, levelk-2 (levelk-K), level0.")
+              help="Comma-separated egos: ch, oracle, levelk-1, levelk-2 (levelk-K), maximin, level0.")
 @click.option("--humans", required=True, metavar="LIST",
               help="Human mixes: single levels together are one random mix (1,2: each car's level drawn "
                    "uniformly from {1, 2} per episode); levels joined by - are an explicit mix each "

@@ -112,18 +112,27 @@ class MaximinAgent(_FixedRuleAgent):
         ok = np.ones(len(value), dtype=np.bool_) if available is None else np.asarray(available).reshape(-1)
         worst = value.min(axis=1)
         safe_count = safe.sum(axis=1)
-        robust = (safe_count == safe.shape[1]) & ok
-        if robust.any():
-            best = int(np.flatnonzero(robust)[np.argmax(worst[robust])])
-        else:
-            candidates = np.flatnonzero(ok)
-            best = int(candidates[np.lexsort((-worst[candidates], -safe_count[candidates]))[0]])
+        best, robust = maximin_choice(worst, safe_count, safe.shape[1], ok)
         gamma = np.zeros((n, a1))
         gamma[np.arange(n), np.unravel_index(best, (a1,) * n)] = 1.0
         self.last_decision = PlanDecision(gamma=gamma, value=float(worst[best]),
                                           safety=float(robust[best]), upper_bound=None,
                                           feasible=bool(robust.any()))
         return self.last_decision
+
+
+def maximin_choice(worst: FloatArray, safe_count: np.ndarray, total: int, ok: np.ndarray) -> tuple[int, np.ndarray]:
+    """The maximin rule on per-ego-sequence numbers: ``worst`` the worst-case value, ``safe_count``
+    the environment sequences (of ``total``) it is safe against, ``ok`` the available ego
+    sequences. The robust sequences are the available ones safe against all ``total``; the best
+    is the robust one of largest worst case, or, when none is robust, the available one safe
+    against the most environment sequences, then of the largest worst case (ties: the first in
+    order). Returns (its index, the robust mask)."""
+    robust = (safe_count == total) & ok
+    if robust.any():
+        return int(np.flatnonzero(robust)[np.argmax(worst[robust])]), robust
+    candidates = np.flatnonzero(ok)
+    return int(candidates[np.lexsort((-worst[candidates], -safe_count[candidates]))[0]]), robust
 
 
 def open_loop_tables(models: LevelKModels, state: FloatArray, t: int = 0) -> tuple[FloatArray, np.ndarray]:

@@ -25,6 +25,7 @@ from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MultiSpec
 from chmpc.engine.decision import SolverOptions
 from chmpc.engine.multi import (
+    MaximinDecision,
     MultiDecision,
     PairwiseModels,
 )
@@ -56,7 +57,7 @@ def crossing_spec(config: CrossingConfig) -> MultiSpec:
 class MixRun:
     """One closed-loop run: the humans' levels (a level of K, or ``"idm"``, per car), the states (T + 1 rows), the joint actions
     (T rows (u^0, u^1..u^M)), the beliefs before each step and after the last (T + 1 tuples of
-    one belief per human; () for the level-0 ego, which has none), the decisions, their times [s],
+    one belief per human; () for the level-0 and maximin egos, which have none), the decisions, their times [s],
     the outcome and the ego's name (:mod:`chmpc.studies.crossing_egos`)."""
 
     levels: tuple[HumanKind, ...]
@@ -64,7 +65,7 @@ class MixRun:
     states: tuple[tuple[float, ...], ...]
     actions: tuple[tuple[int, ...], ...]
     beliefs: tuple[tuple[tuple[float, ...], ...], ...]
-    decisions: tuple[MultiDecision | Level0Decision, ...]
+    decisions: tuple[MultiDecision | MaximinDecision | Level0Decision, ...]
     decision_times: tuple[float, ...]
     outcome: CrossingOutcome
     ego: str = "ch"

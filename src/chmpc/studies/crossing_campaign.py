@@ -31,7 +31,8 @@ summaries name a mix as given (``1-2-idm``) and a drawn one by its cars (``1,idm
 **Records** (:class:`CrossingRecord`, one per episode): the ego's collision (Omega left with
 any human during a step), the human-human violations (counted, never hidden, also when the ego
 collides), success (the ego crossed the conflict point, with no collision of its own), steps,
-every decision's time, the decisions where no rule met the chance constraint, and whether the
+every decision's time, the decisions where no rule met the chance constraint (for ``maximin``: no
+sequence safe against every joint human sequence), and whether the
 order with every human was the predicted one (:func:`~chmpc.scenarios.crossing.predicted_ego_first`
 at the episode's start; no prediction, None, when a car is IDM). **Summaries** per cell (:class:`CrossingCell`): rates with Wilson 95%
 intervals (:mod:`chmpc.core.intervals`), written as markdown and json with the records.
@@ -56,7 +57,6 @@ from chmpc.core.intervals import LEVEL, Estimate, fmt_estimate, rate_estimate
 from chmpc.core.seeds import episode_seeds
 from chmpc.core.validation import is_int, parse_names
 from chmpc.engine.multi import (
-    MultiDecision,
     PairwiseModels,
     decide_pairwise,
     prior_beliefs,
@@ -71,7 +71,7 @@ from chmpc.scenarios.crossing import (
     predicted_ego_first,
 )
 from chmpc.studies.crossing import crossing_spec, run_mix
-from chmpc.studies.crossing_egos import check_ego
+from chmpc.studies.crossing_egos import check_ego, infeasible
 
 #: The files a campaign writes into its directory.
 RECORDS_FILE = "episodes.json"
@@ -234,7 +234,7 @@ def run_episode(config: CrossingConfig, models: PairwiseModels, ego: str, mix: H
     o = run.outcome
     predicted = predicted_ego_first(levels, tuple(float(y) for y in x0[4::3]))
     collision = not o.safe
-    infeasible = sum(1 for d in run.decisions if isinstance(d, MultiDecision) and not d.decision.feasible)
+    n_infeasible = sum(infeasible(d) for d in run.decisions)
     return CrossingRecord(
         ego=ego, humans=mix.name, episode=episode, seed=seed, levels=levels, start=tuple(float(v) for v in x0),
         ego_collision=collision, human_collisions=o.n_human_collisions,
@@ -242,7 +242,7 @@ def run_episode(config: CrossingConfig, models: PairwiseModels, ego: str, mix: H
         steps=len(run.actions), ego_first=o.ego_first,
         predicted=predicted, order_held=None if predicted is None else tuple(o.ego_first) == predicted,
         rule_applied=o.rule_applied,
-        infeasible_decisions=infeasible, decision_times_ms=tuple(1000.0 * t for t in run.decision_times))
+        infeasible_decisions=n_infeasible, decision_times_ms=tuple(1000.0 * t for t in run.decision_times))
 
 
 def run_records(spec: CrossingCampaignSpec, progress: Callable[[CrossingRecord], None] | None = None

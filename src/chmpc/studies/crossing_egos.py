@@ -1,8 +1,8 @@
 """The ego controllers of the crossing with several human cars, beside the paper's CH ego.
 
-Every ego but ``level0`` decides by Eq. DM_3 with the chance constraint over all humans jointly
-(:func:`chmpc.engine.multi.decide_pairwise`) on pairwise models, one belief b^j per human; they
-differ only in those beliefs (:data:`CROSSING_EGOS`):
+Every ego but ``maximin`` and ``level0`` decides by Eq. DM_3 with the chance constraint over all
+humans jointly (:func:`chmpc.engine.multi.decide_pairwise`) on pairwise models, one belief b^j per
+human; they differ only in those beliefs (:data:`CROSSING_EGOS`):
 
 - ``ch``: the paper's controller: b^j starts at the file's prior over K and follows Eq. Bayesian
   from human j's own moves (:func:`chmpc.engine.multi.update_beliefs_pairwise`);
@@ -15,6 +15,12 @@ differ only in those beliefs (:data:`CROSSING_EGOS`):
   applied to every human: the ego assumes each human is level k-1, b^j one-hot on k-1 for
   every j, never updated (it answers level-(k-1) pair models of every human at once, under
   the joint constraint: not a level-k policy of the joint game);
+- ``maximin``: Eq. DM_maximin with every human an adversary jointly: the ego sequence of largest
+  worst case over every human's every open-loop sequence, safe against all of them (the hard
+  constraint held robustly; when no sequence is, the one safe against the most joint sequences,
+  then the best worst case, counted as an infeasible decision), no belief: the two-player
+  :class:`~chmpc.engine.baselines.MaximinAgent`'s rule, computed exactly from the pair tables
+  (:func:`chmpc.engine.multi.decide_maximin`);
 - ``level0``: the ego's level-0 policy with every human frozen (below).
 
 **The models a fixed-belief ego decides on.** The beliefs are over the K of a
@@ -51,8 +57,10 @@ from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MultiSpec
 from chmpc.engine.decision import SolverOptions
 from chmpc.engine.multi import (
+    MaximinDecision,
     MultiDecision,
     PairwiseModels,
+    decide_maximin,
     decide_pairwise,
     update_beliefs_pairwise,
 )
@@ -64,6 +72,7 @@ CROSSING_EGOS: dict[str, str] = {
     "oracle": "every human's true level known (beliefs one-hot on them, fixed)",
     "levelk-1": "every human assumed level 0 (beliefs one-hot on 0, fixed)",
     "levelk-2": "every human assumed level 1 (beliefs one-hot on 1, fixed)",
+    "maximin": "the worst case over every human's sequences jointly (Eq. DM_maximin), no belief",
     "level0": "the level-0 policy with every human frozen",
 }
 
@@ -85,7 +94,7 @@ class CrossingEgo(Protocol):
     @property
     def beliefs(self) -> tuple[FloatArray, ...]: ...
 
-    def decide(self, state: FloatArray, t: int) -> MultiDecision | Level0Decision: ...
+    def decide(self, state: FloatArray, t: int) -> MultiDecision | MaximinDecision | Level0Decision: ...
 
     def observe(self, state: FloatArray, ego_action: int, next_state: FloatArray) -> None: ...
 
@@ -142,6 +151,33 @@ class Level0Ego:
 
     def observe(self, state: FloatArray, ego_action: int, next_state: FloatArray) -> None:
         pass
+
+
+class MaximinEgo:
+    """Eq. DM_maximin against every human jointly (module docstring); keeps no belief."""
+
+    name = "maximin"
+
+    def __init__(self, models: PairwiseModels) -> None:
+        self.models = models
+
+    @property
+    def beliefs(self) -> tuple[FloatArray, ...]:
+        return ()
+
+    def decide(self, state: FloatArray, t: int) -> MaximinDecision:
+        return decide_maximin(self.models, state, t)
+
+    def observe(self, state: FloatArray, ego_action: int, next_state: FloatArray) -> None:
+        pass
+
+
+def infeasible(decision: MultiDecision | MaximinDecision | Level0Decision) -> bool:
+    """Whether a decision met its constraint by no rule: DM_3's chance constraint (CH and the
+    fixed-belief egos) or the maximin's robust safety; the level-0 ego states none."""
+    if isinstance(decision, MultiDecision):
+        return not decision.decision.feasible
+    return isinstance(decision, MaximinDecision) and not decision.feasible
 
 
 def levelk_of(name: str) -> int | None:
@@ -204,6 +240,8 @@ def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[Huma
         if not isinstance(game, CrossingGame):
             raise ConfigError("egos", "the level0 ego is stated for the crossing's game only")
         return Level0Ego(game, models.spec)
+    if name == "maximin":
+        return MaximinEgo(models)
     k = levelk_of(name)
     if k is None and IDM in true_levels:
         raise ConfigError("egos", f"the oracle is undefined against a human outside the model set "
