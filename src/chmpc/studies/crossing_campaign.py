@@ -419,7 +419,7 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
                   "left the safe set with some human during a step; success: it crossed with none; predicted "
                   "order: its order with every human was the one predicted_ego_first gives at the start (before a "
                   "level-1 car and every car behind it, after a level-2 car), over the episodes without an IDM "
-                  "car (— where there is none). Every cell starts from the same "
+                  "car (— where every episode has one). Every cell starts from the same "
                   "episode seeds (common random numbers).", ""]
     return "\n".join(lines)
 
