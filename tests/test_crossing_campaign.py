@@ -147,7 +147,8 @@ def test_the_crossing_maximin_equals_enumerating_joint_human_sequences(state, ho
     """The pair tables' worst case and safe counts against the joint game walked along every
     joint human sequence (seconds per ego sequence with M = 2, N = 2: a few chosen ones)."""
     cars = len(state) // 3 - 1
-    humans = [{"position": h.position, "speed": h.speed} for h in config_with_cars(load_crossing(), cars).initial.humans]
+    humans = [{"position": h.position, "speed": h.speed}
+              for h in config_with_cars(load_crossing(), cars).initial.humans]
     config = load_crossing(overrides={"solver": {"horizon": horizon}, "initial": {"humans": humans}})
     game, _ = make(config)
     models = PairwiseModels(game, crossing_spec(config))

@@ -30,9 +30,9 @@ from chmpc.engine.multi import (
     PairwiseModels,
 )
 from chmpc.scenarios.crossing import (
+    IDM,
     CrossingConfig,
     CrossingGame,
-    IDM,
     CrossingOutcome,
     HumanKind,
     MixClaim,
@@ -55,10 +55,11 @@ def crossing_spec(config: CrossingConfig) -> MultiSpec:
 
 @dataclass(frozen=True)
 class MixRun:
-    """One closed-loop run: the humans' levels (a level of K, or ``"idm"``, per car), the states (T + 1 rows), the joint actions
-    (T rows (u^0, u^1..u^M)), the beliefs before each step and after the last (T + 1 tuples of
-    one belief per human; () for the level-0 and maximin egos, which have none), the decisions, their times [s],
-    the outcome and the ego's name (:mod:`chmpc.studies.crossing_egos`)."""
+    """One closed-loop run: the humans' levels (a level of K, or ``"idm"``, per car), the states
+    (T + 1 rows), the joint actions (T rows (u^0, u^1..u^M)), the beliefs before each step and
+    after the last (T + 1 tuples of one belief per human; () for the level-0 and maximin egos,
+    which have none), the decisions, their times [s], the outcome and the ego's name
+    (:mod:`chmpc.studies.crossing_egos`)."""
 
     levels: tuple[HumanKind, ...]
     seed: int
@@ -71,13 +72,15 @@ class MixRun:
     ego: str = "ch"
 
 
-def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0, models: PairwiseModels | None = None,
-            x0: FloatArray | None = None, options: SolverOptions = SolverOptions(), ego: str = "ch",
+def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0,
+            models: PairwiseModels | None = None, x0: FloatArray | None = None,
+            options: SolverOptions = SolverOptions(), ego: str = "ch",
             ego_models: dict[tuple[int, ...], PairwiseModels] | None = None) -> MixRun:
     """The ``ego`` (:mod:`chmpc.studies.crossing_egos`; the CH ego by default) against humans of
-    ``levels`` (one per human: a level, or ``"idm"``) from the file's start (or ``x0``). ``models``: the humans' pairwise
-    models (the file's spec), which CH and the egos whose levels are in their K decide on too;
-    ``ego_models``: the wider models of the other fixed-belief egos, by K, kept by the caller."""
+    ``levels`` (one per human: a level, or ``"idm"``) from the file's start (or ``x0``).
+    ``models``: the humans' pairwise models (the file's spec), which CH and the egos whose levels
+    are in their K decide on too; ``ego_models``: the wider models of the other fixed-belief egos,
+    by K, kept by the caller."""
     game, start = make(config)
     levels = check_kinds(tuple(levels), game.n_agents)
     models = models or PairwiseModels(game, crossing_spec(config))
@@ -123,7 +126,8 @@ def check_mix(config: CrossingConfig, claim: MixClaim, seed: int = 0,
 
 def describe_run(game: CrossingGame, run: MixRun) -> str:
     """One line: the order with each human, safety, human-human violations, rule steps."""
-    order = ", ".join(f"human {j} ({'IDM' if k == IDM else f'level {k}'}): ego {'first' if f else 'after' if f is not None else 'neither'}"
+    order = ", ".join(f"human {j} ({'IDM' if k == IDM else f'level {k}'}): "
+                      f"ego {'first' if f else 'after' if f is not None else 'neither'}"
                       for j, (k, f) in enumerate(zip(run.levels, run.outcome.ego_first), start=1))
     o = run.outcome
     return (f"{order}; {'ego safe' if o.safe else 'EGO SAFE SET VIOLATED'}; "

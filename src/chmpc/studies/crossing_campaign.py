@@ -32,10 +32,10 @@ summaries name a mix as given (``1-2-idm``) and a drawn one by its cars (``1,idm
 any human during a step), the human-human violations (counted, never hidden, also when the ego
 collides), success (the ego crossed the conflict point, with no collision of its own), steps,
 every decision's time, the decisions where no rule met the chance constraint (for ``maximin``: no
-sequence safe against every joint human sequence), and whether the
-order with every human was the predicted one (:func:`~chmpc.scenarios.crossing.predicted_ego_first`
-at the episode's start; no prediction, None, when a car is IDM). **Summaries** per cell (:class:`CrossingCell`): rates with Wilson 95%
-intervals (:mod:`chmpc.core.intervals`), written as markdown and json with the records.
+sequence safe against every joint human sequence), and whether the order with every human was the
+predicted one (:func:`~chmpc.scenarios.crossing.predicted_ego_first` at the episode's start; no
+prediction, None, when a car is IDM). **Summaries** per cell (:class:`CrossingCell`): rates with
+Wilson 95% intervals (:mod:`chmpc.core.intervals`), written as markdown and json with the records.
 Episodes run serially in this process, sharing one set of models (an exact memo) across
 episodes: the campaign backends of :mod:`chmpc.eval.backends` run two-player episodes only, and
 this layer may not import eval.
@@ -62,12 +62,12 @@ from chmpc.engine.multi import (
     prior_beliefs,
 )
 from chmpc.scenarios.crossing import (
+    IDM,
     CrossingConfig,
     CrossingStarts,
+    HumanKind,
     load_crossing,
     make,
-    IDM,
-    HumanKind,
     predicted_ego_first,
 )
 from chmpc.studies.crossing import crossing_spec, run_mix
