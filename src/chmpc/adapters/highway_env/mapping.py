@@ -76,7 +76,11 @@ def acceleration(vehicle: Any) -> float:
 
 
 def traffic_rows(rows: list[tuple[float, float, float, float]]) -> FloatArray:
-    return np.array(rows, dtype=np.float64).reshape(-1, 4)
+    """(k, 4) rows; speeds at least 0 (highway-env's IDM leaves a stopping car at a slightly
+    negative speed, -0.01 m/s and the like, where the guard takes only speeds >= 0)."""
+    out = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    out[:, 2] = np.maximum(out[:, 2], 0.0)
+    return out
 
 
 class Mapping(ABC):
