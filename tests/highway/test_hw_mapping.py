@@ -177,3 +177,10 @@ def test_traffic_rows_are_the_other_cars_in_the_games_frame():
     row = mapping.map(env).row
     assert traffic.shape == (1, 4) and traffic[0, 0] == pytest.approx(row[0] + 20.0, abs=1e-6)
     assert traffic[0, 1] == row[1] and traffic[0, 2] == 3.0
+
+
+def test_traffic_rows_take_highway_envs_slightly_negative_stopping_speeds_as_zero():
+    from chmpc.adapters.highway_env.mapping import traffic_rows
+    rows = traffic_rows([(10.0, 2.0, -0.01, -3.0), (20.0, 6.0, 5.0, 0.0)])
+    assert rows[:, 2].tolist() == [0.0, 5.0] and rows[:, 3].tolist() == [-3.0, 0.0]
+    assert traffic_rows([]).shape == (0, 4)
