@@ -33,7 +33,7 @@ def test_ego_paths_end_each_step_where_the_game_steps_the_ego(name: str) -> None
     sc = SCENARIOS[name]
     game, n = sc.game, sc.spec.horizon
     x0 = sample_start(sc, np.random.default_rng(2))
-    xs, ys = ego_paths(game, x0, n, substeps=4)
+    xs, ys, v_end = ego_paths(game, x0, n, substeps=4)
     seqs = np.indices((game.n_actions[0],) * n).reshape(n, -1).T
     for s, seq in enumerate(seqs):
         x = x0[None]
@@ -41,11 +41,12 @@ def test_ego_paths_end_each_step_where_the_game_steps_the_ego(name: str) -> None
             x = game.step(x, np.array([u]), np.array([0]))
             assert xs[s, 4 * k + 3] == pytest.approx(x[0, 0], abs=1e-12)
             assert ys[s, 4 * k + 3] == x[0, 1]
+        assert v_end[s] == pytest.approx(x[0, 2], abs=1e-12)
 
 
 def plain_clear(game, state, horizon, cars, substeps):  # noqa: ANN001, ANN201
     """The rule of the module docstring as loops over sequences, instants and cars."""
-    xs, ys = ego_paths(game, state, horizon, substeps)
+    xs, ys, _ = ego_paths(game, state, horizon, substeps)
     lanes = game.cars[0].lanes
 
     def occupied(y: float) -> set[int]:

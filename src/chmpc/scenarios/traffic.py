@@ -38,6 +38,7 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
 from chmpc.scenarios.base import DrivingGame, Motion
+from chmpc.scenarios.vehicle import action_sequences
 
 #: Check instants per step of the traffic guard (0.05 s at dt = 1 s).
 SUBSTEPS = 20
@@ -56,14 +57,14 @@ def traffic_rows(traffic: object) -> FloatArray:
 
 
 def ego_paths(game: DrivingGame, state: FloatArray, horizon: int, substeps: int = SUBSTEPS
-              ) -> tuple[FloatArray, FloatArray]:
-    """The ego's position x and lateral position y along every open-loop sequence (C order,
-    u_0 most significant), at the instants j dt / substeps, j = 1..horizon * substeps:
-    arrays (|U^1|^N, horizon * substeps). y jumps at ``lane_change_at`` of a changing step."""
+              ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The ego's position x and lateral position y along every open-loop sequence
+    (:func:`~chmpc.scenarios.vehicle.action_sequences` order), at the instants j dt / substeps,
+    j = 1..horizon * substeps: arrays (|U^1|^N, horizon * substeps), y jumping at
+    ``lane_change_at`` of a changing step; and each sequence's end speed (|U^1|^N,)."""
     car = game.cars[0]
     s = np.asarray(state, dtype=np.float64).reshape(-1)
-    n_u = car.actions.n
-    seqs = np.indices((n_u,) * horizon).reshape(horizon, -1).T
+    seqs = action_sequences(car.actions.n, horizon)
     x = np.full(len(seqs), s[0])
     y = np.full(len(seqs), s[1])
     v = np.full(len(seqs), s[2])
@@ -78,7 +79,7 @@ def ego_paths(game: DrivingGame, state: FloatArray, horizon: int, substeps: int 
         x = x + v * car.dt + 0.5 * m.a * car.dt * car.dt
         v = v + m.a * car.dt
         y = m.y_new
-    return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1)
+    return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1), v
 
 
 def predicted_x(traffic: FloatArray, times: FloatArray) -> FloatArray:
@@ -113,51 +114,37 @@ def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic
     if not isinstance(game, DrivingGame):
         raise ConfigError("traffic", f"needs a driving game, got {type(game).__name__}")
     rows = traffic_rows(traffic)
-    n_seq = game.cars[0].actions.n ** horizon
+    s0 = np.asarray(state, dtype=np.float64).reshape(-1)
     if len(rows) == 0:
-        return np.ones((horizon, n_seq), dtype=np.bool_)
-    ex, ey = ego_paths(game, state, horizon, substeps)
+        return np.ones((horizon, game.cars[0].actions.n ** horizon), dtype=np.bool_)
+    ex, ey, v_end = ego_paths(game, s0, horizon, substeps)
     times = game.cars[0].dt * np.arange(1, horizon * substeps + 1) / substeps
     cx = predicted_x(rows, times)                                       # (k, T)
     ego_lanes = lanes_occupied(game, ey)                                 # (S, T, L)
-    start_lanes = lanes_occupied(game, np.asarray(state, dtype=np.float64).reshape(-1)[1])  # (L,)
+    start_lanes = lanes_occupied(game, s0[1])                            # (L,)
     car_lanes = lanes_occupied(game, rows[:, 1])                         # (k, L)
     shared = ego_lanes[:, None, :, :] & car_lanes[None, :, None, :]      # (S, k, T, L)
-    s0 = np.asarray(state, dtype=np.float64).reshape(-1)
     starts_ahead = (rows[:, 0] >= s0[0])[None, :, None]                 # (1, k, 1)
     binds = np.where(starts_ahead, shared.any(axis=-1), (shared & ~start_lanes).any(axis=-1))
     close = np.abs(cx[None, :, :] - ex[:, None, :]) < float(game.separation)  # (S, k, T)
     hit = binds & close
-    bad = hit.any(axis=1).reshape(n_seq, horizon, substeps).any(axis=2)  # (S, N): within step k
-    bad[:, -1] |= ~can_brake_behind(game, state, horizon, rows, ex[:, -1], binds[:, :, -1], times[-1], substeps)
+    bad = hit.any(axis=1).reshape(len(ex), horizon, substeps).any(axis=2)  # (S, N): within step k
+    bad[:, -1] |= ~can_brake_behind(game, rows, ex[:, -1], v_end, binds[:, :, -1], times[-1], substeps)
     return ~np.cumsum(bad, axis=1).astype(np.bool_).T
 
 
-def ego_end_speeds(game: DrivingGame, state: FloatArray, horizon: int) -> FloatArray:
-    """The ego's speed after each open-loop sequence (C order): (|U^1|^N,)."""
-    car = game.cars[0]
-    s = np.asarray(state, dtype=np.float64).reshape(-1)
-    seqs = np.indices((car.actions.n,) * horizon).reshape(horizon, -1).T
-    v = np.full(len(seqs), s[2])
-    y = np.full(len(seqs), s[1])
-    for tau in range(horizon):
-        v = v + car.dt * Motion.of(car, y, v, seqs[:, tau]).a
-    return v
-
-
-def can_brake_behind(game: DrivingGame, state: FloatArray, horizon: int, traffic: FloatArray, x_end: FloatArray,
+def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, v_end: FloatArray,
                      binds_end: BoolArray, t_end: float, substeps: int = SUBSTEPS) -> BoolArray:
-    """Per ego sequence: braking hardest from its end (x_end and its end speed at t_end), to
-    its lowest speed, it keeps the separation to every car that binds it at the end
-    (``binds_end`` (S, k): the rule of the horizon) and is then ahead of it, each continuing its
-    prediction, until the ego's speed is at its lowest (module docstring). True where the ego
-    cannot brake (no negative acceleration)."""
+    """Per ego sequence: braking hardest from its end (x_end, v_end at t_end), to its lowest
+    speed, it keeps the separation to every car that binds it at the end (``binds_end`` (S, k):
+    the rule of the horizon) and is then ahead of it, each continuing its prediction, until the
+    ego's speed is at its lowest (module docstring). True where the ego cannot brake (no
+    negative acceleration)."""
     car = game.cars[0]
     brake = -min(car.actions.accelerations)
     n_seq = len(x_end)
     if brake <= 0.0 or len(traffic) == 0:
         return np.ones(n_seq, dtype=np.bool_)
-    v_end = ego_end_speeds(game, state, horizon)
     span = float(np.max(v_end - car.v_min)) / brake
     if span <= 0.0:
         return np.ones(n_seq, dtype=np.bool_)
@@ -171,5 +158,5 @@ def can_brake_behind(game: DrivingGame, state: FloatArray, horizon: int, traffic
     return ~(ahead[:, :, None] & close).any(axis=(1, 2))
 
 
-__all__ = ("SUBSTEPS", "can_brake_behind", "clear_of_traffic", "ego_end_speeds", "ego_paths", "lanes_occupied",
-           "predicted_x", "traffic_rows")
+__all__ = ("SUBSTEPS", "can_brake_behind", "clear_of_traffic", "ego_paths", "lanes_occupied", "predicted_x",
+           "traffic_rows")
