@@ -38,4 +38,18 @@ def warm_up(game: Game, spec: GameSpec, state: FloatArray, store: LatticeStore |
     return time.perf_counter() - began
 
 
-__all__ = ("warm_up",)
+_WARMED: set[type] = set()
+
+
+def warm_up_once(game: Game, spec: GameSpec, state: FloatArray) -> float:
+    """:func:`warm_up` on the spot at ``state``, once per process and kind of game (the kernels
+    are per game class and, once loaded, loaded for good); returns the wall seconds (0.0 when
+    this kind was loaded before)."""
+    kind = type(game)
+    if kind in _WARMED:
+        return 0.0
+    _WARMED.add(kind)
+    return warm_up(game, spec, state)
+
+
+__all__ = ("warm_up", "warm_up_once")

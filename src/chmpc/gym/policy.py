@@ -25,7 +25,7 @@ grows, and a decision's bookkeeping with it. ``memo_limit`` starts the policy's 
 afresh once they hold more states (checked before each decision; every number is the same with
 any limit, tested). The first decision of a process also loads numba's compiled kernels (about
 a second); ``warm_up=True`` pays that in the constructor, once per process and kind of game
-(:func:`chmpc.engine.warm.warm_up`), instead of in the first timed ``act``.
+(:func:`chmpc.engine.warm.warm_up_once`), instead of in the first timed ``act``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from chmpc.core.validation import is_int
 from chmpc.engine.agent import AgentOptions, CHAgent
 from chmpc.engine.decision import Decision
 from chmpc.engine.levelk import LevelKModels
-from chmpc.engine.warm import warm_up as load_kernels
+from chmpc.engine.warm import warm_up_once
 from chmpc.gym.inference import BeliefUpdate, ObservationNoise, tolerant_update
 from chmpc.gym.loading import ScenarioLike, load, models_for
 from chmpc.gym.projection import Projection, project_state
@@ -111,7 +111,7 @@ class CHPolicy:
         self.last: PolicyStep | None = None
         self._started = False
         #: Wall seconds the constructor spent loading compiled kernels (0.0: none to load).
-        self.warm_up_seconds = warm_up_once(self.scenario) if warm_up else 0.0
+        self.warm_up_seconds = warm_up_once(self.scenario.game, self.scenario.spec, self.scenario.x0) if warm_up else 0.0
 
     @property
     def levels(self) -> tuple[int, ...]:
@@ -168,17 +168,3 @@ class CHPolicy:
         """Fresh models once the policy's own hold more than ``memo_limit`` states."""
         if self.memo_limit is not None and self.models.graph.n_states > self.memo_limit:
             self.models = self.agent.models = LevelKModels(self.scenario.game, self.scenario.spec)
-
-
-_WARMED: set[type] = set()
-
-
-def warm_up_once(scenario: Scenario) -> float:
-    """Load the compiled kernels of ``scenario``'s kind of game, once per process: a decision
-    at its initial state on throwaway models (:func:`chmpc.engine.warm.warm_up`); returns the
-    wall seconds (0.0 when this kind was loaded before)."""
-    kind = type(scenario.game)
-    if kind in _WARMED:
-        return 0.0
-    _WARMED.add(kind)
-    return load_kernels(scenario.game, scenario.spec, scenario.x0)
