@@ -192,7 +192,32 @@ class IntersectionMapping(Mapping):
         return MappedState(row, self.human, self.human is not previous, self.traffic(env, row))
 
 
-class OvertakingMapping(Mapping):
+class LaneMapping(Mapping):
+    """A straight road: x is highway-env's x less :attr:`x_origin`, y is :meth:`y`, for the ego,
+    the human and the traffic alike."""
+
+    x_origin: float
+
+    @abstractmethod
+    def y(self, vehicle: Any) -> float:
+        """The game's y of a car."""
+
+    def row(self) -> FloatArray:
+        e, h = self.ego, self.human
+        return np.array([e.position[0] - self.x_origin, self.y(e), e.speed,
+                         h.position[0] - self.x_origin, self.y(h), h.speed])
+
+    def traffic(self, env: Any) -> FloatArray:
+        """Every other car within range, in the game's frame."""
+        return traffic_rows([(float(v.position[0]) - self.x_origin, self.y(v), float(v.speed), acceleration(v))
+                             for v in env.road.vehicles if v is not self.ego and v is not self.human
+                             and abs(float(v.position[0] - self.ego.position[0])) < TRAFFIC_RANGE])
+
+    def map(self, env: Any) -> MappedState:
+        return MappedState(self.row(), self.human, False, self.traffic(env))
+
+
+class OvertakingMapping(LaneMapping):
     """Lanes relative to the overtaken car's, x from its start (module docstring)."""
 
     def reset(self, env: Any) -> MappedState:
@@ -205,11 +230,11 @@ class OvertakingMapping(Mapping):
         self.human = min(pool, key=lambda v: abs(v.position[0] - self.ego.position[0]))
         self.anchor = float(self.human.position[0])
         self.lane_width = float(self.scenario.game.highway.lane_width)
-        return MappedState(self.row(), self.human, False, self.traffic(env))
+        return self.map(env)
 
-    def row(self) -> FloatArray:
-        return np.array([self.ego.position[0] - self.anchor, self.y(self.ego), self.ego.speed,
-                         self.human.position[0] - self.anchor, self.y(self.human), self.human.speed])
+    @property
+    def x_origin(self) -> float:
+        return self.anchor
 
     def y(self, vehicle: Any) -> float:
         """The game's y of a car: lanes relative to the human's (module docstring)."""
@@ -218,18 +243,13 @@ class OvertakingMapping(Mapping):
         side = 1.0 if lane_h == 0.0 else -1.0  # towards the other lane, in highway-env's y
         return w / 2 + side * (float(vehicle.position[1]) - lane_h)
 
-    def traffic(self, env: Any) -> FloatArray:
-        """Every other car within range, in the game's frame."""
-        return traffic_rows([(float(v.position[0]) - self.anchor, self.y(v), float(v.speed), acceleration(v))
-                             for v in env.road.vehicles if v is not self.ego and v is not self.human
-                             and abs(float(v.position[0] - self.ego.position[0])) < TRAFFIC_RANGE])
 
-    def map(self, env: Any) -> MappedState:
-        return MappedState(self.row(), self.human, False, self.traffic(env))
+class MergeMapping(LaneMapping):
+    """The ramp as the game's right lane, the main road's right lane as its left (module
+    docstring; the main road's left lane is beyond the game's lanes, so the traffic guard
+    leaves its cars alone)."""
 
-
-class MergeMapping(Mapping):
-    """The ramp as the game's right lane, the main road's right lane as its left (module docstring)."""
+    x_origin = MERGE_X_OFFSET
 
     RAMP = (("j", "k", 0), ("k", "b", 0))
     MAIN_RIGHT = 1      # highway-env's id of the main road's right lane
@@ -245,28 +265,13 @@ class MergeMapping(Mapping):
         if not main:
             raise ConfigError("start", "the merge mapping needs a car on the main road's right lane")
         self.human = min(main, key=lambda v: abs(v.position[0] - self.ego.position[0]))
-        return MappedState(self.row(), self.human, False, self.traffic(env))
+        return self.map(env)
 
     def y(self, vehicle: Any) -> float:
         if tuple(vehicle.lane_index) in self.RAMP:
             lateral = vehicle.lane.local_coordinates(vehicle.position)[1]
             return self.right - float(lateral)
         return self.mirror - float(vehicle.position[1])
-
-    def row(self) -> FloatArray:
-        e, h = self.ego, self.human
-        return np.array([e.position[0] - MERGE_X_OFFSET, self.y(e), e.speed,
-                         h.position[0] - MERGE_X_OFFSET, self.y(h), h.speed])
-
-    def traffic(self, env: Any) -> FloatArray:
-        """Every other car within range, in the game's frame (the main road's left lane is
-        beyond the game's lanes, so the guard leaves it alone)."""
-        return traffic_rows([(float(v.position[0]) - MERGE_X_OFFSET, self.y(v), float(v.speed), acceleration(v))
-                             for v in env.road.vehicles if v is not self.ego and v is not self.human
-                             and abs(float(v.position[0] - self.ego.position[0])) < TRAFFIC_RANGE])
-
-    def map(self, env: Any) -> MappedState:
-        return MappedState(self.row(), self.human, False, self.traffic(env))
 
 
 MAPPINGS: dict[str, type[Mapping]] = {"intersection": IntersectionMapping, "overtaking": OvertakingMapping,
