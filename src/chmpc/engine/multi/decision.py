@@ -22,7 +22,7 @@ from functools import reduce
 import numpy as np
 
 from chmpc.core.errors import ConfigError
-from chmpc.core.game import FloatArray
+from chmpc.core.game import BoolArray, FloatArray
 from chmpc.engine.decision import Decision, SolverOptions, fallback_inputs, solve_tables, terminal_table
 from chmpc.engine.multi.models import JointModels, PairwiseModels
 from chmpc.engine.multi.tables import MultiTables, joint_tables, pairwise_survival, pairwise_tables
@@ -61,6 +61,21 @@ class MultiDecision:
                 "union_bound": self.union_bound}
 
 
+def ego_available(models: PairwiseModels, state: FloatArray) -> BoolArray | None:
+    """The ego sequences available in every pair game at the joint ``state`` (the AND of their
+    ``ego_sequences_available`` masks, flat; None: no game masks any); ConfigError when
+    together they allow none."""
+    n = models.spec.horizon
+    masks = [models.pair(j).game.ego_sequences_available(models.game.pair_state(state, j).reshape(-1), n)
+             for j in range(1, models.game.n_agents + 1)]
+    known = [np.asarray(mk, dtype=bool).reshape(-1) for mk in masks if mk is not None]
+    allowed = reduce(np.logical_and, known[1:], known[0]) if known else None
+    if allowed is not None and not allowed.any():
+        raise ConfigError("allowed", "the pair games' ego_sequences_available masks together allow no "
+                                     "ego sequence")
+    return allowed
+
+
 def decide_pairwise(models: PairwiseModels, state: FloatArray, beliefs: Sequence[FloatArray], t: int = 0,
                     options: SolverOptions = SolverOptions()) -> MultiDecision:
     """DM_3 at the joint ``state`` with the pairwise models and one belief per agent over the spec's K."""
@@ -68,13 +83,7 @@ def decide_pairwise(models: PairwiseModels, state: FloatArray, beliefs: Sequence
     _check_beliefs(beliefs, game.n_agents, len(spec.levels))
     tables = pairwise_tables(models, state, beliefs, t, options.backend)
     pair_rows = [game.pair_state(state, j) for j in range(1, game.n_agents + 1)]
-    masks = [models.pair(j).game.ego_sequences_available(row.reshape(-1), spec.horizon)
-             for j, row in enumerate(pair_rows, start=1)]
-    known = [np.asarray(mk, dtype=bool) for mk in masks if mk is not None]
-    allowed = reduce(np.logical_and, known[1:], known[0]) if known else None
-    if allowed is not None and not allowed.any():
-        raise ConfigError("allowed", "the pair games' ego_sequences_available masks together allow no "
-                                     "ego sequence")
+    allowed = ego_available(models, state)
     terminal = None
     if options.terminal:
         ends = [terminal_table(models.pair(j), row, tables.safety.shape) for j, row in enumerate(pair_rows, start=1)]

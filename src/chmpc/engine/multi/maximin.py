@@ -40,6 +40,7 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.engine.baselines import maximin_choice, open_loop_tables
+from chmpc.engine.multi.decision import ego_available
 from chmpc.engine.multi.models import PairwiseModels
 
 
@@ -89,13 +90,8 @@ def maximin_tables(models: PairwiseModels, state: FloatArray, t: int = 0) -> Max
     if m > 1:  # the own term is in every V_j: keep one copy
         worst = worst - (m - 1) * game.own_return(state, n, spec.discount).reshape(-1)
     safe_count = reduce(np.multiply, (safe.sum(axis=1).astype(np.int64) for _, safe in pairs))
-    available = np.ones(len(worst), dtype=np.bool_)
-    for j in range(1, m + 1):
-        mask = models.pair(j).game.ego_sequences_available(game.pair_state(state, j).reshape(-1), n)
-        if mask is not None:
-            available &= np.asarray(mask, dtype=np.bool_).reshape(-1)
-    if not available.any():
-        raise ConfigError("allowed", "the pair games' ego_sequences_available masks together allow no ego sequence")
+    allowed = ego_available(models, state)
+    available = np.ones(len(worst), dtype=np.bool_) if allowed is None else allowed
     return MaximinTables(worst=worst, safe_count=safe_count, total=total, available=available)
 
 
