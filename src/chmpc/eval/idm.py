@@ -62,7 +62,7 @@ from chmpc.core.game import FloatArray
 from chmpc.scenarios import Scenario
 from chmpc.scenarios.definition import LeaderRule
 from chmpc.scenarios.idm import (GAP_DEFAULT, IDM_AGGRESSIVE, IDM_DEFAULT, IDM_DEFENSIVE, IDM_PRESETS, IDMParams,
-                                 idm_acceleration, snap_action)
+                                 human_idm_action, idm_acceleration, snap_action)
 
 
 class IDMHuman:
@@ -80,18 +80,13 @@ class IDMHuman:
         self.game = scenario.game
         self.leader: LeaderRule = scenario.definition.idm_leader if leader is None else leader
         self.params = params
-        self.car = self.game.cars[1]
-        self.v0 = float(self.car.v_max if params.desired_speed is None else params.desired_speed)
 
     def acceleration(self, state: FloatArray) -> float:
         """The continuous IDM acceleration at a state row (x1, y1, v1, x2, y2, v2)."""
-        s = np.asarray(state, dtype=np.float64).reshape(-1)
-        gap, v_lead = self.leader(self.game, s, self.params)
-        return idm_acceleration(float(s[5]), self.v0, self.params, gap, v_lead)
+        return human_idm_action(self.game, state, self.params, self.leader)[0]
 
     def act(self, state: FloatArray, rng: np.random.Generator) -> int:
-        s = np.asarray(state, dtype=np.float64).reshape(-1)
-        return snap_action(self.car, float(s[5]), self.acceleration(s))
+        return human_idm_action(self.game, state, self.params, self.leader)[1]
 
 
 def gap_human(scenario: Scenario, params: IDMParams = GAP_DEFAULT) -> IDMHuman:

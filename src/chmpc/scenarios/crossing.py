@@ -75,7 +75,7 @@ from chmpc.scenarios.config import (
     check_time_step,
 )
 from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
-from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, idm_acceleration, snap_action
+from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, human_idm_action
 from chmpc.scenarios.intersection import (
     IntersectionConfig,
     IntersectionGame,
@@ -346,12 +346,7 @@ def idm_action(game: CrossingGame, state: FloatArray, j: int, params: IDMParams 
     :func:`~chmpc.scenarios.intersection.idm_leader` read on the pair state (x^0, y^0, v^0, x^j,
     y^j, v^j), snapped to the nearest admissible action (:func:`chmpc.scenarios.idm.snap_action`).
     Deterministic; the other humans are not read (:func:`follow_action` keeps it apart from them)."""
-    pair = game.pair_state(state, j)
-    car = game.pair.cars[1]
-    gap, v_lead = idm_leader(game.pair, pair, params)
-    v = float(pair[5])
-    v0 = float(car.v_max if params.desired_speed is None else params.desired_speed)
-    return snap_action(car, v, idm_acceleration(v, v0, params, gap, v_lead))
+    return human_idm_action(game.pair, game.pair_state(state, j), params, idm_leader)[1]
 
 
 # -- what happened ------------------------------------------------------------------------------

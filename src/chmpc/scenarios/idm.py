@@ -16,11 +16,14 @@ here so that the scenarios' own humans (the crossing with several cars,
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
 from chmpc.scenarios.base import CarModel
 from chmpc.scenarios.vehicle import feasible
 
@@ -90,6 +93,20 @@ def idm_acceleration(v: float, v0: float, params: IDMParams, gap: float | None =
     s_star = params.min_gap + max(0.0, v * params.time_headway
                                   + v * dv / (2.0 * math.sqrt(a * params.comfort_decel)))
     return free - a * (s_star / gap) ** 2
+
+
+def human_idm_action(game: Any, state: FloatArray, params: IDMParams,
+                     leader: Callable[[Any, FloatArray, IDMParams], tuple[float | None, float]]) -> tuple[float, int]:
+    """The two-player game's human (player 2) as an IDM driver at a state row (x1, y1, v1, x2,
+    y2, v2): the IDM acceleration at its speed v2, desired speed ``params.desired_speed`` (its
+    v_max when None), under ``leader``'s (gap, leader speed); returns that acceleration and the
+    admissible action nearest to it (:func:`snap_action`)."""
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    car = game.cars[1]
+    v0 = float(car.v_max if params.desired_speed is None else params.desired_speed)
+    gap, v_lead = leader(game, s, params)
+    accel = idm_acceleration(float(s[5]), v0, params, gap, v_lead)
+    return accel, snap_action(car, float(s[5]), accel)
 
 
 def snap_action(car: CarModel, v: float, accel: float) -> int:
