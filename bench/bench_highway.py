@@ -46,11 +46,12 @@ from chmpc.adapters.highway_env.campaign import (  # noqa: E402
 from chmpc.adapters.highway_env.control import CommandedVehicle  # noqa: E402
 from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
 from chmpc.adapters.highway_env.episode import MEMO_LIMIT, make_policy  # noqa: E402
+from chmpc.scenarios.rss import SafeDistance  # noqa: E402
 from chmpc.gym import CHPolicy  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
               "time_to_complete", "closest_gap", "unsafe_steps", "crossing", "humans", "position_error",
-              "speed_error", "lane_changes_refused", "decisions", "decision_median", "decision_max", "cpu_median", "cpu_max",
+              "speed_error", "lane_changes_refused", "shield_frames", "decisions", "decision_median", "decision_max", "cpu_median", "cpu_max",
               "over_period_wall", "over_period_cpu")
 
 
@@ -74,17 +75,18 @@ def memo_limit_arg(text: str) -> int | None:
 
 def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None,
              egos: tuple[str, ...], lane_change_at: float | None, memo_limit: int | None = MEMO_LIMIT,
-             traffic_guard: bool = True) -> None:
+             traffic_guard: bool = True, shield: bool = True) -> None:
     started = time.perf_counter()
     policy = policy_for(scenario, lane_change_at, memo_limit) if "ch" in egos else None
     eps = run_campaign(scenario, range(seed0, seed0 + episodes), egos=egos, density=density, policy=policy,
-                       traffic_guard=traffic_guard,
+                       traffic_guard=traffic_guard, shield=SafeDistance() if shield else None,
                        progress=lambda e: print(f"  {e.ego:8s} seed {e.seed:4d}: {'CRASH ' + str(e.crash_with) if e.crashed else 'ok'}",
                                                 file=sys.stderr) if e.crashed and e.ego == "ch" else None)
     wall = time.perf_counter() - started
     extra = "" if lane_change_at is None else f", lane_change_at = {lane_change_at}"
     extra += "" if memo_limit == MEMO_LIMIT else f", memo_limit = {memo_limit}"
     extra += "" if traffic_guard else ", no traffic guard"
+    extra += "" if shield else ", no braking shield"
     print(f"\n### {scenario}, density {density}{extra}: seeds {seed0}..{seed0 + episodes - 1} ({wall:.0f} s)\n")
     print(TABLE_HEADER)
     for ego in egos:
@@ -109,10 +111,11 @@ def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv
                              "over_period_cpu": int(np.sum(cpu > 1.0))})
 
 
-def replay(spec: str, density: str, lane_change_at: float | None, traffic_guard: bool = True) -> None:
+def replay(spec: str, density: str, lane_change_at: float | None, traffic_guard: bool = True,
+           shield: bool = True) -> None:
     scenario, ego, seed = spec.split(":")
     ep = run_episode(scenario, ego, int(seed), density=density, policy=policy_for(scenario, lane_change_at),
-                     traffic_guard=traffic_guard)
+                     traffic_guard=traffic_guard, shield=SafeDistance() if shield else None)
     print("step | mapped row (x1, y1, v1, x2, y2, v2) | action (a, change lane)")
     for i, row in enumerate(ep.rows):
         act = ep.actions[i] if i < len(ep.actions) else ""
@@ -192,6 +195,8 @@ def main() -> None:
                     help=f"states the CH controller's memo keeps before it starts afresh, or none (default {MEMO_LIMIT})")
     ap.add_argument("--no-traffic-guard", action="store_true",
                     help="the CH ego ignores the cars the game does not model (as before the guard)")
+    ap.add_argument("--no-shield", action="store_true",
+                    help="the CH ego without the braking shield under its plan (as before the shield)")
     ap.add_argument("--replay", help="SCENARIO:EGO:SEED, one episode printed step by step")
     ap.add_argument("--lane-change", action="store_true")
     ap.add_argument("--merge-end", action="store_true")
@@ -206,7 +211,7 @@ def main() -> None:
     if args.merge_end:
         return merge_end()
     if args.replay:
-        return replay(args.replay, args.density, args.lane_change_at, not args.no_traffic_guard)
+        return replay(args.replay, args.density, args.lane_change_at, not args.no_traffic_guard, not args.no_shield)
     if args.gif:
         return gif(args.gif, args.density, args.gif_out, args.gif_every, args.gif_scale)
     scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
@@ -219,7 +224,7 @@ def main() -> None:
             if args.density not in DENSITIES[sc]:
                 raise SystemExit(f"--density must be one of {sorted(DENSITIES[sc])} for {sc}")
             campaign(sc, args.density, args.episodes, args.seed0, writer, tuple(args.egos.split(",")), args.lane_change_at,
-                     args.memo_limit, not args.no_traffic_guard)
+                     args.memo_limit, not args.no_traffic_guard, not args.no_shield)
     finally:
         if handle:
             handle.close()

@@ -16,6 +16,7 @@ from chmpc.adapters.highway_env.episode import adapter_scenario  # noqa: E402
 from chmpc.core.errors import ConfigError  # noqa: E402
 from chmpc.gym import CHPolicy  # noqa: E402
 from chmpc.gym.inference import MODES  # noqa: E402
+from chmpc.scenarios.rss import SafeDistance  # noqa: E402
 
 SCENARIOS = ("intersection", "overtaking", "merging")
 
@@ -34,24 +35,27 @@ def test_a_seeded_ch_episode_runs_end_to_end(scenario):
 
 
 def test_in_traffic_the_ch_ego_decides_clear_of_the_cars_outside_the_game():
-    """The traffic guard: each decision in dense traffic gets the other cars' rows (and says
-    which sequences kept clear of them); without the guard it gets none."""
+    """The traffic guard: each decision in dense traffic gets the other cars' rows and, with
+    the shield, the human's row last and the shield's safe distance (and says which sequences
+    kept clear of them); without the guard it gets none."""
     for guard in (True, False):
         policy = make_policy("merging")
         seen = []
         act = policy.act
 
-        def watch(obs, rng=None, traffic=None):  # noqa: ANN001, ANN202
-            seen.append(traffic)
-            return act(obs, rng, traffic)
+        def watch(obs, rng=None, traffic=None, keep=None):  # noqa: ANN001, ANN202
+            seen.append((obs, traffic, keep))
+            return act(obs, rng, traffic, keep)
         policy.act = watch
         ep = run_episode("merging", "ch", seed=0, density="traffic", policy=policy, traffic_guard=guard)
         assert len(seen) == ep.steps >= 2
         if guard:
-            assert all(t is not None and t.shape[1] == 4 for t in seen) and any(len(t) for t in seen)
+            assert all(t is not None and t.shape[1] == 4 for _, t, _ in seen) and any(len(t) > 1 for _, t, _ in seen)
+            assert all(np.array_equal(t[-1, :3], np.maximum(obs[3:6], [-np.inf, -np.inf, 0.0])) for obs, t, _ in seen)
+            assert all(k == SafeDistance() for _, _, k in seen)
             assert policy.last.clear is not None and policy.last.as_info()["clear_sequences"] >= 1
         else:
-            assert all(t is None for t in seen) and policy.last.clear is None
+            assert all(t is None and k is None for _, t, k in seen) and policy.last.clear is None
 
 
 def test_every_ego_starts_from_the_same_seeded_draw_and_the_baselines_differ():

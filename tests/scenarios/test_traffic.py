@@ -22,6 +22,7 @@ from chmpc.core.tabular import TabularGame
 from chmpc.engine.decision import decide
 from chmpc.engine.levelk import LevelKModels
 from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
+from chmpc.scenarios.rss import SafeDistance
 from chmpc.scenarios.starts import sample_start
 from chmpc.scenarios.traffic import clear_of_traffic, ego_paths, lanes_occupied
 
@@ -44,9 +45,38 @@ def test_ego_paths_end_each_step_where_the_game_steps_the_ego(name: str) -> None
         assert v_end[s] == pytest.approx(x[0, 2], abs=1e-12)
 
 
-def plain_clear(game, state, horizon, cars, substeps):  # noqa: ANN001, ANN201
+def plain_safe_distance(keep, v_rear, v_front, a):  # noqa: ANN001, ANN201
+    """RSS's d_min by frames: one frame of ``a``, then braking to rest frame by frame."""
+    dt = keep.frame_dt
+    x, v = v_rear * dt, max(v_rear + a * dt, 0.0)
+    while v > 0.0:
+        step = max(-keep.ego_brake, -v / dt)
+        x, v = x + v * dt, v + step * dt
+    return max(x - v_front * v_front / (2 * keep.front_brake), 0.0)
+
+
+def plain_ego_speeds(game, state, horizon, substeps):  # noqa: ANN001, ANN201
+    """The ego's speed and acceleration at each instant of each sequence, from game.step's
+    speeds at the step ends (constant acceleration within a step)."""
+    car = game.cars[0]
+    seqs = np.indices((car.actions.n,) * horizon).reshape(horizon, -1).T
+    speeds, accels = np.zeros((len(seqs), horizon * substeps)), np.zeros((len(seqs), horizon * substeps))
+    for s, seq in enumerate(seqs):
+        x = np.asarray(state, dtype=np.float64)[None]
+        for k, u in enumerate(seq):
+            nxt = game.step(x, np.array([u]), np.array([0]))
+            a = (nxt[0, 2] - x[0, 2]) / car.dt
+            for j in range(substeps):
+                speeds[s, k * substeps + j] = x[0, 2] + a * car.dt * (j + 1) / substeps
+                accels[s, k * substeps + j] = a
+            x = nxt
+    return speeds, accels
+
+
+def plain_clear(game, state, horizon, cars, substeps, keep=None):  # noqa: ANN001, ANN201
     """The rule of the module docstring as loops over sequences, instants and cars."""
     xs, ys, _ = ego_paths(game, state, horizon, substeps)
+    speeds, accels = plain_ego_speeds(game, state, horizon, substeps)
     lanes = game.cars[0].lanes
 
     def occupied(y: float) -> set[int]:
@@ -70,6 +100,10 @@ def plain_clear(game, state, horizon, cars, substeps):  # noqa: ANN001, ANN201
                 binds = shared if x >= state[0] else shared - start
                 if binds and abs(cx - xs[s, j]) < game.separation:
                     blocked_from = min(blocked_from, j // substeps)
+                if keep is not None and binds and cx >= xs[s, j]:
+                    cv = max(v + a * t, 0.0)
+                    if cx - xs[s, j] - keep.length < plain_safe_distance(keep, speeds[s, j], cv, accels[s, j]):
+                        blocked_from = min(blocked_from, j // substeps)
         out[blocked_from:, s] = False
     # the braking check after the horizon: the ego brakes hardest to its lowest speed
     car = game.cars[0]
@@ -103,19 +137,58 @@ def plain_clear(game, state, horizon, cars, substeps):  # noqa: ANN001, ANN201
     return out
 
 
+def random_scene(sc, rng, k, along):  # noqa: ANN001, ANN201
+    """A start of ``sc`` and ``k`` cars (x, y, v, a): x within ``along`` of the ego's, any lane
+    or between or beyond, speeds 0-12 m/s, accelerations -4..2 m/s^2."""
+    x0 = sample_start(sc, rng)
+    lanes = sc.game.cars[0].lanes or (x0[1], x0[1])
+    w = lanes[1] - lanes[0]
+    cars = np.column_stack([x0[0] + rng.uniform(*along, k), rng.choice(np.linspace(lanes[0] - w, lanes[1] + w, 9), k),
+                            rng.uniform(0.0, 12.0, k), rng.uniform(-4.0, 2.0, k)])
+    return x0, cars
+
+
 @fast(15)
 @given(st.sampled_from(PAPER_SCENARIOS), st.integers(0, 2**32 - 1), st.integers(0, 4))
 def test_the_clear_table_is_the_rule_looped_over_sequences_instants_and_cars(name: str, seed: int, k: int) -> None:
     sc = SCENARIOS[name]
-    rng = np.random.default_rng(seed)
-    x0 = sample_start(sc, rng)
-    lanes = sc.game.cars[0].lanes or (x0[1], x0[1])
-    w = lanes[1] - lanes[0]
-    cars = np.column_stack([x0[0] + rng.uniform(-25.0, 40.0, k), rng.choice(np.linspace(lanes[0] - w, lanes[1] + w, 9), k),
-                            rng.uniform(0.0, 12.0, k), rng.uniform(-4.0, 2.0, k)])
+    x0, cars = random_scene(sc, np.random.default_rng(seed), k, (-25.0, 40.0))
     got = clear_of_traffic(sc.game, x0, sc.spec.horizon, cars, substeps=5)
     np.testing.assert_array_equal(got, plain_clear(sc.game, x0, sc.spec.horizon, cars, 5))
     assert np.all(got[1:] <= got[:-1])  # clear through step k+1 implies through step k
+
+
+@fast(15)
+@given(st.sampled_from(PAPER_SCENARIOS), st.integers(0, 2**32 - 1), st.integers(1, 4),
+       st.sampled_from([SafeDistance(), SafeDistance(ego_brake=2.0, front_brake=8.0, frame_dt=0.05, length=4.0)]))
+def test_with_a_safe_distance_the_table_is_the_rule_looped_too(name: str, seed: int, k: int, keep: SafeDistance) -> None:
+    """RSS's d_min at every instant behind every binding car ahead (frames looped to rest), on
+    top of the separation; it never clears what the separation blocks."""
+    sc = SCENARIOS[name]
+    x0, cars = random_scene(sc, np.random.default_rng(seed), k, (-10.0, 60.0))
+    got = clear_of_traffic(sc.game, x0, sc.spec.horizon, cars, substeps=5, keep=keep)
+    np.testing.assert_array_equal(got, plain_clear(sc.game, x0, sc.spec.horizon, cars, 5, keep))
+    assert np.all(got <= clear_of_traffic(sc.game, x0, sc.spec.horizon, cars, substeps=5))
+
+
+def test_the_safe_distance_blocks_closing_in_that_the_separation_allows() -> None:
+    """22 m behind a car at 10 m/s in the ego's lane at 14 m/s: holding speed for two steps and
+    changing lanes in the third keeps the game's separation (8 m) and, leaving the lane, has
+    no car to brake behind at the end; but at 2 s the 14 m between centres are short of d_min
+    (9.4 m of bumper gap plus 5 m of car): with RSS's distance it is not clear."""
+    sc = SCENARIOS["overtaking"]
+    game = sc.game
+    right, left = game.cars[0].lanes
+    x0 = np.array([0.0, right, 14.0, 300.0, left, 8.0])
+    car = [[22.0, right, 10.0, 0.0]]
+    acts = game.cars[0].actions
+    hold = next(u for u in range(acts.n) if acts.accelerations[u] == 0.0 and not acts.lane_change[u])
+    change = next(u for u in range(acts.n) if acts.accelerations[u] == 0.0 and acts.lane_change[u])
+    seq = (hold * acts.n + hold) * acts.n + change  # C order, the tables' order
+    plain = clear_of_traffic(game, x0, 3, car)
+    kept = clear_of_traffic(game, x0, 3, car, keep=SafeDistance())
+    assert plain[-1, seq] and kept[0, seq] and not kept[1, seq]
+    assert kept[-1].any() and (kept <= plain).all()
 
 
 def test_a_car_ahead_binds_and_one_behind_only_in_a_lane_moved_into() -> None:

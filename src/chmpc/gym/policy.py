@@ -47,6 +47,7 @@ from chmpc.gym.inference import BeliefUpdate, ObservationNoise, tolerant_update
 from chmpc.gym.loading import ScenarioLike, load, models_for
 from chmpc.gym.projection import Projection, project_state
 from chmpc.scenarios import Scenario
+from chmpc.scenarios.rss import SafeDistance
 from chmpc.scenarios.traffic import clear_of_traffic
 
 
@@ -138,10 +139,12 @@ class CHPolicy:
         self._started = True
         return projection
 
-    def act(self, obs: object, rng: np.random.Generator | None = None, traffic: object = None) -> int:
+    def act(self, obs: object, rng: np.random.Generator | None = None, traffic: object = None,
+            keep: SafeDistance | None = None) -> int:
         """The action at ``obs``; call once per step (``rng``: for ``options.act == "sample"``).
         ``traffic``: rows (x, y, v, a) of cars outside the game, in its frame, kept clear of
-        as predicted by :func:`chmpc.scenarios.traffic.clear_of_traffic` (driving games)."""
+        as predicted by :func:`chmpc.scenarios.traffic.clear_of_traffic` (driving games);
+        ``keep``: with them, RSS's safe distance behind each car ahead as well."""
         if not self._started:
             raise RuntimeError("call reset(obs) before act(obs)")
         projection = project_state(self.scenario, obs)
@@ -156,7 +159,7 @@ class CHPolicy:
         self._bound_memo()
         self.agent.reset(projection.state, t, belief)
         clear = None if traffic is None else clear_of_traffic(self.scenario.game, projection.state,
-                                                              self.models.spec.horizon, traffic)
+                                                              self.models.spec.horizon, traffic, keep=keep)
         action = self.agent.act(rng, clear)
         decision = self.agent.last_decision
         assert decision is not None  # act() decided

@@ -21,7 +21,12 @@ predicted car through each step:
   keeps the separation to each such car's continued prediction until it has stopped. A
   sequence that ends too fast too close behind a slower car is not clear, though the collision
   would come after the horizon (the terminal condition of :mod:`chmpc.scenarios.terminal`, for
-  these cars).
+  these cars);
+- with a :class:`~chmpc.scenarios.rss.SafeDistance` ``keep``, also RSS's safe distance: at
+  every check instant the bumper gap (centres less ``keep.length``) to each binding car ahead
+  is at least d_min for the ego's speed and acceleration then and the car's predicted speed,
+  so that a simulator's braking shield of the same distance need not brake below the plan
+  (:mod:`chmpc.scenarios.rss`).
 
 With the human independent of these predicted cars, P(safe with respect to the human and the
 traffic) = P(safe w.r.t. the human) x 1[the sequence is clear of the traffic], so the chance
@@ -38,6 +43,7 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
 from chmpc.scenarios.base import DrivingGame, Motion
+from chmpc.scenarios.rss import SafeDistance
 from chmpc.scenarios.vehicle import action_sequences
 
 #: Check instants per step of the traffic guard (0.05 s at dt = 1 s).
@@ -62,6 +68,13 @@ def ego_paths(game: DrivingGame, state: FloatArray, horizon: int, substeps: int 
     (:func:`~chmpc.scenarios.vehicle.action_sequences` order), at the instants j dt / substeps,
     j = 1..horizon * substeps: arrays (|U^1|^N, horizon * substeps), y jumping at
     ``lane_change_at`` of a changing step; and each sequence's end speed (|U^1|^N,)."""
+    x, y, _, _, v_end = ego_motion(game, state, horizon, substeps)
+    return x, y, v_end
+
+
+def ego_motion(game: DrivingGame, state: FloatArray, horizon: int, substeps: int = SUBSTEPS
+               ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`ego_paths` with the speed and the acceleration at each instant: (x, y, v, a, v_end)."""
     car = game.cars[0]
     s = np.asarray(state, dtype=np.float64).reshape(-1)
     seqs = action_sequences(car.actions.n, horizon)
@@ -70,16 +83,19 @@ def ego_paths(game: DrivingGame, state: FloatArray, horizon: int, substeps: int 
     v = np.full(len(seqs), s[2])
     frac = np.arange(1, substeps + 1) / substeps
     at = float(game.safety.lane_change_at)
-    xs, ys = [], []
+    xs, ys, vs, accs = [], [], [], []
     for tau in range(horizon):
         m = Motion.of(car, y, v, seqs[:, tau])
         d = car.dt * frac[None, :]
         xs.append(x[:, None] + v[:, None] * d + 0.5 * m.a[:, None] * d * d)
         ys.append(np.where(frac[None, :] >= at, m.y_new[:, None], y[:, None]))
+        vs.append(v[:, None] + m.a[:, None] * d)
+        accs.append(np.repeat(m.a[:, None], substeps, axis=1))
         x = x + v * car.dt + 0.5 * m.a * car.dt * car.dt
         v = v + m.a * car.dt
         y = m.y_new
-    return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1), v
+    return (np.concatenate(xs, axis=1), np.concatenate(ys, axis=1), np.concatenate(vs, axis=1),
+            np.concatenate(accs, axis=1), v)
 
 
 def predicted_x(traffic: FloatArray, times: FloatArray) -> FloatArray:
@@ -90,6 +106,12 @@ def predicted_x(traffic: FloatArray, times: FloatArray) -> FloatArray:
     t_stop = np.where(braking, v / np.where(braking, -a, 1.0), np.inf)
     tc = np.minimum(t, t_stop)
     return x + v * tc + 0.5 * a * tc * tc
+
+
+def predicted_v(traffic: FloatArray, times: FloatArray) -> FloatArray:
+    """Each car's speed at ``times`` [s] holding its acceleration, stopped at 0: (k, T)."""
+    v, a = traffic[:, 2:3], traffic[:, 3:4]
+    return np.maximum(v + a * times[None, :], 0.0)
 
 
 def lanes_occupied(game: DrivingGame, y: FloatArray) -> BoolArray:
@@ -108,16 +130,17 @@ def lanes_occupied(game: DrivingGame, y: FloatArray) -> BoolArray:
 
 
 def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic: object,
-                     substeps: int = SUBSTEPS) -> BoolArray:
+                     substeps: int = SUBSTEPS, keep: SafeDistance | None = None) -> BoolArray:
     """clear[k - 1, s]: the ego's sequence s keeps clear of every car of ``traffic`` through
-    step k (module docstring): a (horizon, |U^1|^N) bool array, cumulative in k."""
+    step k (module docstring; with ``keep``, at RSS's safe distance behind each car ahead):
+    a (horizon, |U^1|^N) bool array, cumulative in k."""
     if not isinstance(game, DrivingGame):
         raise ConfigError("traffic", f"needs a driving game, got {type(game).__name__}")
     rows = traffic_rows(traffic)
     s0 = np.asarray(state, dtype=np.float64).reshape(-1)
     if len(rows) == 0:
         return np.ones((horizon, game.cars[0].actions.n ** horizon), dtype=np.bool_)
-    ex, ey, v_end = ego_paths(game, s0, horizon, substeps)
+    ex, ey, ev, ea, v_end = ego_motion(game, s0, horizon, substeps)
     times = game.cars[0].dt * np.arange(1, horizon * substeps + 1) / substeps
     cx = predicted_x(rows, times)                                       # (k, T)
     ego_lanes = lanes_occupied(game, ey)                                 # (S, T, L)
@@ -128,6 +151,10 @@ def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic
     binds = np.where(starts_ahead, shared.any(axis=-1), (shared & ~start_lanes).any(axis=-1))
     close = np.abs(cx[None, :, :] - ex[:, None, :]) < float(game.separation)  # (S, k, T)
     hit = binds & close
+    if keep is not None:
+        gap = cx[None, :, :] - ex[:, None, :] - keep.length                  # (S, k, T)
+        short = gap < keep.safe_distance(ev[:, None, :], predicted_v(rows, times)[None, :, :], ea[:, None, :])
+        hit |= binds & (cx[None, :, :] >= ex[:, None, :]) & short
     bad = hit.any(axis=1).reshape(len(ex), horizon, substeps).any(axis=2)  # (S, N): within step k
     bad[:, -1] |= ~can_brake_behind(game, rows, ex[:, -1], v_end, binds[:, :, -1], times[-1], substeps)
     return ~np.cumsum(bad, axis=1).astype(np.bool_).T
@@ -158,5 +185,5 @@ def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, 
     return ~(ahead[:, :, None] & close).any(axis=(1, 2))
 
 
-__all__ = ("SUBSTEPS", "can_brake_behind", "clear_of_traffic", "ego_paths", "lanes_occupied", "predicted_x",
-           "traffic_rows")
+__all__ = ("SUBSTEPS", "can_brake_behind", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
+           "predicted_v", "predicted_x", "traffic_rows")

@@ -22,6 +22,9 @@ What the adapter does, one module each:
   which highway-env's Euler frames end each period at the model's v + a T and v T + a T^2 / 2
   (a constant a moves only v T + 0.467 a T^2 at 15 Hz), and a lane change as highway-env's
   gradual one;
+- :mod:`~chmpc.adapters.highway_env.shield`: the **braking shield** under the plan: at every
+  frame RSS's safe distance (:mod:`chmpc.scenarios.rss`) to the car ahead, braking where the
+  plan would leave it short (the CH ego's guarded plan keeps the same distance);
 - :mod:`~chmpc.adapters.highway_env.configs`: the chmpc tables the controller runs on there
   (lane width 4 m, speed bounds, road extents, ``lane_change_at = 0.5`` for highway-env's
   gradual lane change, the merge section's end before the ramp's obstacle), each measured or

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chmpc.adapters.highway_env.episode import EGOS, HighwayEpisode, make_policy, run_episode
+from chmpc.scenarios.rss import SafeDistance
 from chmpc.core.errors import ConfigError
 from chmpc.gym import CHPolicy
 
@@ -25,10 +26,12 @@ PERIOD = 1.0
 
 def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EGOS, density: str = "one",
                  progress: Callable[[HighwayEpisode], None] | None = None,
-                 policy: CHPolicy | None = None, traffic_guard: bool = True) -> list[HighwayEpisode]:
+                 policy: CHPolicy | None = None, traffic_guard: bool = True,
+                 shield: SafeDistance | None = SafeDistance()) -> list[HighwayEpisode]:
     """Every ego of ``egos`` on every seed (seed-major), ``progress`` called after each episode;
     ``policy``: the CH controller (:func:`make_policy` by default; another to try other tables);
-    ``traffic_guard``: the CH ego's guard against the cars the game does not model."""
+    ``traffic_guard``: the CH ego's guard against the cars the game does not model; ``shield``:
+    its braking shield (None: the plan alone)."""
     unknown = [e for e in egos if e not in EGOS]
     if unknown:
         raise ConfigError("egos", f"must be among {list(EGOS)}, got {unknown}")
@@ -38,7 +41,7 @@ def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EG
     for seed in seeds:
         for ego in egos:
             ep = run_episode(scenario, ego, int(seed), density=density, policy=policy if ego == "ch" else None,
-                             traffic_guard=traffic_guard)
+                             traffic_guard=traffic_guard, shield=shield)
             episodes.append(ep)
             if progress is not None:
                 progress(ep)
@@ -49,7 +52,8 @@ def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EG
 class EgoSummary:
     """One ego's campaign: counts over episodes, times over completed episodes, gaps over
     all, decision times over every decision (seconds; wall clock and CPU, and how many took
-    longer than the 1 s policy period on the wall clock)."""
+    longer than the 1 s policy period on the wall clock); ``shielded``: episodes in which the
+    braking shield braked at some frame, ``shield_frames`` those frames in all."""
 
     ego: str
     episodes: int
@@ -72,6 +76,8 @@ class EgoSummary:
     over_period: int
     cpu_over_period: int
     decisions: int
+    shielded: int
+    shield_frames: int
 
 
 def summarize(episodes: list[HighwayEpisode], ego: str) -> EgoSummary:
@@ -90,13 +96,14 @@ def summarize(episodes: list[HighwayEpisode], ego: str) -> EgoSummary:
                       len(done), float(np.median(done)) if done else None, float(gaps.min()), float(np.median(gaps)),
                       float(np.median(times)), float(np.percentile(times, 99)), float(times.max()),
                       float(np.median(cpu)), float(np.percentile(cpu, 99)), float(cpu.max()),
-                      int(np.sum(times > PERIOD)), int(np.sum(cpu > PERIOD)), sum(len(e.decision_times) for e in mine))
+                      int(np.sum(times > PERIOD)), int(np.sum(cpu > PERIOD)), sum(len(e.decision_times) for e in mine),
+                      sum(e.shield_frames > 0 for e in mine), sum(e.shield_frames for e in mine))
 
 
 TABLE_HEADER = ("| ego | episodes | collisions (human / other car / obstacle) | outside chmpc's Omega | completed | "
                 "time to complete, median [s] | closest gap min / median [m] | decision wall median / p99 / max [ms] "
-                "| decision CPU median / p99 / max [ms] | decisions over 1 s (wall / CPU) |\n"
-                "|---|---|---|---|---|---|---|---|---|---|")
+                "| decision CPU median / p99 / max [ms] | decisions over 1 s (wall / CPU) | shield braked: episodes (frames) |\n"
+                "|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 def table_row(s: EgoSummary) -> str:
@@ -108,4 +115,4 @@ def table_row(s: EgoSummary) -> str:
     over = f"{s.over_period} / {s.cpu_over_period} of {s.decisions}" if ch else "-"
     return (f"| {s.ego} | {s.episodes} | {s.collisions} ({s.with_human} / {s.with_other} / {s.with_obstacle}) | "
             f"{s.outside_omega} | {s.completed} | {ttc} | {s.closest_gap_min:.2f} / {s.closest_gap_median:.2f} | "
-            f"{wall} | {cpu} | {over} |")
+            f"{wall} | {cpu} | {over} | {s.shielded} ({s.shield_frames}) |")

@@ -27,6 +27,10 @@ displacement v T + a T^2 / 2 (:func:`step_profile`; at 15 Hz, alpha = 1.1875 and
 each period exactly where the model puts it (the tests hold it to 1e-9 m). One limit: the car
 brakes to a stop and no further (a_j is raised to -v / dt when it would reverse), where a real
 state between the lattice speeds may ask for more braking than there is speed.
+
+With a :class:`~chmpc.scenarios.rss.SafeDistance` set (``vehicle.shield``, the braking shield), a
+frame whose planned acceleration would leave the car ahead closer than RSS's safe distance
+brakes instead (:mod:`chmpc.adapters.highway_env.shield`); the CH ego runs with it by default.
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.graphics import VehicleGraphics
 from highway_env.vehicle.kinematics import Vehicle
 
+from chmpc.adapters.highway_env.shield import fronts_of
+from chmpc.scenarios.rss import SafeDistance
 from chmpc.core.errors import ConfigError
 
 
@@ -84,6 +90,8 @@ class CommandedVehicle(ControlledVehicle):
         self.frame = 0                 # frames since the command
         self.frame_dt = 0.0            # dt of a frame [s]; 0 until the first command
         self.lane_change_refused = 0   # lane changes asked where highway-env has no reachable side lane
+        self.shield: SafeDistance | None = None  # the braking shield (:mod:`.shield`); None: the plan only
+        self.shield_frames = 0         # frames the shield braked instead of the plan
 
     def command(self, acceleration: float, change_lane: bool, frames: int, frame_dt: float) -> None:
         """Hold ``acceleration`` for the next ``frames`` frames of ``frame_dt`` s; with
@@ -92,6 +100,8 @@ class CommandedVehicle(ControlledVehicle):
         self.profile = step_profile(frames)
         self.frame = 0
         self.frame_dt = float(frame_dt)
+        if self.shield is not None and abs(self.frame_dt - self.shield.frame_dt) > 1e-12:
+            raise ConfigError("shield", f"frame_dt {self.shield.frame_dt} s is not the simulation's frame {self.frame_dt} s")
         if change_lane:
             side = [i for i in self.road.network.side_lanes(self.target_lane_index)
                     if self.road.network.get_lane(i).is_reachable_from(self.position)]
@@ -101,9 +111,13 @@ class CommandedVehicle(ControlledVehicle):
                 self.lane_change_refused += 1
 
     def frame_acceleration(self) -> float:
-        """a_j of the current frame, raised so the car stops rather than reverses."""
+        """a_j of the current frame, or the shield's braking where the car ahead is closer than
+        its safe distance, raised so the car stops rather than reverses."""
         alpha, beta = self.profile
         a = self.commanded * (alpha + beta * self.frame)
+        if self.shield is not None and self.frame_dt > 0.0:
+            a, braked = self.shield.frame_acceleration(a, self.speed, fronts_of(self))
+            self.shield_frames += int(braked)
         if self.frame_dt > 0.0:
             a = max(a, -self.speed / self.frame_dt)
         return a

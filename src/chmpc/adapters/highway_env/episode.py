@@ -34,6 +34,7 @@ from chmpc.adapters.highway_env.configs import OVERRIDES
 from chmpc.adapters.highway_env.envs import make_env
 from chmpc.adapters.highway_env.geometry import rectangles_gap
 from chmpc.adapters.highway_env.mapping import MAPPINGS, MappedState, Mapping
+from chmpc.scenarios.rss import SafeDistance
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.gym import CHPolicy, project_state
@@ -62,11 +63,14 @@ def make_policy(scenario: str, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
 class CHDriver:
     """The CH controller behind the mapping: a mapped state in, a command row out; with
     ``traffic_guard`` the cars the game does not model are kept clear of as predicted
-    (:func:`chmpc.scenarios.traffic.clear_of_traffic`)."""
+    (:func:`chmpc.scenarios.traffic.clear_of_traffic`); ``shield``: the braking shield under
+    the plan (:mod:`chmpc.adapters.highway_env.shield`; None: the plan alone), whose safe
+    distance the guarded plan also keeps behind every car ahead, the human included."""
 
-    def __init__(self, policy: CHPolicy, traffic_guard: bool = True) -> None:
+    def __init__(self, policy: CHPolicy, traffic_guard: bool = True, shield: SafeDistance | None = SafeDistance()) -> None:
         self.policy = policy
         self.traffic_guard = traffic_guard
+        self.shield = shield
 
     def start(self, mapped: MappedState) -> None:
         self.policy.reset(mapped.row)
@@ -74,13 +78,24 @@ class CHDriver:
     def act(self, mapped: MappedState) -> FloatArray:
         if mapped.new_human:  # another driver: a fresh belief
             self.policy.reset(mapped.row)
-        action = self.policy.act(mapped.row, traffic=mapped.traffic if self.traffic_guard else None)
+        action = self.policy.act(mapped.row, traffic=self.guarded(mapped), keep=self.shield if self.traffic_guard else None)
         a, change = self.policy.command(action)
         return np.array([a, 1.0 if change else 0.0])
 
+    def guarded(self, mapped: MappedState) -> FloatArray | None:
+        """The guard's rows: the traffic, and with the shield the human in the ego's lanes too
+        (the plan keeps the shield's safe distance behind it, which the game's safe set does not ask)."""
+        if not self.traffic_guard:
+            return None
+        if self.shield is None or mapped.human_row is None:
+            return mapped.traffic
+        return np.vstack([mapped.traffic, mapped.human_row[None, :]])
+
 
 class ConstantDriver:
-    """a = 0, no lane change."""
+    """a = 0, no lane change (no shield: the baseline as it is)."""
+
+    shield = None
 
     def start(self, mapped: MappedState) -> None:
         return None
@@ -91,6 +106,8 @@ class ConstantDriver:
 
 class IDMDriver:
     """highway-env's IDM ego decides by itself; the action is ignored."""
+
+    shield = None
 
     def start(self, mapped: MappedState) -> None:
         return None
@@ -169,6 +186,7 @@ class HighwayEpisode:
     work, what the decision itself cost); ``position_error`` / ``speed_error``: the largest
     projection errors; ``lane_changes_refused``: lane changes the ego was commanded where
     highway-env has no reachable neighbouring lane (the ramp before its section);
+    ``shield_frames``: simulation frames the braking shield braked instead of the plan;
     ``rows``: the mapped rows at the decision instants (and the last state).
     """
 
@@ -191,6 +209,7 @@ class HighwayEpisode:
     position_error: float
     speed_error: float
     lane_changes_refused: int
+    shield_frames: int
     rows: tuple[tuple[float, ...], ...] = field(repr=False)
     actions: tuple[tuple[float, ...], ...] = field(repr=False)
 
@@ -218,16 +237,17 @@ _SCENARIOS: dict[str, Scenario] = {}
 
 def run_episode(scenario: str, ego: str, seed: int, density: str = "one", policy: CHPolicy | None = None,
                 render_mode: str | None = None, frames: list | None = None,
-                traffic_guard: bool = True) -> HighwayEpisode:
+                traffic_guard: bool = True, shield: SafeDistance | None = SafeDistance()) -> HighwayEpisode:
     """One seeded episode of ``scenario`` with ``ego`` (:data:`EGOS`) at ``density``
     (:data:`~chmpc.adapters.highway_env.envs.DENSITIES`). ``policy``: the CH controller to
     reuse (its memo carries over between episodes; :func:`make_policy` by default);
     ``frames``: a list to append an ``env.render()`` image to at the start and after every
     simulation frame (with ``render_mode="rgb_array"``: highway-env's own renderer);
-    ``traffic_guard``: the CH ego keeps clear of the cars the game does not model (:class:`CHDriver`)."""
+    ``traffic_guard``: the CH ego keeps clear of the cars the game does not model; ``shield``: the CH
+    ego's braking shield (:class:`CHDriver`; the baselines run without)."""
     if ego not in EGOS:
         raise ConfigError("ego", f"must be one of {list(EGOS)}, got {ego!r}")
-    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario), traffic_guard), "idm": IDMDriver,
+    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario), traffic_guard, shield), "idm": IDMDriver,
                "constant": ConstantDriver}
     driver = drivers[ego]()
     sc = driver.policy.scenario if ego == "ch" else adapter_scenario(scenario)
@@ -243,6 +263,8 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
     """Run ``driver`` in ``env`` from ``reset(seed=seed)`` to the episode's end (module docstring)."""
     scenario = sc.name
     env.reset(seed=seed)
+    if driver.shield is not None:
+        env.vehicle.shield = driver.shield
     mapping: Mapping = MAPPINGS[scenario](sc)
     watch = FrameWatch(env.vehicle, render=env.render if frames is not None else None,
                        frames=frames if frames is not None else [])
@@ -282,4 +304,5 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
                           done_at is not None and not env.vehicle.crashed, done_at, float(watch.closest_gap),
                           unsafe, bool(humans) if scenario == "intersection" else True, len(humans),
                           tuple(times), tuple(cpu), pos_err, speed_err,
-                          int(getattr(env.vehicle, "lane_change_refused", 0)), tuple(rows), tuple(actions))
+                          int(getattr(env.vehicle, "lane_change_refused", 0)),
+                          int(getattr(env.vehicle, "shield_frames", 0)), tuple(rows), tuple(actions))

@@ -61,12 +61,16 @@ class MappedState:
     the human (None: none, a phantom), whether it is another driver than at the last
     mapping (the first mapping of an episode is not), and the ``traffic``: rows (x, y, v, a)
     in the game's frame of the other cars the game does not model, for the traffic guard
-    (:func:`chmpc.scenarios.traffic.clear_of_traffic`; empty when there are none)."""
+    (:func:`chmpc.scenarios.traffic.clear_of_traffic`; empty when there are none);
+    ``human_row``: the human as such a row (x, y, v, a) where it drives in the ego's lanes (the
+    highway, the merge; None at the intersection, where it crosses), for the guard's safe
+    distance behind it."""
 
     row: FloatArray
     human: Any
     new_human: bool
     traffic: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    human_row: FloatArray | None = None
 
 
 def acceleration(vehicle: Any) -> float:
@@ -214,7 +218,9 @@ class LaneMapping(Mapping):
                              and abs(float(v.position[0] - self.ego.position[0])) < TRAFFIC_RANGE])
 
     def map(self, env: Any) -> MappedState:
-        return MappedState(self.row(), self.human, False, self.traffic(env))
+        row = self.row()
+        return MappedState(row, self.human, False, self.traffic(env),
+                           traffic_rows([(row[3], row[4], row[5], acceleration(self.human))])[0])
 
 
 class OvertakingMapping(LaneMapping):

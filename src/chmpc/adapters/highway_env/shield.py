@@ -1,0 +1,48 @@
+"""The braking shield: at every simulation frame, the ego keeps a safe distance to the car ahead.
+
+The CH plan is made once a period (1 s) against the one car the game models, with the other
+cars predicted at constant acceleration (the traffic guard, which with a
+:class:`~chmpc.scenarios.rss.SafeDistance` also keeps RSS's safe distance to each car ahead
+over the plan). In dense traffic the cars ahead do what no one-second plan foresees: they
+brake behind their own leaders and MOBIL moves them into the ego's lane. Below the plan, the
+commanded vehicle checks at every frame (15 Hz) RSS's safe distance
+(:mod:`chmpc.scenarios.rss`, written for highway-env's position-first Euler frames) to the car
+ahead; where the frame's planned acceleration would leave it short, the frame brakes at
+``ego_brake`` instead (RSS's proper response) and the override is counted
+(``CommandedVehicle.shield_frames``). From a safe distance, a car ahead that brakes no harder
+than ``front_brake`` (highway-env's IDM cars brake at most ``ACC_MAX`` = 6 m/s^2) is then
+never hit (``tests/highway/test_hw_shield.py``: in plain Euler frames, and in real highway-env
+episodes where a driver that only accelerates crashes without the shield and not with it).
+
+The car ahead is the one highway-env's IDM cars look at: ``road.neighbour_vehicles`` on the
+ego's lane, and on its target lane as well during a lane change; static obstacles (the ramp's
+end) count as cars at rest. A car that cuts in closer than d_min, or one crossing the ego's
+path, is beyond what the shield can promise: it brakes then, as hard as it may.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def fronts_of(vehicle: Any) -> list[tuple[float, float]]:
+    """(bumper gap [m], speed along the lane [m/s]) of the car ahead of ``vehicle`` on its lane and,
+    while it changes lanes, on its target lane: as highway-env's IDM cars see them."""
+    road = vehicle.road
+    lanes = [vehicle.lane_index]
+    if vehicle.target_lane_index != vehicle.lane_index:
+        lanes.append(vehicle.target_lane_index)
+    out = []
+    for index in lanes:
+        front, _ = road.neighbour_vehicles(vehicle, index)
+        if front is None:
+            continue
+        lane = road.network.get_lane(index)
+        centre = lane.local_coordinates(front.position)[0] - lane.local_coordinates(vehicle.position)[0]
+        gap = centre - (vehicle.LENGTH + front.LENGTH) / 2
+        heading = lane.heading_at(lane.local_coordinates(front.position)[0])
+        speed = float(np.asarray(front.velocity) @ np.array([np.cos(heading), np.sin(heading)]))
+        out.append((float(gap), speed))
+    return out
