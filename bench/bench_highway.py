@@ -45,8 +45,7 @@ from chmpc.adapters.highway_env.campaign import (  # noqa: E402
 )
 from chmpc.adapters.highway_env.control import CommandedVehicle  # noqa: E402
 from chmpc.adapters.highway_env.envs import DENSITIES  # noqa: E402
-from chmpc.adapters.highway_env.episode import MEMO_LIMIT, make_policy  # noqa: E402
-from chmpc.scenarios.rss import SafeDistance  # noqa: E402
+from chmpc.adapters.highway_env.episode import MEMO_LIMIT, Safeguards, make_policy  # noqa: E402
 from chmpc.gym import CHPolicy  # noqa: E402
 
 CSV_FIELDS = ("scenario", "density", "ego", "seed", "steps", "crashed", "crash_with", "crash_kind", "completed",
@@ -75,18 +74,17 @@ def memo_limit_arg(text: str) -> int | None:
 
 def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv.DictWriter | None,
              egos: tuple[str, ...], lane_change_at: float | None, memo_limit: int | None = MEMO_LIMIT,
-             traffic_guard: bool = True, shield: bool = True) -> None:
+             safeguards: Safeguards = Safeguards()) -> None:
     started = time.perf_counter()
     policy = policy_for(scenario, lane_change_at, memo_limit) if "ch" in egos else None
     eps = run_campaign(scenario, range(seed0, seed0 + episodes), egos=egos, density=density, policy=policy,
-                       traffic_guard=traffic_guard, shield=SafeDistance() if shield else None,
+                       safeguards=safeguards,
                        progress=lambda e: print(f"  {e.ego:8s} seed {e.seed:4d}: {'CRASH ' + str(e.crash_with) if e.crashed else 'ok'}",
                                                 file=sys.stderr) if e.crashed and e.ego == "ch" else None)
     wall = time.perf_counter() - started
     extra = "" if lane_change_at is None else f", lane_change_at = {lane_change_at}"
     extra += "" if memo_limit == MEMO_LIMIT else f", memo_limit = {memo_limit}"
-    extra += "" if traffic_guard else ", no traffic guard"
-    extra += "" if shield else ", no braking shield"
+    extra += "" if safeguards == Safeguards() else f", {safeguards}"
     print(f"\n### {scenario}, density {density}{extra}: seeds {seed0}..{seed0 + episodes - 1} ({wall:.0f} s)\n")
     print(TABLE_HEADER)
     for ego in egos:
@@ -111,11 +109,10 @@ def campaign(scenario: str, density: str, episodes: int, seed0: int, writer: csv
                              "over_period_cpu": int(np.sum(cpu > 1.0))})
 
 
-def replay(spec: str, density: str, lane_change_at: float | None, traffic_guard: bool = True,
-           shield: bool = True) -> None:
+def replay(spec: str, density: str, lane_change_at: float | None, safeguards: Safeguards = Safeguards()) -> None:
     scenario, ego, seed = spec.split(":")
     ep = run_episode(scenario, ego, int(seed), density=density, policy=policy_for(scenario, lane_change_at),
-                     traffic_guard=traffic_guard, shield=SafeDistance() if shield else None)
+                     safeguards=safeguards)
     print("step | mapped row (x1, y1, v1, x2, y2, v2) | action (a, change lane)")
     for i, row in enumerate(ep.rows):
         act = ep.actions[i] if i < len(ep.actions) else ""
@@ -196,7 +193,9 @@ def main() -> None:
     ap.add_argument("--no-traffic-guard", action="store_true",
                     help="the CH ego ignores the cars the game does not model (as before the guard)")
     ap.add_argument("--no-shield", action="store_true",
-                    help="the CH ego without the braking shield under its plan (as before the shield)")
+                    help="the CH ego without the braking shield under its plan and without its distance in the guard")
+    ap.add_argument("--no-guard-human", action="store_true",
+                    help="the traffic guard leaves the human to the game's prediction alone")
     ap.add_argument("--replay", help="SCENARIO:EGO:SEED, one episode printed step by step")
     ap.add_argument("--lane-change", action="store_true")
     ap.add_argument("--merge-end", action="store_true")
@@ -205,13 +204,16 @@ def main() -> None:
     ap.add_argument("--gif-every", type=int, default=1, help="keep every n-th simulation frame")
     ap.add_argument("--gif-scale", type=float, default=1.0)
     args = ap.parse_args()
+    guard = not args.no_traffic_guard
+    safeguards = Safeguards(traffic_guard=guard, shield=None if args.no_shield else Safeguards().shield,
+                            guard_human=guard and not args.no_guard_human)
     print(f"python {platform.python_version()} on {platform.machine()}, {platform.node()}", file=sys.stderr)
     if args.lane_change:
         return lane_change()
     if args.merge_end:
         return merge_end()
     if args.replay:
-        return replay(args.replay, args.density, args.lane_change_at, not args.no_traffic_guard, not args.no_shield)
+        return replay(args.replay, args.density, args.lane_change_at, safeguards)
     if args.gif:
         return gif(args.gif, args.density, args.gif_out, args.gif_every, args.gif_scale)
     scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
@@ -224,7 +226,7 @@ def main() -> None:
             if args.density not in DENSITIES[sc]:
                 raise SystemExit(f"--density must be one of {sorted(DENSITIES[sc])} for {sc}")
             campaign(sc, args.density, args.episodes, args.seed0, writer, tuple(args.egos.split(",")), args.lane_change_at,
-                     args.memo_limit, not args.no_traffic_guard, not args.no_shield)
+                     args.memo_limit, safeguards)
     finally:
         if handle:
             handle.close()

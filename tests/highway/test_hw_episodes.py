@@ -12,7 +12,7 @@ pytest.importorskip("highway_env")
 
 from chmpc.adapters.highway_env import ENV_IDS, OVERRIDES, make_policy, run_episode  # noqa: E402
 from chmpc.adapters.highway_env.campaign import run_campaign, summarize, table_row  # noqa: E402
-from chmpc.adapters.highway_env.episode import adapter_scenario  # noqa: E402
+from chmpc.adapters.highway_env.episode import Safeguards, adapter_scenario  # noqa: E402
 from chmpc.core.errors import ConfigError  # noqa: E402
 from chmpc.gym import CHPolicy  # noqa: E402
 from chmpc.gym.inference import MODES  # noqa: E402
@@ -35,23 +35,27 @@ def test_a_seeded_ch_episode_runs_end_to_end(scenario):
 
 
 def test_in_traffic_the_ch_ego_decides_clear_of_the_cars_outside_the_game():
-    """The traffic guard: each decision in dense traffic gets the other cars' rows and, with
-    the shield, the human's row last and the shield's safe distance (and says which sequences
+    """The traffic guard: each decision in dense traffic gets the other cars' rows, the human's
+    last while it is ahead of the ego, and the shield's safe distance (and says which sequences
     kept clear of them); without the guard it gets none."""
     for guard in (True, False):
-        policy = make_policy("merging")
+        policy = make_policy("overtaking")
         seen = []
         act = policy.act
 
-        def watch(obs, rng=None, traffic=None, keep=None):  # noqa: ANN001, ANN202
+        def watch(obs, rng=None, traffic=None, keep=None, crossing=None):  # noqa: ANN001, ANN202
             seen.append((obs, traffic, keep))
-            return act(obs, rng, traffic, keep)
+            return act(obs, rng, traffic, keep, crossing)
         policy.act = watch
-        ep = run_episode("merging", "ch", seed=0, density="traffic", policy=policy, traffic_guard=guard)
+        safeguards = Safeguards() if guard else Safeguards(traffic_guard=False, guard_human=False)
+        ep = run_episode("overtaking", "ch", seed=0, density="traffic", policy=policy, safeguards=safeguards)
         assert len(seen) == ep.steps >= 2
         if guard:
             assert all(t is not None and t.shape[1] == 4 for _, t, _ in seen) and any(len(t) > 1 for _, t, _ in seen)
-            assert all(np.array_equal(t[-1, :3], np.maximum(obs[3:6], [-np.inf, -np.inf, 0.0])) for obs, t, _ in seen)
+            human_last = [len(t) > 0 and np.array_equal(t[-1, :3], np.maximum(obs[3:6], [-np.inf, -np.inf, 0.0]))
+                          for obs, t, _ in seen]
+            assert human_last == [bool(obs[3] >= obs[0]) for obs, _, _ in seen]  # the human while it is ahead
+            assert any(human_last)
             assert all(k == SafeDistance() for _, _, k in seen)
             assert policy.last.clear is not None and policy.last.as_info()["clear_sequences"] >= 1
         else:

@@ -16,7 +16,7 @@ from highway_env.road.lane import CircularLane, StraightLane  # noqa: E402
 from chmpc.adapters.highway_env import MAPPINGS, make_env  # noqa: E402
 from chmpc.adapters.highway_env.configs import MERGE_X_OFFSET  # noqa: E402
 from chmpc.adapters.highway_env.episode import adapter_scenario  # noqa: E402
-from chmpc.adapters.highway_env.geometry import RoutePath, crossing, rectangles_gap  # noqa: E402
+from chmpc.adapters.highway_env.geometry import RoutePath, crossing, joining, rectangles_gap  # noqa: E402
 
 TURN = [StraightLane([0.0, 0.0], [20.0, 0.0]), CircularLane([20.0, 10.0], 10.0, -np.pi / 2, 0.0),
         StraightLane([30.0, 10.0], [30.0, 40.0])]
@@ -47,6 +47,20 @@ def test_crossings_are_found_where_they_are_and_joins_are_not_crossings():
     assert crossing(east, joining) is None  # meets at 0.6 degrees and runs on in the same lane
     parallel = RoutePath.from_lanes([StraightLane([-50.0, 7.0], [50.0, 7.0])])
     assert crossing(east, parallel) is None
+
+
+def test_a_turn_into_the_same_lane_joins_where_it_runs_on_and_a_crossing_or_the_same_road_does_not():
+    east = RoutePath.from_lanes([StraightLane([-50.0, 0.0], [50.0, 0.0])])
+    turn_in = RoutePath.from_lanes([StraightLane([10.0, -40.0], [10.0, -10.0]),
+                                    CircularLane([20.0, -10.0], 10.0, np.pi, np.pi / 2, clockwise=False),
+                                    StraightLane([20.0, 0.0], [50.0, 0.0])])
+    s_east, s_turn = joining(east, turn_in)
+    theta = np.arccos(1.0 - 0.25 / 10.0)  # the arc's last 0.25 m off the road: the join begins there
+    assert s_east == pytest.approx(70.0 - 10.0 * np.sin(theta), abs=0.5)
+    assert s_turn == pytest.approx(30.0 + 10.0 * (np.pi / 2 - theta), abs=0.5)
+    assert joining(east, RoutePath.from_lanes([StraightLane([-20.0, 0.0], [50.0, 0.0])])) is None  # the same road
+    assert joining(east, RoutePath.from_lanes([StraightLane([2.0, -50.0], [2.0, 50.0])])) is None  # it crosses
+    assert joining(east, RoutePath.from_lanes([StraightLane([50.0, 0.5], [-50.0, 0.5])])) is None  # the other way
 
 
 def test_rectangle_gaps():
@@ -177,6 +191,35 @@ def test_traffic_rows_are_the_other_cars_in_the_games_frame():
     row = mapping.map(env).row
     assert traffic.shape == (1, 4) and traffic[0, 0] == pytest.approx(row[0] + 20.0, abs=1e-6)
     assert traffic[0, 1] == row[1] and traffic[0, 2] == 3.0
+
+
+def test_at_the_intersection_turning_cars_are_virtual_traffic_and_crossing_cars_crossing_rows():
+    """Seed 0 of the default traffic: a car turning into the ego's exit lane is, before it
+    joins, a traffic row where it would be on the ego's path at its distance from the join; the
+    cars whose routes cross the ego's are crossing rows at their crossing's x (never the human,
+    which is the game's own car, and whose row the mapping gives apart)."""
+    sc = adapter_scenario("intersection")
+    env = make_env("intersection", density="default")
+    env.reset(seed=0)
+    mapping = MAPPINGS["intersection"](sc)
+    mapped = mapping.reset(env)
+    ego = env.vehicle
+    s_e, _ = mapping.ego_path.locate(ego.position)
+    joiners = [v for v in env.road.vehicles if v is not ego and mapping.join(v) is not None]
+    assert len(joiners) == 1
+    for v in joiners:
+        s_join_ego, s_join_car = mapping.join(v)
+        s_car, _ = mapping.paths[id(v)].locate(v.position)
+        assert s_car < s_join_car  # not yet joined
+        x = mapped.row[0] + (s_join_ego - s_e) - (s_join_car - s_car)
+        assert any(r[0] == pytest.approx(x) and r[2] == pytest.approx(v.speed) for r in mapped.traffic)
+    crossers = [v for v in env.road.vehicles if v is not ego and v is not mapping.human and mapping.conflict(v) is not None
+                and mapping.offsets(v)[2] < sc.game.separation and mapping.offsets(v)[0] < sc.game.separation]
+    assert len(mapped.crossing) == len(crossers) == 3
+    for v, (x, y, speed, _) in zip(crossers, mapped.crossing):
+        ego_past, _, past, lat = mapping.offsets(v)
+        assert x == pytest.approx(mapped.row[0] - ego_past - lat) and y == pytest.approx(past) and speed == v.speed
+    assert mapped.human_crosses and mapped.human_row.tolist()[:3] == pytest.approx(mapped.row[3:6].tolist())
 
 
 def test_traffic_rows_take_highway_envs_slightly_negative_stopping_speeds_as_zero():

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("highway_env")
 
-from chmpc.adapters.highway_env.episode import adapter_scenario, drive  # noqa: E402
+from chmpc.adapters.highway_env.episode import Safeguards, adapter_scenario, drive  # noqa: E402
 from chmpc.adapters.highway_env.envs import make_env  # noqa: E402
 from chmpc.core.errors import ConfigError  # noqa: E402
 from chmpc.scenarios.rss import SafeDistance  # noqa: E402
@@ -54,3 +54,11 @@ def test_a_shield_of_another_frame_is_refused():
     finally:
         env.close()
     assert err.value.field == "shield"
+
+
+@pytest.mark.parametrize("kwargs, field", [({"traffic_guard": 1}, "traffic_guard"), ({"shield": 6.0}, "shield"),
+                                           ({"traffic_guard": False}, "guard_human")])
+def test_bad_safeguards_are_refused_by_field(kwargs, field):
+    with pytest.raises(ConfigError) as err:
+        Safeguards(**kwargs)
+    assert err.value.field == field

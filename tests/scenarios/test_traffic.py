@@ -5,6 +5,9 @@
   random states and cars (hypothesis);
 - what the rule means on the road: a car ahead binds, one behind only in a lane moved into;
 - past the horizon the ego must be able to brake behind the cars then ahead of it;
+- the crossing check is a plain loop of its rule too (the plane's distance through the
+  horizon, then braking for ``after`` s), and at the intersection it holds the ego back from a
+  crossing car that reaches the conflict point with it;
 - decide(clear=) is decide on the tables' safety times the table: all-clear changes nothing,
   a blocked road leaves the hardest braking.
 """
@@ -24,7 +27,7 @@ from chmpc.engine.levelk import LevelKModels
 from chmpc.scenarios import PAPER_SCENARIOS, load_scenario
 from chmpc.scenarios.rss import SafeDistance
 from chmpc.scenarios.starts import sample_start
-from chmpc.scenarios.traffic import clear_of_traffic, ego_paths, lanes_occupied
+from chmpc.scenarios.traffic import clear_of_crossing, clear_of_traffic, ego_paths, lanes_occupied
 
 SCENARIOS = {name: load_scenario(name) for name in PAPER_SCENARIOS}
 
@@ -189,6 +192,73 @@ def test_the_safe_distance_blocks_closing_in_that_the_separation_allows() -> Non
     kept = clear_of_traffic(game, x0, 3, car, keep=SafeDistance())
     assert plain[-1, seq] and kept[0, seq] and not kept[1, seq]
     assert kept[-1].any() and (kept <= plain).all()
+
+
+def plain_clear_of_crossing(game, state, horizon, cars, substeps, after):  # noqa: ANN001, ANN201
+    """clear_of_crossing's rule as loops: the planar distance to each car driving along y at
+    constant acceleration (stopping at 0), through the horizon, then along the ego's braking."""
+    car = game.cars[0]
+    xs, ys, v_ends = ego_paths(game, state, horizon, substeps)
+    brake = max(-min(car.actions.accelerations), 0.0)
+    out = np.ones((horizon, len(xs)), dtype=bool)
+
+    def car_y(y, v, a, t):  # noqa: ANN001, ANN202
+        tt = min(t, v / -a) if a < 0 else t
+        return y + v * tt + 0.5 * a * tt * tt
+
+    for s in range(len(xs)):
+        blocked_from = horizon
+        for j in range(horizon * substeps):
+            t = car.dt * (j + 1) / substeps
+            for x, y, v, a in cars:
+                if (xs[s, j] - x) ** 2 + (ys[s, j] - car_y(y, v, a, t)) ** 2 < game.separation ** 2:
+                    blocked_from = min(blocked_from, j // substeps)
+        x_e, v_e, t = xs[s, -1], v_ends[s], car.dt * horizon
+        for _ in range(int(np.ceil(after / car.dt * substeps))):  # braking to the lowest speed, then holding it
+            h = car.dt / substeps
+            stop = (v_e - car.v_min) / brake if brake > 0 else np.inf
+            used = min(h, stop)
+            x_e += v_e * used - 0.5 * brake * used * used + car.v_min * (h - used)
+            v_e = max(v_e - brake * used, car.v_min)
+            t += h
+            for x, y, v, a in cars:
+                if (x_e - x) ** 2 + (ys[s, -1] - car_y(y, v, a, t)) ** 2 < game.separation ** 2:
+                    blocked_from = min(blocked_from, horizon - 1)
+        out[blocked_from:, s] = False
+    return out
+
+
+@fast(15)
+@given(st.sampled_from(PAPER_SCENARIOS), st.integers(0, 2**32 - 1), st.integers(0, 3), st.sampled_from([0.0, 2.0, 6.0]))
+def test_the_crossing_table_is_its_rule_looped_over_sequences_instants_and_cars(name: str, seed: int, k: int,
+                                                                                 after: float) -> None:
+    sc = SCENARIOS[name]
+    rng = np.random.default_rng(seed)
+    x0 = sample_start(sc, rng)
+    cars = np.column_stack([x0[0] + rng.uniform(-5.0, 40.0, k), x0[1] + rng.uniform(-40.0, 5.0, k),
+                            rng.uniform(0.0, 10.0, k), rng.uniform(-4.0, 2.0, k)])
+    got = clear_of_crossing(sc.game, x0, sc.spec.horizon, cars, substeps=4, after=after)
+    np.testing.assert_array_equal(got, plain_clear_of_crossing(sc.game, x0, sc.spec.horizon, cars, 4, after))
+    assert np.all(got[1:] <= got[:-1])
+
+
+def test_at_the_intersection_the_crossing_check_holds_the_ego_back_from_a_car_reaching_the_conflict_with_it() -> None:
+    """The ego 20 m before the crossing at 8 m/s, a crossing car 24 m before it at 8 m/s: both
+    reach it in about 3 s. Holding speed is not clear; braking hard now is; with the car far
+    away (200 m) everything is."""
+    sc = SCENARIOS["intersection"]
+    game = sc.game
+    x0 = np.array([-20.0, 0.0, 8.0, 0.0, 60.0, 0.0])
+    acts = game.cars[0].actions
+    hold = next(u for u in range(acts.n) if acts.accelerations[u] == 0.0)
+    brake = int(np.argmin(acts.accelerations))
+    n = acts.n
+    near = clear_of_crossing(game, x0, 3, [[0.0, -24.0, 8.0, 0.0]])
+    assert not near[-1, (hold * n + hold) * n + hold] and near[-1, (brake * n + brake) * n + brake]
+    assert clear_of_crossing(game, x0, 3, [[0.0, -200.0, 8.0, 0.0]]).all()
+    with pytest.raises(ConfigError) as err:
+        clear_of_crossing(game, x0, 3, [[0.0, 1.0, 2.0]])
+    assert err.value.field == "crossing"
 
 
 def test_a_car_ahead_binds_and_one_behind_only_in_a_lane_moved_into() -> None:

@@ -48,7 +48,7 @@ from chmpc.gym.loading import ScenarioLike, load, models_for
 from chmpc.gym.projection import Projection, project_state
 from chmpc.scenarios import Scenario
 from chmpc.scenarios.rss import SafeDistance
-from chmpc.scenarios.traffic import clear_of_traffic
+from chmpc.scenarios.traffic import clear_of_crossing, clear_of_traffic
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,11 +140,13 @@ class CHPolicy:
         return projection
 
     def act(self, obs: object, rng: np.random.Generator | None = None, traffic: object = None,
-            keep: SafeDistance | None = None) -> int:
+            keep: SafeDistance | None = None, crossing: object = None) -> int:
         """The action at ``obs``; call once per step (``rng``: for ``options.act == "sample"``).
         ``traffic``: rows (x, y, v, a) of cars outside the game, in its frame, kept clear of
         as predicted by :func:`chmpc.scenarios.traffic.clear_of_traffic` (driving games);
-        ``keep``: with them, RSS's safe distance behind each car ahead as well."""
+        ``keep``: with them, RSS's safe distance behind each car ahead as well; ``crossing``:
+        rows of cars crossing the ego's path, kept clear of by
+        :func:`chmpc.scenarios.traffic.clear_of_crossing`."""
         if not self._started:
             raise RuntimeError("call reset(obs) before act(obs)")
         projection = project_state(self.scenario, obs)
@@ -158,14 +160,20 @@ class CHPolicy:
         t = 0 if self.last is None else self.last.t + 1
         self._bound_memo()
         self.agent.reset(projection.state, t, belief)
-        clear = None if traffic is None else clear_of_traffic(self.scenario.game, projection.state,
-                                                              self.models.spec.horizon, traffic, keep=keep)
+        clear = self._clear(projection.state, traffic, keep, crossing)
         action = self.agent.act(rng, clear)
         decision = self.agent.last_decision
         assert decision is not None  # act() decided
         self.last = PolicyStep(t, projection, update, self.agent.belief.copy(), decision, action,
                                None if clear is None else clear[-1])
         return action
+
+    def _clear(self, state: FloatArray, traffic: object, keep: SafeDistance | None, crossing: object) -> BoolArray | None:
+        """The guard's table (N, |U^1|^N): clear of the traffic and of the crossing cars (None: neither given)."""
+        game, n = self.scenario.game, self.models.spec.horizon
+        tables = ([] if traffic is None else [clear_of_traffic(game, state, n, traffic, keep=keep)]) + \
+                 ([] if crossing is None else [clear_of_crossing(game, state, n, crossing)])
+        return None if not tables else np.logical_and.reduce(tables)
 
     def _bound_memo(self) -> None:
         """Fresh models once the policy's own hold more than ``memo_limit`` states."""

@@ -28,6 +28,15 @@ predicted car through each step:
   so that a simulator's braking shield of the same distance need not brake below the plan
   (:mod:`chmpc.scenarios.rss`).
 
+Cars that **cross** the ego's path (at an intersection, cars other than the human whose routes
+cross the ego's) are given as crossing rows (x, y, v, a) in the game's plane: a car at (x, y)
+driving along the game's y axis, as the intersection game's human does (at x its route's
+crossing with the ego's path). :func:`clear_of_crossing` marks the ego sequences that keep
+the game's separation (the distance between the two positions in the plane, as the game's
+safe set) to each such car's prediction through each step and, braking hardest from the
+horizon's end (to its lowest speed, then holding it), for ``after`` s more: a sequence that
+ends where a crossing car will arrive, too fast to stop short of its path, is not clear.
+
 With the human independent of these predicted cars, P(safe with respect to the human and the
 traffic) = P(safe w.r.t. the human) x 1[the sequence is clear of the traffic], so the chance
 constraint of DM_3 over both is the tables' safety times this table, exactly
@@ -50,15 +59,16 @@ from chmpc.scenarios.vehicle import action_sequences
 SUBSTEPS = 20
 
 
-def traffic_rows(traffic: object) -> FloatArray:
-    """``traffic`` as a (k, 4) float array of finite (x, y, v, a) rows (k may be 0)."""
+def traffic_rows(traffic: object, name: str = "traffic") -> FloatArray:
+    """``traffic`` as a (k, 4) float array of finite (x, y, v, a) rows (k may be 0); errors
+    name the argument ``name``."""
     rows = np.asarray(traffic, dtype=np.float64)
     if rows.size == 0:
         return rows.reshape(0, 4)
     if rows.ndim != 2 or rows.shape[1] != 4:
-        raise ConfigError("traffic", f"must be rows (x, y, v, a), got shape {rows.shape}")
+        raise ConfigError(name, f"must be rows (x, y, v, a), got shape {rows.shape}")
     if not np.all(np.isfinite(rows)) or np.any(rows[:, 2] < 0.0):
-        raise ConfigError("traffic", "must be finite rows with speeds >= 0")
+        raise ConfigError(name, "must be finite rows with speeds >= 0")
     return rows
 
 
@@ -160,6 +170,40 @@ def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic
     return ~np.cumsum(bad, axis=1).astype(np.bool_).T
 
 
+#: Seconds after the horizon over which the crossing check follows the ego's braking.
+AFTER = 10.0
+
+
+def clear_of_crossing(game: DrivingGame, state: FloatArray, horizon: int, crossing: object,
+                      substeps: int = SUBSTEPS, after: float = AFTER) -> BoolArray:
+    """clear[k - 1, s]: the ego's sequence s keeps the game's separation to every crossing car
+    of ``crossing`` through step k, and at the last step for ``after`` s of braking hardest from
+    its end (module docstring): a (horizon, |U^1|^N) bool array, cumulative in k."""
+    if not isinstance(game, DrivingGame):
+        raise ConfigError("crossing", f"needs a driving game, got {type(game).__name__}")
+    rows = traffic_rows(crossing, "crossing")
+    s0 = np.asarray(state, dtype=np.float64).reshape(-1)
+    if len(rows) == 0:
+        return np.ones((horizon, game.cars[0].actions.n ** horizon), dtype=np.bool_)
+    ex, ey, v_end = ego_paths(game, s0, horizon, substeps)
+    car = game.cars[0]
+    times = car.dt * np.arange(1, horizon * substeps + 1) / substeps
+    sep2 = float(game.separation) ** 2
+    along = np.column_stack([rows[:, 1], rows[:, 0], rows[:, 2], rows[:, 3]])  # motion along y
+    cy = predicted_x(along, times)                                                        # (k, T)
+    near = (ex[:, None, :] - rows[None, :, 0, None]) ** 2 + (ey[:, None, :] - cy[None, :, :]) ** 2 < sep2
+    bad = near.any(axis=1).reshape(len(ex), horizon, substeps).any(axis=2)
+    later = car.dt * np.arange(1, int(np.ceil(after / car.dt * substeps)) + 1) / substeps  # (T',)
+    brake = max(-min(car.actions.accelerations), 0.0)
+    stop = (v_end - car.v_min) / brake if brake > 0.0 else np.full(len(ex), np.inf)  # no braking: it holds its speed
+    tb = np.minimum(later[None, :], stop[:, None])
+    xb = ex[:, -1:] + v_end[:, None] * tb - 0.5 * brake * tb * tb + car.v_min * (later[None, :] - tb)  # (S, T')
+    cy_after = predicted_x(along, times[-1] + later)                                     # (k, T')
+    near_after = (xb[:, None, :] - rows[None, :, 0, None]) ** 2 + (ey[:, None, -1:] - cy_after[None, :, :]) ** 2 < sep2
+    bad[:, -1] |= near_after.any(axis=(1, 2))
+    return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+
+
 def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, v_end: FloatArray,
                      binds_end: BoolArray, t_end: float, substeps: int = SUBSTEPS) -> BoolArray:
     """Per ego sequence: braking hardest from its end (x_end, v_end at t_end), to its lowest
@@ -185,5 +229,5 @@ def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, 
     return ~(ahead[:, :, None] & close).any(axis=(1, 2))
 
 
-__all__ = ("SUBSTEPS", "can_brake_behind", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
+__all__ = ("AFTER", "SUBSTEPS", "can_brake_behind", "clear_of_crossing", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
            "predicted_v", "predicted_x", "traffic_rows")

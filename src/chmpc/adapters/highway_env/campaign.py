@@ -15,8 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from chmpc.adapters.highway_env.episode import EGOS, HighwayEpisode, make_policy, run_episode
-from chmpc.scenarios.rss import SafeDistance
+from chmpc.adapters.highway_env.episode import EGOS, HighwayEpisode, Safeguards, make_policy, run_episode
 from chmpc.core.errors import ConfigError
 from chmpc.gym import CHPolicy
 
@@ -26,12 +25,10 @@ PERIOD = 1.0
 
 def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EGOS, density: str = "one",
                  progress: Callable[[HighwayEpisode], None] | None = None,
-                 policy: CHPolicy | None = None, traffic_guard: bool = True,
-                 shield: SafeDistance | None = SafeDistance()) -> list[HighwayEpisode]:
+                 policy: CHPolicy | None = None, safeguards: Safeguards = Safeguards()) -> list[HighwayEpisode]:
     """Every ego of ``egos`` on every seed (seed-major), ``progress`` called after each episode;
     ``policy``: the CH controller (:func:`make_policy` by default; another to try other tables);
-    ``traffic_guard``: the CH ego's guard against the cars the game does not model; ``shield``:
-    its braking shield (None: the plan alone)."""
+    ``safeguards``: the CH ego's (:class:`~chmpc.adapters.highway_env.episode.Safeguards`)."""
     unknown = [e for e in egos if e not in EGOS]
     if unknown:
         raise ConfigError("egos", f"must be among {list(EGOS)}, got {unknown}")
@@ -41,7 +38,7 @@ def run_campaign(scenario: str, seeds: Iterable[int], egos: tuple[str, ...] = EG
     for seed in seeds:
         for ego in egos:
             ep = run_episode(scenario, ego, int(seed), density=density, policy=policy if ego == "ch" else None,
-                             traffic_guard=traffic_guard, shield=shield)
+                             safeguards=safeguards)
             episodes.append(ep)
             if progress is not None:
                 progress(ep)

@@ -34,12 +34,12 @@ from chmpc.adapters.highway_env.configs import OVERRIDES
 from chmpc.adapters.highway_env.envs import make_env
 from chmpc.adapters.highway_env.geometry import rectangles_gap
 from chmpc.adapters.highway_env.mapping import MAPPINGS, MappedState, Mapping
-from chmpc.scenarios.rss import SafeDistance
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.gym import CHPolicy, project_state
 from chmpc.gym.loading import load
 from chmpc.scenarios import Scenario
+from chmpc.scenarios.rss import SafeDistance
 
 #: The egos an episode can run.
 EGOS: tuple[str, ...] = ("ch", "idm", "constant")
@@ -60,17 +60,43 @@ def make_policy(scenario: str, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
     return CHPolicy(adapter_scenario(scenario), memo_limit=memo_limit)
 
 
-class CHDriver:
-    """The CH controller behind the mapping: a mapped state in, a command row out; with
-    ``traffic_guard`` the cars the game does not model are kept clear of as predicted
-    (:func:`chmpc.scenarios.traffic.clear_of_traffic`); ``shield``: the braking shield under
-    the plan (:mod:`chmpc.adapters.highway_env.shield`; None: the plan alone), whose safe
-    distance the guarded plan also keeps behind every car ahead, the human included."""
+@dataclass(frozen=True)
+class Safeguards:
+    """What the CH ego runs with besides the game. ``traffic_guard``: the cars the game does not
+    model are kept clear of as predicted (:func:`chmpc.scenarios.traffic.clear_of_traffic`, and
+    the cars crossing the ego's path by :func:`~chmpc.scenarios.traffic.clear_of_crossing`), at
+    ``shield``'s safe distance behind every car ahead; ``guard_human``: the human too, predicted
+    at constant acceleration, a conservative check on top of the game's own prediction of it
+    (at the intersection, and in the ego's lanes while it is ahead: :meth:`CHDriver.guarded`);
+    ``shield``: RSS's safe distance that the braking shield keeps at every frame below the plan
+    (:mod:`chmpc.adapters.highway_env.shield`; None: the plan alone, the separation only)."""
 
-    def __init__(self, policy: CHPolicy, traffic_guard: bool = True, shield: SafeDistance | None = SafeDistance()) -> None:
+    traffic_guard: bool = True
+    shield: SafeDistance | None = SafeDistance()
+    guard_human: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("traffic_guard", "guard_human"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(name, f"must be True or False, got {getattr(self, name)!r}")
+        if self.shield is not None and not isinstance(self.shield, SafeDistance):
+            raise ConfigError("shield", f"must be a SafeDistance or None, got {type(self.shield).__name__}")
+        if self.guard_human and not self.traffic_guard:
+            raise ConfigError("guard_human", "needs traffic_guard (the human is guarded as traffic)")
+
+
+#: Without any: the plan against the game's one car only.
+NO_SAFEGUARDS = Safeguards(traffic_guard=False, shield=None, guard_human=False)
+
+
+class CHDriver:
+    """The CH controller behind the mapping: a mapped state in, a command row out, with
+    ``safeguards`` (:class:`Safeguards`)."""
+
+    def __init__(self, policy: CHPolicy, safeguards: Safeguards = Safeguards()) -> None:
         self.policy = policy
-        self.traffic_guard = traffic_guard
-        self.shield = shield
+        self.safeguards = safeguards
+        self.shield = safeguards.shield
 
     def start(self, mapped: MappedState) -> None:
         self.policy.reset(mapped.row)
@@ -78,18 +104,26 @@ class CHDriver:
     def act(self, mapped: MappedState) -> FloatArray:
         if mapped.new_human:  # another driver: a fresh belief
             self.policy.reset(mapped.row)
-        action = self.policy.act(mapped.row, traffic=self.guarded(mapped), keep=self.shield if self.traffic_guard else None)
+        if self.safeguards.traffic_guard:
+            traffic, crossing = self.guarded(mapped)
+            action = self.policy.act(mapped.row, traffic=traffic, keep=self.shield, crossing=crossing)
+        else:
+            action = self.policy.act(mapped.row)
         a, change = self.policy.command(action)
         return np.array([a, 1.0 if change else 0.0])
 
-    def guarded(self, mapped: MappedState) -> FloatArray | None:
-        """The guard's rows: the traffic, and with the shield the human in the ego's lanes too
-        (the plan keeps the shield's safe distance behind it, which the game's safe set does not ask)."""
-        if not self.traffic_guard:
-            return None
-        if self.shield is None or mapped.human_row is None:
-            return mapped.traffic
-        return np.vstack([mapped.traffic, mapped.human_row[None, :]])
+    def guarded(self, mapped: MappedState) -> tuple[FloatArray, FloatArray]:
+        """The guard's traffic and crossing rows, with ``guard_human`` the human's added: at the
+        intersection as a crossing car; in the ego's lanes while it is ahead of the ego (the
+        distance to keep behind it; a human behind is left to the game, which predicts how
+        it reacts to a cut-in, where the guard would hold it to its acceleration)."""
+        traffic, crossing, human = mapped.traffic, mapped.crossing, mapped.human_row
+        if self.safeguards.guard_human and human is not None:
+            if mapped.human_crosses:
+                crossing = np.vstack([crossing, human[None, :]])
+            elif human[0] >= mapped.row[0]:
+                traffic = np.vstack([traffic, human[None, :]])
+        return traffic, crossing
 
 
 class ConstantDriver:
@@ -237,17 +271,16 @@ _SCENARIOS: dict[str, Scenario] = {}
 
 def run_episode(scenario: str, ego: str, seed: int, density: str = "one", policy: CHPolicy | None = None,
                 render_mode: str | None = None, frames: list | None = None,
-                traffic_guard: bool = True, shield: SafeDistance | None = SafeDistance()) -> HighwayEpisode:
+                safeguards: Safeguards = Safeguards()) -> HighwayEpisode:
     """One seeded episode of ``scenario`` with ``ego`` (:data:`EGOS`) at ``density``
     (:data:`~chmpc.adapters.highway_env.envs.DENSITIES`). ``policy``: the CH controller to
     reuse (its memo carries over between episodes; :func:`make_policy` by default);
     ``frames``: a list to append an ``env.render()`` image to at the start and after every
     simulation frame (with ``render_mode="rgb_array"``: highway-env's own renderer);
-    ``traffic_guard``: the CH ego keeps clear of the cars the game does not model; ``shield``: the CH
-    ego's braking shield (:class:`CHDriver`; the baselines run without)."""
+    ``safeguards``: the CH ego's (:class:`Safeguards`; the baselines run without)."""
     if ego not in EGOS:
         raise ConfigError("ego", f"must be one of {list(EGOS)}, got {ego!r}")
-    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario), traffic_guard, shield), "idm": IDMDriver,
+    drivers = {"ch": lambda: CHDriver(policy or make_policy(scenario), safeguards), "idm": IDMDriver,
                "constant": ConstantDriver}
     driver = drivers[ego]()
     sc = driver.policy.scenario if ego == "ch" else adapter_scenario(scenario)

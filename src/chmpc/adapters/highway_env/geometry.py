@@ -6,7 +6,8 @@ A :class:`RoutePath` samples the centre lines of a route's lanes (``lane.positio
 giving the arc length along the route (s) and the signed lateral offset (left of the path
 positive in highway-env's frame, whose y axis points down on the screen). :func:`crossing`
 finds where two paths cross at an angle (a crossing, not two paths that join and run on
-together): the arc lengths of the intersection point along each.
+together): the arc lengths of the intersection point along each; :func:`joining`, where one
+path joins another and runs on along it.
 """
 
 from __future__ import annotations
@@ -111,6 +112,25 @@ def crossing(first: RoutePath, second: RoutePath) -> tuple[float, float] | None:
                     return (float(first.arc[ii] + t * (first.arc[ii + 1] - first.arc[ii])),
                             float(second.arc[jj] + u * (second.arc[jj + 1] - second.arc[jj])))
     return None
+
+
+#: Within this [m] of the other path, a path runs on it (a join, :func:`joining`).
+ON_PATH = 0.25
+
+
+def joining(first: RoutePath, second: RoutePath) -> tuple[float, float] | None:
+    """(s_first, s_second): where ``second`` joins ``first`` and runs on along it to its end (a
+    turn into the same exit lane): the arc lengths of the first of ``second``'s samples from
+    which every later one lies within :data:`ON_PATH` of ``first``, heading its way; None if
+    ``second`` starts on ``first`` (the same road, not a join) or never joins it."""
+    located = [first.locate(p) for p in second.points]
+    on = np.array([abs(lat) <= ON_PATH and 0.0 <= s <= first.length for s, lat in located])
+    if not on[-1] or on.all():
+        return None
+    j = int(len(on) - np.argmin(on[::-1]))  # the first index of the last run of samples on the path
+    if j >= len(second.points) - 1 or float(second.heading_at(second.arc[j]) @ first.heading_at(located[j][0])) <= 0.0:
+        return None
+    return located[j][0], float(second.arc[j])
 
 
 def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> float:

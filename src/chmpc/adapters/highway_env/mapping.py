@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from chmpc.adapters.highway_env.configs import MERGE_X_OFFSET
-from chmpc.adapters.highway_env.geometry import RoutePath, crossing
+from chmpc.adapters.highway_env.geometry import RoutePath, crossing, joining
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.scenarios import Scenario
@@ -62,15 +62,19 @@ class MappedState:
     mapping (the first mapping of an episode is not), and the ``traffic``: rows (x, y, v, a)
     in the game's frame of the other cars the game does not model, for the traffic guard
     (:func:`chmpc.scenarios.traffic.clear_of_traffic`; empty when there are none);
-    ``human_row``: the human as such a row (x, y, v, a) where it drives in the ego's lanes (the
-    highway, the merge; None at the intersection, where it crosses), for the guard's safe
-    distance behind it."""
+    ``crossing``: rows (x, y, v, a) of the cars other than the human that cross the ego's path
+    (the intersection; :func:`chmpc.scenarios.traffic.clear_of_crossing`), each at its own
+    crossing's x in the game's plane; ``human_row``: the human as a row of the guard, a traffic
+    row where it drives in the ego's lanes (the highway, the merge), a crossing row at the
+    intersection (``human_crosses``; None with no human)."""
 
     row: FloatArray
     human: Any
     new_human: bool
     traffic: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    crossing: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
     human_row: FloatArray | None = None
+    human_crosses: bool = False
 
 
 def acceleration(vehicle: Any) -> float:
@@ -125,11 +129,11 @@ class IntersectionMapping(Mapping):
         self.ego_path = RoutePath.from_lanes(route_lanes(self.ego))
         self.paths: dict[int, RoutePath] = {}      # per car (by id), its route at first sight
         self.crossings: dict[int, tuple[float, float] | None] = {}
+        self.joins: dict[int, tuple[float, float] | None] = {}
         self.centre_s = self.ego_path.locate(np.zeros(2))[0]  # the phantom's crossing: nearest the centre
         self.human = None
         self.human = self.choose(env)
-        row = self.row()
-        return MappedState(row, self.human, False, self.traffic(env, row))
+        return self.mapped(env, False)
 
     def conflict(self, vehicle: Any) -> tuple[float, float] | None:
         key = id(vehicle)
@@ -175,12 +179,22 @@ class IntersectionMapping(Mapping):
 
     def traffic(self, env: Any, row: FloatArray) -> FloatArray:
         """The cars on the ego's path (within half a lane of it, heading its way) other than the
-        human: x = the ego's x plus the arc length between them along the ego's path."""
+        human: x = the ego's x plus the arc length between them along the ego's path; and the
+        cars turning into it (:func:`~chmpc.adapters.highway_env.geometry.joining`) before they
+        join, each where it would be on the ego's path at the same distance from the join
+        (a virtual car, the usual projection of a merging car)."""
         s_e, _ = self.ego_path.locate(self.ego.position)
         half = self.scenario.game.road.lane_width / 2
         rows = []
         for v in env.road.vehicles:
             if v is self.ego or v is self.human:
+                continue
+            join = self.join(v)
+            s_car = None if join is None else self.paths[id(v)].locate(v.position)[0]
+            if s_car is not None and s_car < join[1]:
+                ahead = (join[0] - s_e) - (join[1] - s_car)  # along the ego's path, virtually
+                if abs(ahead) < TRAFFIC_RANGE:
+                    rows.append((row[0] + ahead, row[1], float(v.speed), acceleration(v)))
                 continue
             s, lat = self.ego_path.locate(v.position)
             heading = np.array([np.cos(v.heading), np.sin(v.heading)])
@@ -189,11 +203,37 @@ class IntersectionMapping(Mapping):
                 rows.append((row[0] + s - s_e, row[1], float(v.speed), acceleration(v)))
         return traffic_rows(rows)
 
+    def join(self, vehicle: Any) -> tuple[float, float] | None:
+        """Where the car's route joins the ego's path (arc lengths along both), cached per car."""
+        key = id(vehicle)
+        if key not in self.joins:
+            self.conflict(vehicle)  # its path
+            self.joins[key] = joining(self.ego_path, self.paths[key])
+        return self.joins[key]
+
+    def crossing_rows(self, env: Any, row: FloatArray) -> FloatArray:
+        """The cars other than the human whose routes cross the ego's path ahead of both, each at
+        (its crossing's x in the game's frame less its lateral offset, its arc past the crossing,
+        speed, acceleration): the game's plane, where the human drives along y."""
+        sep = self.scenario.game.separation
+        rows = []
+        for v in env.road.vehicles:
+            if v is self.ego or v is self.human or self.conflict(v) is None:
+                continue
+            ego_past, _, past, lat = self.offsets(v)
+            if past < sep and ego_past < sep and -past < TRAFFIC_RANGE:
+                rows.append((row[0] - ego_past - lat, past, float(v.speed), acceleration(v)))
+        return traffic_rows(rows)
+
+    def mapped(self, env: Any, new_human: bool) -> MappedState:
+        row = self.row()
+        human = None if self.human is None else traffic_rows([(row[3], row[4], row[5], acceleration(self.human))])[0]
+        return MappedState(row, self.human, new_human, self.traffic(env, row), self.crossing_rows(env, row), human, True)
+
     def map(self, env: Any) -> MappedState:
         previous = self.human
         self.human = self.choose(env)
-        row = self.row()
-        return MappedState(row, self.human, self.human is not previous, self.traffic(env, row))
+        return self.mapped(env, self.human is not previous)
 
 
 class LaneMapping(Mapping):
@@ -219,8 +259,8 @@ class LaneMapping(Mapping):
 
     def map(self, env: Any) -> MappedState:
         row = self.row()
-        return MappedState(row, self.human, False, self.traffic(env),
-                           traffic_rows([(row[3], row[4], row[5], acceleration(self.human))])[0])
+        return MappedState(row, self.human, False, self.traffic(env), human_row=traffic_rows(
+            [(row[3], row[4], row[5], acceleration(self.human))])[0])
 
 
 class OvertakingMapping(LaneMapping):
