@@ -138,3 +138,29 @@ def test_the_readme_highway_example_runs():
     exec(compile(code, "README.md", "exec"), scope)  # noqa: S102  (the README's own code)
     ep = scope["ep"]
     assert not ep.crashed and ep.completed and ep.decision_cpu_times
+
+
+def test_crash_kinds_say_who_ran_into_whom():
+    """The kind of a crash from the two cars' poses and speeds: a car ahead that rolls back
+    into a slower or stopped ego (highway-env's IDM lets a stopped car's speed go below 0) is
+    not the ego running into its back."""
+    from types import SimpleNamespace
+
+    from chmpc.adapters.highway_env.episode import crash_partner
+
+    def car(x, y, heading, speed, crashed=True):  # noqa: ANN001, ANN202
+        c, s = np.cos(heading), np.sin(heading)
+        corners = np.array([[2.5, 1.0], [2.5, -1.0], [-2.5, -1.0], [-2.5, 1.0]]) @ np.array([[c, s], [-s, c]])
+        pos = np.array([x, y], dtype=float)
+        return SimpleNamespace(position=pos, heading=heading, speed=speed, crashed=crashed, route=[],
+                               direction=np.array([c, s]), polygon=lambda: np.vstack([corners + pos, corners[:1] + pos]))
+
+    ego = car(0.0, 0.0, 0.0, 3.0)
+    road = SimpleNamespace(objects=[])
+    for other, kind in [(car(5.0, 0.0, 0.0, 1.0), "ego into the other's back"),
+                        (car(-5.0, 0.0, 0.0, 6.0), "the other into the ego's back"),
+                        (car(5.0, 0.0, 0.0, -4.0), "the other reversing into the ego"),
+                        (car(5.0, 0.0, 0.0, -1.0), "ego into the other's back"),  # the ego closes faster
+                        (car(2.0, 3.0, np.pi / 2, 8.0), "side or crossing")]:
+        road.vehicles = [ego, other]
+        assert crash_partner(ego, road) == (other, kind)

@@ -198,6 +198,8 @@ def crash_partner(ego: Any, road: Any) -> tuple[Any, str]:
     aligned = abs(float(np.cos(other.heading - ego.heading))) > np.cos(np.radians(30.0))
     if not hasattr(other, "route"):  # a static obstacle
         return other, "into an obstacle"
+    if aligned and ahead > 0 and other.speed < 0.0 and ego.speed <= -other.speed:
+        return other, "the other reversing into the ego"  # highway-env's IDM rolls back at a stop
     if aligned and ahead > 0:
         return other, "ego into the other's back"
     if aligned and ahead < 0:
