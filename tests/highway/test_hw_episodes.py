@@ -16,7 +16,6 @@ from chmpc.adapters.highway_env.episode import Safeguards, adapter_scenario  # n
 from chmpc.core.errors import ConfigError  # noqa: E402
 from chmpc.gym import CHPolicy  # noqa: E402
 from chmpc.gym.inference import MODES  # noqa: E402
-from chmpc.scenarios.rss import SafeDistance  # noqa: E402
 
 SCENARIOS = ("intersection", "overtaking", "merging")
 
@@ -43,9 +42,10 @@ def test_in_traffic_the_ch_ego_decides_clear_of_the_cars_outside_the_game():
         seen = []
         act = policy.act
 
-        def watch(obs, rng=None, traffic=None, keep=None, crossing=None):  # noqa: ANN001, ANN202
+        def watch(obs, rng=None, traffic=None, keep=None, crossing=None, conflicts=None):  # noqa: ANN001, ANN202
             seen.append((obs, traffic, keep))
-            return act(obs, rng, traffic, keep, crossing)
+            assert conflicts is None  # lanes, not paths of their own
+            return act(obs, rng, traffic, keep, crossing, conflicts)
         policy.act = watch
         safeguards = Safeguards() if guard else Safeguards(traffic_guard=False, guard_human=False)
         ep = run_episode("overtaking", "ch", seed=0, density="traffic", policy=policy, safeguards=safeguards)
@@ -56,7 +56,7 @@ def test_in_traffic_the_ch_ego_decides_clear_of_the_cars_outside_the_game():
                           for obs, t, _ in seen]
             assert human_last == [bool(obs[3] >= obs[0]) for obs, _, _ in seen]  # the human while it is ahead
             assert any(human_last)
-            assert all(k == SafeDistance() for _, _, k in seen)
+            assert all(k == Safeguards().shield for _, _, k in seen)
             assert policy.last.clear is not None and policy.last.as_info()["clear_sequences"] >= 1
         else:
             assert all(t is None and k is None for _, t, k in seen) and policy.last.clear is None

@@ -227,3 +227,55 @@ def test_traffic_rows_take_highway_envs_slightly_negative_stopping_speeds_as_zer
     rows = traffic_rows([(10.0, 2.0, -0.01, -3.0), (20.0, 6.0, 5.0, 0.0)])
     assert rows[:, 2].tolist() == [0.0, 5.0] and rows[:, 3].tolist() == [-3.0, 0.0]
     assert traffic_rows([]).shape == (0, 4)
+
+
+def test_at_the_intersection_each_cars_conflict_set_is_highway_envs_overlap_along_both_paths():
+    """Seed 0 of the default traffic: the conflict grid of each car near the ego's path is
+    highway-env's own polygon overlap test (its rectangles grown by the margin) at the two
+    paths' poses, on a sample of grid pairs; the grid is placed at the ego's game x and the
+    car's arc from where it is; a car on the ego's own path leaves its samples there free."""
+    from highway_env.utils import are_polygons_intersecting
+
+    from chmpc.adapters.highway_env.mapping import CONFLICT_MARGIN, CONFLICT_STEP
+
+    sc = adapter_scenario("intersection")
+    env = make_env("intersection", density="default")
+    env.reset(seed=0)
+    mapping = MAPPINGS["intersection"](sc)
+    mapped = mapping.reset(env)
+    assert mapped.human_conflict is not None and len(mapped.conflicts) >= 1
+    ego_points, ego_headings = mapping.ego_samples
+    rng = np.random.default_rng(0)
+
+    def polygon(c, u, v):  # noqa: ANN001, ANN202
+        half = np.array([v.LENGTH / 2 + CONFLICT_MARGIN, v.WIDTH / 2 + CONFLICT_MARGIN])
+        n = np.array([-u[1], u[0]])
+        pts = [c + sx * half[0] * u + sy * half[1] * n for sx, sy in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
+        return np.array(pts + pts[:1])
+
+    s_e = mapping.ego_path.locate(env.vehicle.position)[0]
+    checked = overlaps = 0
+    for v in [mapping.human] + [w for w in env.road.vehicles if w is not env.vehicle and w is not mapping.human]:
+        grid = mapping.grid(v)
+        points, headings = mapping.paths[id(v)].sample(CONFLICT_STEP)
+        free = np.array([abs(lat) < sc.game.road.lane_width / 2 and 0 <= s <= mapping.ego_path.length
+                         and headings[j] @ mapping.ego_path.heading_at(s) > np.cos(np.pi / 4)
+                         for j, (s, lat) in enumerate(mapping.ego_path.locate(p) for p in points)])
+        assert not grid[:, free].any()
+        pairs = list(zip(*np.nonzero(grid)))
+        pairs = [pairs[k] for k in rng.permutation(len(pairs))[:40]] + \
+            [(int(rng.integers(len(ego_points))), int(rng.integers(len(points)))) for _ in range(40)]
+        for i, j in pairs:
+            if free[j]:
+                continue
+            hit = are_polygons_intersecting(polygon(ego_points[i], ego_headings[i], env.vehicle),
+                                            polygon(points[j], headings[j], v), np.zeros(2), np.zeros(2))[0]
+            assert bool(grid[i, j]) == bool(hit)
+            checked += 1
+            overlaps += int(hit)
+        conflict = mapping.path_conflict(v, mapped.row)
+        if conflict is not None:
+            s_c = mapping.paths[id(v)].locate(v.position)[0]
+            assert conflict.x0 == pytest.approx(mapped.row[0] - s_e) and conflict.s0 == pytest.approx(-s_c)
+            assert conflict.speed == pytest.approx(max(v.speed, 0.0))
+    assert checked > 100 and overlaps > 20

@@ -52,12 +52,15 @@ def follow(shield: SafeDistance, gap: float, v_rear: float, v_front: float, plan
 @given(v_rear=st.floats(0.0, 35.0), v_front=st.floats(0.0, 35.0), slack=st.floats(0.0, 5.0),
        brakes=st.tuples(st.floats(1.0, 8.0), st.floats(0.0, 4.0)), dt=st.sampled_from([1 / 15, 0.05, 0.1, 0.2]),
        plans=st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=8),
-       front=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=8), seed=st.integers(0, 2**32 - 1))
-def test_from_a_safe_distance_the_car_ahead_is_never_touched(v_rear, v_front, slack, brakes, dt, plans, front, seed):
+       front=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=8), seed=st.integers(0, 2**32 - 1),
+       standstill=st.sampled_from([0.0, 0.5, 2.0]))
+def test_from_a_safe_distance_the_car_ahead_is_never_touched(v_rear, v_front, slack, brakes, dt, plans, front, seed,
+                                                            standstill):
     """Random plans (held for random runs of frames) against a front car whose accelerations
-    lie anywhere in [-front_brake, 3] m/s^2, hardest braking included: the gap stays >= 0."""
+    lie anywhere in [-front_brake, 3] m/s^2, hardest braking included: the gap stays >= the
+    standstill gap (>= 0 without one)."""
     ego_brake, extra = brakes
-    shield = SafeDistance(ego_brake=ego_brake, front_brake=ego_brake + extra, frame_dt=dt)
+    shield = SafeDistance(ego_brake=ego_brake, front_brake=ego_brake + extra, frame_dt=dt, standstill=standstill)
     rng = np.random.default_rng(seed)
     frames = 400
     plan_frames = np.repeat(plans, -(-frames // len(plans)))[:frames]
@@ -65,7 +68,7 @@ def test_from_a_safe_distance_the_car_ahead_is_never_touched(v_rear, v_front, sl
     front_accels = list(-shield.front_brake + levels * (shield.front_brake + 3.0))
     gap = float(shield.safe_distance(v_rear, v_front, plan_frames[0])) + slack
     gaps = follow(shield, gap, v_rear, v_front, list(plan_frames), front_accels, dt)
-    assert min(gaps) >= -1e-9
+    assert min(gaps) >= standstill - 1e-9
 
 
 @settings(max_examples=200, deadline=None)
@@ -101,7 +104,8 @@ def test_the_shield_brakes_only_when_the_gap_is_short():
 @pytest.mark.parametrize("kwargs, field", [({"ego_brake": 0.0}, "ego_brake"), ({"front_brake": float("nan")}, "front_brake"),
                                            ({"ego_brake": 7.0, "front_brake": 6.0}, "ego_brake"),
                                            ({"front_brake": "6"}, "front_brake"), ({"frame_dt": 0.0}, "frame_dt"),
-                                           ({"length": -5.0}, "length"), ({"ego_brake": True}, "ego_brake")])
+                                           ({"length": -5.0}, "length"), ({"ego_brake": True}, "ego_brake"),
+                                           ({"standstill": -1.0}, "standstill"), ({"standstill": np.inf}, "standstill")])
 def test_bad_shields_are_refused_by_field(kwargs, field):
     with pytest.raises(ConfigError) as err:
         SafeDistance(**kwargs)

@@ -48,6 +48,7 @@ from chmpc.gym.loading import ScenarioLike, load, models_for
 from chmpc.gym.projection import Projection, project_state
 from chmpc.scenarios import Scenario
 from chmpc.scenarios.rss import SafeDistance
+from chmpc.scenarios.conflicts import PathConflict, clear_of_conflicts
 from chmpc.scenarios.traffic import clear_of_crossing, clear_of_traffic
 
 
@@ -140,13 +141,16 @@ class CHPolicy:
         return projection
 
     def act(self, obs: object, rng: np.random.Generator | None = None, traffic: object = None,
-            keep: SafeDistance | None = None, crossing: object = None) -> int:
+            keep: SafeDistance | None = None, crossing: object = None,
+            conflicts: list[PathConflict] | tuple[PathConflict, ...] | None = None) -> int:
         """The action at ``obs``; call once per step (``rng``: for ``options.act == "sample"``).
         ``traffic``: rows (x, y, v, a) of cars outside the game, in its frame, kept clear of
         as predicted by :func:`chmpc.scenarios.traffic.clear_of_traffic` (driving games);
         ``keep``: with them, RSS's safe distance behind each car ahead as well; ``crossing``:
         rows of cars crossing the ego's path, kept clear of by
-        :func:`chmpc.scenarios.traffic.clear_of_crossing`."""
+        :func:`chmpc.scenarios.traffic.clear_of_crossing`; ``conflicts``: cars on paths of their
+        own with their conflict sets along the ego's route, kept clear of by
+        :func:`chmpc.scenarios.conflicts.clear_of_conflicts`."""
         if not self._started:
             raise RuntimeError("call reset(obs) before act(obs)")
         projection = project_state(self.scenario, obs)
@@ -160,7 +164,7 @@ class CHPolicy:
         t = 0 if self.last is None else self.last.t + 1
         self._bound_memo()
         self.agent.reset(projection.state, t, belief)
-        clear = self._clear(projection.state, traffic, keep, crossing)
+        clear = self._clear(projection.state, traffic, keep, crossing, conflicts)
         action = self.agent.act(rng, clear)
         decision = self.agent.last_decision
         assert decision is not None  # act() decided
@@ -168,11 +172,14 @@ class CHPolicy:
                                None if clear is None else clear[-1])
         return action
 
-    def _clear(self, state: FloatArray, traffic: object, keep: SafeDistance | None, crossing: object) -> BoolArray | None:
-        """The guard's table (N, |U^1|^N): clear of the traffic and of the crossing cars (None: neither given)."""
+    def _clear(self, state: FloatArray, traffic: object, keep: SafeDistance | None, crossing: object,
+               conflicts: list[PathConflict] | tuple[PathConflict, ...] | None) -> BoolArray | None:
+        """The guard's table (N, |U^1|^N): clear of the traffic, the crossing cars and the
+        conflicts (None: none given)."""
         game, n = self.scenario.game, self.models.spec.horizon
         tables = ([] if traffic is None else [clear_of_traffic(game, state, n, traffic, keep=keep)]) + \
-                 ([] if crossing is None else [clear_of_crossing(game, state, n, crossing)])
+                 ([] if crossing is None else [clear_of_crossing(game, state, n, crossing)]) + \
+                 ([] if conflicts is None else [clear_of_conflicts(game, state, n, list(conflicts))])
         return None if not tables else np.logical_and.reduce(tables)
 
     def _bound_memo(self) -> None:

@@ -8,7 +8,7 @@ frames of dt with the position first (x += v dt, then v += a dt, the last frame 
 car; highway-env's ``Vehicle.step``), with rho = one frame, the gap (bumper to bumper) must be
 at least
 
-    d_min = [ v_r dt + E(v_r + a dt) - v_f^2 / (2 b_front) ]_+ ,
+    d_min = [ v_r dt + E(v_r + a dt) - v_f^2 / (2 b_front) ]_+  (+ a standstill gap d_0) ,
 
 E(u) the frames' distance braking at b_rear from u: with u = (n + f) b_rear dt, n whole and
 0 <= f < 1, E(u) = (n + 1) (n / 2 + f) b_rear dt^2, about u^2 / (2 b_rear) + u dt / 2 (half a
@@ -44,18 +44,24 @@ def _positive_number(name: str, value: object) -> None:
 class SafeDistance:
     """RSS's safe distance (module docstring) for braking ``ego_brake`` behind a car that may
     brake at up to ``front_brake`` [m/s^2] (``ego_brake <= front_brake``), in frames of
-    ``frame_dt`` [s]; ``length`` [m]: a car's length, for gaps between cars' centres. The
-    defaults are highway-env's: ``IDMVehicle.ACC_MAX`` = 6, the hardest its cars brake; 15 Hz;
-    5 m cars."""
+    ``frame_dt`` [s]; ``length`` [m]: a car's length, for gaps between cars' centres;
+    ``standstill`` [m]: a gap kept on top of RSS's distance, so that both cars braking hardest
+    end that far apart (RSS's own ends at 0; a cruise controller's standstill distance: room
+    for a car ahead that creeps back). The defaults are highway-env's: ``IDMVehicle.ACC_MAX``
+    = 6, the hardest its cars brake; 15 Hz; 5 m cars."""
 
     ego_brake: float = 6.0
     front_brake: float = 6.0
     frame_dt: float = HIGHWAY_ENV_FRAME
     length: float = 5.0
+    standstill: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("ego_brake", "front_brake", "frame_dt", "length"):
             _positive_number(name, getattr(self, name))
+        if isinstance(self.standstill, bool) or not isinstance(self.standstill, (int, float)) or \
+                not (np.isfinite(self.standstill) and self.standstill >= 0):
+            raise ConfigError("standstill", f"must be a finite number >= 0, got {self.standstill!r}")
         if self.ego_brake > self.front_brake:
             raise ConfigError("ego_brake", f"must be <= front_brake ({self.front_brake}), got {self.ego_brake}: "
                               "then the gap is least at the start or the end, which d_min checks")
@@ -74,7 +80,8 @@ class SafeDistance:
         v = np.maximum(np.asarray(v_rear, dtype=np.float64), 0.0)
         after = np.maximum(v + np.asarray(acceleration, dtype=np.float64) * self.frame_dt, 0.0)
         v_f = np.maximum(np.asarray(v_front, dtype=np.float64), 0.0)
-        return np.maximum(v * self.frame_dt + self.stopping_distance(after) - v_f * v_f / (2 * self.front_brake), 0.0)
+        rss = np.maximum(v * self.frame_dt + self.stopping_distance(after) - v_f * v_f / (2 * self.front_brake), 0.0)
+        return rss + self.standstill
 
     def frame_acceleration(self, planned: float, speed: float,
                            fronts: list[tuple[float, float]]) -> tuple[float, bool]:

@@ -39,6 +39,7 @@ from chmpc.core.game import FloatArray
 from chmpc.gym import CHPolicy, project_state
 from chmpc.gym.loading import load
 from chmpc.scenarios import Scenario
+from chmpc.scenarios.conflicts import PathConflict
 from chmpc.scenarios.rss import SafeDistance
 
 #: The egos an episode can run.
@@ -60,6 +61,12 @@ def make_policy(scenario: str, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
     return CHPolicy(adapter_scenario(scenario), memo_limit=memo_limit)
 
 
+#: The gap [m] the CH ego's safe distance keeps on top of RSS's (``SafeDistance.standstill``):
+#: IDM's minimum gap s0 (Treiber et al. 2000); highway-env's IDM cars at a stop creep back and
+#: forth (their speed dips below 0), which RSS's distance, ending at 0, leaves no room for.
+STANDSTILL = 2.0
+
+
 @dataclass(frozen=True)
 class Safeguards:
     """What the CH ego runs with besides the game. ``traffic_guard``: the cars the game does not
@@ -72,7 +79,7 @@ class Safeguards:
     (:mod:`chmpc.adapters.highway_env.shield`; None: the plan alone, the separation only)."""
 
     traffic_guard: bool = True
-    shield: SafeDistance | None = SafeDistance()
+    shield: SafeDistance | None = SafeDistance(standstill=STANDSTILL)
     guard_human: bool = True
 
     def __post_init__(self) -> None:
@@ -105,25 +112,29 @@ class CHDriver:
         if mapped.new_human:  # another driver: a fresh belief
             self.policy.reset(mapped.row)
         if self.safeguards.traffic_guard:
-            traffic, crossing = self.guarded(mapped)
-            action = self.policy.act(mapped.row, traffic=traffic, keep=self.shield, crossing=crossing)
+            traffic, crossing, conflicts = self.guarded(mapped)
+            action = self.policy.act(mapped.row, traffic=traffic, keep=self.shield, crossing=crossing,
+                                     conflicts=conflicts or None)
         else:
             action = self.policy.act(mapped.row)
         a, change = self.policy.command(action)
         return np.array([a, 1.0 if change else 0.0])
 
-    def guarded(self, mapped: MappedState) -> tuple[FloatArray, FloatArray]:
-        """The guard's traffic and crossing rows, with ``guard_human`` the human's added: at the
-        intersection as a crossing car; in the ego's lanes while it is ahead of the ego (the
-        distance to keep behind it; a human behind is left to the game, which predicts how
-        it reacts to a cut-in, where the guard would hold it to its acceleration)."""
+    def guarded(self, mapped: MappedState) -> tuple[FloatArray, FloatArray, list[PathConflict]]:
+        """The guard's traffic and crossing rows and path conflicts, with ``guard_human`` the
+        human's added: at the intersection as a crossing car and by its path's conflict set; in
+        the ego's lanes while it is ahead of the ego (the distance to keep behind it; a human
+        behind is left to the game, which predicts how it reacts to a cut-in, where the guard
+        would hold it to its acceleration)."""
         traffic, crossing, human = mapped.traffic, mapped.crossing, mapped.human_row
+        conflicts = list(mapped.conflicts)
         if self.safeguards.guard_human and human is not None:
             if mapped.human_crosses:
                 crossing = np.vstack([crossing, human[None, :]])
+                conflicts += [] if mapped.human_conflict is None else [mapped.human_conflict]
             elif human[0] >= mapped.row[0]:
                 traffic = np.vstack([traffic, human[None, :]])
-        return traffic, crossing
+        return traffic, crossing, conflicts
 
 
 class ConstantDriver:

@@ -69,6 +69,15 @@ class RoutePath:
         lateral = float((d[i, 0] * rel[1] - d[i, 1] * rel[0]) / seg)
         return s, lateral
 
+    def sample(self, step: float) -> tuple[FloatArray, FloatArray]:
+        """(points, headings): the path at the arcs 0, step, 2 step, ... up to its length,
+        interpolated between its samples, with the unit direction of travel there: (n, 2) each."""
+        arcs = np.arange(0.0, self.length + 1e-9, step)
+        points = np.column_stack([np.interp(arcs, self.arc, self.points[:, k]) for k in range(2)])
+        i = np.clip(np.searchsorted(self.arc, arcs, side="right") - 1, 0, len(self.points) - 2)
+        d = self.points[i + 1] - self.points[i]
+        return points, d / np.linalg.norm(d, axis=1, keepdims=True)
+
     def heading_at(self, s: float) -> FloatArray:
         """The unit direction of travel at arc length ``s``."""
         i = int(np.clip(np.searchsorted(self.arc, s) - 1, 0, len(self.points) - 2))

@@ -47,12 +47,19 @@ import numpy as np
 from chmpc.adapters.highway_env.configs import MERGE_X_OFFSET
 from chmpc.adapters.highway_env.geometry import RoutePath, crossing, joining
 from chmpc.core.errors import ConfigError
-from chmpc.core.game import FloatArray
+from chmpc.core.game import BoolArray, FloatArray
 from chmpc.scenarios import Scenario
+from chmpc.scenarios.conflicts import PathConflict, conflict_grid
 
 
 #: Cars farther than this [m] along the road from the ego are left out of the traffic rows.
 TRAFFIC_RANGE = 120.0
+#: The arc step [m] of the intersection's conflict grids, and the margin [m] each car's
+#: rectangle is grown by there (the grid's half step and the path-following error).
+CONFLICT_STEP = 0.5
+CONFLICT_MARGIN = 0.5
+#: The hardest braking [m/s^2] of highway-env's cars (``IDMVehicle.ACC_MAX``).
+CAR_BRAKE = 6.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,7 +73,10 @@ class MappedState:
     (the intersection; :func:`chmpc.scenarios.traffic.clear_of_crossing`), each at its own
     crossing's x in the game's plane; ``human_row``: the human as a row of the guard, a traffic
     row where it drives in the ego's lanes (the highway, the merge), a crossing row at the
-    intersection (``human_crosses``; None with no human)."""
+    intersection (``human_crosses``; None with no human); ``conflicts``: at the intersection, the
+    cars other than the human whose paths come near the ego's, each with its conflict set along
+    both paths (:func:`chmpc.scenarios.conflicts.clear_of_conflicts`), and ``human_conflict``
+    the human's."""
 
     row: FloatArray
     human: Any
@@ -75,6 +85,8 @@ class MappedState:
     crossing: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
     human_row: FloatArray | None = None
     human_crosses: bool = False
+    conflicts: tuple[PathConflict, ...] = ()
+    human_conflict: PathConflict | None = None
 
 
 def acceleration(vehicle: Any) -> float:
@@ -130,6 +142,8 @@ class IntersectionMapping(Mapping):
         self.paths: dict[int, RoutePath] = {}      # per car (by id), its route at first sight
         self.crossings: dict[int, tuple[float, float] | None] = {}
         self.joins: dict[int, tuple[float, float] | None] = {}
+        self.grids: dict[int, BoolArray] = {}
+        self.ego_samples = self.ego_path.sample(CONFLICT_STEP)
         self.centre_s = self.ego_path.locate(np.zeros(2))[0]  # the phantom's crossing: nearest the centre
         self.human = None
         self.human = self.choose(env)
@@ -225,10 +239,58 @@ class IntersectionMapping(Mapping):
                 rows.append((row[0] - ego_past - lat, past, float(v.speed), acceleration(v)))
         return traffic_rows(rows)
 
+    def grid(self, vehicle: Any) -> BoolArray:
+        """The car's conflict set with the ego along both paths (the ego's samples x the car's,
+        :data:`CONFLICT_STEP` apart), cached per car; the car's samples on the ego's path and
+        heading its way are left free (there it is a car ahead or behind on the ego's path,
+        the traffic rows' case)."""
+        key = id(vehicle)
+        if key not in self.grids:
+            self.conflict(vehicle)  # its path
+            points, headings = self.paths[key].sample(CONFLICT_STEP)
+            size = (float(vehicle.LENGTH), float(vehicle.WIDTH))
+            blocked = conflict_grid(*self.ego_samples, points, headings, size, CONFLICT_MARGIN)
+            half = self.scenario.game.road.lane_width / 2
+            for j, p in enumerate(points):
+                s, lat = self.ego_path.locate(p)
+                if abs(lat) < half and 0.0 <= s <= self.ego_path.length and \
+                        float(headings[j] @ self.ego_path.heading_at(s)) > np.cos(np.pi / 4):
+                    blocked[:, j] = False
+            self.grids[key] = blocked
+        return self.grids[key]
+
+    def path_conflict(self, vehicle: Any, row: FloatArray) -> PathConflict | None:
+        """The car's conflict set in the game's x and its own arc from where it is, its
+        acceleration anywhere from braking hardest (:data:`CAR_BRAKE`: IDM cars brake for each
+        other inside the intersection and stop in the ego's way) to holding its speed or its
+        current acceleration if higher (a car braking now, IDM yielding to another car, may
+        drive on); None: no conflict left ahead of both."""
+        blocked = self.grid(vehicle)
+        s_e = self.ego_path.locate(self.ego.position)[0]
+        s_c = self.paths[id(vehicle)].locate(vehicle.position)[0]
+        i0, j0 = max(int(np.floor(s_e / CONFLICT_STEP)), 0), max(int(np.floor(s_c / CONFLICT_STEP)), 0)
+        if not blocked[i0:, j0:].any():
+            return None
+        return PathConflict(row[0] - s_e, -s_c, CONFLICT_STEP, blocked, max(float(vehicle.speed), 0.0), -CAR_BRAKE,
+                            max(acceleration(vehicle), 0.0))
+
+    def path_conflicts(self, env: Any, row: FloatArray) -> tuple[PathConflict, ...]:
+        """Every car's but the ego's and the human's, within :data:`TRAFFIC_RANGE` of the ego."""
+        out = []
+        for v in env.road.vehicles:
+            if v is self.ego or v is self.human or np.linalg.norm(v.position - self.ego.position) > TRAFFIC_RANGE:
+                continue
+            conflict = self.path_conflict(v, row)
+            if conflict is not None:
+                out.append(conflict)
+        return tuple(out)
+
     def mapped(self, env: Any, new_human: bool) -> MappedState:
         row = self.row()
         human = None if self.human is None else traffic_rows([(row[3], row[4], row[5], acceleration(self.human))])[0]
-        return MappedState(row, self.human, new_human, self.traffic(env, row), self.crossing_rows(env, row), human, True)
+        human_conflict = None if self.human is None else self.path_conflict(self.human, row)
+        return MappedState(row, self.human, new_human, self.traffic(env, row), self.crossing_rows(env, row), human, True,
+                           self.path_conflicts(env, row), human_conflict)
 
     def map(self, env: Any) -> MappedState:
         previous = self.human
