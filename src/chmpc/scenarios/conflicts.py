@@ -31,7 +31,7 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
 from chmpc.scenarios.base import DrivingGame
-from chmpc.scenarios.traffic import AFTER, SUBSTEPS, ego_paths, predicted_x
+from chmpc.scenarios.traffic import AFTER, SUBSTEPS, braking_positions, ego_paths, predicted_x
 
 
 def rectangles_overlap(c1: FloatArray, u1: FloatArray, c2: FloatArray, u2: FloatArray,
@@ -144,10 +144,7 @@ def clear_of_conflicts(game: DrivingGame, state: FloatArray, horizon: int, confl
     car = game.cars[0]
     times = car.dt * np.arange(1, horizon * substeps + 1) / substeps
     later = car.dt * np.arange(1, int(np.ceil(after / car.dt * substeps)) + 1) / substeps
-    brake = max(-min(car.actions.accelerations), 0.0)
-    stop = (v_end - car.v_min) / brake if brake > 0.0 else np.full(n_seq, np.inf)
-    tb = np.minimum(later[None, :], stop[:, None])
-    xb = ex[:, -1:] + v_end[:, None] * tb - 0.5 * brake * tb * tb + car.v_min * (later[None, :] - tb)
+    xb = braking_positions(game, ex[:, -1], v_end, later)
     bad = np.zeros((n_seq, horizon), dtype=np.bool_)
     for c in conflicts:
         low, high = c.arcs(times)

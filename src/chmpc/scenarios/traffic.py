@@ -194,14 +194,22 @@ def clear_of_crossing(game: DrivingGame, state: FloatArray, horizon: int, crossi
     near = (ex[:, None, :] - rows[None, :, 0, None]) ** 2 + (ey[:, None, :] - cy[None, :, :]) ** 2 < sep2
     bad = near.any(axis=1).reshape(len(ex), horizon, substeps).any(axis=2)
     later = car.dt * np.arange(1, int(np.ceil(after / car.dt * substeps)) + 1) / substeps  # (T',)
-    brake = max(-min(car.actions.accelerations), 0.0)
-    stop = (v_end - car.v_min) / brake if brake > 0.0 else np.full(len(ex), np.inf)  # no braking: it holds its speed
-    tb = np.minimum(later[None, :], stop[:, None])
-    xb = ex[:, -1:] + v_end[:, None] * tb - 0.5 * brake * tb * tb + car.v_min * (later[None, :] - tb)  # (S, T')
+    xb = braking_positions(game, ex[:, -1], v_end, later)                               # (S, T')
     cy_after = predicted_x(along, times[-1] + later)                                     # (k, T')
     near_after = (xb[:, None, :] - rows[None, :, 0, None]) ** 2 + (ey[:, None, -1:] - cy_after[None, :, :]) ** 2 < sep2
     bad[:, -1] |= near_after.any(axis=(1, 2))
     return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+
+
+def braking_positions(game: DrivingGame, x_end: FloatArray, v_end: FloatArray, later: FloatArray) -> FloatArray:
+    """The ego's x at ``later`` [s] (T',) past the horizon's end, braking hardest from
+    (``x_end``, ``v_end``) (S,) to its lowest speed, then holding it (no braking action: holding
+    its speed): (S, T')."""
+    car = game.cars[0]
+    brake = max(-min(car.actions.accelerations), 0.0)
+    stop = (v_end - car.v_min) / brake if brake > 0.0 else np.full(len(x_end), np.inf)
+    tb = np.minimum(later[None, :], stop[:, None])
+    return x_end[:, None] + v_end[:, None] * tb - 0.5 * brake * tb * tb + car.v_min * (later[None, :] - tb)
 
 
 def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, v_end: FloatArray,
@@ -220,8 +228,7 @@ def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, 
     if span <= 0.0:
         return np.ones(n_seq, dtype=np.bool_)
     after = car.dt * np.arange(1, int(np.ceil(span / car.dt * substeps)) + 1) / substeps  # (T',)
-    tb = np.minimum(after[None, :], ((v_end - car.v_min) / brake)[:, None])              # (S, T')
-    ex = x_end[:, None] + v_end[:, None] * tb - 0.5 * brake * tb * tb + car.v_min * (after[None, :] - tb)
+    ex = braking_positions(game, x_end, v_end, after)                                    # (S, T')
     cx = predicted_x(traffic, t_end + after)                                             # (k, T')
     c_end = predicted_x(traffic, np.array([t_end]))[:, 0]                                # (k,)
     ahead = binds_end & (c_end[None, :] >= x_end[:, None])                              # (S, k)
@@ -229,5 +236,5 @@ def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, 
     return ~(ahead[:, :, None] & close).any(axis=(1, 2))
 
 
-__all__ = ("AFTER", "SUBSTEPS", "can_brake_behind", "clear_of_crossing", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
+__all__ = ("AFTER", "SUBSTEPS", "braking_positions", "can_brake_behind", "clear_of_crossing", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
            "predicted_v", "predicted_x", "traffic_rows")

@@ -70,8 +70,10 @@ STANDSTILL = 2.0
 @dataclass(frozen=True)
 class Safeguards:
     """What the CH ego runs with besides the game. ``traffic_guard``: the cars the game does not
-    model are kept clear of as predicted (:func:`chmpc.scenarios.traffic.clear_of_traffic`, and
-    the cars crossing the ego's path by :func:`~chmpc.scenarios.traffic.clear_of_crossing`), at
+    model are kept clear of as predicted (:func:`chmpc.scenarios.traffic.clear_of_traffic`; at
+    the intersection the cars crossing the ego's path by
+    :func:`~chmpc.scenarios.traffic.clear_of_crossing` and every car whose route comes near the
+    ego's by its conflict set, :func:`~chmpc.scenarios.conflicts.clear_of_conflicts`), at
     ``shield``'s safe distance behind every car ahead; ``guard_human``: the human too, predicted
     at constant acceleration, a conservative check on top of the game's own prediction of it
     (at the intersection, and in the ego's lanes while it is ahead: :meth:`CHDriver.guarded`);
