@@ -18,7 +18,8 @@ The cars ahead are the one highway-env's IDM cars look at (``road.neighbour_vehi
 ego's lane, and on its target lane as well during a lane change) and the one found on the
 lanes that continue the ego's (:func:`connected_front`: highway-env's same-lane search does not
 see a car just inside an intersection, highway-env issue #626); static obstacles (the ramp's
-end) count as cars at rest. A car that cuts in closer than d_min, or one crossing the ego's
+end) count as cars at rest that never creep back (:func:`obstacle_allowance`: RSS's distance
+to them without the standstill gap). A car that cuts in closer than d_min, or one crossing the ego's
 path, is beyond what the shield can promise: it brakes then, as hard as it may.
 """
 
@@ -49,14 +50,22 @@ def fronts_of(vehicle: Any) -> list[tuple[float, float]]:
             centre = lane.local_coordinates(front.position)[0] - lane.local_coordinates(vehicle.position)[0]
             heading = lane.heading_at(lane.local_coordinates(front.position)[0])
             speed = float(np.asarray(front.velocity) @ np.array([np.cos(heading), np.sin(heading)]))
-            out.append((float(centre - (vehicle.LENGTH + front.LENGTH) / 2), speed))
+            out.append((float(centre - (vehicle.LENGTH + front.LENGTH) / 2) + obstacle_allowance(front, vehicle), speed))
         beyond = connected_front(vehicle, index)
         if beyond is not None and beyond is not front and heads_along(beyond, vehicle):
             line = np.asarray(beyond.position, dtype=np.float64) - np.asarray(vehicle.position, dtype=np.float64)
             distance = float(np.linalg.norm(line))
             speed = float(np.asarray(beyond.velocity) @ line) / distance if distance > 0.0 else 0.0
-            out.append((distance - (vehicle.LENGTH + beyond.LENGTH) / 2, speed))
+            out.append((distance - (vehicle.LENGTH + beyond.LENGTH) / 2 + obstacle_allowance(beyond, vehicle), speed))
     return out
+
+
+def obstacle_allowance(front: Any, vehicle: Any) -> float:
+    """What the gap to ``front`` is credited: the standstill gap of ``vehicle``'s shield if
+    ``front`` is a static obstacle (no route: the ramp's end), which cannot creep back, so the
+    ego keeps RSS's distance to it only and can creep up to it as it merges; 0 for a car."""
+    shield = getattr(vehicle, "shield", None)
+    return 0.0 if shield is None or hasattr(front, "route") else float(shield.standstill)
 
 
 def heads_along(other: Any, vehicle: Any) -> bool:
