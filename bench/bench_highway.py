@@ -63,6 +63,10 @@ def policy_for(scenario: str, lane_change_at: float | None, memo_limit: int | No
     return CHPolicy(scenario, overrides=tables, memo_limit=memo_limit)
 
 
+def car_brake_arg(text: str) -> float | None:
+    return None if text == "none" else float(text)
+
+
 def memo_limit_arg(text: str) -> int | None:
     """``--memo-limit``: a positive number of states, or "none"."""
     if text.lower() == "none":
@@ -196,6 +200,9 @@ def main() -> None:
                     help="the CH ego without the braking shield under its plan and without its distance in the guard")
     ap.add_argument("--no-guard-human", action="store_true",
                     help="the traffic guard leaves the human to the game's prediction alone")
+    ap.add_argument("--car-brake", type=car_brake_arg, default=Safeguards().car_brake,
+                    help="the hardest braking [m/s^2] the guard assumes of the intersection's cars on their own paths, "
+                         "or none: between 0 and their current acceleration (default %(default)s)")
     ap.add_argument("--replay", help="SCENARIO:EGO:SEED, one episode printed step by step")
     ap.add_argument("--lane-change", action="store_true")
     ap.add_argument("--merge-end", action="store_true")
@@ -206,7 +213,7 @@ def main() -> None:
     args = ap.parse_args()
     guard = not args.no_traffic_guard
     safeguards = Safeguards(traffic_guard=guard, shield=None if args.no_shield else Safeguards().shield,
-                            guard_human=guard and not args.no_guard_human)
+                            guard_human=guard and not args.no_guard_human, car_brake=args.car_brake)
     print(f"python {platform.python_version()} on {platform.machine()}, {platform.node()}", file=sys.stderr)
     if args.lane_change:
         return lane_change()

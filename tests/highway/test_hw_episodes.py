@@ -164,3 +164,24 @@ def test_crash_kinds_say_who_ran_into_whom():
                         (car(2.0, 3.0, np.pi / 2, 8.0), "side or crossing")]:
         road.vehicles = [ego, other]
         assert crash_partner(ego, road) == (other, kind)
+
+
+def test_the_guard_takes_the_cars_on_their_own_paths_as_braking_up_to_car_brake():
+    """The mapping gives each conflict's acceleration between 0 and the car's current one; the
+    CH driver widens it down to -car_brake (None: as mapped), the human's conflict only at the
+    intersection's crossing and with guard_human."""
+    from chmpc.adapters.highway_env.episode import CHDriver, Safeguards
+    from chmpc.adapters.highway_env.mapping import MappedState
+    from chmpc.scenarios.conflicts import PathConflict
+
+    def conflict(a):  # noqa: ANN001, ANN202
+        return PathConflict(0.0, 0.0, 0.5, np.zeros((2, 2), dtype=bool), 5.0, min(a, 0.0), max(a, 0.0))
+
+    mapped = MappedState(np.zeros(6), None, False, conflicts=(conflict(1.5), conflict(-8.0)),
+                         human_row=np.array([0.0, -10.0, 5.0, 0.0]), human_crosses=True, human_conflict=conflict(-1.0))
+    policy = object.__new__(CHPolicy)  # guarded reads the safeguards only
+    got = [(c.acceleration_low, c.acceleration_high) for c in CHDriver(policy, Safeguards()).guarded(mapped)[2]]
+    assert got == [(-6.0, 1.5), (-8.0, 0.0), (-6.0, 0.0)]
+    got = [(c.acceleration_low, c.acceleration_high) for c in CHDriver(policy, Safeguards(car_brake=None)).guarded(mapped)[2]]
+    assert got == [(0.0, 1.5), (-8.0, 0.0), (-1.0, 0.0)]
+    assert len(CHDriver(policy, Safeguards(guard_human=False)).guarded(mapped)[2]) == 2

@@ -57,7 +57,8 @@ def test_a_shield_of_another_frame_is_refused():
 
 
 @pytest.mark.parametrize("kwargs, field", [({"traffic_guard": 1}, "traffic_guard"), ({"shield": 6.0}, "shield"),
-                                           ({"traffic_guard": False}, "guard_human")])
+                                           ({"traffic_guard": False}, "guard_human"), ({"car_brake": -1.0}, "car_brake"),
+                                           ({"car_brake": float("nan")}, "car_brake"), ({"car_brake": True}, "car_brake")])
 def test_bad_safeguards_are_refused_by_field(kwargs, field):
     with pytest.raises(ConfigError) as err:
         Safeguards(**kwargs)

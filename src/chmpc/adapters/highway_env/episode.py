@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -61,6 +61,8 @@ def make_policy(scenario: str, memo_limit: int | None = MEMO_LIMIT) -> CHPolicy:
     return CHPolicy(adapter_scenario(scenario), memo_limit=memo_limit)
 
 
+#: The hardest braking [m/s^2] of highway-env's cars (``IDMVehicle.ACC_MAX``).
+CAR_BRAKE = 6.0
 #: The gap [m] the CH ego's safe distance keeps on top of RSS's (``SafeDistance.standstill``):
 #: IDM's minimum gap s0 (Treiber et al. 2000); highway-env's IDM cars at a stop creep back and
 #: forth (their speed dips below 0), which RSS's distance, ending at 0, leaves no room for.
@@ -78,16 +80,26 @@ class Safeguards:
     at constant acceleration, a conservative check on top of the game's own prediction of it
     (at the intersection, and in the ego's lanes while it is ahead: :meth:`CHDriver.guarded`);
     ``shield``: RSS's safe distance that the braking shield keeps at every frame below the plan
-    (:mod:`chmpc.adapters.highway_env.shield`; None: the plan alone, the separation only)."""
+    (:mod:`chmpc.adapters.highway_env.shield`; None: the plan alone, the separation only);
+    ``car_brake`` [m/s^2]: the hardest braking assumed of a car on a path of its own (the
+    intersection's conflict sets: its acceleration from -``car_brake``, or from its current
+    one if lower, up to holding its speed or its current acceleration if higher; IDM cars brake
+    hard for each other inside the intersection and stop in the ego's way); None: its
+    acceleration between 0 and its current one."""
 
     traffic_guard: bool = True
     shield: SafeDistance | None = SafeDistance(standstill=STANDSTILL)
     guard_human: bool = True
+    car_brake: float | None = CAR_BRAKE
 
     def __post_init__(self) -> None:
         for name in ("traffic_guard", "guard_human"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, f"must be True or False, got {getattr(self, name)!r}")
+        brake = self.car_brake
+        if brake is not None and (isinstance(brake, bool) or not isinstance(brake, (int, float))
+                                  or not (np.isfinite(brake) and brake >= 0)):
+            raise ConfigError("car_brake", f"must be None or a finite number >= 0, got {brake!r}")
         if self.shield is not None and not isinstance(self.shield, SafeDistance):
             raise ConfigError("shield", f"must be a SafeDistance or None, got {type(self.shield).__name__}")
         if self.guard_human and not self.traffic_guard:
@@ -136,6 +148,9 @@ class CHDriver:
                 conflicts += [] if mapped.human_conflict is None else [mapped.human_conflict]
             elif human[0] >= mapped.row[0]:
                 traffic = np.vstack([traffic, human[None, :]])
+        brake = self.safeguards.car_brake
+        if brake is not None:
+            conflicts = [replace(c, acceleration_low=min(c.acceleration_low, -float(brake))) for c in conflicts]
         return traffic, crossing, conflicts
 
 

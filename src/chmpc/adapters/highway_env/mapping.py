@@ -58,8 +58,6 @@ TRAFFIC_RANGE = 120.0
 #: rectangle is grown by there (the grid's half step and the path-following error).
 CONFLICT_STEP = 0.5
 CONFLICT_MARGIN = 0.5
-#: The hardest braking [m/s^2] of highway-env's cars (``IDMVehicle.ACC_MAX``).
-CAR_BRAKE = 6.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -261,18 +259,19 @@ class IntersectionMapping(Mapping):
 
     def path_conflict(self, vehicle: Any, row: FloatArray) -> PathConflict | None:
         """The car's conflict set in the game's x and its own arc from where it is, its
-        acceleration anywhere from braking hardest (:data:`CAR_BRAKE`: IDM cars brake for each
-        other inside the intersection and stop in the ego's way) to holding its speed or its
-        current acceleration if higher (a car braking now, IDM yielding to another car, may
-        drive on); None: no conflict left ahead of both."""
+        acceleration anywhere between 0 and its current one (one braking now, IDM yielding to
+        another car, may drive on; one accelerating may hold its speed; how hard it may brake
+        is the guard's assumption, ``Safeguards.car_brake``); None: no conflict left ahead of
+        both."""
         blocked = self.grid(vehicle)
         s_e = self.ego_path.locate(self.ego.position)[0]
         s_c = self.paths[id(vehicle)].locate(vehicle.position)[0]
         i0, j0 = max(int(np.floor(s_e / CONFLICT_STEP)), 0), max(int(np.floor(s_c / CONFLICT_STEP)), 0)
         if not blocked[i0:, j0:].any():
             return None
-        return PathConflict(row[0] - s_e, -s_c, CONFLICT_STEP, blocked, max(float(vehicle.speed), 0.0), -CAR_BRAKE,
-                            max(acceleration(vehicle), 0.0))
+        a = acceleration(vehicle)
+        return PathConflict(row[0] - s_e, -s_c, CONFLICT_STEP, blocked, max(float(vehicle.speed), 0.0), min(a, 0.0),
+                            max(a, 0.0))
 
     def path_conflicts(self, env: Any, row: FloatArray) -> tuple[PathConflict, ...]:
         """Every car's but the ego's and the human's, within :data:`TRAFFIC_RANGE` of the ego."""
