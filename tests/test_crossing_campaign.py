@@ -19,14 +19,14 @@ from chmpc.engine.multi import PairwiseModels, decide_maximin, decide_pairwise, 
 from chmpc.eval.campaign import episode_seeds as two_player_seeds
 from chmpc.eval.idm import IDMHuman
 from chmpc.scenarios import intersection
-from chmpc.scenarios.crossing import CrossingStarts, follow_action, idm_action, load_crossing, make
+from chmpc.scenarios.crossing import (CrossingStarts, config_with_cars, follow_action, idm_action, load_crossing,
+                                     make)
 from chmpc.scenarios.vehicle import action_sequences
 from chmpc.studies.crossing import crossing_spec, run_mix
 from chmpc.studies.crossing_campaign import (
     CrossingCampaignSpec,
     agreements,
     by_levels,
-    config_with_cars,
     episode_seeds,
     parse_mixes,
     read_records,

@@ -13,11 +13,10 @@ from tqdm import tqdm
 
 from chmpc.cli.common import main, prepare_out_dir, user_errors
 from chmpc.engine.multi import PairwiseModels
-from chmpc.scenarios.crossing import load_crossing, make, mix_claims
+from chmpc.scenarios.crossing import config_with_cars, load_crossing, make, mix_claims
 from chmpc.studies.crossing import check_mix, crossing_spec, describe_run
 from chmpc.studies.crossing_campaign import (
     CrossingCampaignSpec,
-    config_with_cars,
     run_records,
     write_campaign,
 )

@@ -4,7 +4,10 @@ scenario, and the CH controller as a policy object.
 - :mod:`~chmpc.gym.env`: :class:`ScenarioEnv`, a registered scenario as a Gymnasium
   environment (start distribution, human model, observation, reward, info, rendering);
 - :mod:`~chmpc.gym.registration`: the ids ``chmpc/Intersection-v0``, ``chmpc/Overtaking-v0``,
-  ``chmpc/Merging-v0``, ... (one per registered scenario, registered on import);
+  ``chmpc/Merging-v0``, ... (one per registered scenario, registered on import), and
+  ``chmpc/Crossing-v0``;
+- :mod:`~chmpc.gym.crossing`: :class:`CrossingEnv`, the crossing with several human cars, each
+  of its own level (or IDM), one belief per car;
 - :mod:`~chmpc.gym.policy`: :class:`CHPolicy`, the paper's controller for any loop
   (``reset(obs)``, ``act(obs) -> action``), on exact or continuous states;
 - :mod:`~chmpc.gym.projection`: a continuous state onto the game's lattice, with its error;
@@ -34,12 +37,15 @@ except ImportError:  # the policy works without it; the environments need it
     HAVE_GYMNASIUM = False
 else:
     HAVE_GYMNASIUM = True
+    from chmpc.gym.crossing import CrossingEnv
     from chmpc.gym.env import ScenarioEnv
-    from chmpc.gym.registration import env_id, register_envs
+    from chmpc.gym.registration import env_id, register_crossing, register_envs
 
     ENV_IDS: tuple[str, ...] = register_envs()
+    CROSSING_ENV_ID: str = register_crossing()
 
-_NEEDS_GYMNASIUM = ("ENV_IDS", "ScenarioEnv", "env_id", "register_envs")
+_NEEDS_GYMNASIUM = ("CROSSING_ENV_ID", "CrossingEnv", "ENV_IDS", "ScenarioEnv", "env_id", "register_crossing",
+                    "register_envs")
 
 
 def __getattr__(name: str) -> Any:
@@ -48,6 +54,6 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'chmpc.gym' has no attribute {name!r}")
 
 
-__all__ = ["BeliefUpdate", "CHPolicy", "ENV_IDS", "HAVE_GYMNASIUM", "ObservationNoise", "PolicyStep",
-           "Projection", "STATE_FIELDS", "ScenarioEnv", "env_id", "project_state", "register_envs",
+__all__ = ["BeliefUpdate", "CHPolicy", "CROSSING_ENV_ID", "CrossingEnv", "ENV_IDS", "HAVE_GYMNASIUM", "ObservationNoise", "PolicyStep",
+           "Projection", "STATE_FIELDS", "ScenarioEnv", "env_id", "project_state", "register_crossing", "register_envs",
            "tolerant_update"]

@@ -64,13 +64,12 @@ from chmpc.eval.humans import canonical_human, make_human
 from chmpc.eval.run import ScenarioVariants, human_level
 from chmpc.gym.bounds import state_bounds
 from chmpc.gym.inference import tolerant_update
-from chmpc.gym.loading import ScenarioLike, load, models_for
+from chmpc.gym.loading import STARTS as STARTS  # re-exported: the named starts
+from chmpc.gym.loading import ScenarioLike, load, models_for, parse_start
 from chmpc.scenarios.starts import check_start, sample_start
 
 #: The rewards ``reward`` names (module docstring).
 REWARDS: tuple[str, ...] = ("model", "paper")
-#: The named starts; a state row is the third kind.
-STARTS: tuple[str, ...] = ("sample", "default")
 #: The keys ``reset(options=...)`` reads.
 RESET_OPTIONS: tuple[str, ...] = ("start",)
 
@@ -186,16 +185,7 @@ class ScenarioEnv(gymnasium.Env):
         return name, make_human(name, self.scenario, self.models, source=ScenarioVariants(self.scenario))
 
     def _start(self, start: Any) -> str | FloatArray:
-        if isinstance(start, str):
-            if start not in STARTS:
-                raise ConfigError("start", f"must be one of {list(STARTS)} or a state row, got {start!r}")
-            return start
-        try:
-            row = np.array(start, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
-            raise ConfigError("start", f"must be one of {list(STARTS)} or a state row, got {start!r}") from None
-        check_start(self.scenario, row)
-        return row
+        return parse_start(start, lambda row: check_start(self.scenario, row))
 
     def _action(self, action: Any) -> int:
         value = action.item() if isinstance(action, np.ndarray) and action.shape == () else action

@@ -5,7 +5,8 @@ announced under the ``chmpc.scenarios`` entry points, any ``register``-ed before
 ``import chmpc.gym`` calls it, and a scenario registered later needs one more call. Each id
 makes :class:`chmpc.gym.env.ScenarioEnv` on its scenario; ``gymnasium.make(id, human="idm",
 ...)`` passes the environment's other arguments. ``gymnasium.make("chmpc.gym:chmpc/Merging-v0")``
-imports this package first.
+imports this package first. :func:`register_crossing` registers ``chmpc/Crossing-v0``, the
+crossing with several human cars (:class:`chmpc.gym.crossing.CrossingEnv`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from chmpc.scenarios import get_definition, scenario_names
 #: The namespace and version of every id.
 NAMESPACE, VERSION = "chmpc", 0
 ENTRY_POINT = "chmpc.gym.env:ScenarioEnv"
+#: The crossing with several human cars (:class:`chmpc.gym.crossing.CrossingEnv`).
+CROSSING_ID, CROSSING_ENTRY_POINT = f"{NAMESPACE}/Crossing-v{VERSION}", "chmpc.gym.crossing:CrossingEnv"
 
 
 def env_id(scenario: str) -> str:
@@ -43,3 +46,10 @@ def register_envs() -> tuple[str, ...]:
             gymnasium.register(gid, entry_point=ENTRY_POINT, kwargs={"scenario": name})
         ids.append(gid)
     return tuple(ids)
+
+
+def register_crossing() -> str:
+    """Register :data:`CROSSING_ID` (kept if registered already); returns it."""
+    if gymnasium.registry.get(CROSSING_ID) is None:
+        gymnasium.register(CROSSING_ID, entry_point=CROSSING_ENTRY_POINT)
+    return CROSSING_ID

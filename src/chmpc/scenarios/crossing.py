@@ -58,8 +58,8 @@ import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray, IntArray
-from chmpc.core.multigame import MAX_AGENTS, MultiGame
-from chmpc.core.validation import require
+from chmpc.core.multigame import MAX_AGENTS, MultiGame, MultiSpec
+from chmpc.core.validation import is_int, require
 from chmpc.scenarios.base import Motion, car_step
 from chmpc.scenarios.config import (
     CarConfig,
@@ -541,6 +541,13 @@ def mix_claims(config: CrossingConfig) -> tuple[MixClaim, ...]:
                  for levels in itertools.product((1, 2), repeat=config.n_humans))
 
 
+def crossing_spec(config: CrossingConfig) -> MultiSpec:
+    """The solver's settings with the file's prior for every human (levels independent a priori)."""
+    s = config.solver
+    return MultiSpec(horizon=s.horizon, discount=s.discount, epsilon=s.epsilon, levels=tuple(s.levels),
+                     priors=(tuple(s.prior),) * config.n_humans, temperature=s.temperature)
+
+
 def make(config: CrossingConfig) -> tuple[CrossingGame, FloatArray]:
     game = CrossingGame(config)
     return game, game.initial_state(config.initial)
@@ -565,3 +572,26 @@ def load_crossing(path: str | Path | None = None, overrides: Mapping[str, Any] |
     if overrides:
         table = merge_tables(table, overrides)
     return build(CrossingConfig, table, "")
+
+
+#: The spacing [m] of the humans :func:`config_with_cars` adds behind the file's last one (the
+#: file's 12 m; a campaign's episodes start from CrossingStarts, where only their number matters).
+ADDED_SPACING = 12.0
+
+
+def config_with_cars(config: CrossingConfig, cars: int | None, path: str | Path | None = None,
+                     overrides: Mapping[str, Any] | None = None) -> CrossingConfig:
+    """``config`` (loaded from ``path`` with ``overrides``, the packaged file by default) with
+    ``cars`` humans: the file's first ``cars``, any further ones :data:`ADDED_SPACING` behind
+    the last (None: the file's); ConfigError naming ``cars``."""
+    if cars is None or cars == config.n_humans:
+        return config
+    if not is_int(cars) or cars < 1:
+        raise ConfigError("cars", f"must be an integer >= 1, got {cars!r}")
+    humans = [{"position": h.position, "speed": h.speed} for h in config.initial.humans[:cars]]
+    while len(humans) < cars:
+        humans.append({"position": humans[-1]["position"] - ADDED_SPACING, "speed": humans[-1]["speed"]})
+    try:
+        return load_crossing(path, merge_tables(dict(overrides or {}), {"initial": {"humans": humans}}))
+    except ConfigError as err:
+        raise ConfigError("cars", f"{cars} cars: {err.field}: {err.problem}") from None

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from chmpc.core.game import FloatArray
-from chmpc.core.multigame import MultiSpec
 from chmpc.engine.decision import SolverOptions
 from chmpc.engine.multi import (
     MaximinDecision,
@@ -38,19 +37,13 @@ from chmpc.scenarios.crossing import (
     MixClaim,
     check_kinds,
     crossing_done,
+    crossing_spec,
     crossing_outcome,
     follow_action,
     idm_action,
     make,
 )
 from chmpc.studies.crossing_egos import Level0Decision, make_crossing_ego
-
-
-def crossing_spec(config: CrossingConfig) -> MultiSpec:
-    """The solver's settings with the file's prior for every human (levels independent a priori)."""
-    s = config.solver
-    return MultiSpec(horizon=s.horizon, discount=s.discount, epsilon=s.epsilon, levels=tuple(s.levels),
-                     priors=(tuple(s.prior),) * config.n_humans, temperature=s.temperature)
 
 
 @dataclass(frozen=True)

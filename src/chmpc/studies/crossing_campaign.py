@@ -62,6 +62,7 @@ from chmpc.engine.multi import (
     prior_beliefs,
 )
 from chmpc.scenarios.crossing import (
+    config_with_cars,
     IDM,
     CrossingConfig,
     CrossingStarts,
@@ -77,9 +78,6 @@ from chmpc.studies.crossing_egos import check_ego, infeasible
 RECORDS_FILE = "episodes.json"
 SUMMARY_MD = "summary.md"
 SUMMARY_JSON = "summary.json"
-#: The spacing of the humans a campaign adds behind the file's last one (the file's 12 m);
-#: only their number matters, every episode starting from CrossingStarts.
-ADDED_SPACING = 12.0
 
 
 @dataclass(frozen=True)
@@ -142,22 +140,6 @@ def parse_mixes(text: str, cars: int, allowed: Sequence[int]) -> tuple[HumanMix,
 def parse_egos(text: str) -> tuple[str, ...]:
     """Comma-separated crossing egos, each checked (:func:`check_ego`), without repeats."""
     return parse_names(str(text), check_ego, "egos", "ego")
-
-
-def config_with_cars(config: CrossingConfig, cars: int | None) -> CrossingConfig:
-    """``config`` with ``cars`` humans: the file's first ``cars``, any further ones
-    :data:`ADDED_SPACING` behind the last (None: the file's)."""
-    if cars is None or cars == config.n_humans:
-        return config
-    if not is_int(cars) or cars < 1:
-        raise ConfigError("cars", f"must be an integer >= 1, got {cars!r}")
-    humans = [{"position": h.position, "speed": h.speed} for h in config.initial.humans[:cars]]
-    while len(humans) < cars:
-        humans.append({"position": humans[-1]["position"] - ADDED_SPACING, "speed": humans[-1]["speed"]})
-    try:
-        return load_crossing(overrides={"initial": {"humans": humans}})
-    except ConfigError as err:
-        raise ConfigError("cars", f"{cars} cars: {err.field}: {err.problem}") from None
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,17 @@ def state_frame(state: Sequence[float], drawer: RoadDrawer, label: str | None = 
     row = np.asarray(state, dtype=np.float64).reshape(-1)
     if row.shape != (6,):
         raise ValueError(f"a driving state row is (x1, y1, v1, x2, y2, v2), got {row.size} numbers")
+    h1, h2 = drawer.headings()
+    return cars_frame([(row[0], row[1], h1), (row[3], row[4], h2)], ["ego", "human"], drawer, label, size, dpi)
+
+
+def cars_frame(poses: Sequence[Sequence[float]], who: Sequence[str], drawer: RoadDrawer, label: str | None = None,
+               size: tuple[int, int] | None = None, dpi: int = 100,
+               colors: Sequence[str | None] | None = None) -> np.ndarray:
+    """The road and every car at its pose (x, y, heading), each named ``who`` (``"ego"``,
+    ``"human"`` or its own name) in its colour of ``colors`` (None: the ego's or the human's):
+    a uint8 array of shape (height, width, 3), as :func:`state_frame`."""
+    require_drawer(drawer)
     width, height = FRAME_SIZES[drawer.layout] if size is None else size
     if not (width >= 16 and height >= 16):
         raise ValueError(f"a frame must be at least 16 x 16 pixels, got {width} x {height}")
@@ -50,10 +61,9 @@ def state_frame(state: Sequence[float], drawer: RoadDrawer, label: str | None = 
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes(_AXES_BOX)
     drawer.draw(ax)
-    h1, h2 = drawer.headings()
-    add_car(ax, (row[0], row[1], h1), "ego", 0)
-    add_car(ax, (row[3], row[4], h2), "human", 0)
-    xlim, ylim = road_view(drawer, np.array([[row[0], row[1]], [row[3], row[4]]]))
+    for k, (pose, name) in enumerate(zip(poses, who)):
+        add_car(ax, pose, name, 0, color=None if colors is None else colors[k])
+    xlim, ylim = road_view(drawer, np.array([[p[0], p[1]] for p in poses]))
     xlim, ylim = filling(xlim, ylim, _AXES_BOX[2] * width / (_AXES_BOX[3] * height))
     setup_axes(ax, drawer, xlim, ylim)
     if label is not None:

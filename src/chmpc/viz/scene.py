@@ -117,9 +117,10 @@ def car_windshield(x: float, y: float, heading: float) -> np.ndarray:
 
 
 def add_car(ax: Axes, pose: Sequence[float], who: str, step: int | str, alpha: float = 1.0,
-            ) -> tuple[Polygon, Polygon]:
-    """Draw one car (``who`` is ``"ego"`` or ``"human"``) at pose (x, y, heading)."""
-    color = EGO_COLOR if who == "ego" else HUMAN_COLOR
+            color: str | None = None) -> tuple[Polygon, Polygon]:
+    """Draw one car (``who`` is ``"ego"`` or ``"human"``, or a name of its own, in ``color``; by
+    default the ego's or the human's colour) at pose (x, y, heading)."""
+    color = color or (EGO_COLOR if who == "ego" else HUMAN_COLOR)
     x, y, h = (float(v) for v in pose)
     body = Polygon(car_outline(x, y, h), closed=True, facecolor=color, edgecolor="black",
                    linewidth=0.6, alpha=alpha, zorder=_Z_CAR, gid=f"car:{who}:t{step}")
