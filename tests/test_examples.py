@@ -49,3 +49,14 @@ def test_highway_env_example_merges_the_ramp_car_without_a_crash():
     result = load_example("highway_env_merge").main()
     assert result == {"crashed": False, "merged": True, "x": result["x"]}
     assert 230.0 < result["x"] < 310.0  # merged in the ramp's parallel section, before its end
+
+
+def test_crossing_env_example_crosses_three_cars_safely_and_tells_the_level1_car_apart():
+    """The CH ego in chmpc/Crossing-v0 against a level-1, a level-2 and an IDM car: it crosses,
+    safe with every car at every step, and its belief puts the level-1 car at level 1."""
+    import pytest
+
+    pytest.importorskip("gymnasium")
+    log = load_example("crossing_env").main()
+    assert not any(entry["collision"] for entry in log) and log[-1]["task_done"]
+    assert log[-1]["beliefs"].shape == (3, 2) and log[-1]["beliefs"][0, 0] > 0.9

@@ -30,15 +30,22 @@ def state_bounds(scenario: Scenario, steps: int) -> tuple[FloatArray, FloatArray
     game = scenario.game
     if not isinstance(game, DrivingGame):
         raise ConfigError("scenario", f"an environment needs a driving game, got {type(game).__name__}")
-    low, high = np.full(game.state_dim, -np.inf), np.full(game.state_dim, np.inf)
-    for i, car in enumerate(game.cars):
-        low[3 * i + 2], high[3 * i + 2] = car.v_min, car.v_max
-        box = game.road_box(i + 1)
-        if box is None:
-            continue
-        axis = along_axis(car)
-        (lo, hi), (side_lo, side_hi) = box[axis], box[1 - axis]
-        low[3 * i + axis] = lo + steps * game.dt * min(car.v_min, 0.0)
-        high[3 * i + axis] = hi + steps * game.dt * max(car.v_max, 0.0)
-        low[3 * i + 1 - axis], high[3 * i + 1 - axis] = side_lo, side_hi
+    parts = [car_bounds(game, i + 1, steps) for i in range(len(game.cars))]
+    return np.concatenate([lo for lo, _ in parts]), np.concatenate([hi for _, hi in parts])
+
+
+def car_bounds(game: DrivingGame, player: int, steps: int) -> tuple[FloatArray, FloatArray]:
+    """(low, high) of car ``player``'s (x, y, v) over an episode of at most ``steps`` steps
+    (module docstring), shape (3,) each."""
+    car = game.cars[player - 1]
+    low, high = np.full(3, -np.inf), np.full(3, np.inf)
+    low[2], high[2] = car.v_min, car.v_max
+    box = game.road_box(player)
+    if box is None:
+        return low, high
+    axis = along_axis(car)
+    (lo, hi), (side_lo, side_hi) = box[axis], box[1 - axis]
+    low[axis] = lo + steps * game.dt * min(car.v_min, 0.0)
+    high[axis] = hi + steps * game.dt * max(car.v_max, 0.0)
+    low[1 - axis], high[1 - axis] = side_lo, side_hi
     return low, high

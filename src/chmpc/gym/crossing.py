@@ -21,10 +21,9 @@ default) with ``overrides``, with as many humans as ``humans`` lists
   j = 1..M, the level-k ones drawing from their policies with the environment's generator,
   every action then limited by the rule that keeps the humans apart
   (:func:`~chmpc.scenarios.crossing.follow_action`), as in :func:`chmpc.studies.crossing.run_mix`.
-- **Observation**: the joint state row (x, y, v of the ego, then of each human), float64; each
-  car moves along its own road (the ego along x, the humans along y; the other coordinate is
-  its lane's and stays), so the box bounds each position by the road's approach plus the
-  distance the car can cover in the episode, and each speed by its car's bounds.
+- **Observation**: the joint state row (x, y, v of the ego, then of each human), float64, in a
+  box bounding each car as the two-player intersection's environment bounds it (its road, the
+  distance it can cover in an episode, its speeds: :func:`chmpc.gym.bounds.car_bounds`).
 - **Reward**: the ego's reward of the joint game, R^ego(x, u) = x^0' - P 1[masked] - C (the
   humans the step is unsafe with) (:meth:`~chmpc.scenarios.crossing.CrossingGame.joint_ego_reward`).
 - **terminated**: every car past the conflict point, or a car off the modelled road
@@ -62,6 +61,7 @@ from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.validation import is_int
 from chmpc.engine.multi import PairwiseModels, prior_beliefs, update_beliefs_pairwise
+from chmpc.gym.bounds import car_bounds
 from chmpc.gym.loading import parse_start
 from chmpc.scenarios.crossing import (
     IDM,
@@ -221,25 +221,11 @@ class CrossingEnv(gymnasium.Env):
         return bool(self.game.pair.step_is_safe(row, np.array([u0]), np.array([uj]), 0)[0])
 
     def _bounds(self) -> tuple[FloatArray, FloatArray]:
-        """Each car's position along its road within the approach plus the distance it can
-        cover in the episode, its lane coordinate fixed, its speed within its car's bounds."""
-        pair, m = self.game.pair, self.game.n_agents
-        ego_car, human_car = pair.cars
-        reach = lambda car: pair.road.approach + car.v_max * car.dt * self.steps  # noqa: E731
-        low, high = [], []
-        s = self.default_start
-        for j, car in enumerate([ego_car] + [human_car] * m):
-            moving = 0 if j == 0 else 1  # the ego moves along x, a human along y
-            for k in range(2):
-                if k == moving:
-                    low.append(-reach(car))
-                    high.append(reach(car))
-                else:
-                    low.append(float(s[3 * j + k]))
-                    high.append(float(s[3 * j + k]))
-            low.append(float(car.v_min))
-            high.append(float(car.v_max))
-        return np.array(low), np.array(high)
+        """Each car's (x, y, v) bounds over an episode, as the two-player intersection's
+        (:func:`chmpc.gym.bounds.car_bounds`: its road, the distance it can cover, its speeds)."""
+        ego, human = car_bounds(self.game.pair, 1, self.steps), car_bounds(self.game.pair, 2, self.steps)
+        parts = [ego] + [human] * self.game.n_agents
+        return np.concatenate([lo for lo, _ in parts]), np.concatenate([hi for _, hi in parts])
 
     def _start(self, start: Any) -> str | FloatArray:
         return parse_start(start, self._check_row)
