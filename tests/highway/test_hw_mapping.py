@@ -209,7 +209,7 @@ def test_at_the_intersection_turning_cars_are_virtual_traffic_and_crossing_cars_
     assert len(joiners) == 1
     for v in joiners:
         s_join_ego, s_join_car = mapping.join(v)
-        s_car, _ = mapping.paths[id(v)].locate(v.position)
+        s_car, _ = mapping.paths[v].locate(v.position)
         assert s_car < s_join_car  # not yet joined
         x = mapped.row[0] + (s_join_ego - s_e) - (s_join_car - s_car)
         assert any(r[0] == pytest.approx(x) and r[2] == pytest.approx(v.speed) for r in mapped.traffic)
@@ -257,7 +257,7 @@ def test_at_the_intersection_each_cars_conflict_set_is_highway_envs_overlap_alon
     checked = overlaps = 0
     for v in [mapping.human] + [w for w in env.road.vehicles if w is not env.vehicle and w is not mapping.human]:
         grid = mapping.grid(v)
-        points, headings = mapping.paths[id(v)].sample(CONFLICT_STEP)
+        points, headings = mapping.paths[v].sample(CONFLICT_STEP)
         free = np.array([abs(lat) < sc.game.road.lane_width / 2 and 0 <= s <= mapping.ego_path.length
                          and headings[j] @ mapping.ego_path.heading_at(s) > np.cos(np.pi / 4)
                          for j, (s, lat) in enumerate(mapping.ego_path.locate(p) for p in points)])
@@ -275,7 +275,7 @@ def test_at_the_intersection_each_cars_conflict_set_is_highway_envs_overlap_alon
             overlaps += int(hit)
         conflict = mapping.path_conflict(v, mapped.row)
         if conflict is not None:
-            s_c = mapping.paths[id(v)].locate(v.position)[0]
+            s_c = mapping.paths[v].locate(v.position)[0]
             assert conflict.x0 == pytest.approx(mapped.row[0] - s_e) and conflict.s0 == pytest.approx(-s_c)
             assert conflict.speed == pytest.approx(max(v.speed, 0.0))
     assert checked > 100 and overlaps > 20

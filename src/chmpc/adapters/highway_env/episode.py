@@ -335,7 +335,7 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
     mapped = mapping.reset(env)
     driver.start(mapped)
     game = sc.game
-    rows, actions, times, cpu, humans = [], [], [], [], set()
+    rows, actions, times, cpu, humans = [], [], [], [], {}  # humans: id -> car, held so no id is reused
     unsafe, pos_err, speed_err, done_at, ended, t = 0, 0.0, 0.0, None, False, 0
     if frames is not None:
         frames.append(env.render())
@@ -345,7 +345,7 @@ def drive(env: Any, sc: Scenario, ego: str, density: str, seed: int, driver: Any
         unsafe += int(not game.is_safe(projection.state.reshape(1, -1), t)[0])
         rows.append(tuple(float(x) for x in mapped.row))
         if mapped.human is not None:
-            humans.add(id(mapped.human))
+            humans[id(mapped.human)] = mapped.human
         if completed(scenario, env, projection.state, game):
             done_at = float(env.time)
         if env.vehicle.crashed or done_at is not None or ended:

@@ -41,6 +41,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
+from weakref import WeakKeyDictionary
 
 import numpy as np
 
@@ -137,10 +138,13 @@ class IntersectionMapping(Mapping):
     def reset(self, env: Any) -> MappedState:
         self.ego = env.vehicle
         self.ego_path = RoutePath.from_lanes(route_lanes(self.ego))
-        self.paths: dict[int, RoutePath] = {}      # per car (by id), its route at first sight
-        self.crossings: dict[int, tuple[float, float] | None] = {}
-        self.joins: dict[int, tuple[float, float] | None] = {}
-        self.grids: dict[int, BoolArray] = {}
+        # Per car, at first sight: its route, crossing, join and conflict grid. Keyed by the car
+        # itself, held weakly: highway-env removes cars that arrive and spawns new ones, which
+        # may take a removed car's id().
+        self.paths: WeakKeyDictionary[Any, RoutePath] = WeakKeyDictionary()
+        self.crossings: WeakKeyDictionary[Any, tuple[float, float] | None] = WeakKeyDictionary()
+        self.joins: WeakKeyDictionary[Any, tuple[float, float] | None] = WeakKeyDictionary()
+        self.grids: WeakKeyDictionary[Any, BoolArray] = WeakKeyDictionary()
         self.ego_samples = self.ego_path.sample(CONFLICT_STEP)
         self.centre_s = self.ego_path.locate(np.zeros(2))[0]  # the phantom's crossing: nearest the centre
         self.human = None
@@ -148,7 +152,7 @@ class IntersectionMapping(Mapping):
         return self.mapped(env, False)
 
     def conflict(self, vehicle: Any) -> tuple[float, float] | None:
-        key = id(vehicle)
+        key = vehicle
         if key not in self.crossings:
             self.paths[key] = RoutePath.from_lanes(route_lanes(vehicle))
             self.crossings[key] = crossing(self.ego_path, self.paths[key])
@@ -156,9 +160,9 @@ class IntersectionMapping(Mapping):
 
     def offsets(self, vehicle: Any) -> tuple[float, float, float, float]:
         """(ego's arc past the conflict, ego's lateral, car's arc past it, car's lateral)."""
-        s_e_star, s_h_star = self.crossings[id(vehicle)]
+        s_e_star, s_h_star = self.crossings[vehicle]
         s_e, lat_e = self.ego_path.locate(self.ego.position)
-        s_h, lat_h = self.paths[id(vehicle)].locate(vehicle.position)
+        s_h, lat_h = self.paths[vehicle].locate(vehicle.position)
         return s_e - s_e_star, lat_e, s_h - s_h_star, lat_h
 
     def choose(self, env: Any) -> Any:
@@ -202,7 +206,7 @@ class IntersectionMapping(Mapping):
             if v is self.ego or v is self.human:
                 continue
             join = self.join(v)
-            s_car = None if join is None else self.paths[id(v)].locate(v.position)[0]
+            s_car = None if join is None else self.paths[v].locate(v.position)[0]
             if s_car is not None and s_car < join[1]:
                 ahead = (join[0] - s_e) - (join[1] - s_car)  # along the ego's path, virtually
                 if abs(ahead) < TRAFFIC_RANGE:
@@ -217,7 +221,7 @@ class IntersectionMapping(Mapping):
 
     def join(self, vehicle: Any) -> tuple[float, float] | None:
         """Where the car's route joins the ego's path (arc lengths along both), cached per car."""
-        key = id(vehicle)
+        key = vehicle
         if key not in self.joins:
             self.conflict(vehicle)  # its path
             self.joins[key] = joining(self.ego_path, self.paths[key])
@@ -242,7 +246,7 @@ class IntersectionMapping(Mapping):
         :data:`CONFLICT_STEP` apart), cached per car; the car's samples on the ego's path and
         heading its way are left free (there it is a car ahead or behind on the ego's path,
         the traffic rows' case)."""
-        key = id(vehicle)
+        key = vehicle
         if key not in self.grids:
             self.conflict(vehicle)  # its path
             points, headings = self.paths[key].sample(CONFLICT_STEP)
@@ -265,7 +269,7 @@ class IntersectionMapping(Mapping):
         both."""
         blocked = self.grid(vehicle)
         s_e = self.ego_path.locate(self.ego.position)[0]
-        s_c = self.paths[id(vehicle)].locate(vehicle.position)[0]
+        s_c = self.paths[vehicle].locate(vehicle.position)[0]
         i0, j0 = max(int(np.floor(s_e / CONFLICT_STEP)), 0), max(int(np.floor(s_c / CONFLICT_STEP)), 0)
         if not blocked[i0:, j0:].any():
             return None
