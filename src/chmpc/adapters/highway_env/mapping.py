@@ -21,6 +21,9 @@ lane change under way).
   lane, a car joining the ego's exit lane) are not in the game. With no crossing car the human
   is a phantom parked past the crossing (x2 = 0, y2 = approach, speed 0), so the game sees a
   free road; the ego's origin is then the point of its route nearest the intersection's centre.
+  For the traffic guard every other car whose route comes near the ego's also gets its conflict
+  set along both routes (:meth:`IntersectionMapping.grid`, highway-env's lanes and rectangles:
+  a turn's arc at any angle, corners cut as highway-env cuts them).
 - **Overtaking** (:class:`OvertakingMapping`): x is highway-env's x minus the human's x at the
   start (the game is invariant to a shift along the road, but not mid-episode: the belief
   update compares consecutive rows). The human is the nearest car ahead of the ego at the
