@@ -352,6 +352,28 @@ def test_crossing_reproduce_says_whether_each_mix_holds_and_draws_each(tmp_path)
     assert [r["levels"] for r in rows] == [[1], [2]]
     for row in rows:
         assert_png(Path(row["figure"]))
+        from PIL import Image
+
+        with Image.open(row["gif"]) as gif:
+            assert gif.n_frames == 4 * row["steps"] + 1  # four frames a step, the start included
+
+
+def test_the_gifs_in_between_positions_end_each_step_where_the_game_puts_every_car(two) -> None:
+    """Each car between two steps moves by the step's constant acceleration: the interpolation
+    ends every step exactly at the game's next state, and halfway it is the double integrator's."""
+    from chmpc.viz.crossing import interpolated_states
+
+    config, game, _, models = two
+    run = run_mix(config, (1, 2), seed=0, models=models)
+    states, dt = np.asarray(run.states), game.pair.dt
+    rows = interpolated_states(states, dt, 4)
+    assert len(rows) == 4 * (len(states) - 1) + 1
+    np.testing.assert_allclose(rows[::4], states, rtol=0, atol=1e-9)
+    a, b = states[0], states[1]
+    half = rows[2]
+    accel = (b[2] - a[2]) / dt
+    assert half[0] == pytest.approx(a[0] + a[2] * dt / 2 + accel * dt * dt / 8)  # the ego along x
+    assert half[2] == pytest.approx((a[2] + b[2]) / 2) and half[1] == a[1]
 
 
 def test_the_mix_figure_draws_a_level0_run_without_beliefs(two, tmp_path) -> None:

@@ -69,7 +69,9 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
               help="Seed of the humans' random actions.")
 @click.option("--figures/--no-figures", default=True, show_default=True,
               help="A figure per mix: the cars' paths and one belief curve per human.")
-def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool) -> None:
+@click.option("--gifs/--no-gifs", default=True, show_default=True,
+              help="A GIF per mix: every car on the road, one colour each.")
+def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gifs: bool) -> None:
     """Run the file's level mixes (every assignment of levels 1 and 2 to the humans) from its
     start and say whether each predicted order holds, the ego safe throughout."""
     with user_errors("cars"):
@@ -91,6 +93,10 @@ def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool) -> 
             from chmpc.viz.crossing import save_mix_figure
 
             row["figure"] = str(save_mix_figure(run, game.separation, out / f"mix-{mix}.png"))
+        if gifs:
+            from chmpc.viz.crossing import save_mix_gif
+
+            row["gif"] = str(save_mix_gif(run, game.pair.road, game.pair.dt, out / f"mix-{mix}.gif"))
         rows.append(row)
     held = sum(r["holds"] for r in rows)
     head = f"crossing, M = {config.n_humans} humans, the file's start, seed {seed}: {held} of {len(rows)} mixes hold"

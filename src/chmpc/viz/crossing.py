@@ -1,10 +1,14 @@
-"""A crossing run with several humans in one figure: one colour per car.
+"""A crossing run with several humans in one figure, and as a GIF: one colour per car.
 
 Left: each car's signed distance past the conflict point against the time step (the ego's x
 along its road, each human's y along the crossing road; 0 is the conflict point, the band of
 +-separation around it is shaded). Right: the ego's belief that human j is level 2 (the last
 level of its K), one curve per human in the human's colour, solid where the human is level 2
 and dashed otherwise; an ego without beliefs (level 0) leaves the panel empty with a note.
+
+:func:`save_mix_gif` animates the run on the intersection's road, every car in its colour,
+``frames_per_step`` frames a step: each car's position between two steps is its double
+integrator's, x + v tau + (v' - v) tau^2 / (2 dt) (the step's acceleration, constant over it).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
+from PIL import Image
 
 #: The ego's colour, then one per human front to back in the file's order.
 CAR_COLORS = ("#222222", "#2a9d8f", "#e76f51", "#6a4c93", "#e9c46a")
@@ -58,4 +63,44 @@ def mix_figure(run: Any, separation: float) -> Figure:
 def save_mix_figure(run: Any, separation: float, path: Path, dpi: int = 120) -> Path:
     """:func:`mix_figure` written to ``path``."""
     mix_figure(run, separation).savefig(path, dpi=dpi)
+    return path
+
+
+def interpolated_states(states: np.ndarray, dt: float, frames_per_step: int) -> np.ndarray:
+    """Joint rows (x, y, v per car) at ``frames_per_step`` instants a step, the last state
+    included: positions by each step's constant acceleration (module docstring), speeds linear."""
+    s = np.asarray(states, dtype=np.float64)
+    out = [s[:1]]
+    for a, b in zip(s[:-1], s[1:]):
+        for k in range(1, frames_per_step + 1):
+            tau = dt * k / frames_per_step
+            row = a.copy()
+            v, v_next = a[2::3], b[2::3]
+            moved = v * tau + (v_next - v) * tau * tau / (2 * dt)
+            row[0::3] += np.where(b[0::3] != a[0::3], moved, 0.0)  # each car moves along x or y only
+            row[1::3] += np.where(b[1::3] != a[1::3], moved, 0.0)
+            row[2::3] = v + (v_next - v) * tau / dt
+            out.append(row[None, :])
+    return np.concatenate(out)
+
+
+def save_mix_gif(run: Any, road: Any, dt: float, path: Path, frames_per_step: int = 4) -> Path:
+    """The run (its states and levels) on ``road`` (the intersection's geometry) as an animated
+    GIF in real time, ``frames_per_step`` frames a step of ``dt`` s; returns the path."""
+    from chmpc.viz.frame import cars_frame
+    from chmpc.viz.roads import IntersectionDrawer
+
+    drawer = IntersectionDrawer(road)
+    h_ego, h_human = drawer.headings()
+    m = len(run.levels)
+    who = [f"ego ({run.ego})"] + [f"human {j} (level {k})" for j, k in enumerate(run.levels, start=1)]
+    colors = [CAR_COLORS[0]] + [CAR_COLORS[j % len(CAR_COLORS)] for j in range(1, m + 1)]
+    images = []
+    rows = interpolated_states(np.asarray(run.states), dt, frames_per_step)
+    for n, s in enumerate(rows):
+        poses = [(s[0], s[1], h_ego)] + [(s[3 * j], s[3 * j + 1], h_human) for j in range(1, m + 1)]
+        frame = cars_frame(poses, who, drawer, label=f"t = {n / frames_per_step:.2f} s", colors=colors)
+        images.append(Image.fromarray(frame))
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * dt / frames_per_step),
+                   loop=0)
     return path
