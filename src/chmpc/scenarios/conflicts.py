@@ -13,8 +13,9 @@ rectangles (overlap of the rectangles grown by a margin, by the separating-axis 
 the game's right-angle crossings, the ego sequences whose progress along the path keeps out
 of every car's set through each step and, braking hardest from the horizon's end, for
 ``after`` s more, each car's acceleration anywhere between two bounds (stopping at 0, never
-reversing): at an intersection, between holding its speed and its current acceleration, for
-a car braking now may drive on (an IDM car yielding to another, then starting again).
+reversing): the highway-env adapter takes from braking hardest (IDM cars brake hard for each
+other inside an intersection) up to holding its speed or its current acceleration if higher
+(a car braking now may drive on: an IDM car yielding to another, then starting again).
 
 The ego's progress is its game x (its arc along its route less a fixed origin): the ego
 drives its route as the game's ego drives the x axis (a road without lane changes). As with
