@@ -103,3 +103,28 @@ def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gif
     (out / "summary.md").write_text("\n".join([f"## {head}", "", *lines, ""]))
     (out / "summary.json").write_text(json.dumps({"cars": config.n_humans, "seed": seed, "mixes": rows}, indent=2) + "\n")
     click.echo(head)
+
+
+@crossing_group.command("robustness")
+@click.option("--cars", type=int, default=None, help="Human cars M (default: the file's).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the humans' random actions.")
+@click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
+              help="Also write the table (markdown) to this file.")
+def robustness_command(cars: int | None, seed: int, out_file: Path | None) -> None:
+    """Every mix of levels 1 and 2 from a grid of starts around the file's (the ego 20/25/30 m
+    before the crossing, the first human 2 m nearer, level or farther, the others 12 m apart,
+    every car at 6 or 8 m/s): how often each predicted order holds, the ego safe."""
+    from chmpc.studies.crossing_robustness import CrossingGrid, grid_markdown, run_crossing_grid
+
+    with user_errors("cars"):
+        config = config_with_cars(load_crossing(), cars)
+    grid = CrossingGrid()
+    total = len(grid.ego_distances) * len(grid.offsets) * len(grid.speeds) * 2 ** config.n_humans
+    with tqdm(total=total, desc=f"crossing robustness M={config.n_humans}", unit="run") as bar:
+        runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1))
+    table = grid_markdown(runs)
+    click.echo(table)
+    if out_file is not None:
+        out_file.parent.mkdir(parents=True, exist_ok=True)
+        out_file.write_text(f"## crossing, M = {config.n_humans}, seed {seed}\n\n{table}\n")

@@ -1,0 +1,129 @@
+"""The crossing's level mixes over a grid of starts around the file's: does each predicted order hold?
+
+The two-player robustness grid (:mod:`chmpc.studies.robustness`) for the crossing with M human
+cars. A :class:`CrossingGrid` places the ego ``ego_distances`` m before the conflict point, the
+first human ``offsets`` m nearer (+) or farther (-) than the ego, each further human
+``spacing`` m behind the one before, every car at each of ``speeds`` (all cars the same); the
+file's start is one of the grid's points with the defaults. Every mix of levels 1 and 2 runs
+from every start (:func:`chmpc.studies.crossing.run_mix`, the CH ego, one seed), and is checked
+for the paper's logic per human (:func:`chmpc.scenarios.crossing.predicted_ego_first`: the ego
+goes before a level-1 car and yields to a level-2 car, a car behind one it goes before passed
+too), the ego safe throughout, and the humans kept apart. The models are built once and shared
+by every start (only the start changes).
+
+    >>> rows = run_crossing_grid(load_crossing(), CrossingGrid())
+    >>> print(grid_markdown(rows))
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
+from chmpc.engine.multi import PairwiseModels
+from chmpc.scenarios.crossing import (
+    CrossingConfig,
+    CrossingGame,
+    CrossingStarts,
+    MixClaim,
+    crossing_spec,
+    make,
+    predicted_ego_first,
+)
+from chmpc.studies.crossing import run_mix
+
+
+@dataclass(frozen=True)
+class CrossingGrid:
+    """The starts of the module docstring: every combination of ``ego_distances`` [m] x
+    ``offsets`` [m] x ``speeds`` [m/s], humans ``spacing`` [m] apart."""
+
+    ego_distances: tuple[float, ...] = (20.0, 25.0, 30.0)
+    offsets: tuple[float, ...] = (-2.0, 0.0, 2.0)
+    speeds: tuple[int, ...] = (6, 8)
+    spacing: float = 12.0
+
+    def __post_init__(self) -> None:
+        for name in ("ego_distances", "offsets", "speeds"):
+            values = getattr(self, name)
+            if not (isinstance(values, tuple) and values and all(np.isfinite(v) for v in values)):
+                raise ConfigError(name, f"must be a non-empty tuple of finite numbers, got {values!r}")
+        if any(d <= 0 for d in self.ego_distances):
+            raise ConfigError("ego_distances", f"must be > 0 (before the crossing), got {self.ego_distances!r}")
+        if not (np.isfinite(self.spacing) and self.spacing > 0):
+            raise ConfigError("spacing", f"must be a finite number > 0, got {self.spacing!r}")
+
+    def starts(self, game: CrossingGame) -> list[FloatArray]:
+        """The joint start rows, each checked on the roads and in the safe set
+        (:meth:`~chmpc.scenarios.crossing.CrossingStarts.check_on_road`; ConfigError naming ``start``)."""
+        rows = []
+        for d, off, v in itertools.product(self.ego_distances, self.offsets, self.speeds):
+            row = [-d, game.pair.road.ego_lane_y, float(v)]
+            for j in range(game.n_agents):
+                row += [game.pair.road.human_lane_x, -(d - off) - j * self.spacing, float(v)]
+            state = np.array(row)
+            CrossingStarts().check_on_road(game, state)
+            rows.append(state)
+        return rows
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One mix from one start: the levels, the start, the predicted order and what happened."""
+
+    levels: tuple[int, ...]
+    start: tuple[float, ...]
+    predicted: tuple[bool, ...]
+    ego_first: tuple[bool | None, ...]
+    safe: bool
+    human_collisions: int
+
+    @property
+    def order_holds(self) -> bool:
+        return tuple(self.ego_first) == self.predicted
+
+    @property
+    def holds(self) -> bool:
+        return self.order_holds and self.safe
+
+
+def run_crossing_grid(config: CrossingConfig, grid: CrossingGrid = CrossingGrid(), seed: int = 0,
+                      models: PairwiseModels | None = None,
+                      progress: Callable[[GridRun], None] | None = None) -> list[GridRun]:
+    """Every mix of levels 1 and 2 from every start of ``grid`` (module docstring)."""
+    game, _ = make(config)
+    models = models or PairwiseModels(game, crossing_spec(config))
+    out = []
+    for x0 in grid.starts(game):
+        positions = tuple(float(y) for y in x0[4::3])
+        for levels in itertools.product((1, 2), repeat=game.n_agents):
+            claim = MixClaim(levels, predicted_ego_first(levels, positions))
+            run = run_mix(config, levels, seed, models, x0=x0)
+            result = GridRun(levels, tuple(float(v) for v in x0), claim.ego_first, tuple(run.outcome.ego_first),
+                             bool(run.outcome.safe), run.outcome.n_human_collisions)
+            out.append(result)
+            if progress is not None:
+                progress(result)
+    return out
+
+
+def grid_markdown(runs: list[GridRun]) -> str:
+    """Per mix: the starts, and of them where the predicted order held, the ego stayed safe,
+    both held, and the human-human violations counted."""
+    lines = ["| mix | starts | predicted order | no collision | both | human-human violations |",
+             "|---|---|---|---|---|---|"]
+    for levels in dict.fromkeys(r.levels for r in runs):
+        rs = [r for r in runs if r.levels == levels]
+        n = len(rs)
+        lines.append(f"| {'-'.join(map(str, levels))} | {n} | {sum(r.order_holds for r in rs)}/{n} | "
+                     f"{sum(r.safe for r in rs)}/{n} | {sum(r.holds for r in rs)}/{n} | "
+                     f"{sum(r.human_collisions for r in rs)} |")
+    return "\n".join(lines)
+
+
+__all__ = ("CrossingGrid", "GridRun", "grid_markdown", "run_crossing_grid")
