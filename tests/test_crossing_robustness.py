@@ -16,7 +16,7 @@ from chmpc.core.errors import ConfigError
 from chmpc.engine.multi import PairwiseModels
 from chmpc.scenarios.crossing import crossing_spec, load_crossing, make, predicted_ego_first
 from chmpc.studies.crossing import run_mix
-from chmpc.studies.crossing_robustness import CrossingGrid, GridRun, grid_markdown, run_crossing_grid
+from chmpc.studies.crossing_robustness import CrossingGrid, GridRun, claim_applies, grid_markdown, run_crossing_grid
 
 
 def test_the_grid_holds_the_files_start_and_checks_every_start() -> None:
@@ -44,6 +44,28 @@ def test_each_run_is_the_closed_loop_run_from_its_start_judged_from_its_position
         assert r.human_collisions == ref.n_human_collisions
         assert r.predicted == predicted_ego_first(r.levels, tuple(x0[4::3]))
         assert r.holds == (r.safe and r.ego_first == r.predicted)
+
+
+def test_a_claim_applies_where_the_humans_level_alone_changes_the_knowing_egos_order() -> None:
+    oracle = {(1, 1): (True, True), (1, 2): (True, False), (2, 1): (False, False), (2, 2): (False, False)}
+    assert claim_applies(oracle, (1, 1)) == (True, True)
+    assert claim_applies(oracle, (1, 2)) == (True, True)
+    assert claim_applies(oracle, (2, 1)) == (True, False)  # behind a level-2 car the order with car 2 is set
+    assert claim_applies(oracle, (2, 2)) == (True, False)
+
+
+def test_with_the_oracle_each_run_says_where_its_claims_apply() -> None:
+    config = load_crossing()
+    game, _ = make(config)
+    models = PairwiseModels(game, crossing_spec(config))
+    grid = CrossingGrid(ego_distances=(25.0,), offsets=(0.0,), speeds=(8,))  # the file's start
+    runs = run_crossing_grid(config, grid, models=models, applies=True)
+    x0 = np.array(runs[0].start)
+    oracle = {r.levels: tuple(run_mix(config, r.levels, 0, models, x0=x0, ego="oracle").outcome.ego_first) for r in runs}
+    for r in runs:
+        assert r.applies == claim_applies(oracle, r.levels) and len(r.applies) == 2
+    table = grid_markdown(runs)
+    assert "order where it applies" in table.splitlines()[0]
 
 
 def test_the_table_counts_what_the_runs_say() -> None:

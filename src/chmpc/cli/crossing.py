@@ -111,7 +111,9 @@ def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gif
               help="Seed of the humans' random actions.")
 @click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
               help="Also write the table (markdown) to this file.")
-def robustness_command(cars: int | None, seed: int, out_file: Path | None) -> None:
+@click.option("--applies/--no-applies", default=True, show_default=True,
+              help="Also run the oracle ego on every mix: where each human's claim applies.")
+def robustness_command(cars: int | None, seed: int, out_file: Path | None, applies: bool) -> None:
     """Every mix of levels 1 and 2 from a grid of starts around the file's (the ego 20/25/30 m
     before the crossing, the first human 2 m nearer, level or farther, the others 12 m apart,
     every car at 6 or 8 m/s): how often each predicted order holds, the ego safe."""
@@ -122,7 +124,7 @@ def robustness_command(cars: int | None, seed: int, out_file: Path | None) -> No
     grid = CrossingGrid()
     total = len(grid.ego_distances) * len(grid.offsets) * len(grid.speeds) * 2 ** config.n_humans
     with tqdm(total=total, desc=f"crossing robustness M={config.n_humans}", unit="run") as bar:
-        runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1))
+        runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1), applies=applies)
     table = grid_markdown(runs)
     click.echo(table)
     if out_file is not None:

@@ -11,6 +11,12 @@ goes before a level-1 car and yields to a level-2 car, a car behind one it goes 
 too), the ego safe throughout, and the humans kept apart. The models are built once and shared
 by every start (only the start changes).
 
+Where a claim applies (as :mod:`chmpc.studies.claims` asks it of the two-player scenarios): the
+claim about human j applies at a start and mix when the ego that knows every level (the
+oracle ego of :mod:`chmpc.studies.crossing_egos`, same seed) goes before or after j differently
+once j alone is the other level: j's level then decides the order with j, which is what the
+paper's logic predicts from. Elsewhere the order follows from the start and the other cars.
+
     >>> rows = run_crossing_grid(load_crossing(), CrossingGrid())
     >>> print(grid_markdown(rows))
 """
@@ -74,7 +80,9 @@ class CrossingGrid:
 
 @dataclass(frozen=True)
 class GridRun:
-    """One mix from one start: the levels, the start, the predicted order and what happened."""
+    """One mix from one start: the levels, the start, the predicted order and what happened;
+    ``applies[j]``: whether the claim about human j applies at this start (module docstring;
+    () when not asked)."""
 
     levels: tuple[int, ...]
     start: tuple[float, ...]
@@ -82,6 +90,7 @@ class GridRun:
     ego_first: tuple[bool | None, ...]
     safe: bool
     human_collisions: int
+    applies: tuple[bool, ...] = ()
 
     @property
     def order_holds(self) -> bool:
@@ -94,36 +103,60 @@ class GridRun:
 
 def run_crossing_grid(config: CrossingConfig, grid: CrossingGrid = CrossingGrid(), seed: int = 0,
                       models: PairwiseModels | None = None,
-                      progress: Callable[[GridRun], None] | None = None) -> list[GridRun]:
-    """Every mix of levels 1 and 2 from every start of ``grid`` (module docstring)."""
+                      progress: Callable[[GridRun], None] | None = None, applies: bool = False) -> list[GridRun]:
+    """Every mix of levels 1 and 2 from every start of ``grid`` (module docstring); with
+    ``applies``, also the oracle ego on every mix, for where each claim applies."""
     game, _ = make(config)
     models = models or PairwiseModels(game, crossing_spec(config))
     out = []
     for x0 in grid.starts(game):
         positions = tuple(float(y) for y in x0[4::3])
-        for levels in itertools.product((1, 2), repeat=game.n_agents):
+        mixes = list(itertools.product((1, 2), repeat=game.n_agents))
+        oracle = {mix: run_mix(config, mix, seed, models, x0=x0, ego="oracle").outcome.ego_first
+                  for mix in mixes} if applies else {}
+        for levels in mixes:
             claim = MixClaim(levels, predicted_ego_first(levels, positions))
             run = run_mix(config, levels, seed, models, x0=x0)
+            where = claim_applies(oracle, levels) if applies else ()
             result = GridRun(levels, tuple(float(v) for v in x0), claim.ego_first, tuple(run.outcome.ego_first),
-                             bool(run.outcome.safe), run.outcome.n_human_collisions)
+                             bool(run.outcome.safe), run.outcome.n_human_collisions, where)
             out.append(result)
             if progress is not None:
                 progress(result)
     return out
 
 
+def claim_applies(oracle: dict[tuple[int, ...], tuple[bool | None, ...]], levels: tuple[int, ...]) -> tuple[bool, ...]:
+    """Per human j: the ego that knows every level (the oracle) goes before or after j
+    differently when j alone is the other level, so j's level decides the order with j."""
+    out = []
+    for j in range(len(levels)):
+        flipped = tuple(3 - k if i == j else k for i, k in enumerate(levels))
+        out.append(oracle[levels][j] != oracle[flipped][j])
+    return tuple(out)
+
+
 def grid_markdown(runs: list[GridRun]) -> str:
     """Per mix: the starts, and of them where the predicted order held, the ego stayed safe,
-    both held, and the human-human violations counted."""
-    lines = ["| mix | starts | predicted order | no collision | both | human-human violations |",
-             "|---|---|---|---|---|---|"]
+    both held, the human-human violations counted; with the claims' applicability, of the
+    (start, human) pairs where the claim about the human applies, those where the ego's order
+    with that human was the predicted one."""
+    asked = any(r.applies for r in runs)
+    head = "| mix | starts | predicted order | no collision | both | human-human violations |"
+    lines = [head + (" order where it applies (start x human) |" if asked else ""),
+             "|---|---|---|---|---|---|" + ("---|" if asked else "")]
     for levels in dict.fromkeys(r.levels for r in runs):
         rs = [r for r in runs if r.levels == levels]
         n = len(rs)
-        lines.append(f"| {'-'.join(map(str, levels))} | {n} | {sum(r.order_holds for r in rs)}/{n} | "
-                     f"{sum(r.safe for r in rs)}/{n} | {sum(r.holds for r in rs)}/{n} | "
-                     f"{sum(r.human_collisions for r in rs)} |")
+        line = (f"| {'-'.join(map(str, levels))} | {n} | {sum(r.order_holds for r in rs)}/{n} | "
+                f"{sum(r.safe for r in rs)}/{n} | {sum(r.holds for r in rs)}/{n} | "
+                f"{sum(r.human_collisions for r in rs)} |")
+        if asked:
+            pairs = [(r, j) for r in rs for j, a in enumerate(r.applies) if a]
+            held = sum(r.ego_first[j] == r.predicted[j] for r, j in pairs)
+            line += f" {held}/{len(pairs)} |"
+        lines.append(line)
     return "\n".join(lines)
 
 
-__all__ = ("CrossingGrid", "GridRun", "grid_markdown", "run_crossing_grid")
+__all__ = ("CrossingGrid", "GridRun", "claim_applies", "grid_markdown", "run_crossing_grid")
