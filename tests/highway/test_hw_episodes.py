@@ -185,3 +185,18 @@ def test_the_guard_takes_the_cars_on_their_own_paths_as_braking_up_to_car_brake(
     got = [(c.acceleration_low, c.acceleration_high) for c in CHDriver(policy, Safeguards(car_brake=None)).guarded(mapped)[2]]
     assert got == [(0.0, 1.5), (-8.0, 0.0), (-1.0, 0.0)]
     assert len(CHDriver(policy, Safeguards(guard_human=False)).guarded(mapped)[2]) == 2
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_the_registered_highway_env_environments_pass_gymnasiums_checker(scenario):
+    """The adapter's environments (highway-env's own spaces: a Box of (a, change lane), its
+    kinematics observation) pass check_env; highway-env's unbounded observation box and its
+    unnormalised action box are the checker's recommendations only."""
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    from chmpc.adapters.highway_env import ENV_IDS
+
+    env = gymnasium.make(ENV_IDS[scenario])
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
