@@ -187,6 +187,8 @@ def test_the_guard_takes_the_cars_on_their_own_paths_as_braking_up_to_car_brake(
     assert len(CHDriver(policy, Safeguards(guard_human=False)).guarded(mapped)[2]) == 2
 
 
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized space:UserWarning")
+@pytest.mark.filterwarnings("ignore:.*observation space m(ini|axi)mum value is:UserWarning")
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_the_registered_highway_env_environments_pass_gymnasiums_checker(scenario):
     """The adapter's environments (highway-env's own spaces: a Box of (a, change lane), its
