@@ -72,10 +72,10 @@ from chmpc.scenarios.crossing import (
     config_with_cars,
     crossing_done,
     crossing_spec,
-    follow_action,
-    idm_action,
+    human_actions,
     load_crossing,
     make,
+    step_checks,
 )
 
 
@@ -167,27 +167,18 @@ class CrossingEnv(gymnasium.Env):
             raise RuntimeError("the episode is over (or was never started): call reset()")
         u0 = self._action(action)
         x = self._states[-1]
-        drawn, joint = [], [u0]
-        for j, kind in enumerate(self.kinds, start=1):
-            if kind == IDM:
-                u = idm_action(self.game, x, j)
-            else:
-                p = self.models.policy(j, int(kind), x)
-                u = int(self.np_random.choice(len(p), p=p / p.sum()))
-            drawn.append(u)
-            joint.append(follow_action(self.game, x, j, u))
-        nxt = self.game.step(x, tuple(joint))
-        unsafe = tuple(j for j in range(1, self.game.n_agents + 1) if not self._pair_step_safe(x, u0, joint[j], j))
-        apart = tuple((i, j) for j in range(1, self.game.n_agents + 1) for i in range(1, j)
-                      if not self.game.human_step_apart(x, tuple(joint), i, j))
-        reward = float(self.game.joint_ego_reward(x, tuple(joint)))
+        drawn, humans = human_actions(self.game, self.kinds, x, self.models.policy, self.np_random)
+        joint = (u0, *humans)
+        nxt = self.game.step(x, joint)
+        unsafe, apart = step_checks(self.game, x, joint)
+        reward = float(self.game.joint_ego_reward(x, joint))
         if self._beliefs is not None:
             self._beliefs = update_beliefs_pairwise(self.models, self._beliefs, x, u0, nxt)
         self._states.append(nxt)
         terminated = crossing_done(self.game, nxt) or (self.stop_on_collision and bool(unsafe))
         truncated = not terminated and len(self._states) - 1 >= self.steps
         self._over = terminated or truncated
-        info = self._info(collision=unsafe, human_collisions=apart, actions=tuple(joint[1:]), drawn=tuple(drawn))
+        info = self._info(collision=unsafe, human_collisions=apart, actions=humans, drawn=drawn)
         return nxt.copy(), reward, bool(terminated), bool(truncated), info
 
     def render(self) -> np.ndarray | None:
@@ -215,10 +206,6 @@ class CrossingEnv(gymnasium.Env):
         if not self._states:
             raise RuntimeError("call reset() first")
         return self._states[-1].copy()
-
-    def _pair_step_safe(self, x: FloatArray, u0: int, uj: int, j: int) -> bool:
-        row = self.game.pair_state(x, j)[None, :]
-        return bool(self.game.pair.step_is_safe(row, np.array([u0]), np.array([uj]), 0)[0])
 
     def _bounds(self) -> tuple[FloatArray, FloatArray]:
         """Each car's (x, y, v) bounds over an episode, as the two-player intersection's

@@ -349,6 +349,37 @@ def idm_action(game: CrossingGame, state: FloatArray, j: int, params: IDMParams 
     return human_idm_action(game.pair, game.pair_state(state, j), params, idm_leader)[1]
 
 
+def human_actions(game: CrossingGame, kinds: tuple[HumanKind, ...], state: FloatArray,
+                  policy: Callable[[int, int, FloatArray], FloatArray], rng: np.random.Generator
+                  ) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Every human's action at ``state``, j = 1..M in order: drawn from its level-k policy
+    ``policy(j, k, state)`` with ``rng`` (a level), or :func:`idm_action` (:data:`IDM`, no draw),
+    then limited by :func:`follow_action`; returns (drawn, applied)."""
+    drawn, applied = [], []
+    for j, kind in enumerate(kinds, start=1):
+        if kind == IDM:
+            u = idm_action(game, state, j)
+        else:
+            p = policy(j, int(kind), state)
+            u = int(rng.choice(len(p), p=p / p.sum()))
+        drawn.append(u)
+        applied.append(follow_action(game, state, j, u))
+    return tuple(drawn), tuple(applied)
+
+
+def step_checks(game: CrossingGame, state: FloatArray, actions: tuple[int, ...]
+                ) -> tuple[tuple[int, ...], tuple[tuple[int, int], ...]]:
+    """Along one step of joint ``actions`` (u^0, u^1..u^M) from ``state``: the humans j the ego
+    is unsafe with (the pair's configured step check), and the pairs (i, j), i < j, of humans
+    closer than the separation (:meth:`CrossingGame.human_step_apart`)."""
+    u = tuple(int(a) for a in actions)
+    unsafe = tuple(j for j in range(1, game.m + 1)
+                   if not bool(game.pair.step_is_safe(game.pair_state(state, j)[None, :], np.array(u[:1]),
+                                                      np.array(u[j:j + 1]), 0)[0]))
+    apart = tuple((i, j) for j in range(1, game.m + 1) for i in range(1, j) if not game.human_step_apart(state, u, i, j))
+    return unsafe, apart
+
+
 # -- what happened ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CrossingOutcome:
@@ -392,12 +423,9 @@ def crossing_outcome(game: CrossingGame, states: FloatArray, actions: FloatArray
     safe = True
     collisions = []
     for t in range(len(u)):
-        for j in range(1, game.m + 1):
-            row = game.pair_state(s[t], j)[None, :]
-            safe &= bool(game.pair.step_is_safe(row, u[t, :1], u[t, j:j + 1], 0)[0])
-            for i in range(1, j):
-                if not game.human_step_apart(s[t], tuple(u[t]), i, j):
-                    collisions.append((t, i, j))
+        unsafe, apart = step_checks(game, s[t], tuple(u[t]))
+        safe &= not unsafe
+        collisions += [(t, i, j) for i, j in apart]
     return CrossingOutcome(ego_k, hum_k, tuple(first), bool(safe), tuple(collisions), int(rule_applied))
 
 

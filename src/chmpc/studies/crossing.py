@@ -39,8 +39,7 @@ from chmpc.scenarios.crossing import (
     crossing_done,
     crossing_spec,
     crossing_outcome,
-    follow_action,
-    idm_action,
+    human_actions,
     make,
 )
 from chmpc.studies.crossing_egos import Level0Decision, make_crossing_ego
@@ -88,16 +87,9 @@ def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0
         tic = time.perf_counter()
         d = driver.decide(x, t)
         times.append(time.perf_counter() - tic)
-        joint = [d.action]
-        for j, k in enumerate(levels, start=1):
-            if k == IDM:
-                drawn = idm_action(game, x, j)
-            else:
-                p = models.policy(j, int(k), x)
-                drawn = int(rng.choice(len(p), p=p / p.sum()))
-            u = follow_action(game, x, j, drawn)
-            applied += u != drawn
-            joint.append(u)
+        drawn, humans = human_actions(game, levels, x, models.policy, rng)
+        applied += sum(u != v for u, v in zip(humans, drawn))
+        joint = [d.action, *humans]
         x_next = game.step(x, tuple(joint))
         driver.observe(x, d.action, x_next)
         x = x_next
