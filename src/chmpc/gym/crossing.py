@@ -185,19 +185,13 @@ class CrossingEnv(gymnasium.Env):
         """The current state as an RGB frame (``render_mode="rgb_array"``), else None."""
         if self.render_mode is None or not self._states:
             return None
-        from chmpc.viz.crossing import CAR_COLORS  # matplotlib only once a frame is drawn
-        from chmpc.viz.frame import cars_frame
+        from chmpc.viz.crossing import crossing_frame  # matplotlib only once a frame is drawn
         from chmpc.viz.roads import IntersectionDrawer
 
         if self._drawer is None:
             self._drawer = IntersectionDrawer(self.game.pair.road)
-        s = self._states[-1]
-        h_ego, h_human = self._drawer.headings()
-        m = self.game.n_agents
-        poses = [(s[0], s[1], h_ego)] + [(s[3 * j], s[3 * j + 1], h_human) for j in range(1, m + 1)]
-        who = ["ego"] + [f"human {j}" for j in range(1, m + 1)]
-        colors = [CAR_COLORS[0]] + [CAR_COLORS[j % len(CAR_COLORS)] for j in range(1, m + 1)]
-        return cars_frame(poses, who, self._drawer, label=f"t = {len(self._states) - 1}", colors=colors)
+        who = ["ego"] + [f"human {j}" for j in range(1, self.game.n_agents + 1)]
+        return crossing_frame(self._states[-1], self._drawer, who, label=f"t = {len(self._states) - 1}")
 
     # -- the pieces ---------------------------------------------------------------------
     @property

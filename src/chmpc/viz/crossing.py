@@ -84,23 +84,30 @@ def interpolated_states(states: np.ndarray, dt: float, frames_per_step: int) -> 
     return np.concatenate(out)
 
 
+def crossing_frame(state: np.ndarray, drawer: Any, who: list[str], label: str | None = None) -> np.ndarray:
+    """One joint state (x, y, v per car, the ego first) on the intersection's ``drawer``: every
+    car at its position with its road's heading, named ``who``, in its colour of
+    :data:`CAR_COLORS` (:func:`chmpc.viz.frame.cars_frame`)."""
+    from chmpc.viz.frame import cars_frame
+
+    s = np.asarray(state, dtype=np.float64).reshape(-1)
+    h_ego, h_human = drawer.headings()
+    m = len(s) // 3 - 1
+    poses = [(s[0], s[1], h_ego)] + [(s[3 * j], s[3 * j + 1], h_human) for j in range(1, m + 1)]
+    colors = [CAR_COLORS[j % len(CAR_COLORS)] for j in range(m + 1)]
+    return cars_frame(poses, who, drawer, label=label, colors=colors)
+
+
 def save_mix_gif(run: Any, road: Any, dt: float, path: Path, frames_per_step: int = 4) -> Path:
     """The run (its states and levels) on ``road`` (the intersection's geometry) as an animated
     GIF in real time, ``frames_per_step`` frames a step of ``dt`` s; returns the path."""
-    from chmpc.viz.frame import cars_frame
     from chmpc.viz.roads import IntersectionDrawer
 
     drawer = IntersectionDrawer(road)
-    h_ego, h_human = drawer.headings()
-    m = len(run.levels)
     who = [f"ego ({run.ego})"] + [f"human {j} (level {k})" for j, k in enumerate(run.levels, start=1)]
-    colors = [CAR_COLORS[0]] + [CAR_COLORS[j % len(CAR_COLORS)] for j in range(1, m + 1)]
-    images = []
     rows = interpolated_states(np.asarray(run.states), dt, frames_per_step)
-    for n, s in enumerate(rows):
-        poses = [(s[0], s[1], h_ego)] + [(s[3 * j], s[3 * j + 1], h_human) for j in range(1, m + 1)]
-        frame = cars_frame(poses, who, drawer, label=f"t = {n / frames_per_step:.2f} s", colors=colors)
-        images.append(Image.fromarray(frame))
+    images = [Image.fromarray(crossing_frame(s, drawer, who, label=f"t = {n / frames_per_step:.2f} s"))
+              for n, s in enumerate(rows)]
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * dt / frames_per_step),
                    loop=0)
     return path
