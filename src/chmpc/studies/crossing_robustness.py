@@ -35,12 +35,13 @@ from chmpc.engine.multi import PairwiseModels
 from chmpc.scenarios.crossing import (
     CrossingConfig,
     CrossingGame,
+    CrossingStart,
     CrossingStarts,
-    MixClaim,
     crossing_spec,
     make,
     predicted_ego_first,
 )
+from chmpc.scenarios.config import RoadStart
 from chmpc.studies.crossing import run_mix
 
 
@@ -69,10 +70,8 @@ class CrossingGrid:
         (:meth:`~chmpc.scenarios.crossing.CrossingStarts.check_on_road`; ConfigError naming ``start``)."""
         rows = []
         for d, off, v in itertools.product(self.ego_distances, self.offsets, self.speeds):
-            row = [-d, game.pair.road.ego_lane_y, float(v)]
-            for j in range(game.n_agents):
-                row += [game.pair.road.human_lane_x, -(d - off) - j * self.spacing, float(v)]
-            state = np.array(row)
+            humans = tuple(RoadStart(-(d - off) - j * self.spacing, v) for j in range(game.n_agents))
+            state = game.initial_state(CrossingStart(RoadStart(-d, v), humans))
             CrossingStarts().check_on_road(game, state)
             rows.append(state)
         return rows
@@ -115,11 +114,10 @@ def run_crossing_grid(config: CrossingConfig, grid: CrossingGrid = CrossingGrid(
         oracle = {mix: run_mix(config, mix, seed, models, x0=x0, ego="oracle").outcome.ego_first
                   for mix in mixes} if applies else {}
         for levels in mixes:
-            claim = MixClaim(levels, predicted_ego_first(levels, positions))
             run = run_mix(config, levels, seed, models, x0=x0)
             where = claim_applies(oracle, levels) if applies else ()
-            result = GridRun(levels, tuple(float(v) for v in x0), claim.ego_first, tuple(run.outcome.ego_first),
-                             bool(run.outcome.safe), run.outcome.n_human_collisions, where)
+            result = GridRun(levels, tuple(float(v) for v in x0), predicted_ego_first(levels, positions),
+                             tuple(run.outcome.ego_first), bool(run.outcome.safe), run.outcome.n_human_collisions, where)
             out.append(result)
             if progress is not None:
                 progress(result)
