@@ -273,7 +273,7 @@ def test_at_the_intersection_each_cars_conflict_set_is_highway_envs_overlap_alon
             assert bool(grid[i, j]) == bool(hit)
             checked += 1
             overlaps += int(hit)
-        conflict = mapping.path_conflict(v, mapped.row)
+        conflict = mapping.path_conflict(v, mapped.row, s_e)
         if conflict is not None:
             s_c = mapping.paths[v].locate(v.position)[0]
             assert conflict.x0 == pytest.approx(mapped.row[0] - s_e) and conflict.s0 == pytest.approx(-s_c)

@@ -26,6 +26,7 @@ the other guards, P(safe w.r.t. the human and these cars) = P(safe w.r.t. the hu
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -100,9 +101,14 @@ class PathConflict:
         blocked = np.asarray(self.blocked)
         if blocked.ndim != 2 or blocked.dtype != np.bool_:
             raise ConfigError("blocked", f"must be a 2-d bool array, got {blocked.dtype} of shape {blocked.shape}")
-        counts = np.zeros((blocked.shape[0], blocked.shape[1] + 1), dtype=np.int64)
-        np.cumsum(blocked, axis=1, out=counts[:, 1:])
-        object.__setattr__(self, "_counts", counts)  # blocked cells of row i before column j
+
+    @cached_property
+    def counts(self) -> np.ndarray:
+        """counts[i, j]: the blocked cells of row i before column j (n_ego, n_car + 1), for the
+        interval lookups of :meth:`hits`; computed at the first lookup."""
+        out = np.zeros((self.blocked.shape[0], self.blocked.shape[1] + 1), dtype=np.int64)
+        np.cumsum(self.blocked, axis=1, out=out[:, 1:])
+        return out
 
     def arcs(self, times: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The car's least and greatest arc past where it is at ``times`` [s]: (T,) each."""
@@ -123,8 +129,7 @@ class PathConflict:
         row = i[inside].astype(np.intp)
         first = np.clip(lo[inside], 0, n_car - 1).astype(np.intp)
         last = np.clip(hi[inside], 0, n_car - 1).astype(np.intp)
-        counts = self._counts  # type: ignore[attr-defined]
-        out[inside] = counts[row, last + 1] > counts[row, first]
+        out[inside] = self.counts[row, last + 1] > self.counts[row, first]
         return out
 
 

@@ -264,14 +264,13 @@ class IntersectionMapping(Mapping):
             self.grids[key] = blocked
         return self.grids[key]
 
-    def path_conflict(self, vehicle: Any, row: FloatArray) -> PathConflict | None:
+    def path_conflict(self, vehicle: Any, row: FloatArray, s_e: float) -> PathConflict | None:
         """The car's conflict set in the game's x and its own arc from where it is, its
         acceleration anywhere between 0 and its current one (one braking now, IDM yielding to
         another car, may drive on; one accelerating may hold its speed; how hard it may brake
         is the guard's assumption, ``Safeguards.car_brake``); None: no conflict left ahead of
-        both."""
+        both. ``s_e``: the ego's arc along its path now."""
         blocked = self.grid(vehicle)
-        s_e = self.ego_path.locate(self.ego.position)[0]
         s_c = self.paths[vehicle].locate(vehicle.position)[0]
         i0, j0 = max(int(np.floor(s_e / CONFLICT_STEP)), 0), max(int(np.floor(s_c / CONFLICT_STEP)), 0)
         if not blocked[i0:, j0:].any():
@@ -280,13 +279,13 @@ class IntersectionMapping(Mapping):
         return PathConflict(row[0] - s_e, -s_c, CONFLICT_STEP, blocked, max(float(vehicle.speed), 0.0), min(a, 0.0),
                             max(a, 0.0))
 
-    def path_conflicts(self, env: Any, row: FloatArray) -> tuple[PathConflict, ...]:
+    def path_conflicts(self, env: Any, row: FloatArray, s_e: float) -> tuple[PathConflict, ...]:
         """Every car's but the ego's and the human's, within :data:`TRAFFIC_RANGE` of the ego."""
         out = []
         for v in env.road.vehicles:
             if v is self.ego or v is self.human or np.linalg.norm(v.position - self.ego.position) > TRAFFIC_RANGE:
                 continue
-            conflict = self.path_conflict(v, row)
+            conflict = self.path_conflict(v, row, s_e)
             if conflict is not None:
                 out.append(conflict)
         return tuple(out)
@@ -294,9 +293,10 @@ class IntersectionMapping(Mapping):
     def mapped(self, env: Any, new_human: bool) -> MappedState:
         row = self.row()
         human = None if self.human is None else traffic_rows([(row[3], row[4], row[5], acceleration(self.human))])[0]
-        human_conflict = None if self.human is None else self.path_conflict(self.human, row)
+        s_e = self.ego_path.locate(self.ego.position)[0]  # once for every car's conflict
+        human_conflict = None if self.human is None else self.path_conflict(self.human, row, s_e)
         return MappedState(row, self.human, new_human, self.traffic(env, row), self.crossing_rows(env, row), human, True,
-                           self.path_conflicts(env, row), human_conflict)
+                           self.path_conflicts(env, row, s_e), human_conflict)
 
     def map(self, env: Any) -> MappedState:
         previous = self.human
