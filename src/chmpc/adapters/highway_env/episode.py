@@ -34,6 +34,7 @@ from chmpc.adapters.highway_env.configs import OVERRIDES
 from chmpc.adapters.highway_env.envs import make_env
 from chmpc.adapters.highway_env.geometry import rectangles_gap
 from chmpc.adapters.highway_env.mapping import MAPPINGS, MappedState, Mapping
+from chmpc.adapters.highway_env.shield import is_obstacle
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.gym import CHPolicy, project_state
@@ -224,7 +225,7 @@ def crash_partner(ego: Any, road: Any) -> tuple[Any, str]:
     rel = other.position - ego.position
     ahead = float(rel @ ego.direction)
     aligned = abs(float(np.cos(other.heading - ego.heading))) > np.cos(np.radians(30.0))
-    if not hasattr(other, "route"):  # a static obstacle
+    if is_obstacle(other):
         return other, "into an obstacle"
     if aligned and ahead > 0 and other.speed < 0.0 and ego.speed <= -other.speed:
         return other, "the other reversing into the ego"  # highway-env's IDM rolls back at a stop

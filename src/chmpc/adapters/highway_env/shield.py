@@ -65,7 +65,12 @@ def obstacle_allowance(front: Any, vehicle: Any) -> float:
     ``front`` is a static obstacle (no route: the ramp's end), which cannot creep back, so the
     ego keeps RSS's distance to it only and can creep up to it as it merges; 0 for a car."""
     shield = getattr(vehicle, "shield", None)
-    return 0.0 if shield is None or hasattr(front, "route") else float(shield.standstill)
+    return float(shield.standstill) if shield is not None and is_obstacle(front) else 0.0
+
+
+def is_obstacle(thing: Any) -> bool:
+    """A static obstacle on the road (it has no route, as every vehicle has: the ramp's end)."""
+    return not hasattr(thing, "route")
 
 
 def heads_along(other: Any, vehicle: Any) -> bool:
