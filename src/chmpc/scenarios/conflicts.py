@@ -33,7 +33,8 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import BoolArray, FloatArray
 from chmpc.scenarios.base import DrivingGame
-from chmpc.scenarios.traffic import AFTER, SUBSTEPS, braking_positions, ego_paths, predicted_x
+from chmpc.scenarios.traffic import (AFTER, SUBSTEPS, braking_positions, check_instants, cumulative_clear, ego_paths,
+                                     predicted_x)
 
 
 def rectangles_overlap(c1: FloatArray, u1: FloatArray, c2: FloatArray, u2: FloatArray,
@@ -148,8 +149,8 @@ def clear_of_conflicts(game: DrivingGame, state: FloatArray, horizon: int, confl
         return np.ones((horizon, n_seq), dtype=np.bool_)
     ex, _, v_end = ego_paths(game, s0, horizon, substeps)
     car = game.cars[0]
-    times = car.dt * np.arange(1, horizon * substeps + 1) / substeps
-    later = car.dt * np.arange(1, int(np.ceil(after / car.dt * substeps)) + 1) / substeps
+    times = check_instants(car.dt, horizon * substeps, substeps)
+    later = check_instants(car.dt, int(np.ceil(after / car.dt * substeps)), substeps)
     xb = braking_positions(game, ex[:, -1], v_end, later)
     bad = np.zeros((n_seq, horizon), dtype=np.bool_)
     for c in conflicts:
@@ -157,7 +158,7 @@ def clear_of_conflicts(game: DrivingGame, state: FloatArray, horizon: int, confl
         bad |= c.hits(ex, low[None, :], high[None, :]).reshape(n_seq, horizon, substeps).any(axis=2)
         low, high = c.arcs(times[-1] + later)
         bad[:, -1] |= c.hits(xb, low[None, :], high[None, :]).any(axis=1)
-    return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+    return cumulative_clear(bad)
 
 
 __all__ = ("PathConflict", "clear_of_conflicts", "conflict_grid", "rectangles_overlap")

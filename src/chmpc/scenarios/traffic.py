@@ -108,6 +108,18 @@ def ego_motion(game: DrivingGame, state: FloatArray, horizon: int, substeps: int
             np.concatenate(accs, axis=1), v)
 
 
+def check_instants(dt: float, count: int, substeps: int) -> FloatArray:
+    """The check instants j dt / substeps [s], j = 1..count (the first ``substeps`` of them the
+    first step's)."""
+    return dt * np.arange(1, count + 1) / substeps
+
+
+def cumulative_clear(bad: BoolArray) -> BoolArray:
+    """clear[k - 1, s] from bad[s, k - 1] (a sequence fails within step k): clear through step
+    k iff no failure at or before it, (horizon, |U^1|^N)."""
+    return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+
+
 def predicted_x(traffic: FloatArray, times: FloatArray) -> FloatArray:
     """Each car's position at ``times`` [s] holding its acceleration, stopped at speed 0: (k, T)."""
     x, v, a = traffic[:, 0:1], traffic[:, 2:3], traffic[:, 3:4]
@@ -151,7 +163,7 @@ def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic
     if len(rows) == 0:
         return np.ones((horizon, game.cars[0].actions.n ** horizon), dtype=np.bool_)
     ex, ey, ev, ea, v_end = ego_motion(game, s0, horizon, substeps)
-    times = game.cars[0].dt * np.arange(1, horizon * substeps + 1) / substeps
+    times = check_instants(game.cars[0].dt, horizon * substeps, substeps)
     cx = predicted_x(rows, times)                                       # (k, T)
     ego_lanes = lanes_occupied(game, ey)                                 # (S, T, L)
     start_lanes = lanes_occupied(game, s0[1])                            # (L,)
@@ -167,7 +179,7 @@ def clear_of_traffic(game: DrivingGame, state: FloatArray, horizon: int, traffic
         hit |= binds & (cx[None, :, :] >= ex[:, None, :]) & short
     bad = hit.any(axis=1).reshape(len(ex), horizon, substeps).any(axis=2)  # (S, N): within step k
     bad[:, -1] |= ~can_brake_behind(game, rows, ex[:, -1], v_end, binds[:, :, -1], times[-1], substeps)
-    return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+    return cumulative_clear(bad)
 
 
 #: Seconds after the horizon over which the crossing check follows the ego's braking.
@@ -187,18 +199,18 @@ def clear_of_crossing(game: DrivingGame, state: FloatArray, horizon: int, crossi
         return np.ones((horizon, game.cars[0].actions.n ** horizon), dtype=np.bool_)
     ex, ey, v_end = ego_paths(game, s0, horizon, substeps)
     car = game.cars[0]
-    times = car.dt * np.arange(1, horizon * substeps + 1) / substeps
+    times = check_instants(car.dt, horizon * substeps, substeps)
     sep2 = float(game.separation) ** 2
     along = np.column_stack([rows[:, 1], rows[:, 0], rows[:, 2], rows[:, 3]])  # motion along y
     cy = predicted_x(along, times)                                                        # (k, T)
     near = (ex[:, None, :] - rows[None, :, 0, None]) ** 2 + (ey[:, None, :] - cy[None, :, :]) ** 2 < sep2
     bad = near.any(axis=1).reshape(len(ex), horizon, substeps).any(axis=2)
-    later = car.dt * np.arange(1, int(np.ceil(after / car.dt * substeps)) + 1) / substeps  # (T',)
+    later = check_instants(car.dt, int(np.ceil(after / car.dt * substeps)), substeps)  # (T',)
     xb = braking_positions(game, ex[:, -1], v_end, later)                               # (S, T')
     cy_after = predicted_x(along, times[-1] + later)                                     # (k, T')
     near_after = (xb[:, None, :] - rows[None, :, 0, None]) ** 2 + (ey[:, None, -1:] - cy_after[None, :, :]) ** 2 < sep2
     bad[:, -1] |= near_after.any(axis=(1, 2))
-    return ~np.cumsum(bad, axis=1).astype(np.bool_).T
+    return cumulative_clear(bad)
 
 
 def braking_positions(game: DrivingGame, x_end: FloatArray, v_end: FloatArray, later: FloatArray) -> FloatArray:
@@ -227,7 +239,7 @@ def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, 
     span = float(np.max(v_end - car.v_min)) / brake
     if span <= 0.0:
         return np.ones(n_seq, dtype=np.bool_)
-    after = car.dt * np.arange(1, int(np.ceil(span / car.dt * substeps)) + 1) / substeps  # (T',)
+    after = check_instants(car.dt, int(np.ceil(span / car.dt * substeps)), substeps)  # (T',)
     ex = braking_positions(game, x_end, v_end, after)                                    # (S, T')
     cx = predicted_x(traffic, t_end + after)                                             # (k, T')
     c_end = predicted_x(traffic, np.array([t_end]))[:, 0]                                # (k,)
@@ -236,5 +248,5 @@ def can_brake_behind(game: DrivingGame, traffic: FloatArray, x_end: FloatArray, 
     return ~(ahead[:, :, None] & close).any(axis=(1, 2))
 
 
-__all__ = ("AFTER", "SUBSTEPS", "braking_positions", "can_brake_behind", "clear_of_crossing", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
+__all__ = ("AFTER", "SUBSTEPS", "braking_positions", "can_brake_behind", "check_instants", "cumulative_clear", "clear_of_crossing", "clear_of_traffic", "ego_motion", "ego_paths", "lanes_occupied",
            "predicted_v", "predicted_x", "traffic_rows")
