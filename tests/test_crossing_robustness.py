@@ -23,7 +23,7 @@ def test_the_grid_holds_the_files_start_and_checks_every_start() -> None:
     config = load_crossing()
     game, x0 = make(config)
     starts = CrossingGrid().starts(game)
-    assert len(starts) == 3 * 3 * 2 and any(np.array_equal(s, x0) for s in starts)
+    assert len(starts) == CrossingGrid().n_starts == 3 * 3 * 2 and any(np.array_equal(s, x0) for s in starts)
     assert all(np.all(np.diff(s[4::3]) == -12.0) for s in starts)  # the humans 12 m apart, front to back
     with pytest.raises(ConfigError) as err:
         CrossingGrid(ego_distances=(58.0,), offsets=(-4.0,)).starts(game)  # the first human 62 m out

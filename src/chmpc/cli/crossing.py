@@ -122,7 +122,7 @@ def robustness_command(cars: int | None, seed: int, out_file: Path | None, appli
     with user_errors("cars"):
         config = config_with_cars(load_crossing(), cars)
     grid = CrossingGrid()
-    total = len(grid.ego_distances) * len(grid.offsets) * len(grid.speeds) * 2 ** config.n_humans
+    total = grid.n_starts * 2 ** config.n_humans
     with tqdm(total=total, desc=f"crossing robustness M={config.n_humans}", unit="run") as bar:
         runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1), applies=applies)
     table = grid_markdown(runs)

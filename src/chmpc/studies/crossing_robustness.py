@@ -65,6 +65,11 @@ class CrossingGrid:
         if not (np.isfinite(self.spacing) and self.spacing > 0):
             raise ConfigError("spacing", f"must be a finite number > 0, got {self.spacing!r}")
 
+    @property
+    def n_starts(self) -> int:
+        """How many starts :meth:`starts` gives."""
+        return len(self.ego_distances) * len(self.offsets) * len(self.speeds)
+
     def starts(self, game: CrossingGame) -> list[FloatArray]:
         """The joint start rows, each checked on the roads and in the safe set
         (:meth:`~chmpc.scenarios.crossing.CrossingStarts.check_on_road`; ConfigError naming ``start``)."""
