@@ -25,6 +25,7 @@ from strategies import fast
 from chmpc import GameSpec, LevelKModels, TabularGame, decide
 from chmpc.core.errors import ConfigError
 from chmpc.engine import lattice_kernels as lk
+from chmpc.engine.reward_codes import RewardCodes
 from chmpc.engine import levelk_kernels
 from chmpc.engine.backend import AVAILABLE
 from chmpc.engine.lattice import LatticeTables, build_lattice, player_lattice
@@ -117,6 +118,9 @@ def memo_step(player, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, ne, nh, a_own,
 @given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2]), st.integers(1, 4), st.integers(1, 4), st.integers(1, 6))
 def test_lattice_steps_are_the_memos_steps(seed, player, a1, a2, width):
     (ne, nh, a_own), pi, pi_ok, rew, t1, t2, prev, prev_ok, lam = kernel_inputs(seed, player, a1, a2, width)
+    coded = RewardCodes(rew.shape)
+    coded.put(np.arange(rew.size), rew)
+    rew_at = (coded.values, coded.codes)  # what the builder passes: codes into the distinct values
     steps = [("numpy", levelk_kernels.step_numpy, levelk_kernels.last_step_numpy)]
     if AVAILABLE:
         steps.append(("compiled", levelk_kernels.step_compiled, levelk_kernels.last_step_compiled))
@@ -124,18 +128,18 @@ def test_lattice_steps_are_the_memos_steps(seed, player, a1, a2, width):
     for kind, step, last in steps:
         expect, good = memo_step(player, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, ne, nh, a_own, step)
         out, ok = np.empty((ne, nh, a_own * width)), np.empty((ne, nh), dtype=bool)
-        getattr(lk, f"step_table_{kind}")(player, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, out, ok)
+        getattr(lk, f"step_table_{kind}")(player, pi, pi_ok, *rew_at, t1, t2, prev, prev_ok, lam, out, ok)
         np.testing.assert_array_equal(ok, good)
         np.testing.assert_array_equal(out[ok], expect[good])  # bit for bit with the memo's step
         assert np.isnan(out[~ok]).all()
         q, q_ok = np.empty((ne, nh, a_own)), np.empty((ne, nh), dtype=bool)
-        getattr(lk, f"step_q_table_{kind}")(player, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, q, q_ok)
+        getattr(lk, f"step_q_table_{kind}")(player, pi, pi_ok, *rew_at, t1, t2, prev, prev_ok, lam, q, q_ok)
         np.testing.assert_array_equal(q_ok, good)
         np.testing.assert_array_equal(q[good], expect[good].reshape(-1, a_own, width).max(axis=2))
         e, h = np.divmod(np.arange(ne * nh), nh)
         last_expect = last(pi[e, h], rew[e, h] if player == 1 else rew[e, h].transpose(0, 2, 1)).reshape(ne, nh, -1)
         w1, w1_ok = np.empty((ne, nh, a_own)), np.empty((ne, nh), dtype=bool)
-        getattr(lk, f"last_table_{kind}")(player, pi, pi_ok, rew, w1, w1_ok)
+        getattr(lk, f"last_table_{kind}")(player, pi, pi_ok, *rew_at, w1, w1_ok)
         np.testing.assert_array_equal(w1_ok, pi_ok[:ne, :nh])
         np.testing.assert_array_equal(w1[w1_ok], last_expect[w1_ok])
         results[kind] = (out, ok, q, w1)
@@ -146,13 +150,13 @@ def test_lattice_steps_are_the_memos_steps(seed, player, a1, a2, width):
             mid_w = a_own if mid_last else a_own * width
             mid, mid_ok = np.empty((mid_ne, mid_nh, mid_w)), np.empty((mid_ne, mid_nh), dtype=bool)
             if mid_last:
-                getattr(lk, f"last_table_{kind}")(player, pi, pi_ok, rew, mid, mid_ok)
+                getattr(lk, f"last_table_{kind}")(player, pi, pi_ok, *rew_at, mid, mid_ok)
             else:
-                getattr(lk, f"step_table_{kind}")(player, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, mid, mid_ok)
+                getattr(lk, f"step_table_{kind}")(player, pi, pi_ok, *rew_at, t1, t2, prev, prev_ok, lam, mid, mid_ok)
             q_mid, q_mid_ok = np.empty((ne, nh, a_own)), np.empty((ne, nh), dtype=bool)
-            getattr(lk, f"step_q_table_{kind}")(player, pi, pi_ok, rew, t1, t2, mid, mid_ok, lam, q_mid, q_mid_ok)
+            getattr(lk, f"step_q_table_{kind}")(player, pi, pi_ok, *rew_at, t1, t2, mid, mid_ok, lam, q_mid, q_mid_ok)
             fq, fq_ok = np.empty((ne, nh, a_own)), np.empty((ne, nh), dtype=bool)
-            getattr(lk, f"fused_q_table_{kind}")(player, pi, pi_ok, rew, t1, t2, prev, prev_ok, mid_ne, mid_nh,
+            getattr(lk, f"fused_q_table_{kind}")(player, pi, pi_ok, *rew_at, t1, t2, prev, prev_ok, mid_ne, mid_nh,
                                                  mid_w, mid_last, lam, fq, fq_ok)
             np.testing.assert_array_equal(fq_ok, q_mid_ok)
             np.testing.assert_array_equal(fq[fq_ok], q_mid[q_mid_ok])

@@ -60,8 +60,8 @@ def assert_same_tables(game, spec, starts: np.ndarray, depth: int) -> None:  # n
         np.testing.assert_array_equal(table.values[table.ok], full.level0[player].values[table.ok])
         assert np.isnan(table.values[~table.ok]).all()
     for player, store in lazy.rewards.items():
-        both = lazy.known[player] & full.known[player]
-        np.testing.assert_array_equal(store[both], full.rewards[player][both])
+        both = store.known() & full.rewards[player].known()
+        np.testing.assert_array_equal(store.table()[both], full.rewards[player].table()[both])
     np.testing.assert_array_equal(lazy.safe, full.safe)
     assert lazy.entries["level0"] < full.entries["level0"]
 
@@ -99,13 +99,15 @@ def test_needed_entries_are_the_masks_nonzero(seed, player, every, a1, a2):  # n
     pi = np.where(rng.random((ne, nh, a_other)) < 0.5, 0.0, rng.random((ne, nh, a_other)))
     pi[rng.random((ne, nh)) < 0.2] = np.nan
     pi_ok = ~np.isnan(pi).any(axis=2)
-    known = rng.random((ne + 2, nh + 3, a1, a2)) < 0.3
+    codes = (rng.random((ne + 2, nh + 3, a1, a2)) < 0.3) * rng.integers(1, 70_000, (ne + 2, nh + 3, a1, a2))
     e0 = int(rng.integers(0, ne))
     e1, n_h = int(rng.integers(e0, ne + 1)), int(rng.integers(0, nh + 1))
-    got = lk.needed_entries_compiled(player, pi, pi_ok, known, e0, e1, n_h, every)
-    expect = lk.needed_entries_numpy(player, pi, pi_ok, known, e0, e1, n_h, every)
-    np.testing.assert_array_equal(got, expect)
-    assert np.all(np.diff(got) > 0) and not known.reshape(-1)[got].any()
+    for dtype in (np.uint16, np.uint32):  # code 0: not known; the codes widen past 65 535 values
+        known = codes.astype(dtype)
+        got = lk.needed_entries_compiled(player, pi, pi_ok, known, e0, e1, n_h, every)
+        expect = lk.needed_entries_numpy(player, pi, pi_ok, known, e0, e1, n_h, every)
+        np.testing.assert_array_equal(got, expect)
+        assert np.all(np.diff(got) > 0) and not known.reshape(-1)[got].any()
 
 
 class StricterSafety(IntersectionGame):

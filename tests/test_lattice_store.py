@@ -49,7 +49,7 @@ def test_the_store_answers_the_tables_numbers(name, tmp_path):
     e, h = rng.integers(0, ne, 80), rng.integers(0, nh, 80)
     r1, safe, found = store.ego_step_rows(tab.rows(e, h))
     assert found.all()
-    np.testing.assert_array_equal(r1, tab.rewards[1][e, h])
+    np.testing.assert_array_equal(r1, tab.rewards[1].at(e, h))
     np.testing.assert_array_equal(safe, tab.safe[e, h])
     # beyond P_t (deeper blocks of the lattice) and off the lattice: not found
     far = tab.rows(np.array([len(tab.lattices[0].states) - 1]), np.array([len(tab.lattices[1].states) - 1]))

@@ -57,6 +57,7 @@ from chmpc.engine import lattice_kernels as kernels
 from chmpc.engine.backend import use_compiled
 from chmpc.engine.intern import StateIndex
 from chmpc.engine.levelk import softmax
+from chmpc.engine.reward_codes import RewardCodes
 
 #: Entries per call of the game's reward (measured on the driving games: 25 000 entries a
 #: call ran 1.5-2x faster per entry than 100 000, whose temporaries leave the caches).
@@ -65,6 +66,8 @@ _REWARD_ROWS = 25_000
 _LEVEL0_ROWS = 20_000
 #: Product states per block when finding the reward entries still needed (bounds the masks).
 _MASK_STATES = 400_000
+#: Floats of Q per block of the softmax (its temporaries are a few times the block).
+_SOFTMAX_FLOATS = 4_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,10 +172,10 @@ class LatticeTables:
     """The level-k models on the product lattice of ``lattices``: policy[(i, k)] and q[(i, k)]
     (|U^i| wide) for k >= 1, level0[i] (valid where planned: module docstring), and with
     ``keep_w`` the W_m tables w[(i, k, m)] for m < N;
-    the reward entries computed (rewards[i], known[i]: R^i on a rectangle, indexed
-    [e, h, u^1, u^2]); with ``ego_steps`` the step safety on P_depth (``safe``, int8, indexed
-    alike; else None); ``seconds`` / ``cpu_seconds`` (wall / CPU) per phase and ``entries``
-    per primitive called."""
+    the reward entries computed (rewards[i]: R^i on a rectangle, indexed [e, h, u^1, u^2], as
+    exact codes: :class:`~chmpc.engine.reward_codes.RewardCodes`); with ``ego_steps`` the
+    step safety on P_depth (``safe``, int8, indexed alike; else None); ``seconds`` /
+    ``cpu_seconds`` (wall / CPU) per phase and ``entries`` per primitive called."""
 
     game: FactoredGame
     spec: GameSpec
@@ -183,8 +186,7 @@ class LatticeTables:
     q: dict[tuple[int, int], LatticeTable]
     level0: dict[int, LatticeTable]
     w: dict[tuple[int, int, int], LatticeTable]
-    rewards: dict[int, FloatArray]
-    known: dict[int, np.ndarray]
+    rewards: dict[int, RewardCodes]
     safe: np.ndarray | None
     seconds: dict[str, float]
     cpu_seconds: dict[str, float]
@@ -259,8 +261,7 @@ class _Builder:
         self.tables: dict[tuple[int, int], LatticeTable] = {}
         self.q: dict[tuple[int, int], LatticeTable] = {}
         self.w: dict[tuple[int, int, int], LatticeTable] = {}
-        self.rewards: dict[int, FloatArray] = {}
-        self.known: dict[int, np.ndarray] = {}
+        self.rewards: dict[int, RewardCodes] = {}
         self.seconds: dict[str, float] = {}
         self.cpu_seconds: dict[str, float] = {}
         self.entries = {"level0": 0, "reward1": 0, "reward2": 0}
@@ -281,8 +282,7 @@ class _Builder:
             depths += [ego_depth] if player == 1 and ego_depth is not None else []
             if depths:
                 ne, nh = self.rect(max(depths))
-                self.rewards[player] = np.zeros((ne, nh, a1, a2))
-                self.known[player] = np.zeros((ne, nh, a1, a2), dtype=np.bool_)
+                self.rewards[player] = RewardCodes((ne, nh, a1, a2))
         if (ego_depth is not None and callable(getattr(self.game, "rewards_and_step_safety", None))
                 and type(self.game).rewards is not Game.rewards):
             self.safe = np.full((*self.rect(ego_depth), a1, a2), -1, dtype=np.int8)
@@ -370,18 +370,19 @@ class _Builder:
         """R^player at every entry (e, h, u^1, u^2) of [0, ne) x [0, nh) where the other's
         policy is valid and takes its action with positive probability (every entry when
         ``other`` is None), not yet known."""
-        known = self.known[player]
+        codes = self.rewards[player].codes
         rows_per = max(1, _MASK_STATES // max(1, nh))
         pi, pi_ok = (other.values, other.ok) if other is not None else (np.zeros((1, 1, 1)), np.zeros((1, 1), np.bool_))
         for e0 in range(0, ne, rows_per):
-            codes = self.kern["needed_entries"](player, pi, pi_ok, known, e0, min(ne, e0 + rows_per), nh, other is None)
-            _, n_h, a1, a2 = known.shape
-            for start in range(0, len(codes), _REWARD_ROWS):
-                at = codes[start: start + _REWARD_ROWS]
+            todo = self.kern["needed_entries"](player, pi, pi_ok, codes, e0, min(ne, e0 + rows_per), nh, other is None)
+            _, n_h, a1, a2 = codes.shape
+            for start in range(0, len(todo), _REWARD_ROWS):
+                at = todo[start: start + _REWARD_ROWS]
                 state, pair = np.divmod(at, a1 * a2)
                 e, h = np.divmod(state, n_h)
                 self.reward_entries(player, e, h, pair // a2, pair % a2, at)
-            self.entries[f"reward{player}"] += len(codes)
+            self.entries[f"reward{player}"] += len(todo)
+            codes = self.rewards[player].codes  # widened (uint32) if the values outgrew uint16
 
     def reward_entries(self, player: int, e: IntArray, h: IntArray, u1: IntArray, u2: IntArray,
                        at: IntArray | None = None) -> None:
@@ -392,8 +393,7 @@ class _Builder:
         other = 3 - player
         at = _flat_entries(self.rewards[player].shape, e, h, u1, u2) if at is None else at
         if type(self.game).rewards is Game.rewards or other not in self.rewards:
-            self.rewards[player].reshape(-1)[at] = np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)
-            self.known[player].reshape(-1)[at] = True
+            self.rewards[player].put(at, np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64))
             return
         if self.safe is not None:  # the ego's step safety from the same pass where it is stored
             r1, r2, flags = self.game.rewards_and_step_safety(rows, u1, u2)
@@ -410,12 +410,10 @@ class _Builder:
                 inside = (e < shape[0]) & (h < shape[1])
                 if not inside.all():
                     part = _flat_entries(shape, e[inside], h[inside], u1[inside], u2[inside])
-                    self.rewards[p].reshape(-1)[part] = values[inside]
-                    self.known[p].reshape(-1)[part] = True
+                    self.rewards[p].put(part, values[inside])
                     continue
             where = at if p == player or shape == self.rewards[player].shape else _flat_entries(shape, e, h, u1, u2)
-            self.rewards[p].reshape(-1)[where] = values
-            self.known[p].reshape(-1)[where] = True
+            self.rewards[p].put(where, values)
 
     def ego_steps(self, depth: int) -> np.ndarray:
         """What the ego's decisions read of each step on P_depth besides the policies: R^1 at
@@ -471,23 +469,28 @@ class _Builder:
         a_own = int(self.game.n_actions[player - 1])
         t1, t2 = self.lattices[0].next, self.lattices[1].next
         rew = self.rewards[player]
+        rew_at = (rew.values, rew.codes)
         out = np.empty((*rect, a_own if m == n else a_own ** m))
         ok = np.empty(rect, dtype=np.bool_)
         if fused_mid is not None:
-            self.kern["fused_q_table"](player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok,
+            self.kern["fused_q_table"](player, other.values, other.ok, *rew_at, t1, t2, prev.values, prev.ok,
                                        *fused_mid, a_own ** (n - 1), n == 2, lam, out, ok)
         elif m == 1:
-            self.kern["last_table"](player, other.values, other.ok, rew, out, ok)
+            self.kern["last_table"](player, other.values, other.ok, *rew_at, out, ok)
         else:
             kernel = self.kern["step_q_table" if m == n else "step_table"]
-            kernel(player, other.values, other.ok, rew, t1, t2, prev.values, prev.ok, lam, out, ok)
+            kernel(player, other.values, other.ok, *rew_at, t1, t2, prev.values, prev.ok, lam, out, ok)
         return LatticeTable(out, ok)
 
     @_timed("softmax")
     def policy_of(self, q: LatticeTable) -> LatticeTable:
-        """pi = softmax(Q / temperature) where valid (levelk.softmax, row by row), NaN elsewhere."""
+        """pi = softmax(Q / temperature) where valid (levelk.softmax, row by row), NaN elsewhere;
+        a block of lattice rows at a time (softmax's temporaries are the block's, not the table's)."""
         pi = np.full(q.values.shape, np.nan)
-        pi[q.ok] = softmax(q.values[q.ok], self.spec.temperature)
+        rows = max(1, _SOFTMAX_FLOATS // max(1, q.values[:1].size))
+        for start in range(0, len(pi), rows):
+            ok, block = q.ok[start: start + rows], pi[start: start + rows]
+            block[ok] = softmax(q.values[start: start + rows][ok], self.spec.temperature)
         return LatticeTable(pi, q.ok)
 
 
@@ -534,4 +537,4 @@ def build_lattice(game: Game, spec: GameSpec, starts: FloatArray, depth: int,
     return LatticeTables(factored, spec, int(depth), builder.lattices, builder.demands,  # type: ignore[arg-type]
                          {key: t for key, t in builder.tables.items() if key[1] > 0}, builder.q,
                          {key[0]: t for key, t in builder.tables.items() if key[1] == 0}, builder.w,
-                         builder.rewards, builder.known, safe, builder.seconds, builder.cpu_seconds, builder.entries)
+                         builder.rewards, safe, builder.seconds, builder.cpu_seconds, builder.entries)

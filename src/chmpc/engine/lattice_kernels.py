@@ -25,8 +25,9 @@ taken term reads lies in W_{m-1}'s rectangle and is valid; a successor index of 
 the lattice) or beyond the rectangle makes the state invalid. Invalid rows are NaN.
 
 Arrays (player i, own action a, the other's o): ``pi`` (P_e, P_h, |U^-i|) and ``pi_ok``
-(P_e, P_h) the other's policy on a rectangle containing this one; ``rew`` (R_e, R_h, |U^1|, |U^2|)
-R^i indexed [e, h, u^1, u^2] (read where taken); ``t1`` (n_E, |U^1|), ``t2`` (n_H, |U^2|) the
+(P_e, P_h) the other's policy on a rectangle containing this one; ``rew_codes`` (R_e, R_h, |U^1|, |U^2|)
+codes into ``rew_values`` of R^i indexed [e, h, u^1, u^2] (read where taken:
+:class:`~chmpc.engine.reward_codes.RewardCodes`); ``t1`` (n_E, |U^1|), ``t2`` (n_H, |U^2|) the
 per-player transitions; ``prev`` (W_e, W_h, width) and ``prev_ok`` W_{m-1} and its validity;
 ``out`` (n_e, n_h, |U^i| width) and ``ok`` (n_e, n_h) are written.
 """
@@ -52,12 +53,13 @@ def _succ(player: int, e: int, h: int, a: int, o: int, t1: np.ndarray, t2: np.nd
 
 
 @jit
-def _reward(player: int, rew: np.ndarray, e: int, h: int, a: int, o: int) -> float:
-    return rew[e, h, a, o] if player == 1 else rew[e, h, o, a]
+def _reward(player: int, rew_values: np.ndarray, rew_codes: np.ndarray, e: int, h: int, a: int, o: int) -> float:
+    return rew_values[rew_codes[e, h, a, o]] if player == 1 else rew_values[rew_codes[e, h, o, a]]
 
 
 @jit
-def _last_state(player: int, e: int, h: int, pi: np.ndarray, rew: np.ndarray, buf: np.ndarray) -> None:
+def _last_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                buf: np.ndarray) -> None:
     """W_1 at (e, h) into buf (|U^i|): :func:`levelk_kernels.last_step_compiled`'s loop."""
     a_own = buf.shape[0]
     buf[:] = 0.0
@@ -65,11 +67,12 @@ def _last_state(player: int, e: int, h: int, pi: np.ndarray, rew: np.ndarray, bu
         p = pi[e, h, o]
         if p > 0.0:
             for a in range(a_own):
-                buf[a] += p * _reward(player, rew, e, h, a, o)
+                buf[a] += p * _reward(player, rew_values, rew_codes, e, h, a, o)
 
 
 @jit
-def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew: np.ndarray, t1: np.ndarray, t2: np.ndarray,
+def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                t1: np.ndarray, t2: np.ndarray,
                 prev: np.ndarray, prev_ok: np.ndarray, lam: float, buf: np.ndarray) -> bool:
     """W_m at (e, h) from W_{m-1} into buf (|U^i| width): :func:`levelk_kernels.step_compiled`'s
     loop; False (buf unfinished) as soon as a taken term's successor is missing or invalid."""
@@ -80,7 +83,7 @@ def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew: np.ndarray, t1
         p = pi[e, h, o]
         if p > 0.0:
             for a in range(a_own):
-                r = _reward(player, rew, e, h, a, o)
+                r = _reward(player, rew_values, rew_codes, e, h, a, o)
                 e2, h2 = _succ(player, e, h, a, o, t1, t2)
                 if e2 < 0 or h2 < 0 or e2 >= prev.shape[0] or h2 >= prev.shape[1] or not prev_ok[e2, h2]:
                     return False
@@ -91,7 +94,7 @@ def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew: np.ndarray, t1
 
 
 @jit
-def last_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray,
+def last_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
                         out: np.ndarray, ok: np.ndarray) -> None:
     """W_1 on the rectangle of ``out``."""
     buf = np.empty(out.shape[2])
@@ -99,21 +102,22 @@ def last_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.
         for h in range(out.shape[1]):
             ok[e, h] = pi_ok[e, h]
             if pi_ok[e, h]:
-                _last_state(player, e, h, pi, rew, buf)
+                _last_state(player, e, h, pi, rew_values, rew_codes, buf)
                 out[e, h, :] = buf
             else:
                 out[e, h, :] = np.nan
 
 
 @jit
-def step_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def step_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                        t1: np.ndarray,
                         t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, lam: float,
                         out: np.ndarray, ok: np.ndarray) -> None:
     """W_m from W_{m-1} on the rectangle of ``out``."""
     buf = np.empty(out.shape[2])
     for e in range(out.shape[0]):
         for h in range(out.shape[1]):
-            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew, t1, t2, prev, prev_ok, lam, buf)
+            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf)
             ok[e, h] = good
             if good:
                 out[e, h, :] = buf
@@ -136,7 +140,8 @@ def _store_q_row(good: bool, buf: np.ndarray, width: int, q: np.ndarray, e: int,
 
 
 @jit
-def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                          t1: np.ndarray,
                           t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, lam: float,
                           q: np.ndarray, ok: np.ndarray) -> None:
     """Q((e, h), a) = max_r W_N((e, h), a r) from W_{N-1}, on the rectangle of ``q``
@@ -146,13 +151,15 @@ def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: n
     buf = np.empty(a_own * width)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
-            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew, t1, t2, prev, prev_ok, lam, buf)
+            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf)
             ok[e, h] = good
             _store_q_row(good, buf, width, q, e, h)
 
 
 @jit
-def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
+                 rew_values: np.ndarray, rew_codes: np.ndarray,
+                 t1: np.ndarray,
                  t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, mid_ne: int, mid_nh: int,
                  mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray) -> bool:
     """W_m at (e, h) into buf with each W_{m-1} row it reads computed on the spot into inner
@@ -165,13 +172,13 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
         p = pi[e, h, o]
         if p > 0.0:
             for a in range(a_own):
-                r = _reward(player, rew, e, h, a, o)
+                r = _reward(player, rew_values, rew_codes, e, h, a, o)
                 e2, h2 = _succ(player, e, h, a, o, t1, t2)
                 if e2 < 0 or h2 < 0 or e2 >= mid_ne or h2 >= mid_nh or not pi_ok[e2, h2]:
                     return False
                 if mid_last:
-                    _last_state(player, e2, h2, pi, rew, inner)
-                elif not _step_state(player, e2, h2, pi, rew, t1, t2, prev, prev_ok, lam, inner):
+                    _last_state(player, e2, h2, pi, rew_values, rew_codes, inner)
+                elif not _step_state(player, e2, h2, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, inner):
                     return False
                 base = a * width
                 for c in range(width):
@@ -180,7 +187,9 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
 
 
 @jit
-def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray,
+                           rew_values: np.ndarray, rew_codes: np.ndarray,
+                           t1: np.ndarray,
                            t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, mid_ne: int, mid_nh: int,
                            mid_width: int, mid_last: bool, lam: float, q: np.ndarray, ok: np.ndarray) -> None:
     """:func:`step_q_table_compiled` without a stored W_{N-1} (``mid_width`` = |U^i|^(N-1) wide,
@@ -192,21 +201,22 @@ def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: 
     buf = np.empty(a_own * mid_width)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
-            good = pi_ok[e, h] and _fused_state(player, e, h, pi, pi_ok, rew, t1, t2, prev, prev_ok,
+            good = pi_ok[e, h] and _fused_state(player, e, h, pi, pi_ok, rew_values, rew_codes, t1, t2, prev, prev_ok,
                                                 mid_ne, mid_nh, mid_last, lam, inner, buf)
             ok[e, h] = good
             _store_q_row(good, buf, mid_width, q, e, h)
 
 
 @jit
-def needed_entries_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, known: np.ndarray, e0: int, e1: int,
+def needed_entries_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, codes: np.ndarray, e0: int, e1: int,
                             nh: int, every: bool) -> np.ndarray:
-    """The reward entries (e, h, u^1, u^2) of [e0, e1) x [0, nh) not ``known`` yet where the
+    """The reward entries (e, h, u^1, u^2) of [e0, e1) x [0, nh) not known yet (code 0 in
+    ``codes``, a :class:`~chmpc.engine.reward_codes.RewardCodes`' codes) where the
     other player's policy ``pi`` is valid and takes its action with positive probability
-    (``every``: all entries), as flat indices into ``known`` (C order, ascending):
+    (``every``: all entries), as flat indices into ``codes`` (C order, ascending):
     :func:`needed_entries_numpy`'s, without its masks."""
-    n_h, a1, a2 = known.shape[1], known.shape[2], known.shape[3]
-    flat = known.reshape(-1)
+    n_h, a1, a2 = codes.shape[1], codes.shape[2], codes.shape[3]
+    flat = codes.reshape(-1)
     out = np.empty(0, dtype=np.int64)
     for fill in range(2):  # count, then write
         n = 0
@@ -220,7 +230,7 @@ def needed_entries_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, know
                         continue
                     row = (base + u1) * a2
                     for u2 in range(a2):
-                        if flat[row + u2] or (not every and player == 1 and not pi[e, h, u2] > 0.0):
+                        if flat[row + u2] != 0 or (not every and player == 1 and not pi[e, h, u2] > 0.0):
                             continue
                         if fill:
                             out[n] = row + u2
@@ -254,16 +264,16 @@ def keyed_rows_numpy(grid: np.ndarray, key_e: np.ndarray, key_h: np.ndarray, ok:
     out[~ok] = np.nan
 
 
-def needed_entries_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, known: np.ndarray, e0: int, e1: int,
+def needed_entries_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, codes: np.ndarray, e0: int, e1: int,
                          nh: int, every: bool) -> np.ndarray:
     """The reference of :func:`needed_entries_compiled`: np.nonzero of the masks, as flat indices."""
     if every:
-        need = np.ones(known[e0:e1, :nh].shape, dtype=np.bool_)
+        need = np.ones(codes[e0:e1, :nh].shape, dtype=np.bool_)
     else:
         taken = pi_ok[e0:e1, :nh, None] & (pi[e0:e1, :nh] > 0.0)
         need = taken[:, :, None, :] if player == 1 else taken[:, :, :, None]
-    ei, hi, u1, u2 = np.nonzero(need & ~known[e0:e1, :nh])
-    return np.ravel_multi_index((ei + e0, hi, u1, u2), known.shape)
+    ei, hi, u1, u2 = np.nonzero(need & (codes[e0:e1, :nh] == 0))
+    return np.ravel_multi_index((ei + e0, hi, u1, u2), codes.shape)
 
 
 # -- numpy references -------------------------------------------------------------------
@@ -275,10 +285,11 @@ def _blocks(n_e: int, n_h: int, per_state: int):
         yield e, h
 
 
-def _block_terms(player: int, e: np.ndarray, h: np.ndarray, pi: np.ndarray, rew: np.ndarray):
+def _block_terms(player: int, e: np.ndarray, h: np.ndarray, pi: np.ndarray,
+                 rew_values: np.ndarray, rew_codes: np.ndarray):
     """The other's policy (n, |U^-i|) and R^i as the memo passes them: [state, own, other],
     for player 2 the transposed view of the (n, |U^1|, |U^2|) block."""
-    block = np.ascontiguousarray(rew[e, h])
+    block = rew_values[rew_codes[e, h]]
     return np.ascontiguousarray(pi[e, h]), (block if player == 1 else block.transpose(0, 2, 1))
 
 
@@ -295,12 +306,12 @@ def _block_successors(player: int, e: np.ndarray, h: np.ndarray, t1: np.ndarray,
     return np.where(inside, e2 * shape[1] + h2, 0), inside
 
 
-def last_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray,
+def last_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
                      out: np.ndarray, ok: np.ndarray) -> None:
     """:func:`last_table_compiled` by :func:`levelk_kernels.last_step_numpy` on blocks."""
     n_e, n_h, a_own = out.shape
     for e, h in _blocks(n_e, n_h, a_own * pi.shape[2]):
-        p, r = _block_terms(player, e, h, pi, rew)
+        p, r = _block_terms(player, e, h, pi, rew_values, rew_codes)
         good = pi_ok[e, h]
         rows = levelk_kernels.last_step_numpy(p, r)
         rows[~good] = np.nan
@@ -320,53 +331,59 @@ def _step_core(p: np.ndarray, r: np.ndarray, nxt: np.ndarray, inside: np.ndarray
     return rows, good
 
 
-def _step_rows(player: int, e: np.ndarray, h: np.ndarray, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray,
+def _step_rows(player: int, e: np.ndarray, h: np.ndarray, pi: np.ndarray, pi_ok: np.ndarray,
+               rew_values: np.ndarray, rew_codes: np.ndarray,
                t1: np.ndarray, t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, lam: float,
                a_own: int) -> tuple[np.ndarray, np.ndarray]:
     """W_m rows (n, |U^i| width) of a block from the stored W_{m-1}, NaN where invalid, and their validity."""
-    p, r = _block_terms(player, e, h, pi, rew)
+    p, r = _block_terms(player, e, h, pi, rew_values, rew_codes)
     nxt, inside = _block_successors(player, e, h, t1, t2, prev.shape[:2], a_own, pi.shape[2])
     return _step_core(p, r, nxt, inside, pi_ok[e, h], prev.reshape(-1, prev.shape[2]), prev_ok.reshape(-1), lam)
 
 
-def step_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def step_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                     t1: np.ndarray,
                      t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, lam: float,
                      out: np.ndarray, ok: np.ndarray) -> None:
     """:func:`step_table_compiled` by :func:`levelk_kernels.step_numpy` on blocks."""
     n_e, n_h, width_out = out.shape
     a_own = width_out // prev.shape[2]
     for e, h in _blocks(n_e, n_h, width_out * pi.shape[2]):
-        out[e, h], ok[e, h] = _step_rows(player, e, h, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, a_own)
+        out[e, h], ok[e, h] = _step_rows(player, e, h, pi, pi_ok, rew_values, rew_codes,
+                                         t1, t2, prev, prev_ok, lam, a_own)
 
 
-def step_q_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def step_q_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                       t1: np.ndarray,
                        t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, lam: float,
                        q: np.ndarray, ok: np.ndarray) -> None:
     """:func:`step_q_table_compiled`: the W_N rows of a block, then the memo's reshape-max."""
     n_e, n_h, a_own = q.shape
     for e, h in _blocks(n_e, n_h, a_own * prev.shape[2] * pi.shape[2]):
-        rows, good = _step_rows(player, e, h, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, a_own)
+        rows, good = _step_rows(player, e, h, pi, pi_ok, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, a_own)
         q[e, h], ok[e, h] = rows.reshape(len(rows), a_own, -1).max(axis=2), good
 
 
-def fused_q_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew: np.ndarray, t1: np.ndarray,
+def fused_q_table_numpy(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                        t1: np.ndarray,
                         t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, mid_ne: int, mid_nh: int,
                         mid_width: int, mid_last: bool, lam: float, q: np.ndarray, ok: np.ndarray) -> None:
     """:func:`fused_q_table_compiled` on blocks: the W_{N-1} rows of each block's distinct
     successors computed first (by the numpy steps), then the block's W_N rows and their max."""
     n_e, n_h, a_own = q.shape
     for e, h in _blocks(n_e, n_h, a_own * mid_width * pi.shape[2]):
-        p, r = _block_terms(player, e, h, pi, rew)
+        p, r = _block_terms(player, e, h, pi, rew_values, rew_codes)
         nxt, inside = _block_successors(player, e, h, t1, t2, (mid_ne, mid_nh), a_own, pi.shape[2])
         need = np.unique(nxt[inside & (p[:, None, :] > 0.0)])
         if len(need) == 0:  # nothing read: one row stands in (state 0, never weighed)
             need = np.zeros(1, dtype=np.int64)
         me, mh = np.divmod(need, mid_nh)
         if mid_last:  # N = 2: W_1 from the rewards
-            mp, mr = _block_terms(player, me, mh, pi, rew)
+            mp, mr = _block_terms(player, me, mh, pi, rew_values, rew_codes)
             mid_rows, mid_good = levelk_kernels.last_step_numpy(mp, mr), pi_ok[me, mh]
         else:
-            mid_rows, mid_good = _step_rows(player, me, mh, pi, pi_ok, rew, t1, t2, prev, prev_ok, lam, a_own)
+            mid_rows, mid_good = _step_rows(player, me, mh, pi, pi_ok, rew_values, rew_codes,
+                                            t1, t2, prev, prev_ok, lam, a_own)
         compact = np.minimum(np.searchsorted(need, nxt), len(need) - 1)
         found = inside & (need[compact] == nxt)  # every successor a taken term reads is found
         rows, good = _step_core(p, r, np.where(found, compact, 0), found, pi_ok[e, h], mid_rows, mid_good, lam)

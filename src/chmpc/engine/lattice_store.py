@@ -75,12 +75,12 @@ def save_store(tables: LatticeTables, directory: str | Path, key: str, scope: st
         np.save(tmp / f"q{player}_{k}.npy", q.values)
         np.save(tmp / f"ok{player}_{k}.npy", q.ok)
     ne, nh = tables.rect(tables.depth)
-    r1 = tables.rewards[1][:ne, :nh]
-    if not tables.known[1][:ne, :nh].all():
-        raise ConfigError("tables", "R^1 is not known at every entry of P_depth")
-    values, codes = np.unique(r1, return_inverse=True)
+    try:
+        values, codes = tables.rewards[1].recoded(ne, nh)
+    except ValueError:
+        raise ConfigError("tables", "R^1 is not known at every entry of P_depth") from None
     np.save(tmp / "r1_values.npy", values)
-    np.save(tmp / "r1_codes.npy", codes.reshape(r1.shape).astype(_code_dtype(len(values))))
+    np.save(tmp / "r1_codes.npy", codes)
     pairs = tables.safe.shape[2] * tables.safe.shape[3]
     np.save(tmp / "safe_bits.npy", np.packbits(tables.safe.reshape(ne, nh, pairs) > 0, axis=2))
     meta = {"format": FORMAT, "key": key, "depth": int(tables.depth), "n_actions": list(tables.game.n_actions),
@@ -103,14 +103,6 @@ def _move_into_place(tmp: Path, directory: Path) -> None:
         if not (directory / "meta.json").is_file():
             raise
         shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _code_dtype(n_values: int) -> type:
-    """The smallest unsigned integer type that numbers ``n_values`` values."""
-    for dtype in (np.uint8, np.uint16, np.uint32):
-        if n_values <= np.iinfo(dtype).max + 1:
-            return dtype
-    return np.uint64
 
 
 def _directory_bytes(directory: Path) -> int:
