@@ -66,6 +66,8 @@ _REWARD_ROWS = 25_000
 _LEVEL0_ROWS = 20_000
 #: Product states per block when finding the reward entries still needed (bounds the masks).
 _MASK_STATES = 400_000
+#: Frontier states per block when level 0's deeper layers are found (each takes |U| successors).
+_FRONTIER_STATES = 500_000
 #: Floats of Q per block of the softmax (its temporaries are a few times the block).
 _SOFTMAX_FLOATS = 4_000_000
 
@@ -332,15 +334,16 @@ class _Builder:
         frontier = np.flatnonzero(ok)
         t1, t2 = self.lattices[0].next, self.lattices[1].next
         for _ in range(self.spec.horizon - 1 if full < deepest else 0):  # W_{N-1}, ..., W_1's states
-            e, h = np.divmod(frontier, nh)
-            fi, act = np.nonzero(grid[key_e[e] * len(rep_h) + key_h[h]] > 0.0)  # the actions level 0 takes
-            if player == 1:
-                e2, h2 = t1[e[fi], act][:, None], t2[h[fi]]
-            else:
-                e2, h2 = t1[e[fi]], t2[h[fi], act][:, None]
-            inside = (e2 >= 0) & (h2 >= 0) & (e2 < ne) & (h2 < nh)
             new = np.zeros(ne * nh, dtype=np.bool_)
-            new[(e2 * nh + h2)[inside]] = True
+            for start in range(0, len(frontier), _FRONTIER_STATES):  # blocks bound the successor arrays
+                e, h = np.divmod(frontier[start: start + _FRONTIER_STATES], nh)
+                fi, act = np.nonzero(grid[key_e[e] * len(rep_h) + key_h[h]] > 0.0)  # the actions level 0 takes
+                if player == 1:
+                    e2, h2 = t1[e[fi], act][:, None], t2[h[fi]]
+                else:
+                    e2, h2 = t1[e[fi]], t2[h[fi], act][:, None]
+                inside = (e2 >= 0) & (h2 >= 0) & (e2 < ne) & (h2 < nh)
+                new[(e2 * nh + h2)[inside]] = True
             new &= ~ok
             ok |= new
             frontier = np.flatnonzero(new)
