@@ -328,7 +328,7 @@ def test_the_campaign_is_deterministic_and_its_counts_are_consistent(tmp_path) -
 # -- the command line --------------------------------------------------------------------------
 def test_crossing_eval_runs_maximin_against_idm_cars(tmp_path) -> None:
     out = run_ok("crossing", "eval", "--egos", "ch,maximin", "--humans", "idm", "--episodes", 1, "--cars", 1,
-                 "--out", tmp_path)
+                 "--no-tables", "--out", tmp_path)
     assert "| ch | idm | 1 |" in out and "| maximin | idm | 1 |" in out
     records = json.loads((tmp_path / "episodes.json").read_text())["records"]
     assert [(r["ego"], r["levels"], r["predicted"]) for r in records] == [("ch", ["idm"], None),
@@ -337,12 +337,45 @@ def test_crossing_eval_runs_maximin_against_idm_cars(tmp_path) -> None:
 
 def test_crossing_eval_writes_the_summary_and_records(tmp_path) -> None:
     out = run_ok("crossing", "eval", "--egos", "ch,levelk-2", "--humans", "1,2", "--episodes", 2, "--cars", 1,
-                 "--out", tmp_path)
+                 "--no-tables", "--out", tmp_path)
     assert "| ch | 1,2 | 2 |" in out and "| levelk-2 | 1,2 | 2 |" in out
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [(c["ego"], c["humans"], c["n"]) for c in summary["cells"]] == [("ch", "1,2", 2), ("levelk-2", "1,2", 2)]
     records = json.loads((tmp_path / "episodes.json").read_text())["records"]
     assert len(records) == 4 and (tmp_path / "summary.md").read_text().startswith("## crossing, M = 1")
+
+
+def _without_times(records: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "decision_times_ms"} for r in records]
+
+
+def test_crossing_eval_on_the_tables_and_two_workers_gives_the_serial_records(tmp_path) -> None:
+    """The pair region tables (an exact memo) and the process pool (batches finishing in any
+    order) change the decision times only: every record equals the serial run's without tables,
+    in its order."""
+    args = ("crossing", "eval", "--egos", "ch,maximin", "--humans", "1,2,2-1", "--episodes", 3, "--cars", 2)
+    run_ok(*args, "--no-tables", "--out", tmp_path / "serial")
+    out = run_ok(*args, "--workers", 2, "--batch-size", 2, "--tables-dir", tmp_path / "cache", "--table-depth", 1,
+                 "--out", tmp_path / "pool")
+    assert "2 workers, process, tables D = 1" in out
+    assert list((tmp_path / "cache").glob("crossing-pair-region-*/meta.json"))
+    serial, pool = (json.loads((tmp_path / d / "episodes.json").read_text())["records"] for d in ("serial", "pool"))
+    assert len(serial) == 3 * 2 * 2 and _without_times(pool) == _without_times(serial)
+
+
+def test_a_crossing_worker_reads_its_models_from_the_pair_region_tables(tmp_path) -> None:
+    from chmpc.cli.crossing_runs import CrossingWorker, campaign_tasks
+
+    spec = CrossingCampaignSpec(egos=("ch",), humans="1,2", episodes=2, cars=2, seed=0, out=tmp_path)
+    worker = CrossingWorker(spec, tmp_path / "cache", 1)
+    assert all(pair._store is not None for pair in worker.models.pairs)
+    plain = CrossingWorker(spec, None, 1)
+    assert all(pair._store is None for pair in plain.models.pairs)
+    tasks = campaign_tasks(spec)
+    assert [(t.ego, t.human, t.episode) for t in tasks] == [("ch", "1,2", 0), ("ch", "1,2", 1)]
+    got = [worker.record(t.ego, t.human, t.episode, t.seed) for t in tasks]
+    expect = [dataclasses.replace(r, decision_times_ms=()) for r in run_records(spec)]
+    assert [dataclasses.replace(r, decision_times_ms=()) for r in got] == expect
 
 
 def test_crossing_reproduce_says_whether_each_mix_holds_and_draws_each(tmp_path) -> None:
@@ -392,6 +425,9 @@ def test_the_mix_figure_draws_a_level0_run_without_beliefs(two, tmp_path) -> Non
     (("--egos", "ch", "--humans", "1,2", "--episodes", 0), "episodes"),
     (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--cars", 0), "cars"),
     (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--cars", 9), "cars"),
+    (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--workers", 0), "workers"),
+    (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--table-depth", -1), "table-depth"),
+    (("--egos", "ch", "--humans", "1,2", "--episodes", 2, "--batch-size", 0), "batch-size"),
 ])
 def test_crossing_eval_bad_input_exits_2_naming_the_option(tmp_path, args, field) -> None:
     assert_input_error(invoke("crossing", "eval", *args, "--out", tmp_path / "x"), field)

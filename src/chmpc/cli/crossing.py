@@ -12,14 +12,14 @@ import click
 from tqdm import tqdm
 
 from chmpc.cli.common import main, prepare_out_dir, user_errors
+from chmpc.cli.crossing_runs import check_run_options, ensure_tables, run_campaign_records
 from chmpc.engine.multi import PairwiseModels
+from chmpc.engine.tables import default_cache_dir
+from chmpc.eval.backends import BACKENDS
+from chmpc.eval.pair_region import PAIR_REGION_DEPTH
 from chmpc.scenarios.crossing import config_with_cars, load_crossing, make, mix_claims
 from chmpc.studies.crossing import check_mix, crossing_spec, describe_run
-from chmpc.studies.crossing_campaign import (
-    CrossingCampaignSpec,
-    run_records,
-    write_campaign,
-)
+from chmpc.studies.crossing_campaign import CrossingCampaignSpec, write_campaign
 
 
 @main.group("crossing")
@@ -42,21 +42,42 @@ def crossing_group() -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed.")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("crossing-eval"), show_default=True,
               help="Directory for episodes.json, summary.md and summary.json.")
-def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path) -> None:
+@click.option("--workers", type=int, default=1, show_default=True,
+              help="Parallel workers (1: serial, in this process).")
+@click.option("--backend", type=click.Choice(BACKENDS), default=BACKENDS[0], show_default=True,
+              help="A local process pool, or a Ray cluster (pip install 'chmpc[ray]').")
+@click.option("--batch-size", type=int, default=25, show_default=True,
+              help="Episodes per task of a worker.")
+@click.option("--tables/--no-tables", default=True, show_default=True,
+              help="Read the pair games' models from the crossing's pair region tables (built on first use, "
+                   "cached on disk, shared by the workers); the records are the same either way.")
+@click.option("--tables-dir", type=click.Path(path_type=Path), default=None,
+              help="The tables' cache directory (default: $XDG_CACHE_HOME/chmpc).")
+@click.option("--table-depth", type=int, default=PAIR_REGION_DEPTH, show_default=True,
+              help="Episode steps the tables cover; later steps are computed on the spot.")
+def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path, workers: int,
+                 backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int) -> None:
     """Run every ego against every human mix, EPISODES times each, from seeded starts
     (CrossingStarts); prints the summary (rates with Wilson 95% intervals)."""
     with user_errors("campaign"):
         spec = CrossingCampaignSpec(egos=tuple(egos.split(",")), humans=humans, episodes=episodes, cars=cars,
                                     seed=seed, out=out)
+        check_run_options(workers, batch_size, table_depth)
     prepare_out_dir(spec.out)
+    cache = (tables_dir or default_cache_dir()) if tables else None
+    if cache is not None:
+        with user_errors("tables"):
+            ensure_tables(spec, cache, table_depth, progress=True)
     began = time.perf_counter()
     total = spec.episodes * len(spec.egos) * len(spec.mixes)
-    with tqdm(total=total, desc=f"crossing M={spec.config.n_humans}", unit="episode") as bar:
-        records = run_records(spec, progress=lambda _: bar.update(1))
+    with tqdm(total=total, desc=f"crossing M={spec.config.n_humans}", unit="episode") as bar, user_errors("campaign"):
+        records = run_campaign_records(spec, workers, backend, cache, table_depth, batch_size, progress=bar.update)
     seconds = time.perf_counter() - began
     files = write_campaign(spec, records)
     click.echo(files["summary_md"].read_text())
-    click.echo(f"{len(records)} episodes in {seconds:.1f} s ({len(records) / seconds:.2f} episodes/s, serial)")
+    how = "serial" if workers == 1 else f"{workers} workers, {backend}"
+    click.echo(f"{len(records)} episodes in {seconds:.1f} s ({len(records) / seconds:.2f} episodes/s, {how}"
+               f"{', tables D = ' + str(table_depth) if cache is not None else ', no tables'})")
     for kind, path in files.items():
         click.echo(f"  {kind}: {path}")
 
