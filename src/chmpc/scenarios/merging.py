@@ -281,6 +281,8 @@ DEFINITION = ScenarioDef(
     idm_leader=idm_leader,
     gap_leader=gap_leader,
     road_drawer="chmpc.viz.roads:MergingDrawer",
-    region_depth=6,  # merges complete in 3-4 steps, a few run longer: D = 6 covers them (D = 4 left 1-2% of the decisions past the tables); measured build in bench/README
+    # merges complete in 3-4 steps, some run to the 10-step limit: D = 9 covers every step (at D = 6
+    # the last steps, computed on the spot, set the p99 per step: 44-61 ms against 3 ms); README
+    region_depth=9,
     checks=(OutcomeCheck("merge_inside", "merged inside the section", merged_inside),),
 )
