@@ -208,8 +208,24 @@ def test_command_sampled_writes_markdown_and_json(tmp_path: Path) -> None:
     assert [s["ego"] for s in data["starts"]] == ["ch", "ch", "ch-terminal", "ch-terminal"]
 
 
+def test_command_sampled_judges_the_overridden_game_and_says_so(tmp_path: Path) -> None:
+    from chmpc.cli.robustness import sampled_models
+
+    args = ("robustness", "--scenario", "overtaking", "--sampled", "1", "--no-tables")
+    result = invoke(*args, "--set", "solver.horizon=2")
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout.startswith("With solver.horizon=2 (every model")
+    scenario, models = sampled_models("overtaking", None, False, overrides={"solver": {"horizon": 2}})
+    assert scenario.spec.horizon == models.spec.horizon == 2
+    plain = invoke(*args)
+    assert plain.exit_code == 0 and not plain.stdout.startswith("With")
+
+
 @pytest.mark.parametrize("args, field", [
     (("--sampled", "0"), "sampled"),
+    (("--sampled", "2", "--table-depth", "-1"), "table_depth"),
+    (("--sampled", "2", "--set", "solver.nothing=1"), "solver.nothing"),
+    (("--set", "solver.horizon=4"), "tables"),
     (("--sampled", "-3"), "sampled"),
     (("--sampled", "2", "--out", "report.json"), "out"),
     (("--tables-dir", "somewhere"), "tables"),

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 from tqdm import tqdm
 
-from chmpc.cli.common import InputError, main, scenario_names, user_errors
+from chmpc.cli.common import InputError, main, parse_settings, scenario_names, user_errors
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.tables import default_cache_dir
 from chmpc.eval.episode import ModelCache
@@ -54,8 +54,14 @@ def timing_line(results: Sequence[GridResult], seconds: float) -> str:
               help="With --sampled: read the level-k models from the region tables (built on first use).")
 @click.option("--tables-dir", type=click.Path(path_type=Path), default=None,
               help="With --sampled: the tables' cache directory (default: $XDG_CACHE_HOME/chmpc).")
+@click.option("--table-depth", type=int, default=None,
+              help="With --sampled: episode steps the tables cover (default: the scenario's).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+              help="With --sampled: override one config value of every scenario, egos and humans alike "
+                   "(dotted key, TOML value; repeatable), e.g. --set solver.horizon=4.")
 def robustness_command(scenarios: tuple[str, ...], out_file: Path | None, seed: int, terminal: bool,
-                       sampled: int | None, tables: bool, tables_dir: Path | None) -> None:
+                       sampled: int | None, tables: bool, tables_dir: Path | None, table_depth: int | None,
+                       settings: tuple[str, ...]) -> None:
     """Check the paper's outcomes from a grid of starts around each scenario's default.
 
     Runs every start against a level-1 and a level-2 human and prints, per scenario and
@@ -70,10 +76,14 @@ def robustness_command(scenarios: tuple[str, ...], out_file: Path | None, seed: 
     if sampled is not None:
         if sampled < 1:
             raise InputError("sampled", f"must be >= 1, got {sampled}")
-        sampled_command(names, sampled, seed, terminal, out_file, tables_dir if tables else None, tables)
+        if table_depth is not None and table_depth < 0:
+            raise InputError("table_depth", f"must be an integer >= 0, got {table_depth}")
+        overrides = parse_settings(settings)
+        sampled_command(names, sampled, seed, terminal, out_file, tables_dir if tables else None, tables,
+                        table_depth, overrides, settings)
         return
-    if tables_dir is not None or not tables:
-        raise InputError("tables", "--tables-dir and --no-tables only with --sampled")
+    if tables_dir is not None or not tables or table_depth is not None or settings:
+        raise InputError("tables", "--tables-dir, --no-tables, --table-depth and --set only with --sampled")
     with user_errors("grid"):
         grids = [default_grid(name) for name in names]
     began = time.perf_counter()
@@ -101,31 +111,38 @@ def write_report(path: Path | None, text: str) -> None:
     click.echo(f"written to {path}")
 
 
-def sampled_models(name: str, tables_dir: Path | None, tables: bool) -> tuple[Scenario, LevelKModels]:
-    """(scenario, models): on the region tables when asked and possible, else on the spot
-    (as a campaign worker's :class:`chmpc.eval.episode.ModelCache` makes them)."""
-    return ModelCache(tables=(tables_dir or default_cache_dir()) if tables else None).get(name)
+def sampled_models(name: str, tables_dir: Path | None, tables: bool, table_depth: int | None = None,
+                   overrides: dict | None = None) -> tuple[Scenario, LevelKModels]:
+    """(scenario, models) of the scenario with ``overrides``: on its region tables (``table_depth``
+    steps) when asked and possible, else on the spot (as a campaign worker's
+    :class:`chmpc.eval.episode.ModelCache` makes them)."""
+    return ModelCache(tables=(tables_dir or default_cache_dir()) if tables else None, table_depth=table_depth,
+                      overrides=overrides).get(name)
 
 
 def sampled_command(names: Sequence[str], sampled: int, seed: int, terminal: bool, out_file: Path | None,
-                    tables_dir: Path | None, tables: bool) -> None:
+                    tables_dir: Path | None, tables: bool, table_depth: int | None = None,
+                    overrides: dict | None = None, settings: Sequence[str] = ()) -> None:
     """``--sampled S``: the claims over S sampled starts per scenario, judging ``ch`` (and
     ``ch-terminal`` with ``terminal``), printed and written (markdown to ``out_file``, JSON
     beside it)."""
     if out_file is not None and out_file.suffix == ".json":
         raise InputError("out", f"{out_file}: the markdown report's file; the JSON goes beside it")
+    with user_errors("sampled"):  # every scenario's config checked before anything runs
+        loaded = [sampled_models(name, tables_dir, tables, table_depth, overrides) for name in names]
     began = time.perf_counter()
     results: list[SampledResult] = []
     with tqdm(total=sampled * len(names) * (2 if terminal else 1), desc="claims", unit="start") as bar:
         def done(run: SampledStart) -> None:
             bar.update(1)
 
-        for name in names:
+        for scenario, models in loaded:
             with user_errors("sampled"):
-                scenario, models = sampled_models(name, tables_dir, tables)
                 for judged_terminal in ((False, True) if terminal else (False,)):
                     results.append(run_sampled(scenario, sampled, seed, models, judged_terminal, on_start=done))
     report = sampled_markdown(results)
+    if settings:  # the report says which game it judged
+        report = f"With {', '.join(settings)} (every model, egos and humans alike).\n\n{report}"
     click.echo(report)
     parts = ", ".join(f"{r.scenario} {r.seconds:.1f} s" for r in results)
     click.echo(f"{sampled} starts per scenario in {time.perf_counter() - began:.1f} s ({parts})")
