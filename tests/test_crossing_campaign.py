@@ -30,6 +30,7 @@ from chmpc.studies.crossing_campaign import (
     episode_seeds,
     parse_mixes,
     read_records,
+    record_from_dict,
     run_records,
     summarize,
     write_campaign,
@@ -361,6 +362,41 @@ def test_crossing_eval_on_the_tables_and_two_workers_gives_the_serial_records(tm
     assert list((tmp_path / "cache").glob("crossing-pair-region-*/meta.json"))
     serial, pool = (json.loads((tmp_path / d / "episodes.json").read_text())["records"] for d in ("serial", "pool"))
     assert len(serial) == 3 * 2 * 2 and _without_times(pool) == _without_times(serial)
+
+
+def test_a_crossing_campaign_resumes_and_extends_with_the_records_of_a_fresh_run(tmp_path) -> None:
+    """An interrupted campaign (records of some batches in the partial file) and a finished one
+    extended to more episodes run only the episodes they lack; the records equal a fresh run's."""
+    from chmpc.studies.crossing_campaign import PARTIAL_FILE, append_records
+
+    base = ("crossing", "eval", "--egos", "ch,level0", "--humans", "1,2", "--cars", 2, "--no-tables")
+    run_ok(*base, "--episodes", 3, "--out", tmp_path / "fresh")
+    fresh = json.loads((tmp_path / "fresh" / "episodes.json").read_text())["records"]
+    # interrupted after two of the six episodes: only the partial file is there
+    spec = CrossingCampaignSpec(egos=("ch", "level0"), humans="1,2", episodes=3, cars=2, out=tmp_path / "cut")
+    (tmp_path / "cut").mkdir()
+    append_records(spec, [record_from_dict(r) for r in fresh[:2]])
+    out = run_ok(*base, "--episodes", 3, "--out", tmp_path / "cut")
+    assert "4 episodes run in" in out and "2 already in" in out
+    cut = json.loads((tmp_path / "cut" / "episodes.json").read_text())["records"]
+    assert _without_times(cut) == _without_times(fresh) and not (tmp_path / "cut" / PARTIAL_FILE).exists()
+    # finished with 2 episodes, then extended to 3: episode i's seed does not depend on the count
+    run_ok(*base, "--episodes", 2, "--out", tmp_path / "grow")
+    out = run_ok(*base, "--episodes", 3, "--out", tmp_path / "grow")
+    assert "2 episodes run in" in out and "4 already in" in out
+    grown = json.loads((tmp_path / "grow" / "episodes.json").read_text())["records"]
+    assert _without_times(grown) == _without_times(fresh)
+    again = run_ok(*base, "--episodes", 3, "--out", tmp_path / "grow")
+    assert "0 episodes run in" in again and "6 already in" in again
+
+
+def test_a_crossing_campaign_refuses_a_directory_of_another_campaign(tmp_path) -> None:
+    run_ok("crossing", "eval", "--egos", "level0", "--humans", "1,2", "--cars", 1, "--episodes", 1, "--no-tables",
+           "--out", tmp_path)
+    before = (tmp_path / "episodes.json").read_text()
+    line = assert_input_error(invoke("crossing", "eval", "--egos", "level0", "--humans", "1,2", "--cars", 2,
+                                     "--episodes", 1, "--no-tables", "--out", tmp_path), "out")
+    assert "another campaign" in line and (tmp_path / "episodes.json").read_text() == before
 
 
 def test_a_crossing_worker_reads_its_models_from_the_pair_region_tables(tmp_path) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import click
@@ -19,7 +20,13 @@ from chmpc.eval.backends import BACKENDS
 from chmpc.eval.pair_region import PAIR_REGION_DEPTH
 from chmpc.scenarios.crossing import config_with_cars, load_crossing, make, mix_claims
 from chmpc.studies.crossing import check_mix, crossing_spec, describe_run
-from chmpc.studies.crossing_campaign import CrossingCampaignSpec, write_campaign
+from chmpc.studies.crossing_campaign import (
+    CrossingCampaignSpec,
+    CrossingRecord,
+    append_records,
+    resume_records,
+    write_campaign,
+)
 
 
 @main.group("crossing")
@@ -64,20 +71,31 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
                                     seed=seed, out=out)
         check_run_options(workers, batch_size, table_depth)
     prepare_out_dir(spec.out)
+    with user_errors("campaign"):
+        done = resume_records(spec)
     cache = (tables_dir or default_cache_dir()) if tables else None
-    if cache is not None:
+    total = spec.episodes * len(spec.egos) * len(spec.mixes)
+    if cache is not None and len(done) < total:
         with user_errors("tables"):
             ensure_tables(spec, cache, table_depth, progress=True)
     began = time.perf_counter()
-    total = spec.episodes * len(spec.egos) * len(spec.mixes)
-    with tqdm(total=total, desc=f"crossing M={spec.config.n_humans}", unit="episode") as bar, user_errors("campaign"):
-        records = run_campaign_records(spec, workers, backend, cache, table_depth, batch_size, progress=bar.update)
+
+    def finished(records: Sequence[CrossingRecord]) -> None:
+        append_records(spec, records)
+        bar.update(len(records))
+
+    with tqdm(total=total, initial=len(done), desc=f"crossing M={spec.config.n_humans}", unit="episode") as bar, \
+            user_errors("campaign"):
+        records = run_campaign_records(spec, workers, backend, cache, table_depth, batch_size, finished, done)
     seconds = time.perf_counter() - began
     files = write_campaign(spec, records)
     click.echo(files["summary_md"].read_text())
+    ran = len(records) - len(done)
     how = "serial" if workers == 1 else f"{workers} workers, {backend}"
-    click.echo(f"{len(records)} episodes in {seconds:.1f} s ({len(records) / seconds:.2f} episodes/s, {how}"
-               f"{', tables D = ' + str(table_depth) if cache is not None else ', no tables'})")
+    rate = f" ({ran / seconds:.2f} episodes/s)" if ran and seconds > 0 else ""
+    click.echo(f"{ran} episodes run in {seconds:.1f} s{rate} ({how}"
+               f"{', tables D = ' + str(table_depth) if cache is not None else ', no tables'}); "
+               f"{len(done)} already in {spec.out}")
     for kind, path in files.items():
         click.echo(f"  {kind}: {path}")
 

@@ -14,7 +14,7 @@ other (studies and eval).
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from chmpc.core.errors import ConfigError
@@ -85,21 +85,25 @@ def ensure_tables(spec: CrossingCampaignSpec, tables: Path, depth: int = PAIR_RE
 
 def run_campaign_records(spec: CrossingCampaignSpec, workers: int = 1, backend: str = "process",
                          tables: Path | None = None, depth: int = PAIR_REGION_DEPTH, batch_size: int = 25,
-                         progress: Callable[[int], None] | None = None) -> tuple[CrossingRecord, ...]:
+                         progress: Callable[[Sequence[CrossingRecord]], None] | None = None,
+                         done: Mapping[tuple[str, str, int], CrossingRecord] | None = None
+                         ) -> tuple[CrossingRecord, ...]:
     """The campaign's records on ``workers`` workers of ``backend`` (one process: serial), in
-    :func:`campaign_tasks` order; ``progress(n)`` after each batch of n episodes."""
-    if tables is not None:
-        ensure_tables(spec, tables, depth)
+    :func:`campaign_tasks` order; the tasks in ``done`` (records of an earlier run, by (ego,
+    mix, episode)) are not run again; ``progress(records)`` after each batch."""
+    done = dict(done or {})
     tasks = campaign_tasks(spec)
-    batches = [Batch(NAME, tuple(tasks[i: i + batch_size])) for i in range(0, len(tasks), max(1, batch_size))]
+    todo = [t for t in tasks if t.key not in done]
+    if tables is not None and todo:
+        ensure_tables(spec, tables, depth)
+    batches = [Batch(NAME, tuple(todo[i: i + batch_size])) for i in range(0, len(todo), max(1, batch_size))]
     runner = Runner(record=crossing_record, new_cache=functools.partial(CrossingWorker, spec, tables, depth),
                     from_row=no_rows)
-    found: dict[tuple[str, str, int], CrossingRecord] = {}
     for records in run_batches(backend, workers, batches, runner):
-        found.update({(r.ego, r.humans, r.episode): r for r in records})
+        done.update({r.key: r for r in records})
         if progress is not None:
-            progress(len(records))
-    return tuple(found[t.key] for t in tasks)
+            progress(records)
+    return tuple(done[t.key] for t in tasks)
 
 
 __all__ = ("CrossingWorker", "campaign_tasks", "check_run_options", "crossing_record", "ensure_tables", "run_campaign_records")

@@ -78,6 +78,8 @@ from chmpc.studies.crossing_egos import check_ego, infeasible
 RECORDS_FILE = "episodes.json"
 SUMMARY_MD = "summary.md"
 SUMMARY_JSON = "summary.json"
+#: The records of the batches finished so far, appended as they come (removed when done).
+PARTIAL_FILE = "episodes.partial.jsonl"
 
 
 @dataclass(frozen=True)
@@ -198,6 +200,11 @@ class CrossingRecord:
     rule_applied: int
     infeasible_decisions: int
     decision_times_ms: tuple[float, ...]
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        """(ego, mix, episode): the record's place in its campaign."""
+        return (self.ego, self.humans, self.episode)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -406,26 +413,75 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
     return "\n".join(lines)
 
 
+def record_from_dict(row: dict[str, Any]) -> CrossingRecord:
+    """A record from its :meth:`CrossingRecord.to_dict` (json lists back to tuples)."""
+    tuples = ("levels", "start", "ego_first", "predicted", "decision_times_ms")
+    return CrossingRecord(**{k: tuple(v) if k in tuples and v is not None else v for k, v in row.items()})
+
+
 def read_records(path: Path) -> tuple[CrossingRecord, ...]:
     """The records of an ``episodes.json`` (:func:`write_campaign`), as written."""
-    rows = json.loads(Path(path).read_text())["records"]
-    tuples = ("levels", "start", "ego_first", "predicted", "decision_times_ms")
-    return tuple(CrossingRecord(**{k: tuple(v) if k in tuples and v is not None else v for k, v in row.items()})
-                 for row in rows)
+    return tuple(record_from_dict(row) for row in json.loads(Path(path).read_text())["records"])
+
+
+def campaign_head(spec: CrossingCampaignSpec) -> dict[str, Any]:
+    """What a campaign's files say it is: M, the egos, the mixes, the episodes, the root seed."""
+    return {"cars": spec.config.n_humans, "egos": list(spec.egos), "humans": spec.humans,
+            "episodes": spec.episodes, "seed": spec.seed}
+
+
+def _same_campaign(head: dict[str, Any], spec: CrossingCampaignSpec, path: Path) -> None:
+    """ConfigError naming ``out`` unless ``head`` is ``spec``'s campaign up to its episode count
+    (episode i's seed does not depend on the count, so a campaign may be extended)."""
+    want = {k: v for k, v in campaign_head(spec).items() if k != "episodes"}
+    got = {k: head.get(k) for k in want}
+    if got != want:
+        raise ConfigError("out", f"{path} holds another campaign ({got}); this one is {want}: give another --out")
+
+
+def resume_records(spec: CrossingCampaignSpec) -> dict[tuple[str, str, int], CrossingRecord]:
+    """The records already in ``spec.out`` of this campaign's cells and episodes, by (ego,
+    mix, episode): from a finished ``episodes.json`` and from the batches an interrupted run
+    appended (:data:`PARTIAL_FILE`); ConfigError naming ``out`` when they are another
+    campaign's."""
+    found: dict[tuple[str, str, int], CrossingRecord] = {}
+    done = spec.out / RECORDS_FILE
+    if done.is_file():
+        data = json.loads(done.read_text())
+        _same_campaign(data, spec, done)
+        found.update({r.key: r for r in map(record_from_dict, data["records"])})
+    partial = spec.out / PARTIAL_FILE
+    if partial.is_file():
+        lines = [json.loads(line) for line in partial.read_text().splitlines() if line.strip()]
+        if lines:
+            _same_campaign(lines[0], spec, partial)
+        found.update({r.key: r for r in map(record_from_dict, lines[1:])})
+    wanted = {(ego, mix.name) for ego in spec.egos for mix in spec.mixes}
+    return {k: r for k, r in found.items() if k[:2] in wanted and k[2] < spec.episodes}
+
+
+def append_records(spec: CrossingCampaignSpec, records: Sequence[CrossingRecord]) -> None:
+    """Append finished records to ``spec.out``'s :data:`PARTIAL_FILE` (its first line the
+    campaign's head), so an interrupted campaign resumes where it stopped."""
+    partial = spec.out / PARTIAL_FILE
+    lines = [] if partial.is_file() else [json.dumps(campaign_head(spec))]
+    with partial.open("a") as f:
+        f.write("".join(line + "\n" for line in lines + [json.dumps(r.to_dict()) for r in records]))
 
 
 def write_campaign(spec: CrossingCampaignSpec, records: Sequence[CrossingRecord]) -> dict[str, Path]:
-    """episodes.json, summary.md and summary.json in ``spec.out``; their paths."""
+    """episodes.json, summary.md and summary.json in ``spec.out`` (the partial file of an
+    interrupted run removed: everything is in episodes.json now); their paths."""
     spec.out.mkdir(parents=True, exist_ok=True)
     cells, split, agree = summarize(spec, records), by_levels(spec, records), agreements(spec, records)
     files = {"episodes": spec.out / RECORDS_FILE, "summary_md": spec.out / SUMMARY_MD,
              "summary_json": spec.out / SUMMARY_JSON}
-    head = {"cars": spec.config.n_humans, "egos": list(spec.egos), "humans": spec.humans,
-            "episodes": spec.episodes, "seed": spec.seed}
+    head = campaign_head(spec)
     files["episodes"].write_text(json.dumps({**head, "records": [r.to_dict() for r in records]}) + "\n")
     files["summary_json"].write_text(json.dumps({**head, "interval": f"{LEVEL:.0%} Wilson",
                                                  "cells": [asdict(c) for c in cells],
                                                  "by_levels": [asdict(c) for c in split],
                                                  "agreement": [asdict(a) for a in agree]}, indent=2) + "\n")
     files["summary_md"].write_text(summary_markdown(spec, cells, split, agree))
+    (spec.out / PARTIAL_FILE).unlink(missing_ok=True)
     return files
