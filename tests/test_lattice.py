@@ -120,7 +120,8 @@ def test_lattice_steps_are_the_memos_steps(seed, player, a1, a2, width):
     (ne, nh, a_own), pi, pi_ok, rew, t1, t2, prev, prev_ok, lam = kernel_inputs(seed, player, a1, a2, width)
     coded = RewardCodes(rew.shape)
     coded.put(np.arange(rew.size), rew)
-    rew_at = (coded.values, coded.codes)  # what the builder passes: codes into the distinct values
+    # what the builder passes: codes into the distinct values (uint16; uint32 past 65 535 values)
+    rew_at = (coded.values, coded.codes if seed % 2 else coded.codes.astype(np.uint32))
     steps = [("numpy", levelk_kernels.step_numpy, levelk_kernels.last_step_numpy)]
     if AVAILABLE:
         steps.append(("compiled", levelk_kernels.step_compiled, levelk_kernels.last_step_compiled))
