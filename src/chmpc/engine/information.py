@@ -27,6 +27,7 @@ from chmpc.core.game import FloatArray
 from chmpc.engine.decision import SolverOptions
 from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.prediction.sparse import SequenceTables, sequence_tables
+from chmpc.engine.solver.masks import allowed_table
 
 
 @dataclass(frozen=True)
@@ -71,8 +72,9 @@ def information_bounds(models: LevelKModels, state: FloatArray, belief: FloatArr
         raise ValueError(f"belief must hold one probability per level of {levels}, got shape {b.shape}")
     tables = level_tables(models, state, t, levels, backend)
     row = np.asarray(state, dtype=np.float64).reshape(-1)
-    allowed = models.game.ego_sequences_available(row, models.spec.horizon)
-    allowed = np.ones(tables[levels[0]].value.size, dtype=np.bool_) if allowed is None else np.asarray(allowed).reshape(-1)
+    shape = tables[levels[0]].value.shape
+    mask = allowed_table(models.game.ego_sequences_available(row, models.spec.horizon), shape)
+    allowed = np.ones(int(np.prod(shape)), dtype=np.bool_) if mask is None else mask.reshape(-1)
     floor = models.spec.safety_level - options.feasibility_tol
     v = {k: tables[k].value.reshape(-1) for k in levels}
     s = {k: tables[k].safety.reshape(-1) for k in levels}

@@ -69,9 +69,9 @@ def model_arrays(tables: LatticeTables, scope: str = "ego", with_w: bool = False
     nxt = np.where((succ >= 0) & (codes[pos] == succ), pos, -1) if len(codes) else succ
     out = {"graph/rows": tables.rows(e, h), "graph/next": nxt, "graph/has_next": (nxt >= 0).all(axis=(1, 2))}
     for player, store in tables.rewards.items():
-        codes, _ = _rows_at(store.codes, None, e, h)  # code 0 (not computed) outside the store
+        codes, _ = _rows_at(store.codes, None, e, h)  # code 0 (not computed, reads 0.0) outside the store
         known = codes != 0
-        values = np.where(known, store.values[codes], 0.0)
+        values = store.values[codes]
         out |= {f"graph/r{player}": values, f"graph/known_r{player}": known,
                 f"graph/has_r{player}": known.all(axis=(1, 2))}
     if tables.safe is not None:  # the graph's int8 flags, -1 where not computed

@@ -36,10 +36,6 @@ class RewardCodes:
     def shape(self) -> tuple[int, ...]:
         return self.codes.shape
 
-    @property
-    def nbytes(self) -> int:
-        return self.codes.nbytes + self.values.nbytes
-
     def put(self, flat: IntArray, values: FloatArray) -> None:
         """R at the entries of flat (C-order) indices ``flat`` := ``values``."""
         bits = np.ascontiguousarray(values, dtype=np.float64).view(np.uint64).reshape(-1)

@@ -456,8 +456,7 @@ def resume_records(spec: CrossingCampaignSpec) -> dict[tuple[str, str, int], Cro
         if lines:
             _same_campaign(lines[0], spec, partial)
         found.update({r.key: r for r in map(record_from_dict, lines[1:])})
-    wanted = {(ego, mix.name) for ego in spec.egos for mix in spec.mixes}
-    return {k: r for k, r in found.items() if k[:2] in wanted and k[2] < spec.episodes}
+    return {k: r for k, r in found.items() if k[2] < spec.episodes}  # the same cells: the heads agree
 
 
 def append_records(spec: CrossingCampaignSpec, records: Sequence[CrossingRecord]) -> None:
