@@ -6,11 +6,14 @@ prior, the information bounds of :mod:`chmpc.engine.information` (the gap: what 
 level before committing would be worth; the unconstrained EVPI beside it). Prints, per scenario
 and human, the episodes with a collision, the gap's quartiles among the episodes with and
 without one, and the collision rate among the starts whose gap is in the top quarter against
-the rest: whether the gap at the first decision could trigger a dearer solve.
+the rest: whether the gap at the first decision could trigger a dearer solve. With
+``--every-step``, the same over the largest gap of each episode among its decisions before its
+first unsafe step (every decision where none is; each at the decision's state, time and
+belief): whether a trigger read at every decision would flag the episodes that go wrong in time.
 
 Usage (from the repository root)::
 
-    python bench/bench_information.py --scenarios merging,intersection --starts 300
+    python bench/bench_information.py --scenarios merging,intersection --starts 300 [--every-step]
 """
 
 from __future__ import annotations
@@ -27,11 +30,21 @@ from chmpc import run_scenario  # noqa: E402
 from chmpc.engine.information import information_bounds  # noqa: E402
 from chmpc.engine.tables import default_cache_dir  # noqa: E402
 from chmpc.eval.campaign import episode_seeds  # noqa: E402
-from chmpc.eval.episode import ModelCache  # noqa: E402
+from chmpc.eval.episode import ModelCache, step_safety  # noqa: E402
 
 
 def quartiles(a: list[float]) -> str:
     return "-" if not a else " / ".join(f"{q:.1f}" for q in np.percentile(a, [25, 50, 75]))
+
+
+def largest_gap_before_harm(models, sc, trace) -> float:
+    """The largest gap over the decisions before the first step whose pairwise safety fails."""
+    pair_ok, _ = step_safety(sc.game, trace.states, trace.ego_actions, trace.env_actions)
+    bad = np.flatnonzero(~np.asarray(pair_ok))
+    last = int(bad[0]) + 1 if len(bad) else trace.n_steps  # the decision at the unsafe step's start counts
+    gaps = [information_bounds(models, trace.states[t], trace.beliefs[t], t).gap for t in range(last)]
+    known = [g for g in gaps if g is not None]
+    return max(known) if known else np.nan
 
 
 def main() -> None:
@@ -39,6 +52,8 @@ def main() -> None:
     ap.add_argument("--scenarios", default="merging,intersection")
     ap.add_argument("--starts", type=int, default=300)
     ap.add_argument("--tables-dir", type=Path, default=None)
+    ap.add_argument("--every-step", action="store_true",
+                    help="the largest gap over an episode's decisions, not the gap at its first")
     args = ap.parse_args()
     cache = ModelCache(tables=args.tables_dir or default_cache_dir())
     print("| scenario | human | episodes | collisions | gap quartiles, collided | gap quartiles, not | "
@@ -52,7 +67,10 @@ def main() -> None:
             for seed in episode_seeds(0, args.starts):
                 run = run_scenario(sc, ego="ch", human=human, start="sample", seed=int(seed), models=models)
                 bounds = information_bounds(models, run.trace.states[0], prior)
-                gaps.append(np.nan if bounds.gap is None else bounds.gap)
+                if args.every_step:
+                    gaps.append(largest_gap_before_harm(models, sc, run.trace))
+                else:
+                    gaps.append(np.nan if bounds.gap is None else bounds.gap)
                 evpis.append(bounds.evpi)
                 hit.append(bool(run.record.collision))
             g, h = np.asarray(gaps), np.asarray(hit)

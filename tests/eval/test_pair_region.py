@@ -106,7 +106,7 @@ def test_one_region_serves_every_human_and_every_m():
     hot = load_crossing(overrides={"reward": {"collision_penalty": 50.0}})
     hot_game, _ = make(hot)
     assert pair_region_keys(hot_game, crossing_spec(hot), CrossingStarts(), 4)[0] != key
-    with pytest.raises(ConfigError, match="places at most 3"):
+    with pytest.raises(ConfigError, match="4 humans on one approach"):
         pair_region_keys(game4, spec4, CrossingStarts(), 4)
 
 
@@ -165,3 +165,27 @@ def test_the_tables_command_builds_the_crossing_pair_region(tmp_path):
     assert "pair region tables for D = 0 from 10788 pair starts, built in" in first.output
     again = CliRunner().invoke(main, args)
     assert again.exit_code == 0 and "found in the cache" in again.output
+
+
+def test_a_four_way_region_holds_both_lanes_and_decides_as_cold(tmp_path):
+    """Humans from both approaches: the region's pair starts hold the north lane's rows too, the
+    drawn pairs lie in them, and closed-loop decisions on its tables equal the cold ones."""
+    from chmpc.scenarios.crossing import config_with_roads
+
+    config = config_with_roads(load_crossing(), ("south", "north", "north"))
+    game, _ = make(config)
+    spec = crossing_spec(config)
+    (key,) = set(pair_region_keys(game, spec, SMALL, DEPTH))
+    assert key not in set(pair_region_keys(*crossing(3)[1:], SMALL, DEPTH))  # another lane, another region
+    rng = np.random.default_rng(4)
+    x = SMALL.sample(rng, game)
+    models = pair_region_models(game, spec, SMALL, tmp_path, DEPTH)
+    store = models.pairs[0].graph.store
+    rows = np.array([game.pair_state(x, j) for j in (1, 2, 3)])
+    assert (np.stack(store.locate(rows)) >= 0).all()
+    for e, levels in enumerate(((2, 1, 2), (1, 2, 1))):
+        tabled = run_mix(config, levels, seed=e, x0=x, models=models)
+        cold = run_mix(config, levels, seed=e, x0=x, models=PairwiseModels(game, spec))
+        assert tabled.states == cold.states and tabled.actions == cold.actions
+        for a, b in zip(tabled.decisions, cold.decisions, strict=True):
+            _same(a, b)

@@ -18,7 +18,7 @@ from chmpc.engine.multi import PairwiseModels
 from chmpc.engine.tables import default_cache_dir
 from chmpc.eval.backends import BACKENDS
 from chmpc.eval.pair_region import PAIR_REGION_DEPTH
-from chmpc.scenarios.crossing import config_with_cars, load_crossing, make, mix_claims
+from chmpc.scenarios.crossing import ROADS, crossing_config, make, mix_claims, parse_roads
 from chmpc.studies.crossing import check_mix, crossing_spec, describe_run
 from chmpc.studies.crossing_campaign import (
     CrossingCampaignSpec,
@@ -32,6 +32,20 @@ from chmpc.studies.crossing_campaign import (
 @main.group("crossing")
 def crossing_group() -> None:
     """The crossing with several human cars (configs/crossing.toml)."""
+
+
+def roads_option(command):  # noqa: ANN001, ANN201
+    """The --roads option of every crossing command."""
+    return click.option("--roads", default=None, metavar="LIST",
+                        help=f"Each human car's approach, comma-separated, one per car (among {', '.join(ROADS)}: "
+                             "south drives north, north drives south in the opposite lane; e.g. south,north for "
+                             "a four-way crossing); each approach's first car where the file's first car starts, "
+                             "the next 12 m behind (default: the file's cars, all from the south).")(command)
+
+
+def describe_roads(roads: tuple[str, ...]) -> str:
+    """A heading's words for the humans' approaches (empty when all come from the south)."""
+    return "" if set(roads) == {ROADS[0]} else f" from {'-'.join(roads)}"
 
 
 @crossing_group.command("eval")
@@ -62,13 +76,15 @@ def crossing_group() -> None:
               help="The tables' cache directory (default: $XDG_CACHE_HOME/chmpc).")
 @click.option("--table-depth", type=int, default=PAIR_REGION_DEPTH, show_default=True,
               help="Episode steps the tables cover; later steps are computed on the spot.")
+@roads_option
 def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path, workers: int,
-                 backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int) -> None:
+                 backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int,
+                 roads: str | None) -> None:
     """Run every ego against every human mix, EPISODES times each, from seeded starts
     (CrossingStarts); prints the summary (rates with Wilson 95% intervals)."""
     with user_errors("campaign"):
         spec = CrossingCampaignSpec(egos=tuple(egos.split(",")), humans=humans, episodes=episodes, cars=cars,
-                                    seed=seed, out=out)
+                                    seed=seed, out=out, roads=parse_roads(roads))
         check_run_options(workers, batch_size, table_depth)
     prepare_out_dir(spec.out)
     with user_errors("campaign"):
@@ -110,11 +126,12 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
               help="A figure per mix: the cars' paths and one belief curve per human.")
 @click.option("--gifs/--no-gifs", default=True, show_default=True,
               help="A GIF per mix: every car on the road, one colour each.")
-def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gifs: bool) -> None:
+@roads_option
+def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gifs: bool, roads: str | None) -> None:
     """Run the file's level mixes (every assignment of levels 1 and 2 to the humans) from its
     start and say whether each predicted order holds, the ego safe throughout."""
     with user_errors("cars"):
-        config = config_with_cars(load_crossing(), cars)
+        config = crossing_config(cars, parse_roads(roads))
     prepare_out_dir(out)
     game, _ = make(config)
     models = PairwiseModels(game, crossing_spec(config))
@@ -131,16 +148,17 @@ def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gif
         if figures:
             from chmpc.viz.crossing import save_mix_figure
 
-            row["figure"] = str(save_mix_figure(run, game.separation, out / f"mix-{mix}.png"))
+            row["figure"] = str(save_mix_figure(run, game.separation, out / f"mix-{mix}.png", roads=game.roads))
         if gifs:
             from chmpc.viz.crossing import save_mix_gif
 
-            row["gif"] = str(save_mix_gif(run, game.pair.road, game.pair.dt, out / f"mix-{mix}.gif"))
+            row["gif"] = str(save_mix_gif(run, game.pair.road, game.pair.dt, out / f"mix-{mix}.gif", roads=game.roads))
         rows.append(row)
     held = sum(r["holds"] for r in rows)
-    head = f"crossing, M = {config.n_humans} humans, the file's start, seed {seed}: {held} of {len(rows)} mixes hold"
+    head = (f"crossing, M = {config.n_humans} humans{describe_roads(game.roads)}, the file's start, seed {seed}: "
+            f"{held} of {len(rows)} mixes hold")
     (out / "summary.md").write_text("\n".join([f"## {head}", "", *lines, ""]))
-    (out / "summary.json").write_text(json.dumps({"cars": config.n_humans, "seed": seed, "mixes": rows}, indent=2) + "\n")
+    (out / "summary.json").write_text(json.dumps({"cars": config.n_humans, "roads": list(game.roads), "seed": seed, "mixes": rows}, indent=2) + "\n")
     click.echo(head)
 
 
@@ -152,14 +170,15 @@ def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gif
               help="Also write the table (markdown) to this file.")
 @click.option("--applies/--no-applies", default=True, show_default=True,
               help="Also run the oracle ego on every mix: where each human's claim applies.")
-def robustness_command(cars: int | None, seed: int, out_file: Path | None, applies: bool) -> None:
+@roads_option
+def robustness_command(cars: int | None, seed: int, out_file: Path | None, applies: bool, roads: str | None) -> None:
     """Every mix of levels 1 and 2 from a grid of starts around the file's (the ego 20/25/30 m
     before the crossing, the first human 2 m nearer, level or farther, the others 12 m apart,
     every car at 6 or 8 m/s): how often each predicted order holds, the ego safe."""
     from chmpc.studies.crossing_robustness import CrossingGrid, grid_markdown, run_crossing_grid
 
     with user_errors("cars"):
-        config = config_with_cars(load_crossing(), cars)
+        config = crossing_config(cars, parse_roads(roads))
     grid = CrossingGrid()
     total = grid.n_starts * 2 ** config.n_humans
     with tqdm(total=total, desc=f"crossing robustness M={config.n_humans}", unit="run") as bar:
@@ -168,4 +187,5 @@ def robustness_command(cars: int | None, seed: int, out_file: Path | None, appli
     click.echo(table)
     if out_file is not None:
         out_file.parent.mkdir(parents=True, exist_ok=True)
-        out_file.write_text(f"## crossing, M = {config.n_humans}, seed {seed}\n\n{table}\n")
+        out_file.write_text(f"## crossing, M = {config.n_humans}{describe_roads(config.initial.roads)}, seed {seed}"
+                            f"\n\n{table}\n")

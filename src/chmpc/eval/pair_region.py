@@ -8,9 +8,9 @@ two-player ones (:func:`chmpc.eval.region.build_store`), built from the starts o
   start* (``initial``, which only places the cars: the game's numbers do not read it), its spec,
   its starts, D and the code digest. Pairs with equal keys (the crossing's humans: one
   intersection game and one prior) share one store;
-- **which starts**: every (ego, human j) row the start distribution can draw for any human j
-  it can place (``pair_support(game, j)`` for j = 1..``max_humans(game)``), so one region
-  serves every M. A factored game's lattice is a product of per-player lattices (each player's
+- **which starts**: every (ego, human) row the start distribution can draw for a human j-th in
+  its queue (``pair_support(game, j)`` for j = 1..``max_humans(game)``, the most one queue
+  holds; ``check_room(game)`` refuses a game with more), so one region serves every M. A factored game's lattice is a product of per-player lattices (each player's
   block moves by its own action), so the region of a set of starts is the region of the
   product of its per-player blocks: the starts are replaced by that product
   (:func:`block_product`) and two start sets with the same blocks share one key and one store.
@@ -50,6 +50,8 @@ class PairStarts(Protocol):
     (:class:`chmpc.scenarios.crossing.CrossingStarts`)."""
 
     def max_humans(self, scenario: Any) -> int: ...
+
+    def check_room(self, scenario: Any) -> None: ...
 
     def pair_support(self, scenario: Any, j: int) -> FloatArray: ...
 
@@ -97,9 +99,8 @@ def _regions(game: MultiGame, spec: MultiSpec, starts: PairStarts, depth: int
     if not (is_int(depth) and depth >= 0):
         raise ConfigError("table_depth", f"must be an integer >= 0, got {depth!r}")
     spec.for_agents(game.n_agents)
+    starts.check_room(game)
     support = pair_starts(game, starts)
-    if game.n_agents > len(support):
-        raise ConfigError("starts", f"places at most {len(support)} humans, the game has {game.n_agents}")
     rows = np.concatenate(list(support.values()))  # every pair start any human can have
     regions: dict[str, tuple[Game, GameSpec, FloatArray]] = {}
     keys = []

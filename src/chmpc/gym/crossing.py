@@ -133,9 +133,13 @@ class CrossingEnv(gymnasium.Env):
         self.track_belief, self.stop_on_collision, self.render_mode = belief, terminate_on_collision, render_mode
         self.starts = CrossingStarts()
         self.start = self._start(start)
-        if isinstance(self.start, str) and self.start == "sample" and self.game.n_agents > self.starts.max_humans(self.game):
-            raise ConfigError("humans", f"{self.game.n_agents} cars do not fit the start distribution's road "
-                                        f"(at most {self.starts.max_humans(self.game)}); give a start")
+        if isinstance(self.start, str) and self.start == "sample":
+            try:
+                self.starts.check_room(self.game)
+            except ConfigError as err:
+                raise ConfigError("humans", f"{self.game.n_agents} cars do not fit the start distribution's road "
+                                            f"(at most {self.starts.max_humans(self.game)} per approach: "
+                                            f"{err.problem}); give a start") from None
         self.steps = self.config.episode.steps
         self.levels = tuple(self.config.solver.levels)
         self.observation_space = spaces.Box(*self._bounds(), dtype=np.float64)
@@ -191,7 +195,8 @@ class CrossingEnv(gymnasium.Env):
         if self._drawer is None:
             self._drawer = IntersectionDrawer(self.game.pair.road)
         who = ["ego"] + [f"human {j}" for j in range(1, self.game.n_agents + 1)]
-        return crossing_frame(self._states[-1], self._drawer, who, label=f"t = {len(self._states) - 1}")
+        return crossing_frame(self._states[-1], self._drawer, who, label=f"t = {len(self._states) - 1}",
+                              roads=self.game.roads)
 
     # -- the pieces ---------------------------------------------------------------------
     @property
@@ -228,7 +233,7 @@ class CrossingEnv(gymnasium.Env):
         s = self._states[-1]
         mask = self.game.pair.available_actions(1, self.game.pair_state(s, 1)[None, :])[0].astype(np.int8)
         info: dict[str, Any] = {"t": len(self._states) - 1, "collision": bool(collision), "unsafe_with": collision,
-                                "human_collisions": human_collisions, "task_done": bool(s[0] >= self.game.separation),
+                                "human_collisions": human_collisions, "task_done": bool(s[0] - max(self.game.lanes) >= self.game.separation),
                                 "action_mask": mask, "human_actions": actions, "drawn_actions": drawn}
         if self._beliefs is not None:
             info["belief"], info["levels"] = np.array(self._beliefs), self.levels

@@ -32,7 +32,7 @@ TIE_RULES = ("least_effort", "first")
 def build(cls: type[T], table: Any, path: str) -> T:
     """Construct dataclass ``cls`` from a TOML table, strictly.
 
-    Every field must be present, no other key may be, values must have the field's type
+    Every field without a default must be present, no other key may be, values must have the field's type
     (ints for int fields, numbers for float fields, arrays for tuples, tables for nested
     dataclasses). Errors raised by the dataclass's own validation are re-raised with the
     dotted ``path`` prefixed.
@@ -46,10 +46,11 @@ def build(cls: type[T], table: Any, path: str) -> T:
         if key not in fields:
             raise ConfigError(f"{prefix}{key}", f"unknown key; expected one of {sorted(fields)}")
     kwargs: dict[str, Any] = {}
-    for name in fields:
-        if name not in table:
+    for name, f in fields.items():
+        if name in table:
+            kwargs[name] = _convert(hints[name], table[name], f"{prefix}{name}")
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"{prefix}{name}", "missing")
-        kwargs[name] = _convert(hints[name], table[name], f"{prefix}{name}")
     try:
         return cls(**kwargs)
     except ConfigError as err:

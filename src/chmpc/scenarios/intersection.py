@@ -112,15 +112,16 @@ class IntersectionGame(DrivingGame):
 
     def ego_terminal_ok(self, state: FloatArray, horizon: int) -> BoolArray:
         """The terminal set (chmpc.scenarios.terminal): the ego ends the horizon past the
-        human's road by the safe distance (x_N >= separation: moving on, it only gets farther
-        from every point of that road), or able to stop at least the safe distance before it
-        (x_N + d_stop(v_N) <= -separation, d_stop the least stopping distance through unmasked
-        accelerations). The ego on its road at x is |x| from every point of the human's, so
-        either way ||s^1 - s^2|| >= separation can be kept for good, whatever the human does."""
+        human's road x = x^2 (the human's lane, constant along its road) by the safe distance
+        (x_N - x^2 >= separation: moving on, it only gets farther from every point of that
+        road), or able to stop at least the safe distance before it (x_N - x^2 + d_stop(v_N) <=
+        -separation, d_stop the least stopping distance through unmasked accelerations). The
+        ego on its road at x is |x - x^2| from every point of the human's, so either way
+        ||s^1 - s^2|| >= separation can be kept for good, whatever the human does."""
         end = ego_final_rows(self, state, horizon)
         stop = stopping_distances(self.cars[0])
         d_stop = np.array([stop.get(float(v), np.inf) for v in end[:, 2]])
-        x = end[:, 0] - self.road.human_lane_x
+        x = end[:, 0] - end[:, 3]
         return (x >= self.separation) | (x + d_stop <= -self.separation)
 
     def road_box(self, player: int) -> RoadBox:

@@ -62,12 +62,12 @@ from chmpc.engine.multi import (
     prior_beliefs,
 )
 from chmpc.scenarios.crossing import (
-    config_with_cars,
     IDM,
+    ROADS,
     CrossingConfig,
     CrossingStarts,
     HumanKind,
-    load_crossing,
+    crossing_config,
     make,
     predicted_ego_first,
 )
@@ -146,7 +146,8 @@ def parse_egos(text: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class CrossingCampaignSpec:
-    """What to run: ``cars`` humans (the file's number by default), ``egos``, ``humans`` (the
+    """What to run: ``cars`` humans (the file's number by default), or one per approach of
+    ``roads`` (:func:`~chmpc.scenarios.crossing.crossing_config`), ``egos``, ``humans`` (the
     ``--humans`` text), ``episodes`` per cell, the root ``seed`` and the directory ``out``."""
 
     egos: tuple[str, ...]
@@ -155,7 +156,8 @@ class CrossingCampaignSpec:
     cars: int | None = None
     seed: int = 0
     out: Path = Path("crossing-eval")
-    #: The packaged file with ``cars`` humans (:func:`config_with_cars`), and the parsed mixes.
+    roads: tuple[str, ...] | None = None
+    #: The packaged file with ``cars`` humans or ``roads`` (:func:`crossing_config`), and the parsed mixes.
     config: CrossingConfig = field(init=False, repr=False, compare=False)
     mixes: tuple[HumanMix, ...] = field(init=False, repr=False, compare=False)
 
@@ -166,7 +168,7 @@ class CrossingCampaignSpec:
             if not is_int(value) or value < low:
                 raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
         object.__setattr__(self, "out", Path(self.out))
-        config = config_with_cars(load_crossing(), self.cars)
+        config = crossing_config(self.cars, None if self.roads is None else tuple(self.roads))
         object.__setattr__(self, "config", config)
         object.__setattr__(self, "mixes", parse_mixes(self.humans, config.n_humans, tuple(config.solver.levels)))
         idm = [m.name for m in self.mixes if m.may_hold_idm]
@@ -221,7 +223,7 @@ def run_episode(config: CrossingConfig, models: PairwiseModels, ego: str, mix: H
     run = run_mix(config, levels, int(draws_seq.generate_state(1)[0]), models, x0=x0, ego=ego,
                   ego_models=ego_models)
     o = run.outcome
-    predicted = predicted_ego_first(levels, tuple(float(y) for y in x0[4::3]))
+    predicted = predicted_ego_first(levels, tuple(float(y) for y in x0[4::3]), models.game.roads)
     collision = not o.safe
     n_infeasible = sum(infeasible(d) for d in run.decisions)
     return CrossingRecord(
@@ -425,9 +427,10 @@ def read_records(path: Path) -> tuple[CrossingRecord, ...]:
 
 
 def campaign_head(spec: CrossingCampaignSpec) -> dict[str, Any]:
-    """What a campaign's files say it is: M, the egos, the mixes, the episodes, the root seed."""
-    return {"cars": spec.config.n_humans, "egos": list(spec.egos), "humans": spec.humans,
-            "episodes": spec.episodes, "seed": spec.seed}
+    """What a campaign's files say it is: M, the humans' approaches, the egos, the mixes, the
+    episodes, the root seed."""
+    return {"cars": spec.config.n_humans, "roads": list(spec.config.initial.roads), "egos": list(spec.egos),
+            "humans": spec.humans, "episodes": spec.episodes, "seed": spec.seed}
 
 
 def _same_campaign(head: dict[str, Any], spec: CrossingCampaignSpec, path: Path) -> None:
@@ -435,6 +438,8 @@ def _same_campaign(head: dict[str, Any], spec: CrossingCampaignSpec, path: Path)
     (episode i's seed does not depend on the count, so a campaign may be extended)."""
     want = {k: v for k, v in campaign_head(spec).items() if k != "episodes"}
     got = {k: head.get(k) for k in want}
+    if "roads" not in head and is_int(head.get("cars")):  # written before the approaches were: all south
+        got["roads"] = [ROADS[0]] * head["cars"]
     if got != want:
         raise ConfigError("out", f"{path} holds another campaign ({got}); this one is {want}: give another --out")
 

@@ -2,8 +2,8 @@
 
 The two-player robustness grid (:mod:`chmpc.studies.robustness`) for the crossing with M human
 cars. A :class:`CrossingGrid` places the ego ``ego_distances`` m before the conflict point, the
-first human ``offsets`` m nearer (+) or farther (-) than the ego, each further human
-``spacing`` m behind the one before, every car at each of ``speeds`` (all cars the same); the
+first human of each approach ``offsets`` m nearer (+) or farther (-) than the ego, each further
+human of an approach ``spacing`` m behind the one before, every car at each of ``speeds`` (all cars the same); the
 file's start is one of the grid's points with the defaults. Every mix of levels 1 and 2 runs
 from every start (:func:`chmpc.studies.crossing.run_mix`, the CH ego, one seed), and is checked
 for the paper's logic per human (:func:`chmpc.scenarios.crossing.predicted_ego_first`: the ego
@@ -37,6 +37,7 @@ from chmpc.scenarios.crossing import (
     CrossingGame,
     CrossingStart,
     CrossingStarts,
+    HumanStart,
     crossing_spec,
     make,
     predicted_ego_first,
@@ -75,7 +76,8 @@ class CrossingGrid:
         (:meth:`~chmpc.scenarios.crossing.CrossingStarts.check_on_road`; ConfigError naming ``start``)."""
         rows = []
         for d, off, v in itertools.product(self.ego_distances, self.offsets, self.speeds):
-            humans = tuple(RoadStart(-(d - off) - j * self.spacing, v) for j in range(game.n_agents))
+            queue = [game.roads[:j].count(r) for j, r in enumerate(game.roads)]  # cars ahead on its approach
+            humans = tuple(HumanStart(-(d - off) - q * self.spacing, v, r) for q, r in zip(queue, game.roads))
             state = game.initial_state(CrossingStart(RoadStart(-d, v), humans))
             CrossingStarts().check_on_road(game, state)
             rows.append(state)
@@ -121,7 +123,7 @@ def run_crossing_grid(config: CrossingConfig, grid: CrossingGrid = CrossingGrid(
         for levels in mixes:
             run = run_mix(config, levels, seed, models, x0=x0)
             where = claim_applies(oracle, levels) if applies else ()
-            result = GridRun(levels, tuple(float(v) for v in x0), predicted_ego_first(levels, positions),
+            result = GridRun(levels, tuple(float(v) for v in x0), predicted_ego_first(levels, positions, game.roads),
                              tuple(run.outcome.ego_first), bool(run.outcome.safe), run.outcome.n_human_collisions, where)
             out.append(result)
             if progress is not None:

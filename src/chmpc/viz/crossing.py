@@ -1,14 +1,16 @@
 """A crossing run with several humans in one figure, and as a GIF: one colour per car.
 
 Left: each car's signed distance past the conflict point against the time step (the ego's x
-along its road, each human's y along the crossing road; 0 is the conflict point, the band of
-+-separation around it is shaded). Right: the ego's belief that human j is level 2 (the last
+along its road, each human's y along its approach in its direction of travel; 0 is the conflict
+point, the band of +-separation around it is shaded). Right: the ego's belief that human j is level 2 (the last
 level of its K), one curve per human in the human's colour, solid where the human is level 2
 and dashed otherwise; an ego without beliefs (level 0) leaves the panel empty with a note.
 
 :func:`save_mix_gif` animates the run on the intersection's road, every car in its colour,
 ``frames_per_step`` frames a step: each car's position between two steps is its double
 integrator's, x + v tau + (v' - v) tau^2 / (2 dt) (the step's acceleration, constant over it).
+The rows are the crossing's road coordinates (:mod:`chmpc.scenarios.crossing`): a human of the
+``"north"`` approach is drawn at (x, -y), heading south.
 """
 
 from __future__ import annotations
@@ -26,10 +28,14 @@ from PIL import Image
 CAR_COLORS = ("#222222", "#2a9d8f", "#e76f51", "#6a4c93", "#e9c46a")
 
 
-def mix_figure(run: Any, separation: float) -> Figure:
+def _roads(roads: tuple[str, ...] | None, m: int) -> tuple[str, ...]:
+    return ("south",) * m if roads is None else tuple(roads)
+
+
+def mix_figure(run: Any, separation: float, roads: tuple[str, ...] | None = None) -> Figure:
     """The two panels of the module docstring for a :class:`chmpc.studies.crossing.MixRun`
     (its states, levels, beliefs, ego and seed are read: a record, no game), ``separation``
-    the safe distance [m]."""
+    the safe distance [m], ``roads`` each human's approach (None: all from the south)."""
     s = np.asarray(run.states, dtype=np.float64)
     t = np.arange(len(s))
     fig = Figure(figsize=(10, 4))
@@ -37,9 +43,9 @@ def mix_figure(run: Any, separation: float) -> Figure:
     ax, bx = fig.subplots(1, 2)
     ax.axhspan(-separation, separation, color="#dddddd", zorder=0)
     ax.plot(t, s[:, 0], color=CAR_COLORS[0], marker="o", markersize=3, label=f"ego ({run.ego})")
-    for j, k in enumerate(run.levels, start=1):
+    for j, (k, road) in enumerate(zip(run.levels, _roads(roads, len(run.levels))), start=1):
         ax.plot(t, s[:, 3 * j + 1], color=CAR_COLORS[j % len(CAR_COLORS)], marker="o", markersize=3,
-                label=f"human {j} (level {k})")
+                label=f"human {j} (level {k})" if roads is None else f"human {j} (from the {road}, level {k})")
     ax.set(xlabel="step", ylabel="distance past the conflict point [m]", title="positions along the roads")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
@@ -60,9 +66,10 @@ def mix_figure(run: Any, separation: float) -> Figure:
     return fig
 
 
-def save_mix_figure(run: Any, separation: float, path: Path, dpi: int = 120) -> Path:
+def save_mix_figure(run: Any, separation: float, path: Path, dpi: int = 120,
+                    roads: tuple[str, ...] | None = None) -> Path:
     """:func:`mix_figure` written to ``path``."""
-    mix_figure(run, separation).savefig(path, dpi=dpi)
+    mix_figure(run, separation, roads).savefig(path, dpi=dpi)
     return path
 
 
@@ -84,29 +91,36 @@ def interpolated_states(states: np.ndarray, dt: float, frames_per_step: int) -> 
     return np.concatenate(out)
 
 
-def crossing_frame(state: np.ndarray, drawer: Any, who: list[str], label: str | None = None) -> np.ndarray:
-    """One joint state (x, y, v per car, the ego first) on the intersection's ``drawer``: every
-    car at its position with its road's heading, named ``who``, in its colour of
-    :data:`CAR_COLORS` (:func:`chmpc.viz.frame.cars_frame`)."""
+def crossing_frame(state: np.ndarray, drawer: Any, who: list[str], label: str | None = None,
+                   roads: tuple[str, ...] | None = None) -> np.ndarray:
+    """One joint state (x, y, v per car, the ego first, road coordinates) on the intersection's
+    ``drawer``: every car at its world position with its heading, named ``who``, in its colour
+    of :data:`CAR_COLORS` (:func:`chmpc.viz.frame.cars_frame`); ``roads``: each human's approach
+    (None: all from the south)."""
     from chmpc.viz.frame import cars_frame
 
     s = np.asarray(state, dtype=np.float64).reshape(-1)
     h_ego, h_human = drawer.headings()
     m = len(s) // 3 - 1
-    poses = [(s[0], s[1], h_ego)] + [(s[3 * j], s[3 * j + 1], h_human) for j in range(1, m + 1)]
+    poses = [(s[0], s[1], h_ego)]
+    for j, road in enumerate(_roads(roads, m), start=1):
+        x, y = s[3 * j], s[3 * j + 1]
+        poses.append((x, y, h_human) if road == "south" else (x, -y, h_human + np.pi))
     colors = [CAR_COLORS[j % len(CAR_COLORS)] for j in range(m + 1)]
     return cars_frame(poses, who, drawer, label=label, colors=colors)
 
 
-def save_mix_gif(run: Any, road: Any, dt: float, path: Path, frames_per_step: int = 4) -> Path:
+def save_mix_gif(run: Any, road: Any, dt: float, path: Path, frames_per_step: int = 4,
+                 roads: tuple[str, ...] | None = None) -> Path:
     """The run (its states and levels) on ``road`` (the intersection's geometry) as an animated
-    GIF in real time, ``frames_per_step`` frames a step of ``dt`` s; returns the path."""
+    GIF in real time, ``frames_per_step`` frames a step of ``dt`` s, ``roads`` each human's
+    approach (None: all from the south); returns the path."""
     from chmpc.viz.roads import IntersectionDrawer
 
     drawer = IntersectionDrawer(road)
     who = [f"ego ({run.ego})"] + [f"human {j} (level {k})" for j, k in enumerate(run.levels, start=1)]
     rows = interpolated_states(np.asarray(run.states), dt, frames_per_step)
-    images = [Image.fromarray(crossing_frame(s, drawer, who, label=f"t = {n / frames_per_step:.2f} s"))
+    images = [Image.fromarray(crossing_frame(s, drawer, who, label=f"t = {n / frames_per_step:.2f} s", roads=roads))
               for n, s in enumerate(rows)]
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * dt / frames_per_step),
                    loop=0)
