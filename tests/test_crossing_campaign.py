@@ -225,6 +225,27 @@ def test_an_idm_car_acts_by_the_idm_then_the_following_rule_and_ch_learns_over_k
     assert (again.states, again.actions, again.beliefs) == (run.states, run.actions, run.beliefs)
 
 
+@pytest.mark.parametrize("name", ["ch-terminal", "oracle-terminal"])
+def test_the_terminal_egos_decide_with_the_terminal_set_on_every_pair(two, name) -> None:
+    """ch-terminal / oracle-terminal: the same beliefs as ch / oracle, every decision that of
+    decide_pairwise with SolverOptions(terminal=True); the ego keeps its full name."""
+    from chmpc.engine.decision import SolverOptions
+
+    _, game, _, models = two
+    levels = (2, 1)
+    ego, plain = make_crossing_ego(name, models, levels), make_crossing_ego(name.split("-")[0], models, levels)
+    assert ego.name == name and all(np.array_equal(a, b) for a, b in zip(ego.beliefs, plain.beliefs))
+    rng = np.random.default_rng(9)
+    differs = 0
+    for _ in range(6):
+        x = CrossingStarts().sample(rng, game)
+        got = ego.decide(x, 0)
+        want = decide_pairwise(models, x, ego.beliefs, 0, SolverOptions(terminal=True))
+        assert np.array_equal(got.gamma, want.gamma) and got.value == want.value
+        differs += not np.array_equal(got.gamma, plain.decide(x, 0).gamma)
+    assert differs > 0  # the terminal set changes some decision, so the option reached the solver
+
+
 def test_the_oracle_is_refused_against_an_idm_car(two, tmp_path) -> None:
     _, _, _, models = two
     with pytest.raises(ConfigError) as err:
@@ -234,6 +255,8 @@ def test_the_oracle_is_refused_against_an_idm_car(two, tmp_path) -> None:
         with pytest.raises(ConfigError) as err:
             CrossingCampaignSpec(egos=("ch", "oracle"), humans=humans, episodes=1, cars=2, out=tmp_path)
         assert err.value.field == "egos" and "oracle" in err.value.problem
+    with pytest.raises(ConfigError, match="oracle"):
+        CrossingCampaignSpec(egos=("oracle-terminal",), humans="1-idm", episodes=1, cars=2, out=tmp_path)
     for name in ("ch", "levelk-2", "level0"):  # the others do not read the levels
         make_crossing_ego(name, models, (1, "idm"))
 

@@ -18,7 +18,7 @@ from chmpc.engine.multi import PairwiseModels
 from chmpc.engine.tables import default_cache_dir
 from chmpc.eval.backends import BACKENDS
 from chmpc.eval.pair_region import PAIR_REGION_DEPTH
-from chmpc.scenarios.crossing import ROADS, crossing_config, make, mix_claims, parse_roads
+from chmpc.scenarios.crossing import ROADS, crossing_config, describe_roads, make, mix_claims, parse_roads
 from chmpc.studies.crossing import check_mix, crossing_spec, describe_run
 from chmpc.studies.crossing_campaign import (
     CrossingCampaignSpec,
@@ -43,14 +43,10 @@ def roads_option(command):  # noqa: ANN001, ANN201
                              "the next 12 m behind (default: the file's cars, all from the south).")(command)
 
 
-def describe_roads(roads: tuple[str, ...]) -> str:
-    """A heading's words for the humans' approaches (empty when all come from the south)."""
-    return "" if set(roads) == {ROADS[0]} else f" from {'-'.join(roads)}"
-
-
 @crossing_group.command("eval")
 @click.option("--egos", required=True, metavar="LIST",
-              help="Comma-separated egos: ch, oracle, levelk-1, levelk-2 (levelk-K), maximin, level0.")
+              help="Comma-separated egos: ch, oracle, levelk-1, levelk-2 (levelk-K), maximin, level0, "
+                   "ch-terminal, oracle-terminal (ch, oracle with the terminal set).")
 @click.option("--humans", required=True, metavar="LIST",
               help="Human mixes: single levels together are one random mix (1,2: each car's level drawn "
                    "uniformly from {1, 2} per episode); levels joined by - are an explicit mix each "

@@ -764,6 +764,11 @@ def config_with_roads(config: CrossingConfig, roads: tuple[str, ...] | None, pat
         raise ConfigError("roads", f"{list(roads)}: {err.field}: {err.problem}") from None
 
 
+def describe_roads(roads: tuple[str, ...]) -> str:
+    """A heading's words for the humans' approaches (empty when all come from the south)."""
+    return "" if set(roads) == {ROADS[0]} else f" from {'-'.join(roads)}"
+
+
 def parse_roads(text: str | None) -> tuple[str, ...] | None:
     """``--roads`` text (comma-separated approaches, one per human car: ``south,north``) as a
     tuple (None: none given); ConfigError naming ``roads``."""

@@ -68,6 +68,7 @@ from chmpc.scenarios.crossing import (
     CrossingStarts,
     HumanKind,
     crossing_config,
+    describe_roads,
     make,
     predicted_ego_first,
 )
@@ -172,7 +173,7 @@ class CrossingCampaignSpec:
         object.__setattr__(self, "config", config)
         object.__setattr__(self, "mixes", parse_mixes(self.humans, config.n_humans, tuple(config.solver.levels)))
         idm = [m.name for m in self.mixes if m.may_hold_idm]
-        if "oracle" in self.egos and idm:
+        if {"oracle", "oracle-terminal"} & set(self.egos) and idm:
             raise ConfigError("egos", f"the oracle is undefined against a human outside the model set: "
                                       f"--humans mix {idm[0]!r} can hold an {IDM!r} car; drop the oracle or the mix")
 
@@ -396,7 +397,7 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
     levels drawn (:func:`by_levels`) and the agreement with the oracle's order
     (:func:`agreements`) when given."""
     m = spec.config.n_humans
-    lines = [f"## crossing, M = {m} humans: {spec.episodes} episodes per cell, root seed {spec.seed}", "",
+    lines = [f"## crossing, M = {m} humans{describe_roads(spec.config.initial.roads)}: {spec.episodes} episodes per cell, root seed {spec.seed}", "",
              *cell_table(cells)]
     if split:
         lines += ["", "### The random mixes by the levels drawn (car 1 first)", "", *cell_table(split)]

@@ -21,7 +21,12 @@ human; they differ only in those beliefs (:data:`CROSSING_EGOS`):
   then the best worst case, counted as an infeasible decision), no belief: the two-player
   :class:`~chmpc.engine.baselines.MaximinAgent`'s rule, computed exactly from the pair tables
   (:func:`chmpc.engine.multi.decide_maximin`);
-- ``level0``: the ego's level-0 policy with every human frozen (below).
+- ``level0``: the ego's level-0 policy with every human frozen (below);
+- ``ch-terminal``, ``oracle-terminal``: ``ch`` and ``oracle`` with the terminal set on the
+  horizon's last state (``SolverOptions(terminal=True)``: the two-player ``ch-terminal``'s
+  condition held with respect to every human at once, the product of the pairs' terminal
+  tables; at the crossing: past every human's road by the separation, or able to stop the
+  separation before the nearest one).
 
 **The models a fixed-belief ego decides on.** The beliefs are over the K of a
 :class:`~chmpc.engine.multi.PairwiseModels`. When every level the ego needs is in the K of the
@@ -47,7 +52,7 @@ ties broken by the pair game's level-0 rule. With M = 1 it is the pair game's pi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -74,7 +79,12 @@ CROSSING_EGOS: dict[str, str] = {
     "levelk-2": "every human assumed level 1 (beliefs one-hot on 1, fixed)",
     "maximin": "the worst case over every human's sequences jointly (Eq. DM_maximin), no belief",
     "level0": "the level-0 policy with every human frozen",
+    "ch-terminal": "ch with the terminal set with respect to every human on the horizon's last state",
+    "oracle-terminal": "the oracle with the terminal set with respect to every human",
 }
+
+#: The suffix of an ego that decides with the terminal set (``SolverOptions.terminal``).
+TERMINAL_SUFFIX = "-terminal"
 
 
 @dataclass(frozen=True)
@@ -231,11 +241,14 @@ def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[Huma
     models of fixed-belief egos by K', kept across episodes by the caller (a fresh dict if None).
     """
     check_ego(name)
+    label = name
+    if name.endswith(TERMINAL_SUFFIX):
+        name, options = name[: -len(TERMINAL_SUFFIX)], replace(options, terminal=True)
     game = models.game
     if len(true_levels) != game.n_agents:
         raise ConfigError("levels", f"must hold one level per human ({game.n_agents}), got {true_levels!r}")
     if name == "ch":
-        return BeliefEgo(name, models, tuple(np.asarray(p) for p in models.spec.priors), True, options)
+        return BeliefEgo(label, models, tuple(np.asarray(p) for p in models.spec.priors), True, options)
     if name == "level0":
         if not isinstance(game, CrossingGame):
             raise ConfigError("egos", "the level0 ego is stated for the crossing's game only")
@@ -249,4 +262,4 @@ def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[Huma
     assumed = tuple(int(v) for v in true_levels) if k is None else (k - 1,) * game.n_agents
     used = models_over(models, set(assumed), {} if cache is None else cache)
     beliefs = tuple(one_hot(used.spec.levels, level) for level in assumed)
-    return BeliefEgo(name, used, beliefs, False, options)
+    return BeliefEgo(label, used, beliefs, False, options)
