@@ -81,8 +81,9 @@ def test_merging_terminal_set_by_brute_force(seed: int) -> None:
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_intersection_terminal_set_by_brute_force(seed: int) -> None:
-    """Past the human's road by the separation, or able to stop that far before it, checked
-    sequence by sequence (the human's actions drawn at random: they do not move the ego)."""
+    """Past the human's road by the separation, or able to stop that far before it, or the
+    human already past the ego's road by the separation, checked sequence by sequence (the
+    human's actions drawn at random: they do not move the ego)."""
     rng = np.random.default_rng(seed)
     sc = INTERSECTION
     game, n = sc.game, sc.spec.horizon
@@ -90,14 +91,36 @@ def test_intersection_terminal_set_by_brute_force(seed: int) -> None:
     state = sc.x0.copy()
     state[0] = rng.integers(-100, 60) / 2
     state[2] = float(rng.choice(sorted(stop)))
+    state[4] = rng.integers(-40, 30) / 2
     ok = game.ego_terminal_ok(state, n)
     sep, lane_x = game.separation, game.road.human_lane_x
+    human_past = state[4] - state[1] >= sep
     for i, seq in enumerate(itertools.product(range(game.n_actions[0]), repeat=n)):
         row = state[None, :]
         for u in seq:
             row = game.step(row, np.array([u]), rng.integers(0, game.n_actions[1], 1))
         x, v = row[0, 0] - lane_x, float(row[0, 2])
-        assert bool(ok[i]) == (x >= sep or x + stop.get(v, np.inf) <= -sep)
+        assert bool(ok[i]) == (x >= sep or x + stop.get(v, np.inf) <= -sep or human_past)
+
+
+@settings(max_examples=15, deadline=None)
+@given(x=st.integers(-60, 40), v=st.sampled_from([0, 2, 4, 6, 8]), y=st.integers(12, 60),
+       w=st.sampled_from([0, 2, 4, 6, 8]))
+def test_a_human_past_the_egos_road_stays_clear_whatever_both_do(x: int, v: int, y: int, w: int) -> None:
+    """The terminal set's last clause is safe for good: from a human y >= separation past the
+    ego's road, every joint sequence of the horizon (both cars' every action, masked ones
+    included) keeps the pair safe at every instant (the exact step check)."""
+    game, n = INTERSECTION.game, INTERSECTION.spec.horizon
+    state = np.array([[x / 2, 0.0, float(v), 0.0, y / 2, float(w)]])
+    assert game.ego_terminal_ok(state[0], n).all()
+    a1, a2 = game.n_actions
+    rows = state
+    for _ in range(n):
+        rows = np.repeat(rows, a1 * a2, axis=0)
+        u1 = np.tile(np.repeat(np.arange(a1), a2), len(rows) // (a1 * a2))
+        u2 = np.tile(np.arange(a2), len(rows) // a2)
+        assert game.step_is_safe(rows, u1, u2, 0).all()
+        rows = game.step(rows, u1, u2)
 
 
 def test_ego_final_rows_do_not_depend_on_the_human() -> None:

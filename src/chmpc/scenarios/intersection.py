@@ -115,14 +115,19 @@ class IntersectionGame(DrivingGame):
         human's road x = x^2 (the human's lane, constant along its road) by the safe distance
         (x_N - x^2 >= separation: moving on, it only gets farther from every point of that
         road), or able to stop at least the safe distance before it (x_N - x^2 + d_stop(v_N) <=
-        -separation, d_stop the least stopping distance through unmasked accelerations). The
-        ego on its road at x is |x - x^2| from every point of the human's, so either way
-        ||s^1 - s^2|| >= separation can be kept for good, whatever the human does."""
+        -separation, d_stop the least stopping distance through unmasked accelerations); or the
+        human is already past the ego's road y = y^1 by the safe distance (y^2 - y^1 >=
+        separation) and cannot reverse (v_min >= 0), so whatever either car does it stays that
+        far from every point of the ego's road. The ego on its road at x is |x - x^2| from
+        every point of the human's, so either way ||s^1 - s^2|| >= separation can be kept for
+        good, whatever the human does."""
         end = ego_final_rows(self, state, horizon)
         stop = stopping_distances(self.cars[0])
         d_stop = np.array([stop.get(float(v), np.inf) for v in end[:, 2]])
         x = end[:, 0] - end[:, 3]
-        return (x >= self.separation) | (x + d_stop <= -self.separation)
+        row = np.asarray(state, dtype=np.float64).reshape(-1)
+        human_past = self.cars[1].v_min >= 0.0 and row[4] - row[1] >= self.separation
+        return (x >= self.separation) | (x + d_stop <= -self.separation) | human_past
 
     def road_box(self, player: int) -> RoadBox:
         """Each car's two-lane road up to ``approach`` m from the conflict point (see

@@ -2,7 +2,8 @@
 
 The two-player robustness grid (:mod:`chmpc.studies.robustness`) for the crossing with M human
 cars. A :class:`CrossingGrid` places the ego ``ego_distances`` m before the conflict point, the
-first human of each approach ``offsets`` m nearer (+) or farther (-) than the ego, each further
+first human of each approach ``offsets`` m nearer (+) or farther (-) to its conflict point than
+the ego is (on the lattice, :func:`~chmpc.scenarios.crossing.lane_lead`), each further
 human of an approach ``spacing`` m behind the one before, every car at each of ``speeds`` (all cars the same); the
 file's start is one of the grid's points with the defaults. Every mix of levels 1 and 2 runs
 from every start (:func:`chmpc.studies.crossing.run_mix`, the CH ego, one seed), and is checked
@@ -39,6 +40,7 @@ from chmpc.scenarios.crossing import (
     CrossingStarts,
     HumanStart,
     crossing_spec,
+    lane_lead,
     make,
     predicted_ego_first,
 )
@@ -77,7 +79,8 @@ class CrossingGrid:
         rows = []
         for d, off, v in itertools.product(self.ego_distances, self.offsets, self.speeds):
             queue = [game.roads[:j].count(r) for j, r in enumerate(game.roads)]  # cars ahead on its approach
-            humans = tuple(HumanStart(-(d - off) - q * self.spacing, v, r) for q, r in zip(queue, game.roads))
+            humans = tuple(HumanStart(-(d - off) - lane_lead(c) - q * self.spacing, v, r)
+                           for q, r, c in zip(queue, game.roads, game.lanes))
             state = game.initial_state(CrossingStart(RoadStart(-d, v), humans))
             CrossingStarts().check_on_road(game, state)
             rows.append(state)
