@@ -21,20 +21,10 @@ level 0 and terminal set read positions, not a fixed lane; the models of a north
 those of the south pair moved east by lane_width up to a constant in the ego's reward, which
 no softmax or argmax reads: tested).
 
-**The ego's reward and its decomposition.** The pair game's R^1_model (:mod:`chmpc.scenarios.base`)
-is the ego's progress x^0' minus the mask penalty P 1[u^0 masked] minus the collision charge
-C 1[the step is charged for the pair]. In the joint game the ego's reward is defined as
-
-    R^ego(x, u) = x^0' - P 1[u^0 masked] - C sum_j 1[the step is charged for the pair (ego, j)],
-
-i.e. C once per human the step is charged with: r^own = x^0' - P 1[masked] and
-r^{ego,j} = -C 1[charged with j], so the decomposition the pairwise tables rely on holds
-exactly (:meth:`CrossingGame.joint_ego_reward`, checked by
-:func:`chmpc.core.multigame.reward_decomposition_error`). A charge "C once if the step is
-unsafe with any human" would read several cars at once (it differs from the above when one step
-is unsafe with two humans) and is not used. The intersection has no road constraint (Omega is
-the pairwise distance only), so the pair's charge reads the pair alone; a scenario with one
-(merging) would charge 1[road or car j violated] and break the decomposition there.
+**The ego's reward and its decomposition** are those of every
+:class:`~chmpc.scenarios.paired.PairedGame`: the progress and mask penalty once, one collision
+charge C per human the step is charged with, so the decomposition the pairwise tables rely on
+holds exactly (the intersection has no road constraint: each pair's charge reads the pair alone).
 
 **The humans' own reward** is their pair game's R^2 (the other humans absent): the pairwise
 model of :mod:`chmpc.engine.multi.models`. What keeps them apart in the simulated world is a
@@ -76,10 +66,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from chmpc.core.errors import ConfigError
-from chmpc.core.game import FloatArray, IntArray
-from chmpc.core.multigame import MAX_AGENTS, MultiGame, MultiSpec
+from chmpc.core.game import FloatArray
+from chmpc.core.multigame import MAX_AGENTS, MultiSpec
 from chmpc.core.validation import is_int, require
-from chmpc.scenarios.base import Motion, car_step
+from chmpc.scenarios.base import car_step
+from chmpc.scenarios.paired import PairedGame
 from chmpc.scenarios.config import (
     POSITION_LATTICE,
     CarConfig,
@@ -113,7 +104,7 @@ from chmpc.scenarios.starts import (
     speed_values,
 )
 from chmpc.scenarios.terminal import stopping_distances
-from chmpc.scenarios.vehicle import action_sequences, effective_acceleration
+from chmpc.scenarios.vehicle import effective_acceleration
 
 NAME = "crossing"
 CONFIG_FILE = Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}.toml"))
@@ -208,82 +199,19 @@ class CrossingConfig:
             raise ConfigError(field, err.problem) from None
 
 
-class CrossingGame(MultiGame):
-    """The ego and M humans at the crossing (module docstring): pair game j is ``self.pair``."""
+class CrossingGame(PairedGame):
+    """The ego and M humans at the crossing (module docstring): pair game j is ``self.pair``,
+    the intersection game (:class:`~chmpc.scenarios.paired.PairedGame`)."""
 
     def __init__(self, config: CrossingConfig) -> None:
+        super().__init__(IntersectionGame(config.pair_config(1)), config.n_humans)
         self.config = config
-        self.pair = IntersectionGame(config.pair_config(1))
-        self.m = config.n_humans
-        self.separation = float(self.pair.separation)
         self.roads = config.initial.roads
         self.lanes = tuple(lane_x(self.pair.road, r) for r in self.roads)
-
-    # -- the MultiGame interface ------------------------------------------------------------
-    @property
-    def n_agents(self) -> int:
-        return self.m
-
-    @property
-    def state_dim(self) -> int:
-        return 3 * (self.m + 1)
 
     def pair_game(self, j: int) -> IntersectionGame:
         self.check_agent(j)
         return self.pair
-
-    def pair_state(self, state: FloatArray, j: int) -> FloatArray:
-        """(x^0, y^0, v^0, x^j, y^j, v^j)."""
-        j = self.check_agent(j)
-        s = self._row(state)
-        return np.concatenate([s[:3], s[3 * j: 3 * j + 3]])
-
-    def own_return(self, state: FloatArray, horizon: int, discount: float) -> FloatArray:
-        """sum_tau lambda^tau (x^0_{tau+1} - P 1[s_tau masked]) along every ego sequence s."""
-        a0 = self.pair.n_actions[0]
-        seqs = action_sequences(a0, horizon)  # (|U|^N, N), u_0 most significant
-        ego = np.repeat(self._row(state)[None, :3], len(seqs), axis=0)
-        total = np.zeros(len(seqs))
-        for tau in range(horizon):
-            total += discount**tau * self._own_reward(ego, seqs[:, tau])
-            ego = car_step(self.pair.cars[0], ego, seqs[:, tau])
-        return total.reshape((a0,) * horizon)
-
-    def joint_ego_reward(self, state: FloatArray, actions: tuple[int, ...]) -> float:
-        """R^ego of the module docstring, from the ego's motion and each pair's safe set
-        (:meth:`~chmpc.scenarios.base.DrivingGame.is_safe` at both ends of the step,
-        :meth:`~chmpc.scenarios.base.DrivingGame.step_is_safe` along it), not from the pair
-        games' rewards. The charge rule is the pair game's (base module docstring): with the
-        exact check a step is charged iff its end is unsafe, or its start is safe and some
-        instant of it is not; with sampled checks iff some check instant is unsafe."""
-        if len(actions) != self.m + 1:
-            raise ValueError(f"actions must hold the ego's and {self.m} humans' actions, got {actions!r}")
-        s = self._row(state)
-        u0 = np.array([int(actions[0])])
-        total = float(self._own_reward(s[None, :3], u0)[0])
-        for j in range(1, self.m + 1):
-            row = self.pair_state(s, j)[None, :]
-            uj = np.array([int(actions[j])])
-            nxt = self.pair.step(row, u0, uj)
-            step_ok = bool(self.pair.step_is_safe(row, u0, uj, 0)[0])
-            if self.pair.exact:
-                start_ok, end_ok = bool(self.pair.is_safe(row, 0)[0]), bool(self.pair.is_safe(nxt, 0)[0])
-                charged = not (end_ok and (step_ok or not start_ok))
-            else:
-                charged = not step_ok
-            total -= self.pair.collision_penalty * float(charged)
-        return total
-
-    # -- the joint motion -------------------------------------------------------------------
-    def step(self, state: FloatArray, actions: tuple[int, ...]) -> FloatArray:
-        """Every car's own double-integrator step (the pair game's code, car by car)."""
-        s = self._row(state)
-        out = np.empty_like(s)
-        out[:3] = car_step(self.pair.cars[0], s[None, :3], np.array([int(actions[0])]))[0]
-        for j in range(1, self.m + 1):
-            out[3 * j: 3 * j + 3] = car_step(self.pair.cars[1], s[None, 3 * j: 3 * j + 3],
-                                             np.array([int(actions[j])]))[0]
-        return out
 
     def initial_state(self, start: CrossingStart) -> FloatArray:
         """The joint row of ``start`` (road coordinates, module docstring); its humans must come
@@ -300,38 +228,13 @@ class CrossingGame(MultiGame):
         """Whether humans i and j come from the same approach (one lane, one behind the other)."""
         return self.roads[i - 1] == self.roads[j - 1]
 
-    def ego_safe(self, state: FloatArray) -> tuple[bool, ...]:
-        """Whether the ego is in Omega with respect to each human at a sampling instant."""
-        return tuple(bool(self.pair.is_safe(self.pair_state(state, j)[None, :], 0)[0]) for j in range(1, self.m + 1))
-
     def human_step_apart(self, state: FloatArray, actions: tuple[int, ...], i: int, j: int) -> bool:
         """Whether humans i and j stay ``separation`` apart at every instant of the step (closed
         form); humans of different approaches keep to their lanes (module docstring): True."""
         if not self.same_road(i, j):
             return True
-        s = self._row(state)
-        return bool(intersection_step_pair_safe(self._path(s, i, int(actions[i])), self._path(s, j, int(actions[j])),
-                                                self.separation)[0])
-
-    def _path(self, s: FloatArray, j: int, u: int) -> StepPath:
-        car = self.pair.cars[0 if j == 0 else 1]
-        x, y, v = s[3 * j: 3 * j + 3]
-        m = Motion.of(car, np.array([y]), np.array([v]), np.array([u]))
-        return StepPath.of_motion(np.array([x]), np.array([y]), np.array([v]), m.a, m.y_new, car.heading, car.dt)
-
-    def _own_reward(self, ego: FloatArray, u0: IntArray) -> FloatArray:
-        """r^own = x^0' - P 1[u^0 masked] on ego rows (x, y, v)."""
-        car = self.pair.cars[0]
-        m = Motion.of(car, ego[:, 1], ego[:, 2], np.asarray(u0, dtype=np.int64))
-        nxt = car_step(car, ego, u0)
-        return self.pair.progress(1, nxt[:, 0], nxt[:, 1]) - self.pair.mask_penalty * (~m.available)
-
-    def _row(self, state: FloatArray) -> FloatArray:
-        s = np.asarray(state, dtype=np.float64).reshape(-1)
-        if s.shape != (self.state_dim,):
-            raise ConfigError("state", f"must hold {self.state_dim} numbers (x, y, v of the ego and "
-                                       f"{self.m} humans), got {s.shape[0]}")
-        return s
+        return bool(intersection_step_pair_safe(self.car_path(state, i, int(actions[i])),
+                                                self.car_path(state, j, int(actions[j])), self.separation)[0])
 
 
 def lane_x(road: Intersection, approach: str) -> float:
@@ -398,7 +301,7 @@ def follow_action(game: CrossingGame, state: FloatArray, j: int, drawn: int) -> 
     available = [u for u in range(car.actions.n) if car.v_min <= v + acc[u] * car.dt <= car.v_max]
     for u in sorted((u for u in available if acc[u] <= acc[drawn]), key=lambda u: -acc[u]):
         nxt = car_step(car, s[None, 3 * j: 3 * j + 3], np.array([u]))[0]
-        apart = bool(intersection_step_pair_safe(game._path(s, j, u), lead_path, game.separation)[0])
+        apart = bool(intersection_step_pair_safe(game.car_path(s, j, u), lead_path, game.separation)[0])
         if apart and nxt[1] + stop.get(float(nxt[2]), np.inf) <= lead_stop - game.separation:
             return u
     return min(available, key=lambda u: acc[u])
