@@ -5,7 +5,7 @@ The CLI is the one place that calls both the computation (studies, eval) and the
 exit code 2 (:mod:`chmpc.cli.common`).
 """
 
-from chmpc.cli import crossing, eval, robustness, scenarios, tables, tabular  # noqa: F401  (registers the subcommands)
+from chmpc.cli import crossing, eval, robustness, scenarios, stream, tables, tabular  # noqa: F401  (registers the subcommands)
 from chmpc.cli.common import InputError, main, user_errors
 
 __all__ = ["InputError", "main", "user_errors"]

@@ -46,10 +46,12 @@ IDM's action); the IDM's own car-following law is not applied to the car ahead, 
 human keeps apart from the others by one stated rule and the mixes differ only in how each
 car answers the ego.
 
-The scenario is one TOML file (``configs/crossing.toml``) and one :class:`CrossingDef` (a small
-multi-agent counterpart of :class:`~chmpc.scenarios.definition.ScenarioDef`: the config class,
-the factory, the file and the level mixes with the outcome the paper's logic predicts). It is
-not in the two-player registry (the CLI's reproduce/eval/figure commands are two-player).
+The scenario is one TOML file (``configs/crossing.toml``) and one
+:class:`~chmpc.scenarios.paired.MultiScenarioDef` (:data:`DEFINITION`, a small multi-agent
+counterpart of :class:`~chmpc.scenarios.definition.ScenarioDef`: the config class, the factory,
+the file, the level mixes with the outcome the paper's logic predicts and the closed loop's
+pieces). It is not in the two-player registry (the CLI's reproduce/eval/figure commands are
+two-player).
 """
 
 from __future__ import annotations
@@ -69,8 +71,8 @@ from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MAX_AGENTS, MultiSpec
 from chmpc.core.validation import is_int, require
-from chmpc.scenarios.base import car_step
-from chmpc.scenarios.paired import PairedGame
+from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
+from chmpc.scenarios.paired import follow_action as paired_follow_action
 from chmpc.scenarios.config import (
     POSITION_LATTICE,
     CarConfig,
@@ -85,7 +87,6 @@ from chmpc.scenarios.config import (
     check_speed,
     check_time_step,
 )
-from chmpc.scenarios.exact import StepPath, intersection_step_pair_safe
 from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, human_idm_action
 from chmpc.scenarios.intersection import (
     IntersectionConfig,
@@ -103,8 +104,6 @@ from chmpc.scenarios.starts import (
     position_values,
     speed_values,
 )
-from chmpc.scenarios.terminal import stopping_distances
-from chmpc.scenarios.vehicle import effective_acceleration
 
 NAME = "crossing"
 CONFIG_FILE = Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}.toml"))
@@ -233,8 +232,7 @@ class CrossingGame(PairedGame):
         form); humans of different approaches keep to their lanes (module docstring): True."""
         if not self.same_road(i, j):
             return True
-        return bool(intersection_step_pair_safe(self.car_path(state, i, int(actions[i])),
-                                                self.car_path(state, j, int(actions[j])), self.separation)[0])
+        return self.humans_apart(self.car_path(state, i, int(actions[i])), self.car_path(state, j, int(actions[j])))
 
 
 def lane_x(road: Intersection, approach: str) -> float:
@@ -275,36 +273,11 @@ def leader(game: CrossingGame, state: FloatArray, j: int) -> int | None:
 
 
 def follow_action(game: CrossingGame, state: FloatArray, j: int, drawn: int) -> int:
-    """The stated rule the simulated humans keep to each other: human j applies the largest
-    acceleration no larger than the one its level-k policy drew (``drawn``) and available at
-    its speed such that, against the car ahead braking as hard as it can from now,
-    (i) the two stay ``separation`` apart at every instant of the step (closed form) and
-    (ii) after the step j can still stop ``separation`` behind where the car ahead would stop
-    (least stopping distances, :func:`chmpc.scenarios.terminal.stopping_distances`).
-    With no car ahead it applies ``drawn``; when no action passes, its hardest available
-    braking. The ego's predictions do not know this rule (the pairwise model), and a human-human
-    violation it does not prevent is counted (:class:`CrossingOutcome`)."""
-    ahead = leader(game, state, j)
-    if ahead is None:
-        return int(drawn)
-    s = game._row(state)
-    car = game.pair.cars[1]
-    acc = car.actions.accel_array
-    stop = stopping_distances(car)
-    yl, vl = s[3 * ahead + 1], s[3 * ahead + 2]
-    hardest = int(np.argmin(acc))
-    a_l = float(effective_acceleration(np.array(vl), acc[hardest], car.v_min, car.v_max, car.dt))
-    lead_stop = yl + stop.get(float(vl), np.inf)
-    lead_path = StepPath.of_motion(np.array([s[3 * ahead]]), np.array([yl]), np.array([vl]), np.array([a_l]),
-                                   np.array([yl]), car.heading, car.dt)
-    v = s[3 * j + 2]
-    available = [u for u in range(car.actions.n) if car.v_min <= v + acc[u] * car.dt <= car.v_max]
-    for u in sorted((u for u in available if acc[u] <= acc[drawn]), key=lambda u: -acc[u]):
-        nxt = car_step(car, s[None, 3 * j: 3 * j + 3], np.array([u]))[0]
-        apart = bool(intersection_step_pair_safe(game.car_path(s, j, u), lead_path, game.separation)[0])
-        if apart and nxt[1] + stop.get(float(nxt[2]), np.inf) <= lead_stop - game.separation:
-            return u
-    return min(available, key=lambda u: acc[u])
+    """The stated rule the simulated humans keep to each other
+    (:func:`chmpc.scenarios.paired.follow_action`) behind the car ahead on human j's approach
+    (:func:`leader`). The ego's predictions do not know this rule (the pairwise model), and a
+    human-human violation it does not prevent is counted (:class:`CrossingOutcome`)."""
+    return paired_follow_action(game, state, j, drawn, leader(game, state, j))
 
 
 #: The crossing's human outside the model set, by name, beside the levels of K in a mix.
@@ -566,18 +539,6 @@ class MixClaim:
         return bool(outcome.safe) and tuple(outcome.ego_first) == self.ego_first
 
 
-@dataclass(frozen=True, eq=False)
-class CrossingDef:
-    """A small multi-agent counterpart of ScenarioDef: the config class, the factory, the
-    packaged file and the level mixes with their predicted outcome (:func:`mix_claims`)."""
-
-    name: str
-    config_class: type
-    make: Callable[[CrossingConfig], tuple[CrossingGame, FloatArray]]
-    config_file: Path
-    mixes: Callable[[CrossingConfig], tuple[MixClaim, ...]]
-
-
 def mix_claims(config: CrossingConfig) -> tuple[MixClaim, ...]:
     """Every assignment of levels 1 and 2 to the humans, with :func:`predicted_ego_first`."""
     positions = tuple(h.position for h in config.initial.humans)
@@ -597,8 +558,9 @@ def make(config: CrossingConfig) -> tuple[CrossingGame, FloatArray]:
     return game, game.initial_state(config.initial)
 
 
-DEFINITION = CrossingDef(name=NAME, config_class=CrossingConfig, make=make, config_file=CONFIG_FILE,
-                         mixes=mix_claims)
+DEFINITION = MultiScenarioDef(name=NAME, config_class=CrossingConfig, config_file=CONFIG_FILE, make=make,
+                              spec=crossing_spec, mixes=mix_claims, check_kinds=check_kinds, done=crossing_done,
+                              human_actions=human_actions, outcome=crossing_outcome)
 
 
 def load_crossing(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> CrossingConfig:

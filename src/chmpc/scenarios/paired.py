@@ -25,6 +25,11 @@ is not used. The joint safe set folds the ego's road constraint into every pair'
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from chmpc.core.errors import ConfigError
@@ -113,6 +118,11 @@ class PairedGame(MultiGame):
         """Whether the ego is in Omega with respect to each human at a sampling instant."""
         return tuple(bool(self.pair.is_safe(self.pair_state(state, j)[None, :], 0)[0]) for j in range(1, self.m + 1))
 
+    def humans_apart(self, a: StepPath, b: StepPath) -> bool:
+        """Whether two humans on these paths keep the separation at every instant of the step
+        (closed form): the pair game's own pairwise check, car against car."""
+        return bool(self.pair.exact_pair_safe(a, b)[0])
+
     def car_path(self, state: FloatArray, j: int, u: int) -> StepPath:
         """Car j's exact path over the step under action u (j = 0: the ego)."""
         s = self._row(state)
@@ -134,3 +144,62 @@ class PairedGame(MultiGame):
             raise ConfigError("state", f"must hold {self.state_dim} numbers (x, y, v of the ego and "
                                        f"{self.m} humans), got {s.shape[0]}")
         return s
+
+
+# -- how the humans keep apart ----------------------------------------------------------------
+def follow_action(game: PairedGame, state: FloatArray, j: int, drawn: int, ahead: int | None) -> int:
+    """The stated rule the simulated humans keep to each other: human j applies the largest
+    acceleration no larger than the one its level-k policy drew (``drawn``) and available at
+    its speed such that, against the car ``ahead`` of it braking as hard as it can from now,
+    (i) the two stay ``separation`` apart at every instant of the step (closed form,
+    :meth:`PairedGame.humans_apart`) and (ii) after the step j can still stop ``separation``
+    behind where the car ahead would stop (least stopping distances along the road,
+    :func:`chmpc.scenarios.terminal.stopping_distances`). With no car ahead (None) it applies
+    ``drawn``; when no action passes, its hardest available braking. The ego's predictions do
+    not know this rule (the pairwise model)."""
+    from chmpc.scenarios.terminal import stopping_distances
+    from chmpc.scenarios.vehicle import effective_acceleration
+
+    if ahead is None:
+        return int(drawn)
+    s = game._row(state)
+    car = game.pair.cars[1]
+    along = 1 if car.heading[1] else 0  # the humans drive along x (highway) or y (crossing road)
+    acc = car.actions.accel_array
+    stop = stopping_distances(car)
+    xl, yl, vl = s[3 * ahead: 3 * ahead + 3]
+    hardest = int(np.argmin(acc))
+    a_l = float(effective_acceleration(np.array(vl), acc[hardest], car.v_min, car.v_max, car.dt))
+    lead_stop = s[3 * ahead + along] + stop.get(float(vl), np.inf)
+    lead_path = StepPath.of_motion(np.array([xl]), np.array([yl]), np.array([vl]), np.array([a_l]),
+                                   np.array([yl]), car.heading, car.dt)
+    v = s[3 * j + 2]
+    available = [u for u in range(car.actions.n) if car.v_min <= v + acc[u] * car.dt <= car.v_max]
+    for u in sorted((u for u in available if acc[u] <= acc[drawn]), key=lambda u: -acc[u]):
+        nxt = car_step(car, s[None, 3 * j: 3 * j + 3], np.array([u]))[0]
+        apart = game.humans_apart(game.car_path(s, j, u), lead_path)
+        if apart and nxt[along] + stop.get(float(nxt[2]), np.inf) <= lead_stop - game.separation:
+            return u
+    return min(available, key=lambda u: acc[u])
+
+
+@dataclass(frozen=True, eq=False)
+class MultiScenarioDef:
+    """A scenario with several humans, as the closed loop (:func:`chmpc.studies.crossing.run_mix`)
+    reads it: the config class and packaged file, the factory ``make(config) -> (game, x0)``, the
+    solver's settings ``spec(config)``, the level mixes with their predicted outcome
+    ``mixes(config)``, the humans' kinds checked ``check_kinds(kinds, M)``, the task's end
+    ``done(game, x)``, the humans' actions ``human_actions(game, kinds, x, policy, rng) -> (drawn,
+    applied)`` and the run's outcome ``outcome(game, states, actions, rule_applied)``."""
+
+    name: str
+    config_class: type
+    config_file: Path
+    make: Callable[[Any], tuple[PairedGame, FloatArray]]
+    spec: Callable[[Any], Any]
+    mixes: Callable[[Any], tuple[Any, ...]]
+    check_kinds: Callable[[tuple, int], tuple]
+    done: Callable[[Any, FloatArray], bool]
+    human_actions: Callable[..., tuple[tuple[int, ...], tuple[int, ...]]]
+    outcome: Callable[..., Any]
+

@@ -1,4 +1,9 @@
-"""The crossing with several human cars in closed loop: an ego against a mix of human levels.
+"""A scenario with several human cars in closed loop: an ego against a mix of human levels.
+
+The crossing (:mod:`chmpc.scenarios.crossing`) and the merge into a stream
+(:mod:`chmpc.scenarios.stream`), each read through its
+:class:`~chmpc.scenarios.paired.MultiScenarioDef` (:func:`definition_of`); the loop below is the
+same for both, the stream's humans levels only.
 
 The CH ego (the default; the others, among them the oracle and the fixed level-k egos:
 :mod:`chmpc.studies.crossing_egos`): at every step it decides by Eq. DM_3 with the chance
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.engine.decision import SolverOptions
 from chmpc.engine.multi import (
@@ -28,6 +34,7 @@ from chmpc.engine.multi import (
     MultiDecision,
     PairwiseModels,
 )
+from chmpc.scenarios import crossing, stream
 from chmpc.scenarios.crossing import (
     IDM,
     CrossingConfig,
@@ -35,13 +42,10 @@ from chmpc.scenarios.crossing import (
     CrossingOutcome,
     HumanKind,
     MixClaim,
-    check_kinds,
-    crossing_done,
-    crossing_spec,
-    crossing_outcome,
-    human_actions,
-    make,
+    crossing_spec,  # noqa: F401  (re-exported: the crossing's spec beside run_mix)
 )
+from chmpc.scenarios.paired import MultiScenarioDef
+from chmpc.scenarios.stream import StreamConfig, StreamOutcome
 from chmpc.studies.crossing_egos import Level0Decision, make_crossing_ego
 
 
@@ -60,11 +64,24 @@ class MixRun:
     beliefs: tuple[tuple[tuple[float, ...], ...], ...]
     decisions: tuple[MultiDecision | MaximinDecision | Level0Decision, ...]
     decision_times: tuple[float, ...]
-    outcome: CrossingOutcome
+    outcome: CrossingOutcome | StreamOutcome
     ego: str = "ch"
 
 
-def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0,
+#: The scenarios with several humans the closed loop runs, by their config class.
+MULTI_SCENARIOS: dict[type, MultiScenarioDef] = {CrossingConfig: crossing.DEFINITION, StreamConfig: stream.DEFINITION}
+
+
+def definition_of(config: CrossingConfig | StreamConfig) -> MultiScenarioDef:
+    """The :class:`~chmpc.scenarios.paired.MultiScenarioDef` of ``config`` (ConfigError naming
+    ``config`` for another kind)."""
+    try:
+        return MULTI_SCENARIOS[type(config)]
+    except KeyError:
+        raise ConfigError("config", f"is not a scenario with several humans: {type(config).__name__}") from None
+
+
+def run_mix(config: CrossingConfig | StreamConfig, levels: tuple[HumanKind, ...], seed: int = 0,
             models: PairwiseModels | None = None, x0: FloatArray | None = None,
             options: SolverOptions = SolverOptions(), ego: str = "ch",
             ego_models: dict[tuple[int, ...], PairwiseModels] | None = None) -> MixRun:
@@ -73,21 +90,22 @@ def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0
     ``models``: the humans' pairwise models (the file's spec), which CH and the egos whose levels
     are in their K decide on too; ``ego_models``: the wider models of the other fixed-belief egos,
     by K, kept by the caller."""
-    game, start = make(config)
-    levels = check_kinds(tuple(levels), game.n_agents)
-    models = models or PairwiseModels(game, crossing_spec(config))
+    scenario = definition_of(config)
+    game, start = scenario.make(config)
+    levels = scenario.check_kinds(tuple(levels), game.n_agents)
+    models = models or PairwiseModels(game, scenario.spec(config))
     driver = make_crossing_ego(ego, models, levels, options, ego_models)
     rng = np.random.default_rng(seed)
     x = np.asarray(start if x0 is None else x0, dtype=np.float64).reshape(-1)
     states, actions, trail, decisions, times = [tuple(x.tolist())], [], [_beliefs(driver.beliefs)], [], []
     applied = 0
     for t in range(config.episode.steps):
-        if crossing_done(game, x):
+        if scenario.done(game, x):
             break
         tic = time.perf_counter()
         d = driver.decide(x, t)
         times.append(time.perf_counter() - tic)
-        drawn, humans = human_actions(game, levels, x, models.policy, rng)
+        drawn, humans = scenario.human_actions(game, levels, x, models.policy, rng)
         applied += sum(u != v for u, v in zip(humans, drawn))
         joint = [d.action, *humans]
         x_next = game.step(x, tuple(joint))
@@ -97,12 +115,12 @@ def run_mix(config: CrossingConfig, levels: tuple[HumanKind, ...], seed: int = 0
         actions.append(tuple(joint))
         trail.append(_beliefs(driver.beliefs))
         decisions.append(d)
-    outcome = crossing_outcome(game, np.array(states), np.array(actions).reshape(-1, game.n_agents + 1), applied)
+    outcome = scenario.outcome(game, np.array(states), np.array(actions).reshape(-1, game.n_agents + 1), applied)
     return MixRun(levels, seed, tuple(states), tuple(actions), tuple(trail),
                   tuple(decisions), tuple(times), outcome, ego)
 
 
-def check_mix(config: CrossingConfig, claim: MixClaim, seed: int = 0,
+def check_mix(config: CrossingConfig | StreamConfig, claim: MixClaim | stream.StreamClaim, seed: int = 0,
               models: PairwiseModels | None = None) -> tuple[bool, MixRun]:
     """Run the claim's mix and say whether the predicted order held, the ego safe throughout."""
     run = run_mix(config, claim.levels, seed, models)

@@ -69,7 +69,8 @@ from chmpc.engine.multi import (
     decide_pairwise,
     update_beliefs_pairwise,
 )
-from chmpc.scenarios.crossing import IDM, CrossingGame, HumanKind
+from chmpc.scenarios.crossing import IDM, HumanKind
+from chmpc.scenarios.paired import PairedGame
 
 #: The crossing's egos: name -> what it is (module docstring). ``levelk-k`` for any k >= 1 is accepted.
 CROSSING_EGOS: dict[str, str] = {
@@ -137,7 +138,7 @@ class Level0Ego:
 
     name = "level0"
 
-    def __init__(self, game: CrossingGame, spec: MultiSpec) -> None:
+    def __init__(self, game: PairedGame, spec: MultiSpec) -> None:
         self.game = game
         self.spec = spec
 
@@ -250,8 +251,8 @@ def make_crossing_ego(name: str, models: PairwiseModels, true_levels: tuple[Huma
     if name == "ch":
         return BeliefEgo(label, models, tuple(np.asarray(p) for p in models.spec.priors), True, options)
     if name == "level0":
-        if not isinstance(game, CrossingGame):
-            raise ConfigError("egos", "the level0 ego is stated for the crossing's game only")
+        if not isinstance(game, PairedGame):
+            raise ConfigError("egos", "the level0 ego is stated for the driving games with several humans only")
         return Level0Ego(game, models.spec)
     if name == "maximin":
         return MaximinEgo(models)

@@ -49,6 +49,15 @@ def mix_figure(run: Any, separation: float, roads: tuple[str, ...] | None = None
     ax.set(xlabel="step", ylabel="distance past the conflict point [m]", title="positions along the roads")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.legend(fontsize=8)
+    belief_panel(bx, run)
+    mix = "-".join(str(k) for k in run.levels)
+    fig.suptitle(f"crossing, humans' levels {mix}, seed {run.seed}")
+    fig.tight_layout()
+    return fig
+
+
+def belief_panel(bx: Any, run: Any) -> None:
+    """The right panel of the module docstring on axes ``bx``: one belief curve per human."""
     if run.beliefs and run.beliefs[0]:
         b = np.asarray(run.beliefs, dtype=np.float64)  # (T + 1, M, |K|)
         for j, k in enumerate(run.levels, start=1):
@@ -60,10 +69,6 @@ def mix_figure(run: Any, separation: float, roads: tuple[str, ...] | None = None
         bx.text(0.5, 0.5, f"the {run.ego} ego keeps no belief", ha="center", va="center", transform=bx.transAxes)
     bx.set(xlabel="step", ylabel="belief in the last level of K", title="the ego's belief per human")
     bx.xaxis.set_major_locator(MaxNLocator(integer=True))
-    mix = "-".join(str(k) for k in run.levels)
-    fig.suptitle(f"crossing, humans' levels {mix}, seed {run.seed}")
-    fig.tight_layout()
-    return fig
 
 
 def save_mix_figure(run: Any, separation: float, path: Path, dpi: int = 120,

@@ -1,0 +1,319 @@
+"""The merge into a stream: the ego merges among M = 1..4 human cars in the target lane.
+
+The road is Section V-C's (:mod:`chmpc.scenarios.merging`): the ego starts in the right lane,
+which ends, and must merge into the left lane within the section x_start < x <= x_end; the M
+humans drive in the left lane one behind the other. The game of the ego with them is a
+:class:`~chmpc.scenarios.paired.PairedGame` whose pair game j is the two-player
+:class:`~chmpc.scenarios.merging.MergingGame` of the ego and human j, unchanged: its reward
+R^i = s^{i,x} + 10 s^{i,y}, its safe set Eq. safety_merge (the pairwise gap and the ego's road
+bracket). The ego's joint reward charges C once per pair the step is charged with, the road
+bracket included in every pair's Omega (the ego's road violation is charged once per human),
+so the decomposition is exact (:mod:`chmpc.scenarios.paired`), and the joint safe set folds
+the road bracket into every pair's, exactly (a 0/1 factor of the ego's sequence).
+
+**The humans.** Each is a level-k pairwise human of its own pair game (the other humans
+absent); in the simulated world they keep apart from each other by the stated rule of
+:func:`chmpc.scenarios.paired.follow_action` behind the car directly ahead in the lane
+(:func:`leader`), checked by the pairwise gap of Eq. safety_overtake along the step; a
+human-human violation that happens anyway is counted, never hidden.
+
+**The outcome and the paper's logic per human.** The ego merges at the first step it is in
+the left lane; it is then ahead of human j or behind it (x^0 > x^j). The paper's two-player
+logic (Section V-C) has the ego merge ahead of a level-1 human, which yields, and behind a
+level-2 human, which does not. In a stream the ego picks one gap: among the humans it starts
+alongside it goes behind the level-2 cars at the front up to the first level-1 car, and ahead
+of that car and of every car behind it; a human that starts the safe gap ahead or behind keeps
+its place (:func:`predicted_ahead`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from chmpc.core.errors import ConfigError
+from chmpc.core.game import FloatArray
+from chmpc.core.multigame import MAX_AGENTS, MultiSpec
+from chmpc.scenarios.config import (
+    CarConfig,
+    EpisodeConfig,
+    LaneStart,
+    Level0Config,
+    RewardConfig,
+    SafetyConfig,
+    SolverConfig,
+    build,
+    check_mask_vs_temperature,
+    check_speed,
+    check_time_step,
+)
+from chmpc.scenarios.crossing import predicted_ego_first
+from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart
+from chmpc.scenarios.merging import MergeSectionConfig, MergingConfig, MergingGame
+from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
+from chmpc.scenarios.paired import follow_action as paired_follow_action
+from chmpc.scenarios.registry import merge_tables
+from chmpc.scenarios.vehicle import displacement
+
+NAME = "stream"
+CONFIG_FILE = Path(str(resources.files("chmpc.scenarios") / "configs" / f"{NAME}.toml"))
+
+
+@dataclass(frozen=True)
+class StreamStart:
+    """The ego's start (right lane) and each human's (left lane), the humans in any order
+    (human j is the j-th listed; the packaged file lists them front to back)."""
+
+    ego: LaneStart
+    humans: tuple[LaneStart, ...]
+
+    def __post_init__(self) -> None:
+        if not 1 <= len(self.humans) <= MAX_AGENTS:
+            raise ConfigError("humans", f"must list 1..{MAX_AGENTS} human cars, got {len(self.humans)}")
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    """The stream's file: the merging scenario's sections with one start per human. Every human
+    shares the ``[human]`` car and the solver's prior (one prior per agent, equal)."""
+
+    NAME: ClassVar[str] = NAME
+
+    scenario: str
+    solver: SolverConfig
+    ego: CarConfig
+    human: CarConfig
+    safety: SafetyConfig
+    reward: RewardConfig
+    level0: Level0Config
+    road: HighwayRoadConfig
+    merge: MergeSectionConfig
+    initial: StreamStart
+    episode: EpisodeConfig
+
+    def __post_init__(self) -> None:
+        if self.scenario != NAME:
+            raise ConfigError("scenario", f"must be {NAME!r} for this file, got {self.scenario!r}")
+        check_speed(self.initial.ego.speed, self.ego, "initial.ego.speed")
+        for j, h in enumerate(self.initial.humans, start=1):
+            check_speed(h.speed, self.human, f"initial.humans[{j}].speed")
+            if h.lane != "left":
+                raise ConfigError(f"initial.humans[{j}].lane", f"must be 'left': the stream drives in the lane "
+                                                               f"the ego merges into, got {h.lane!r}")
+        xs = sorted(h.x for h in self.initial.humans)
+        if any(b - a < self.safety.separation for a, b in itertools.pairwise(xs)):
+            raise ConfigError("initial.humans", f"humans in one lane must start at least the separation "
+                                                f"{self.safety.separation:g} m apart, got x = {xs}")
+        check_mask_vs_temperature(self.reward, self.solver)
+        check_time_step(self.episode, self.ego, self.human)
+        for j in range(1, self.n_humans + 1):
+            self.pair_config(j)  # the merging scenario's own checks (lanes, section, road)
+
+    @property
+    def n_humans(self) -> int:
+        return len(self.initial.humans)
+
+    def pair_config(self, j: int) -> MergingConfig:
+        """The two-player merging scenario of the ego and human j (its start included)."""
+        try:
+            return MergingConfig(scenario="merging", solver=self.solver, ego=self.ego, human=self.human,
+                                 safety=self.safety, reward=self.reward, level0=self.level0,
+                                 initial=HighwayStart(self.initial.ego, self.initial.humans[j - 1]),
+                                 episode=self.episode, road=self.road, merge=self.merge)
+        except ConfigError as err:
+            raise ConfigError(err.field.replace("initial.human", f"initial.humans[{j}]"), err.problem) from None
+
+
+class StreamGame(PairedGame):
+    """The ego and M humans of the stream (module docstring): pair game j is ``self.pair``."""
+
+    def __init__(self, config: StreamConfig) -> None:
+        super().__init__(MergingGame(config.pair_config(1)), config.n_humans)
+        self.config = config
+
+    def pair_game(self, j: int) -> MergingGame:
+        self.check_agent(j)
+        return self.pair
+
+    def initial_state(self, start: StreamStart) -> FloatArray:
+        hw = self.pair.highway
+        rows = [start.ego.x, hw.right_lane_y if start.ego.lane == "right" else hw.left_lane_y, float(start.ego.speed)]
+        for h in start.humans:
+            rows += [h.x, hw.left_lane_y, float(h.speed)]
+        return np.array(rows)
+
+    def human_step_apart(self, state: FloatArray, actions: tuple[int, ...], i: int, j: int) -> bool:
+        """Whether humans i and j keep the in-lane gap at every instant of the step (closed form)."""
+        return self.humans_apart(self.car_path(state, i, int(actions[i])), self.car_path(state, j, int(actions[j])))
+
+
+def leader(game: StreamGame, state: FloatArray, j: int) -> int | None:
+    """The human directly ahead of human j in the lane (the least x above its own), or None."""
+    s = game._row(state)
+    xs = s[3::3]
+    ahead = [i for i in range(1, game.m + 1) if i != j and xs[i - 1] > xs[j - 1]]
+    return min(ahead, key=lambda i: xs[i - 1]) if ahead else None
+
+
+def follow_action(game: StreamGame, state: FloatArray, j: int, drawn: int) -> int:
+    """:func:`chmpc.scenarios.paired.follow_action` behind the car ahead in the lane."""
+    return paired_follow_action(game, state, j, drawn, leader(game, state, j))
+
+
+def check_levels(levels: tuple[int, ...], m: int) -> tuple[int, ...]:
+    """One level >= 0 per human, as ints; ConfigError naming ``levels`` otherwise (the stream
+    has no human outside the level-k models yet)."""
+    if len(levels) != m or not all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) and k >= 0
+                                   for k in levels):
+        raise ConfigError("levels", f"must hold one level >= 0 per human ({m}), got {levels!r}")
+    return tuple(int(k) for k in levels)
+
+
+def human_actions(game: StreamGame, levels: tuple[int, ...], state: FloatArray,
+                  policy: Callable[[int, int, FloatArray], FloatArray], rng: np.random.Generator
+                  ) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Every human's action at ``state``, j = 1..M in order: drawn from its level-k policy
+    ``policy(j, k, state)`` with ``rng``, then limited by :func:`follow_action`; (drawn, applied)."""
+    drawn, applied = [], []
+    for j, k in enumerate(levels, start=1):
+        p = policy(j, int(k), state)
+        u = int(rng.choice(len(p), p=p / p.sum()))
+        drawn.append(u)
+        applied.append(follow_action(game, state, j, u))
+    return tuple(drawn), tuple(applied)
+
+
+# -- what happened ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StreamOutcome:
+    """A closed-loop run of the stream.
+
+    merge_step: the first step index with the ego in the left lane (None: never); x_change: the
+    ego's x at the lane-change instant (``lane_change_at`` into that step); ahead[j-1]: the ego
+    ahead of human j at the merge step (None: never merged); inside_section: x_start < x_change
+    <= x_end; safe: the ego kept Omega (every pair's gap and the road bracket) on every step
+    taken (closed form along each step); human_collisions: the (step, i, j) at which humans
+    i < j broke the in-lane gap during the step; rule_applied: the steps x humans at which the
+    following rule changed a human's drawn action."""
+
+    merge_step: int | None
+    x_change: float | None
+    ahead: tuple[bool | None, ...]
+    inside_section: bool
+    safe: bool
+    human_collisions: tuple[tuple[int, int, int], ...]
+    rule_applied: int
+
+    @property
+    def merged_inside(self) -> bool:
+        return self.merge_step is not None and self.inside_section
+
+    @property
+    def n_human_collisions(self) -> int:
+        return len(self.human_collisions)
+
+
+def stream_outcome(game: StreamGame, states: FloatArray, actions: FloatArray, rule_applied: int) -> StreamOutcome:
+    """The outcome of a run: states (T + 1 rows), actions (T rows of (u^0, u^1..u^M))."""
+    s = np.asarray(states, dtype=np.float64).reshape(-1, game.state_dim)
+    u = np.asarray(actions, dtype=np.int64).reshape(-1, game.m + 1)
+    pair = game.pair
+    left = np.flatnonzero(pair.in_lane(s[:, 1], "left"))
+    k = int(left[0]) if len(left) and left[0] > 0 else None
+    x_change = None
+    if k is not None:
+        a = (s[k, 2] - s[k - 1, 2]) / pair.dt  # the effective acceleration taken
+        x_change = float(s[k - 1, 0] + displacement(s[k - 1, 2], a, pair.lane_change_at, pair.dt))
+    ahead = tuple(None if k is None else bool(s[k, 0] > s[k, 3 * j]) for j in range(1, game.m + 1))
+    safe, collisions = True, []
+    for t in range(len(u)):
+        for j in range(1, game.m + 1):
+            row = game.pair_state(s[t], j)[None, :]
+            safe &= bool(pair.step_is_safe(row, u[t, :1], u[t, j:j + 1], 0)[0])
+        collisions += [(t, i, j) for j in range(1, game.m + 1) for i in range(1, j)
+                       if not game.human_step_apart(s[t], tuple(u[t]), i, j)]
+    inside = x_change is not None and pair.road.section.contains(x_change)
+    return StreamOutcome(k, x_change, ahead, bool(inside), bool(safe), tuple(collisions), int(rule_applied))
+
+
+def stream_done(game: StreamGame, state: FloatArray) -> bool:
+    """The ego merged (in the left lane), or off the modelled road."""
+    s = game._row(state)
+    return bool(game.pair.in_lane(s[1], "left") or s[0] > game.pair.highway.x_max)
+
+
+def predicted_ahead(levels: tuple[int, ...], positions: tuple[float, ...], ego_x: float,
+                    separation: float) -> tuple[bool, ...]:
+    """The paper's logic in a stream (module docstring), per human: whether the ego merges
+    ahead of it. ``positions``: the humans' x at the start (larger: ahead). The level decides
+    only with the humans the ego starts alongside (|x^j - x^0| < separation: it cannot merge
+    ahead of one without the human yielding, nor behind without it going on), read as one queue
+    (:func:`chmpc.scenarios.crossing.predicted_ego_first`: behind the level-2 cars at its front
+    up to the first level-1 car, ahead of that car and every car behind it); a human that starts
+    the safe gap ahead of the ego or behind it keeps its place."""
+    alongside = [j for j, x in enumerate(positions) if abs(x - ego_x) < separation]
+    queue = predicted_ego_first(tuple(levels[j] for j in alongside), tuple(positions[j] for j in alongside))
+    out = [x < ego_x for x in positions]
+    for j, ahead in zip(alongside, queue or ()):
+        out[j] = ahead
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class StreamClaim:
+    """The humans' levels (one per human, in the file's order) and the predicted ``ahead``."""
+
+    levels: tuple[int, ...]
+    ahead: tuple[bool, ...]
+
+    def holds(self, outcome: StreamOutcome) -> bool:
+        """The predicted gap, merged inside the section, the ego safe."""
+        return bool(outcome.safe and outcome.merged_inside and tuple(outcome.ahead) == self.ahead)
+
+
+def mix_claims(config: StreamConfig) -> tuple[StreamClaim, ...]:
+    """Every assignment of levels 1 and 2 to the humans, with :func:`predicted_ahead`."""
+    positions = tuple(h.x for h in config.initial.humans)
+    ego_x, separation = config.initial.ego.x, config.safety.separation
+    return tuple(StreamClaim(levels, predicted_ahead(levels, positions, ego_x, separation))
+                 for levels in itertools.product((1, 2), repeat=config.n_humans))
+
+
+def stream_spec(config: StreamConfig) -> MultiSpec:
+    """The solver's settings with the file's prior for every human (levels independent a priori)."""
+    s = config.solver
+    return MultiSpec(horizon=s.horizon, discount=s.discount, epsilon=s.epsilon, levels=tuple(s.levels),
+                     priors=(tuple(s.prior),) * config.n_humans, temperature=s.temperature)
+
+
+def make(config: StreamConfig) -> tuple[StreamGame, FloatArray]:
+    game = StreamGame(config)
+    return game, game.initial_state(config.initial)
+
+
+DEFINITION = MultiScenarioDef(name=NAME, config_class=StreamConfig, config_file=CONFIG_FILE, make=make,
+                              spec=stream_spec, mixes=mix_claims, check_kinds=check_levels, done=stream_done,
+                              human_actions=human_actions, outcome=stream_outcome)
+
+
+def load_stream(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> StreamConfig:
+    """The stream config from ``path`` (the packaged file by default), ``overrides`` merged over
+    its tables, validated (ConfigError naming the dotted key)."""
+    file = CONFIG_FILE if path is None else Path(path)
+    try:
+        with open(file, "rb") as fh:
+            table = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError("config", f"no such file: {file}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError("config", f"{file}: not valid TOML: {err}") from None
+    if overrides:
+        table = merge_tables(table, overrides)
+    return build(StreamConfig, table, "")
