@@ -39,48 +39,47 @@ def roads_option(command):  # noqa: ANN001, ANN201
     return click.option("--roads", default=None, metavar="LIST",
                         help=f"Each human car's approach, comma-separated, one per car (among {', '.join(ROADS)}: "
                              "south drives north, north drives south in the opposite lane; e.g. south,north for "
-                             "a four-way crossing); each approach's first car where the file's first car starts, "
-                             "the next 12 m behind (default: the file's cars, all from the south).")(command)
+                             "a four-way crossing); each approach's first car as far before its conflict point as the "
+                             "file's first car, the next 12 m behind (default: the file's cars, all from the south).")(command)
 
 
-@crossing_group.command("eval")
-@click.option("--egos", required=True, metavar="LIST",
-              help="Comma-separated egos: ch, oracle, levelk-1, levelk-2 (levelk-K), maximin, level0, "
-                   "ch-terminal, oracle-terminal (ch, oracle with the terminal set).")
-@click.option("--humans", required=True, metavar="LIST",
-              help="Human mixes: single levels together are one random mix (1,2: each car's level drawn "
-                   "uniformly from {1, 2} per episode); levels joined by - are an explicit mix each "
-                   "(1-2: car 1 level 1, car 2 level 2). idm may stand for a level: that car is the "
-                   "intersection's IDM human, outside the model set (1-2-idm: car 3 IDM; idm: every car "
-                   "IDM; 1,idm: each car level 1 or IDM). The oracle is refused with a mix that can hold "
-                   "an IDM car.")
-@click.option("--episodes", type=int, required=True, help="Episodes per (ego, mix) cell.")
-@click.option("--cars", type=int, default=None, help="Human cars M (default: the file's).")
-@click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed.")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("crossing-eval"), show_default=True,
-              help="Directory for episodes.json, summary.md and summary.json.")
-@click.option("--workers", type=int, default=1, show_default=True,
-              help="Parallel workers (1: serial, in this process).")
-@click.option("--backend", type=click.Choice(BACKENDS), default=BACKENDS[0], show_default=True,
-              help="A local process pool, or a Ray cluster (pip install 'chmpc[ray]').")
-@click.option("--batch-size", type=int, default=25, show_default=True,
-              help="Episodes per task of a worker.")
-@click.option("--tables/--no-tables", default=True, show_default=True,
-              help="Read the pair games' models from the crossing's pair region tables (built on first use, "
-                   "cached on disk, shared by the workers); the records are the same either way.")
-@click.option("--tables-dir", type=click.Path(path_type=Path), default=None,
-              help="The tables' cache directory (default: $XDG_CACHE_HOME/chmpc).")
-@click.option("--table-depth", type=int, default=PAIR_REGION_DEPTH, show_default=True,
-              help="Episode steps the tables cover; later steps are computed on the spot.")
-@roads_option
-def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path, workers: int,
-                 backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int,
-                 roads: str | None) -> None:
-    """Run every ego against every human mix, EPISODES times each, from seeded starts
-    (CrossingStarts); prints the summary (rates with Wilson 95% intervals)."""
+def campaign_options(command):  # noqa: ANN001, ANN201
+    """The options every campaign command with several humans takes (``crossing eval``,
+    ``stream eval``), beside its own."""
+    options = [
+        click.option("--egos", required=True, metavar="LIST",
+                     help="Comma-separated egos: ch, oracle, levelk-1, levelk-2 (levelk-K), maximin, level0, "
+                          "ch-terminal, oracle-terminal (ch, oracle with the terminal set)."),
+        click.option("--humans", required=True, metavar="LIST",
+                     help="Human mixes: single levels together are one random mix (1,2: each car's level drawn "
+                          "uniformly from {1, 2} per episode); levels joined by - are an explicit mix each "
+                          "(1-2: car 1 level 1, car 2 level 2). At the crossing idm may stand for a level: that "
+                          "car is the intersection's IDM human, outside the model set (1-2-idm: car 3 IDM; idm: "
+                          "every car IDM; 1,idm: each car level 1 or IDM). The oracle is refused with a mix that "
+                          "can hold an IDM car."),
+        click.option("--episodes", type=int, required=True, help="Episodes per (ego, mix) cell."),
+        click.option("--cars", type=int, default=None, help="Human cars M (default: the file's)."),
+        click.option("--seed", type=int, default=0, show_default=True, help="The root of every episode seed."),
+        click.option("--workers", type=int, default=1, show_default=True,
+                     help="Parallel workers (1: serial, in this process)."),
+        click.option("--backend", type=click.Choice(BACKENDS), default=BACKENDS[0], show_default=True,
+                     help="A local process pool, or a Ray cluster (pip install 'chmpc[ray]')."),
+        click.option("--batch-size", type=int, default=25, show_default=True,
+                     help="Episodes per task of a worker."),
+        click.option("--tables-dir", type=click.Path(path_type=Path), default=None,
+                     help="The tables' cache directory (default: $XDG_CACHE_HOME/chmpc)."),
+        click.option("--table-depth", type=int, default=PAIR_REGION_DEPTH, show_default=True,
+                     help="Episode steps the tables cover; later steps are computed on the spot."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def run_campaign_command(spec: CrossingCampaignSpec, workers: int, backend: str, batch_size: int,
+                         tables: bool, tables_dir: Path | None, table_depth: int) -> None:
+    """A campaign command's body: resume, build the tables, run, write and print the summary."""
     with user_errors("campaign"):
-        spec = CrossingCampaignSpec(egos=tuple(egos.split(",")), humans=humans, episodes=episodes, cars=cars,
-                                    seed=seed, out=out, roads=parse_roads(roads))
         check_run_options(workers, batch_size, table_depth)
     prepare_out_dir(spec.out)
     with user_errors("campaign"):
@@ -96,7 +95,7 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
         append_records(spec, records)
         bar.update(len(records))
 
-    with tqdm(total=total, initial=len(done), desc=f"crossing M={spec.config.n_humans}", unit="episode") as bar, \
+    with tqdm(total=total, initial=len(done), desc=f"{spec.scenario} M={spec.config.n_humans}", unit="episode") as bar, \
             user_errors("campaign"):
         records = run_campaign_records(spec, workers, backend, cache, table_depth, batch_size, finished, done)
     seconds = time.perf_counter() - began
@@ -110,6 +109,25 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
                f"{len(done)} already in {spec.out}")
     for kind, path in files.items():
         click.echo(f"  {kind}: {path}")
+
+
+@crossing_group.command("eval")
+@campaign_options
+@click.option("--out", type=click.Path(path_type=Path), default=Path("crossing-eval"), show_default=True,
+              help="Directory for episodes.json, summary.md and summary.json.")
+@click.option("--tables/--no-tables", default=True, show_default=True,
+              help="Read the pair games' models from the crossing's pair region tables (built on first use, "
+                   "cached on disk, shared by the workers); the records are the same either way.")
+@roads_option
+def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path, workers: int,
+                 backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int,
+                 roads: str | None) -> None:
+    """Run every ego against every human mix, EPISODES times each, from seeded starts
+    (CrossingStarts); prints the summary (rates with Wilson 95% intervals)."""
+    with user_errors("campaign"):
+        spec = CrossingCampaignSpec(egos=tuple(egos.split(",")), humans=humans, episodes=episodes, cars=cars,
+                                    seed=seed, out=out, roads=parse_roads(roads))
+    run_campaign_command(spec, workers, backend, batch_size, tables, tables_dir, table_depth)
 
 
 @crossing_group.command("reproduce")

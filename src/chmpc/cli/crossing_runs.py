@@ -1,4 +1,4 @@
-"""The crossing's campaigns on the campaign backends (:mod:`chmpc.eval.backends`), each worker's
+"""The campaigns with several humans (the crossing, the stream) on the campaign backends (:mod:`chmpc.eval.backends`), each worker's
 models reading the crossing's pair region tables (:mod:`chmpc.eval.pair_region`).
 
 The campaign itself (the seeds, the episodes, the records) is
@@ -23,8 +23,7 @@ from chmpc.core.validation import is_int
 from chmpc.engine.multi import PairwiseModels, decide_pairwise, prior_beliefs
 from chmpc.eval.backends import Batch, EpisodeTask, Runner, run_batches
 from chmpc.eval.pair_region import PAIR_REGION_DEPTH, build_pair_regions, pair_region_models
-from chmpc.scenarios.crossing import NAME, CrossingStarts, make
-from chmpc.studies.crossing import crossing_spec
+from chmpc.studies.crossing import definition_of
 from chmpc.studies.crossing_campaign import CrossingCampaignSpec, CrossingRecord, run_episode
 
 
@@ -37,10 +36,11 @@ class CrossingWorker:
     def __init__(self, spec: CrossingCampaignSpec, tables: Path | None, depth: int) -> None:
         self.spec = spec
         self.mixes = {m.name: m for m in spec.mixes}
-        game, x = make(spec.config)
-        models_spec = crossing_spec(spec.config)
+        scenario = definition_of(spec.config)
+        game, x = scenario.make(spec.config)
+        models_spec = scenario.spec(spec.config)
         self.models = (PairwiseModels(game, models_spec) if tables is None else
-                       pair_region_models(game, models_spec, CrossingStarts(), tables, depth, name=NAME))
+                       pair_region_models(game, models_spec, scenario.starts, tables, depth, name=scenario.name))
         decide_pairwise(PairwiseModels(game, models_spec), x, prior_beliefs(models_spec.priors))
         self.wider: dict[tuple[int, ...], PairwiseModels] = {}
 
@@ -78,8 +78,9 @@ def check_run_options(workers: int, batch_size: int, depth: int) -> None:
 def ensure_tables(spec: CrossingCampaignSpec, tables: Path, depth: int = PAIR_REGION_DEPTH,
                   progress: bool = False) -> None:
     """The campaign's pair region tables, built here (once, before any worker opens them)."""
-    game, _ = make(spec.config)
-    build_pair_regions(game, crossing_spec(spec.config), CrossingStarts(), tables, depth, name=NAME,
+    scenario = definition_of(spec.config)
+    game, _ = scenario.make(spec.config)
+    build_pair_regions(game, scenario.spec(spec.config), scenario.starts, tables, depth, name=scenario.name,
                        progress=progress)
 
 
@@ -96,7 +97,7 @@ def run_campaign_records(spec: CrossingCampaignSpec, workers: int = 1, backend: 
     todo = [t for t in tasks if t.key not in done]
     if tables is not None and todo:
         ensure_tables(spec, tables, depth)
-    batches = [Batch(NAME, tuple(todo[i: i + batch_size])) for i in range(0, len(todo), max(1, batch_size))]
+    batches = [Batch(spec.scenario, tuple(todo[i: i + batch_size])) for i in range(0, len(todo), max(1, batch_size))]
     runner = Runner(record=crossing_record, new_cache=functools.partial(CrossingWorker, spec, tables, depth),
                     from_row=no_rows)
     for records in run_batches(backend, workers, batches, runner):

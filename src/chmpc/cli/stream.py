@@ -1,5 +1,6 @@
-"""``chmpc stream``: the merge into a stream of human cars: ``reproduce`` (the file's level mixes
-and their predicted gap)."""
+"""``chmpc stream``: the merge into a stream of human cars: ``eval`` (a seeded campaign of egos
+against mixes of human levels, the crossing's campaign on the stream) and ``reproduce`` (the
+file's level mixes and their predicted gap)."""
 
 from __future__ import annotations
 
@@ -9,14 +10,34 @@ from pathlib import Path
 import click
 
 from chmpc.cli.common import main, prepare_out_dir, user_errors
+from chmpc.cli.crossing import campaign_options, run_campaign_command
 from chmpc.engine.multi import PairwiseModels
 from chmpc.scenarios.stream import load_stream, make, mix_claims, stream_spec
 from chmpc.studies.crossing import check_mix
+from chmpc.studies.crossing_campaign import CrossingCampaignSpec
 
 
 @main.group("stream")
 def stream_group() -> None:
     """The merge into a stream of human cars (configs/stream.toml)."""
+
+
+@stream_group.command("eval")
+@campaign_options
+@click.option("--out", type=click.Path(path_type=Path), default=Path("stream-eval"), show_default=True,
+              help="Directory for episodes.json, summary.md and summary.json.")
+@click.option("--tables/--no-tables", default=False, show_default=True,
+              help="Read the pair games' models from the stream's pair region tables (built on first use, "
+                   "cached on disk, shared by the workers; the merging pairs' lattice is large); the records "
+                   "are the same either way.")
+def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path, workers: int,
+                 backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int) -> None:
+    """Run every ego against every human mix (levels only), EPISODES times each, from seeded
+    starts (StreamStarts); prints the summary (rates with Wilson 95% intervals)."""
+    with user_errors("campaign"):
+        spec = CrossingCampaignSpec(egos=tuple(egos.split(",")), humans=humans, episodes=episodes, cars=cars,
+                                    seed=seed, out=out, scenario="stream")
+    run_campaign_command(spec, workers, backend, batch_size, tables, tables_dir, table_depth)
 
 
 @stream_group.command("reproduce")

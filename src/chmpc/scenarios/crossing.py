@@ -558,9 +558,7 @@ def make(config: CrossingConfig) -> tuple[CrossingGame, FloatArray]:
     return game, game.initial_state(config.initial)
 
 
-DEFINITION = MultiScenarioDef(name=NAME, config_class=CrossingConfig, config_file=CONFIG_FILE, make=make,
-                              spec=crossing_spec, mixes=mix_claims, check_kinds=check_kinds, done=crossing_done,
-                              human_actions=human_actions, outcome=crossing_outcome)
+
 
 
 def load_crossing(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> CrossingConfig:
@@ -653,4 +651,17 @@ def crossing_config(cars: int | None = None, roads: tuple[str, ...] | None = Non
             raise ConfigError("roads", f"names {len(roads)} approaches for {cars} cars (--cars); give one per car")
         return config_with_roads(load_crossing(), roads)
     return config_with_cars(load_crossing(), cars)
+
+
+def predicted_at_start(game: CrossingGame, levels: tuple[HumanKind, ...], x0: FloatArray) -> tuple[bool, ...] | None:
+    """:func:`predicted_ego_first` of a joint start row (each approach's queue by its humans' y)."""
+    return predicted_ego_first(levels, tuple(float(y) for y in np.asarray(x0).reshape(-1)[4::3]), game.roads)
+
+
+DEFINITION = MultiScenarioDef(
+    name=NAME, config_class=CrossingConfig, config_file=CONFIG_FILE, make=make, spec=crossing_spec,
+    mixes=mix_claims, check_kinds=check_kinds, done=crossing_done, human_actions=human_actions,
+    outcome=crossing_outcome, starts=CrossingStarts(), predicted=predicted_at_start,
+    order=lambda o: tuple(o.ego_first), completed=lambda o: o.ego_cross_step,
+    with_cars=lambda cars: config_with_cars(load_crossing(), cars), allows_idm=True)
 

@@ -190,7 +190,12 @@ class MultiScenarioDef:
     solver's settings ``spec(config)``, the level mixes with their predicted outcome
     ``mixes(config)``, the humans' kinds checked ``check_kinds(kinds, M)``, the task's end
     ``done(game, x)``, the humans' actions ``human_actions(game, kinds, x, policy, rng) -> (drawn,
-    applied)`` and the run's outcome ``outcome(game, states, actions, rule_applied)``."""
+    applied)`` and the run's outcome ``outcome(game, states, actions, rule_applied)``; for the
+    campaigns, the start distribution ``starts``, the order the paper's logic predicts from a
+    start ``predicted(game, levels, x0)`` (None: no prediction), an outcome's order with every
+    human ``order(outcome)`` and its completion step ``completed(outcome)`` (None: the task was
+    not done), the config with ``cars`` humans ``with_cars(cars)``, and whether a car may be
+    the IDM human (``allows_idm``)."""
 
     name: str
     config_class: type
@@ -202,4 +207,10 @@ class MultiScenarioDef:
     done: Callable[[Any, FloatArray], bool]
     human_actions: Callable[..., tuple[tuple[int, ...], tuple[int, ...]]]
     outcome: Callable[..., Any]
+    starts: Any
+    predicted: Callable[[Any, tuple, FloatArray], tuple[bool, ...] | None]
+    order: Callable[[Any], tuple[bool | None, ...]]
+    completed: Callable[[Any], int | None]
+    with_cars: Callable[[int | None], Any]
+    allows_idm: bool
 

@@ -41,6 +41,7 @@ import numpy as np
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MAX_AGENTS, MultiSpec
+from chmpc.core.validation import is_int
 from chmpc.scenarios.config import (
     CarConfig,
     EpisodeConfig,
@@ -60,6 +61,7 @@ from chmpc.scenarios.merging import MergeSectionConfig, MergingConfig, MergingGa
 from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
 from chmpc.scenarios.paired import follow_action as paired_follow_action
 from chmpc.scenarios.registry import merge_tables
+from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
 from chmpc.scenarios.vehicle import displacement
 
 NAME = "stream"
@@ -286,6 +288,95 @@ def mix_claims(config: StreamConfig) -> tuple[StreamClaim, ...]:
                  for levels in itertools.product((1, 2), repeat=config.n_humans))
 
 
+# -- seeded starts (the campaigns') ----------------------------------------------------------------
+@dataclass(frozen=True)
+class StreamStarts(StartDistribution):
+    """The merging scenario's start distribution
+    (:class:`~chmpc.scenarios.merging.MergingStarts`) for the ego (right lane) and the first
+    human (left lane, ``human_offset`` from the ego), each further human ``spacing`` m behind the
+    one before (at least the safe gap, so the humans start apart): positions on the 0.5 m grid,
+    speeds those the car can brake to 0 from, every coordinate drawn independently in this order
+    (the ego's x and speed, then per human its offset or spacing and its speed). The last human
+    of M starts ego_x + human_offset - (M - 1) spacing (lower ends), which must lie on the
+    modelled road (M <= 4 with the defaults and the file's x_min = -60 m); a game with more is
+    refused before any draw (:meth:`check_room`)."""
+
+    scenario: ClassVar[str] = NAME
+    ego_x: tuple[float, float] = (-4.0, 4.0)
+    human_offset: tuple[float, float] = (-6.0, 6.0)
+    spacing: tuple[float, float] = (10.0, 14.0)
+    ego_speed: tuple[int, int] = (6, 10)
+    human_speed: tuple[int, int] = (6, 10)
+
+    def sample(self, rng: np.random.Generator, scenario: Any) -> FloatArray:
+        """A joint start row of ``scenario`` (a :class:`StreamGame`) drawn with ``rng``."""
+        game: StreamGame = scenario
+        self.check_room(game)
+        ego, human = game.pair.cars
+        right, left = game.pair.highway.lane_centres
+        x0 = draw_position(rng, *self.ego_x)
+        row = [x0, right, draw_speed(rng, *self.ego_speed, ego)]
+        x = x0
+        for j in range(game.n_agents):
+            x = x + draw_position(rng, *self.human_offset) if j == 0 else x - draw_position(rng, *self.spacing)
+            row += [x, left, draw_speed(rng, *self.human_speed, human)]
+        state = np.array(row)
+        self.check_on_road(game, state)
+        return state
+
+    def max_humans(self, scenario: Any) -> int:
+        """The most humans a start can place on the modelled road: the largest M <= MAX_AGENTS
+        with ego_x + human_offset - (M - 1) spacing (lower ends and the widest spacing) >= x_min."""
+        game: StreamGame = scenario
+        room = self.ego_x[0] + self.human_offset[0] - game.pair.highway.x_min
+        return max(0, min(MAX_AGENTS, 1 + int(room // self.spacing[1]))) if room >= 0 else 0
+
+    def check_room(self, scenario: Any) -> None:
+        """ConfigError naming ``starts.stream.spacing`` when ``scenario`` has more humans than
+        :meth:`max_humans` places."""
+        game: StreamGame = scenario
+        if game.n_agents > self.max_humans(game):
+            last = self.ego_x[0] + self.human_offset[0] - (game.n_agents - 1) * self.spacing[1]
+            raise ConfigError("starts.stream.spacing", f"with {game.n_agents} humans the last may start at x = "
+                                                       f"{last:g} m, behind the road's x_min "
+                                                       f"{game.pair.highway.x_min:g} m")
+
+    def pair_support(self, scenario: Any, j: int) -> FloatArray:
+        """Every pair row (x^0, y^0, v^0, x^j, y^j, v^j) :meth:`sample` can draw for human j (with
+        any number of humans >= j), each once: human j at x^0 + offset - s, s a sum of j - 1
+        spacing draws (the 0.5 m grid of [(j - 1) lo, (j - 1) hi]); speeds as drawn."""
+        game: StreamGame = scenario
+        if not (is_int(j) and 1 <= j <= MAX_AGENTS):
+            raise ConfigError("j", f"must be a human 1..{MAX_AGENTS}, got {j!r}")
+        ego, human = game.pair.cars
+        right, left = game.pair.highway.lane_centres
+        back = [0.0] if j == 1 else position_values((j - 1) * self.spacing[0], (j - 1) * self.spacing[1])
+        rows = {(x0, right, v0, x0 + off - b, left, vj)
+                for x0, off, b, v0, vj in itertools.product(
+                    position_values(*self.ego_x), position_values(*self.human_offset), back,
+                    speed_values(*self.ego_speed, ego), speed_values(*self.human_speed, human))}
+        return np.array(sorted(rows))
+
+    def positions_along(self, state: FloatArray) -> tuple[float, ...]:
+        s = np.asarray(state, dtype=np.float64).reshape(-1)
+        return tuple(float(x) for x in s[0::3])
+
+    def check_on_road(self, scenario: Any, state: FloatArray) -> None:
+        """The ego in the right lane, every human in the left lane, all within the modelled road,
+        the ego in Omega with every human, the humans the safe gap apart (ConfigError otherwise)."""
+        game: StreamGame = scenario
+        s = game._row(state)
+        hw = game.pair.highway
+        xs = s[0::3]
+        if not (s[1] == hw.right_lane_y and np.all(s[4::3] == hw.left_lane_y)
+                and np.all((hw.x_min <= xs) & (xs <= hw.x_max))):
+            raise ConfigError("start", f"{s.tolist()} is not on the road (the ego in the right lane, the humans in "
+                                       f"the left lane, x within [{hw.x_min:g}, {hw.x_max:g}])")
+        humans = np.sort(s[3::3])
+        if not all(game.ego_safe(s)) or np.any(np.diff(humans) < game.separation):
+            raise ConfigError("start", f"{s.tolist()} is outside the safe set (a car within {game.separation:g} m)")
+
+
 def stream_spec(config: StreamConfig) -> MultiSpec:
     """The solver's settings with the file's prior for every human (levels independent a priori)."""
     s = config.solver
@@ -296,11 +387,6 @@ def stream_spec(config: StreamConfig) -> MultiSpec:
 def make(config: StreamConfig) -> tuple[StreamGame, FloatArray]:
     game = StreamGame(config)
     return game, game.initial_state(config.initial)
-
-
-DEFINITION = MultiScenarioDef(name=NAME, config_class=StreamConfig, config_file=CONFIG_FILE, make=make,
-                              spec=stream_spec, mixes=mix_claims, check_kinds=check_levels, done=stream_done,
-                              human_actions=human_actions, outcome=stream_outcome)
 
 
 def load_stream(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> StreamConfig:
@@ -317,3 +403,38 @@ def load_stream(path: str | Path | None = None, overrides: Mapping[str, Any] | N
     if overrides:
         table = merge_tables(table, overrides)
     return build(StreamConfig, table, "")
+
+
+#: The spacing [m] of the humans :func:`config_with_cars` adds behind the file's last one.
+ADDED_SPACING = 12.0
+
+
+def config_with_cars(config: StreamConfig, cars: int | None) -> StreamConfig:
+    """``config`` with ``cars`` humans: the file's first ``cars``, any further ones
+    :data:`ADDED_SPACING` behind the last (None: the file's); ConfigError naming ``cars``."""
+    if cars is None or cars == config.n_humans:
+        return config
+    if not is_int(cars) or cars < 1:
+        raise ConfigError("cars", f"must be an integer >= 1, got {cars!r}")
+    humans = [{"x": h.x, "lane": h.lane, "speed": h.speed} for h in config.initial.humans[:cars]]
+    while len(humans) < cars:
+        humans.append({"x": humans[-1]["x"] - ADDED_SPACING, "lane": "left", "speed": humans[-1]["speed"]})
+    try:
+        return load_stream(overrides={"initial": {"humans": humans}})
+    except ConfigError as err:
+        raise ConfigError("cars", f"{cars} cars: {err.field}: {err.problem}") from None
+
+
+def predicted_at_start(game: StreamGame, levels: tuple[int, ...], x0: FloatArray) -> tuple[bool, ...]:
+    """:func:`predicted_ahead` of a joint start row."""
+    s = np.asarray(x0, dtype=np.float64).reshape(-1)
+    return predicted_ahead(tuple(levels), tuple(float(x) for x in s[3::3]), float(s[0]), game.separation)
+
+
+DEFINITION = MultiScenarioDef(
+    name=NAME, config_class=StreamConfig, config_file=CONFIG_FILE, make=make, spec=stream_spec,
+    mixes=mix_claims, check_kinds=check_levels, done=stream_done, human_actions=human_actions,
+    outcome=stream_outcome, starts=StreamStarts(), predicted=predicted_at_start,
+    order=lambda o: tuple(o.ahead), completed=lambda o: o.merge_step if o.merged_inside else None,
+    with_cars=lambda cars: config_with_cars(load_stream(), cars), allows_idm=False)
+

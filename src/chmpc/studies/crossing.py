@@ -72,6 +72,15 @@ class MixRun:
 MULTI_SCENARIOS: dict[type, MultiScenarioDef] = {CrossingConfig: crossing.DEFINITION, StreamConfig: stream.DEFINITION}
 
 
+def definition_named(name: str) -> MultiScenarioDef:
+    """The :class:`~chmpc.scenarios.paired.MultiScenarioDef` named ``name`` (ConfigError naming
+    ``scenario`` otherwise)."""
+    for d in MULTI_SCENARIOS.values():
+        if d.name == name:
+            return d
+    raise ConfigError("scenario", f"must be one of {[d.name for d in MULTI_SCENARIOS.values()]}, got {name!r}")
+
+
 def definition_of(config: CrossingConfig | StreamConfig) -> MultiScenarioDef:
     """The :class:`~chmpc.scenarios.paired.MultiScenarioDef` of ``config`` (ConfigError naming
     ``config`` for another kind)."""

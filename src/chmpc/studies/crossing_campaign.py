@@ -1,11 +1,12 @@
-"""Seeded campaigns at the crossing with several human cars: egos against mixes of human levels.
+"""Seeded campaigns with several human cars (the crossing, the stream): egos against mixes of levels.
 
-A campaign (:class:`CrossingCampaignSpec`) is a number of humans M, a list of egos
+A campaign (:class:`CrossingCampaignSpec`) is a scenario, a number of humans M, a list of egos
 (:mod:`chmpc.studies.crossing_egos`), a list of human mixes, a number of episodes per (ego, mix)
 cell and a root seed. Episode i has the seed ``SeedSequence(root).spawn(episodes)[i]``'s first
 word (as :func:`chmpc.eval.campaign.episode_seeds`), shared by every cell (common random
 numbers); from it ``SeedSequence(seed).spawn(2)`` gives one Generator for the start (drawn from
-:class:`~chmpc.scenarios.crossing.CrossingStarts`, then the random mix's levels, in that order)
+:class:`~chmpc.scenarios.crossing.CrossingStarts` or :class:`~chmpc.scenarios.stream.StreamStarts`,
+then the random mix's levels, in that order)
 and the seed of the humans' own draws (:func:`chmpc.studies.crossing.run_mix`). Every cell of
 episode i therefore starts from the same state, and every ego meets the same levels in it.
 
@@ -30,7 +31,9 @@ summaries name a mix as given (``1-2-idm``) and a drawn one by its cars (``1,idm
 
 **Records** (:class:`CrossingRecord`, one per episode): the ego's collision (Omega left with
 any human during a step), the human-human violations (counted, never hidden, also when the ego
-collides), success (the ego crossed the conflict point, with no collision of its own), steps,
+collides), success (the ego crossed the conflict point, or in the stream merged inside the
+section, with no collision of its own; ``ego_cross_step`` that step, ``ego_first`` the order
+with each human: first across, or merged ahead), steps,
 every decision's time, the decisions where no rule met the chance constraint (for ``maximin``: no
 sequence safe against every joint human sequence), and whether the order with every human was the
 predicted one (:func:`~chmpc.scenarios.crossing.predicted_ego_first` at the episode's start; no
@@ -65,14 +68,13 @@ from chmpc.scenarios.crossing import (
     IDM,
     ROADS,
     CrossingConfig,
-    CrossingStarts,
     HumanKind,
     crossing_config,
     describe_roads,
-    make,
-    predicted_ego_first,
 )
-from chmpc.studies.crossing import crossing_spec, run_mix
+from chmpc.scenarios import crossing
+from chmpc.scenarios.stream import StreamConfig
+from chmpc.studies.crossing import definition_named, definition_of, run_mix
 from chmpc.studies.crossing_egos import check_ego, infeasible
 
 #: The files a campaign writes into its directory.
@@ -147,9 +149,11 @@ def parse_egos(text: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class CrossingCampaignSpec:
-    """What to run: ``cars`` humans (the file's number by default), or one per approach of
-    ``roads`` (:func:`~chmpc.scenarios.crossing.crossing_config`), ``egos``, ``humans`` (the
-    ``--humans`` text), ``episodes`` per cell, the root ``seed`` and the directory ``out``."""
+    """What to run: the ``scenario`` with several humans (``crossing`` or ``stream``,
+    :data:`chmpc.studies.crossing.MULTI_SCENARIOS`), ``cars`` humans (the file's number by
+    default), or at the crossing one per approach of ``roads``
+    (:func:`~chmpc.scenarios.crossing.crossing_config`), ``egos``, ``humans`` (the ``--humans``
+    text), ``episodes`` per cell, the root ``seed`` and the directory ``out``."""
 
     egos: tuple[str, ...]
     humans: str
@@ -158,8 +162,9 @@ class CrossingCampaignSpec:
     seed: int = 0
     out: Path = Path("crossing-eval")
     roads: tuple[str, ...] | None = None
+    scenario: str = crossing.NAME
     #: The packaged file with ``cars`` humans or ``roads`` (:func:`crossing_config`), and the parsed mixes.
-    config: CrossingConfig = field(init=False, repr=False, compare=False)
+    config: CrossingConfig | StreamConfig = field(init=False, repr=False, compare=False)
     mixes: tuple[HumanMix, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -169,10 +174,18 @@ class CrossingCampaignSpec:
             if not is_int(value) or value < low:
                 raise ConfigError(name, f"must be an integer >= {low}, got {value!r}")
         object.__setattr__(self, "out", Path(self.out))
-        config = crossing_config(self.cars, None if self.roads is None else tuple(self.roads))
+        scenario = definition_named(self.scenario)
+        if self.scenario == crossing.NAME:
+            config = crossing_config(self.cars, None if self.roads is None else tuple(self.roads))
+        elif self.roads is not None:
+            raise ConfigError("roads", f"the approaches are the crossing's; the {self.scenario} has none")
+        else:
+            config = scenario.with_cars(self.cars)
         object.__setattr__(self, "config", config)
         object.__setattr__(self, "mixes", parse_mixes(self.humans, config.n_humans, tuple(config.solver.levels)))
         idm = [m.name for m in self.mixes if m.may_hold_idm]
+        if idm and not scenario.allows_idm:
+            raise ConfigError("humans", f"the {self.scenario} has no IDM human (mix {idm[0]!r}); give levels only")
         if {"oracle", "oracle-terminal"} & set(self.egos) and idm:
             raise ConfigError("egos", f"the oracle is undefined against a human outside the model set: "
                                       f"--humans mix {idm[0]!r} can hold an {IDM!r} car; drop the oracle or the mix")
@@ -213,26 +226,28 @@ class CrossingRecord:
         return asdict(self)
 
 
-def run_episode(config: CrossingConfig, models: PairwiseModels, ego: str, mix: HumanMix, episode: int, seed: int,
-                ego_models: dict[tuple[int, ...], PairwiseModels] | None = None,
-                starts: CrossingStarts = CrossingStarts()) -> CrossingRecord:
-    """One episode of the campaign: its start and levels from ``seed`` (module docstring)."""
+def run_episode(config: CrossingConfig | StreamConfig, models: PairwiseModels, ego: str, mix: HumanMix, episode: int,
+                seed: int, ego_models: dict[tuple[int, ...], PairwiseModels] | None = None) -> CrossingRecord:
+    """One episode of the campaign: its start and levels from ``seed`` (module docstring), the
+    start drawn from the scenario's distribution (:class:`~chmpc.scenarios.paired.MultiScenarioDef`)."""
+    scenario = definition_of(config)
     start_seq, draws_seq = np.random.SeedSequence(seed).spawn(2)
     rng = np.random.default_rng(start_seq)
-    x0 = starts.sample(rng, models.game)
+    x0 = scenario.starts.sample(rng, models.game)
     levels = mix.draw(rng, models.game.n_agents)
     run = run_mix(config, levels, int(draws_seq.generate_state(1)[0]), models, x0=x0, ego=ego,
                   ego_models=ego_models)
     o = run.outcome
-    predicted = predicted_ego_first(levels, tuple(float(y) for y in x0[4::3]), models.game.roads)
+    predicted = scenario.predicted(models.game, levels, x0)
+    order, done_at = scenario.order(o), scenario.completed(o)
     collision = not o.safe
     n_infeasible = sum(infeasible(d) for d in run.decisions)
     return CrossingRecord(
         ego=ego, humans=mix.name, episode=episode, seed=seed, levels=levels, start=tuple(float(v) for v in x0),
         ego_collision=collision, human_collisions=o.n_human_collisions,
-        success=o.ego_cross_step is not None and not collision, ego_cross_step=o.ego_cross_step,
-        steps=len(run.actions), ego_first=o.ego_first,
-        predicted=predicted, order_held=None if predicted is None else tuple(o.ego_first) == predicted,
+        success=done_at is not None and not collision, ego_cross_step=done_at,
+        steps=len(run.actions), ego_first=order,
+        predicted=predicted, order_held=None if predicted is None else order == predicted,
         rule_applied=o.rule_applied,
         infeasible_decisions=n_infeasible, decision_times_ms=tuple(1000.0 * t for t in run.decision_times))
 
@@ -243,8 +258,9 @@ def run_records(spec: CrossingCampaignSpec, progress: Callable[[CrossingRecord],
     on one set of models (an exact memo: the records do not depend on what it holds);
     ``progress`` is called with each record."""
     config = spec.config
-    game, x = make(config)
-    models = PairwiseModels(game, crossing_spec(config))
+    scenario = definition_of(config)
+    game, x = scenario.make(config)
+    models = PairwiseModels(game, scenario.spec(config))
     # the compiled kernels load in a throwaway decision here, not in the first timed one
     decide_pairwise(PairwiseModels(game, models.spec), x, prior_beliefs(models.spec.priors))
     wider: dict[tuple[int, ...], PairwiseModels] = {}
@@ -397,7 +413,8 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
     levels drawn (:func:`by_levels`) and the agreement with the oracle's order
     (:func:`agreements`) when given."""
     m = spec.config.n_humans
-    lines = [f"## crossing, M = {m} humans{describe_roads(spec.config.initial.roads)}: {spec.episodes} episodes per cell, root seed {spec.seed}", "",
+    where = describe_roads(spec.config.initial.roads) if spec.scenario == crossing.NAME else ""
+    lines = [f"## {spec.scenario}, M = {m} humans{where}: {spec.episodes} episodes per cell, root seed {spec.seed}", "",
              *cell_table(cells)]
     if split:
         lines += ["", "### The random mixes by the levels drawn (car 1 first)", "", *cell_table(split)]
@@ -405,13 +422,20 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
         lines += ["", f"### The same order with every human as the {agree[0].reference} (same episode)", "",
                   "| ego | humans | n | same order % [95% CI] |", "|---|---|---:|---:|"]
         lines += [f"| {a.ego} | {a.humans} | {a.n} | {fmt_estimate(a.rate, 100)} |" for a in agree]
+    if spec.scenario == crossing.NAME:
+        task = ("success: it crossed with none; predicted order: its order with every human was the one "
+                "predicted_ego_first gives at the start (before a level-1 car and every car behind it, after a "
+                "level-2 car), over the episodes without an IDM car (— where every episode has one)")
+        humans = ("; idm a car driven by the intersection's IDM human (outside the model set)")
+    else:
+        task = ("success: it merged inside the section with none; predicted order: it merged ahead of or "
+                "behind every human as predicted_ahead gives at the start (among the humans alongside it, behind "
+                "the level-2 cars at the front up to the first level-1 car, ahead of that car and every car "
+                "behind it; the others keep their places)")
+        humans = ""
     lines += ["", f"Rates with Wilson {LEVEL:.0%} intervals. Humans: a set like 1,2 draws each car's level "
-                  "uniformly from it per episode; 1-2 is car 1 level 1, car 2 level 2; idm a car driven by the "
-                  "intersection's IDM human (outside the model set). Ego collision: the ego "
-                  "left the safe set with some human during a step; success: it crossed with none; predicted "
-                  "order: its order with every human was the one predicted_ego_first gives at the start (before a "
-                  "level-1 car and every car behind it, after a level-2 car), over the episodes without an IDM "
-                  "car (— where every episode has one). Every cell starts from the same "
+                  f"uniformly from it per episode; 1-2 is car 1 level 1, car 2 level 2{humans}. Ego collision: the "
+                  f"ego left the safe set with some human during a step; {task}. Every cell starts from the same "
                   "episode seeds (common random numbers).", ""]
     return "\n".join(lines)
 
@@ -430,8 +454,11 @@ def read_records(path: Path) -> tuple[CrossingRecord, ...]:
 def campaign_head(spec: CrossingCampaignSpec) -> dict[str, Any]:
     """What a campaign's files say it is: M, the humans' approaches, the egos, the mixes, the
     episodes, the root seed."""
-    return {"cars": spec.config.n_humans, "roads": list(spec.config.initial.roads), "egos": list(spec.egos),
-            "humans": spec.humans, "episodes": spec.episodes, "seed": spec.seed}
+    head = {"cars": spec.config.n_humans, "egos": list(spec.egos), "humans": spec.humans,
+            "episodes": spec.episodes, "seed": spec.seed}
+    if spec.scenario == crossing.NAME:  # the crossing's files name no scenario (the first there was)
+        return {**head, "roads": list(spec.config.initial.roads)}
+    return {"scenario": spec.scenario, **head}
 
 
 def _same_campaign(head: dict[str, Any], spec: CrossingCampaignSpec, path: Path) -> None:
@@ -439,7 +466,9 @@ def _same_campaign(head: dict[str, Any], spec: CrossingCampaignSpec, path: Path)
     (episode i's seed does not depend on the count, so a campaign may be extended)."""
     want = {k: v for k, v in campaign_head(spec).items() if k != "episodes"}
     got = {k: head.get(k) for k in want}
-    if "roads" not in head and is_int(head.get("cars")):  # written before the approaches were: all south
+    if "scenario" not in want and "scenario" in head:
+        got["scenario"] = head["scenario"]
+    if "roads" in want and "roads" not in head and is_int(head.get("cars")):  # written before the approaches: all south
         got["roads"] = [ROADS[0]] * head["cars"]
     if got != want:
         raise ConfigError("out", f"{path} holds another campaign ({got}); this one is {want}: give another --out")
