@@ -12,6 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import assert_input_error, assert_png, invoke, run_ok
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fast
 from test_crossing import rollout_safety
 
 from chmpc.core.errors import ConfigError
@@ -22,6 +25,7 @@ from chmpc.engine.multi import PairwiseModels, decide_pairwise, pairwise_tables
 from chmpc.engine.solver.multilinear import multilinear
 from chmpc.scenarios import load_scenario
 from chmpc.scenarios.starts import sample_start
+from chmpc.scenarios.terminal import stopping_distances
 from chmpc.scenarios.stream import (
     follow_action,
     leader,
@@ -188,3 +192,59 @@ def load_text() -> str:
     from chmpc.scenarios.stream import CONFIG_FILE
 
     return CONFIG_FILE.read_text()
+
+
+# -- the starts and the campaign ------------------------------------------------------------------
+@fast(30)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 4))
+def test_drawn_starts_are_valid_and_lie_in_the_pair_support(seed: int, m: int) -> None:
+    from chmpc.scenarios.stream import StreamStarts, config_with_cars
+
+    game, _ = make(config_with_cars(load_stream(), m))
+    starts = StreamStarts()
+    assert starts.max_humans(game) == 4
+    x = starts.sample(np.random.default_rng(seed), game)
+    starts.check_on_road(game, x)
+    assert np.all(np.diff(x[3::3]) <= -10.0)  # front to back, a spacing apart
+    stop = stopping_distances(game.pair.cars[1])
+    ends = [x[3 * j] + stop[float(x[3 * j + 2])] for j in range(1, m + 1)]
+    assert all(b <= a - game.separation for a, b in zip(ends, ends[1:]))  # each can stop behind the one ahead
+    for j in range(1, m + 1):
+        assert (starts.pair_support(game, j) == game.pair_state(x, j)).all(axis=1).any()
+    assert np.array_equal(x, starts.sample(np.random.default_rng(seed), game))
+
+
+def test_a_stream_too_long_for_the_road_is_refused() -> None:
+    from chmpc.scenarios.stream import StreamStarts, config_with_cars
+
+    game, _ = make(config_with_cars(load_stream(), 4))
+    with pytest.raises(ConfigError, match="starts.stream.spacing"):
+        StreamStarts(spacing=(16.0, 20.0)).sample(np.random.default_rng(0), game)
+    with pytest.raises(ConfigError, match="cars"):
+        config_with_cars(load_stream(), 6)
+
+
+def test_the_stream_campaign_is_deterministic_and_named(tmp_path) -> None:
+    from chmpc.studies.crossing_campaign import CrossingCampaignSpec, campaign_head, resume_records, run_records
+
+    spec = CrossingCampaignSpec(egos=("ch", "oracle"), humans="1,2", episodes=3, scenario="stream", out=tmp_path / "a")
+    first, again = run_records(spec), run_records(spec)
+    strip = [{k: v for k, v in r.to_dict().items() if k != "decision_times_ms"} for r in first]
+    assert strip == [{k: v for k, v in r.to_dict().items() if k != "decision_times_ms"} for r in again]
+    for r in first:
+        assert r.success == (r.ego_cross_step is not None and not r.ego_collision)
+        assert r.order_held == (r.ego_first == r.predicted)
+    assert campaign_head(spec)["scenario"] == "stream" and "roads" not in campaign_head(spec)
+    with pytest.raises(ConfigError, match="humans"):
+        CrossingCampaignSpec(egos=("ch",), humans="1,idm", episodes=1, scenario="stream", out=tmp_path)
+    with pytest.raises(ConfigError, match="roads"):
+        CrossingCampaignSpec(egos=("ch",), humans="1", episodes=1, scenario="stream", roads=("south",), out=tmp_path)
+    with pytest.raises(ConfigError, match="scenario"):
+        CrossingCampaignSpec(egos=("ch",), humans="1", episodes=1, scenario="roundabout", out=tmp_path)
+    out = tmp_path / "run"
+    run_ok("stream", "eval", "--egos", "ch", "--humans", "1,2", "--episodes", 2, "--out", out)
+    crossing = CrossingCampaignSpec(egos=("ch",), humans="1,2", episodes=2, out=out)
+    with pytest.raises(ConfigError, match="another campaign"):
+        resume_records(crossing)
+    assert_input_error(invoke("stream", "eval", "--egos", "ch", "--humans", "1,idm", "--episodes", 1,
+                              "--out", tmp_path / "b"), "humans")

@@ -62,6 +62,7 @@ from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
 from chmpc.scenarios.paired import follow_action as paired_follow_action
 from chmpc.scenarios.registry import merge_tables
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
+from chmpc.scenarios.terminal import stopping_distances
 from chmpc.scenarios.vehicle import displacement
 
 NAME = "stream"
@@ -295,8 +296,12 @@ class StreamStarts(StartDistribution):
     (:class:`~chmpc.scenarios.merging.MergingStarts`) for the ego (right lane) and the first
     human (left lane, ``human_offset`` from the ego), each further human ``spacing`` m behind the
     one before (at least the safe gap, so the humans start apart): positions on the 0.5 m grid,
-    speeds those the car can brake to 0 from, every coordinate drawn independently in this order
-    (the ego's x and speed, then per human its offset or spacing and its speed). The last human
+    speeds those the car can brake to 0 from, drawn in this order (the ego's x and speed, then
+    per human its offset or spacing and its speed). A further human's (spacing, speed) is drawn
+    again until it can stop the safe gap behind where the human ahead of it could stop (least
+    stopping distances): the premise of the humans' following rule
+    (:func:`chmpc.scenarios.paired.follow_action`), so that a start does not already doom two
+    humans to close in (any spacing at the lowest speed passes, so the redraws end). The last human
     of M starts ego_x + human_offset - (M - 1) spacing (lower ends), which must lie on the
     modelled road (M <= 4 with the defaults and the file's x_min = -60 m); a game with more is
     refused before any draw (:meth:`check_room`)."""
@@ -316,13 +321,29 @@ class StreamStarts(StartDistribution):
         right, left = game.pair.highway.lane_centres
         x0 = draw_position(rng, *self.ego_x)
         row = [x0, right, draw_speed(rng, *self.ego_speed, ego)]
-        x = x0
+        stop = stopping_distances(human)
+        x = v = 0.0
         for j in range(game.n_agents):
-            x = x + draw_position(rng, *self.human_offset) if j == 0 else x - draw_position(rng, *self.spacing)
-            row += [x, left, draw_speed(rng, *self.human_speed, human)]
+            if j == 0:
+                x, v = x0 + draw_position(rng, *self.human_offset), draw_speed(rng, *self.human_speed, human)
+            else:
+                x, v = self._follower(rng, human, stop, x, v, game.separation)
+            row += [x, left, v]
         state = np.array(row)
         self.check_on_road(game, state)
         return state
+
+    def _follower(self, rng: np.random.Generator, human: Any, stop: dict[float, float], x_ahead: float,
+                  v_ahead: float, separation: float) -> tuple[float, float]:
+        """A further human's (x, v): spacing and speed drawn until it can stop ``separation``
+        behind where the human ahead (at x_ahead, v_ahead) could stop (class docstring)."""
+        for _ in range(10_000):
+            x = x_ahead - draw_position(rng, *self.spacing)
+            v = draw_speed(rng, *self.human_speed, human)
+            if x + stop.get(float(v), np.inf) <= x_ahead + stop.get(float(v_ahead), np.inf) - separation:
+                return x, v
+        raise ConfigError("starts.stream.spacing", "no spacing and speed lets a human stop the safe gap behind "
+                                                   "the one ahead: widen the spacing or lower the speeds")
 
     def max_humans(self, scenario: Any) -> int:
         """The most humans a start can place on the modelled road: the largest M <= MAX_AGENTS
@@ -344,7 +365,8 @@ class StreamStarts(StartDistribution):
     def pair_support(self, scenario: Any, j: int) -> FloatArray:
         """Every pair row (x^0, y^0, v^0, x^j, y^j, v^j) :meth:`sample` can draw for human j (with
         any number of humans >= j), each once: human j at x^0 + offset - s, s a sum of j - 1
-        spacing draws (the 0.5 m grid of [(j - 1) lo, (j - 1) hi]); speeds as drawn."""
+        spacing draws (the 0.5 m grid of [(j - 1) lo, (j - 1) hi]); speeds as drawn. A superset
+        of the draws: the rows the redraws of :meth:`sample` exclude are kept."""
         game: StreamGame = scenario
         if not (is_int(j) and 1 <= j <= MAX_AGENTS):
             raise ConfigError("j", f"must be a human 1..{MAX_AGENTS}, got {j!r}")
