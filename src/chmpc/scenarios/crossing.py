@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -95,7 +94,7 @@ from chmpc.scenarios.intersection import (
     IntersectionStart,
     idm_leader,
 )
-from chmpc.scenarios.registry import merge_tables
+from chmpc.scenarios.registry import load_table, merge_tables
 from chmpc.scenarios.road import Intersection
 from chmpc.scenarios.starts import (
     StartDistribution,
@@ -565,14 +564,7 @@ def load_crossing(path: str | Path | None = None, overrides: Mapping[str, Any] |
     """The crossing config from ``path`` (the packaged file by default), ``overrides`` merged
     over its tables (e.g. ``{"initial": {"humans": [...]}}``), validated (ConfigError naming
     the dotted key)."""
-    file = CONFIG_FILE if path is None else Path(path)
-    try:
-        with open(file, "rb") as fh:
-            table = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("config", f"no such file: {file}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError("config", f"{file}: not valid TOML: {err}") from None
+    table = load_table(CONFIG_FILE if path is None else Path(path))
     if overrides:
         table = merge_tables(table, overrides)
     return build(CrossingConfig, table, "")

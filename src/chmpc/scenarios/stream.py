@@ -29,7 +29,6 @@ its place (:func:`predicted_ahead`).
 from __future__ import annotations
 
 import itertools
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -60,7 +59,7 @@ from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart
 from chmpc.scenarios.merging import MergeSectionConfig, MergingConfig, MergingGame
 from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
 from chmpc.scenarios.paired import follow_action as paired_follow_action
-from chmpc.scenarios.registry import merge_tables
+from chmpc.scenarios.registry import load_table, merge_tables
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
 from chmpc.scenarios.terminal import stopping_distances
 from chmpc.scenarios.vehicle import displacement
@@ -414,14 +413,7 @@ def make(config: StreamConfig) -> tuple[StreamGame, FloatArray]:
 def load_stream(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> StreamConfig:
     """The stream config from ``path`` (the packaged file by default), ``overrides`` merged over
     its tables, validated (ConfigError naming the dotted key)."""
-    file = CONFIG_FILE if path is None else Path(path)
-    try:
-        with open(file, "rb") as fh:
-            table = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("config", f"no such file: {file}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError("config", f"{file}: not valid TOML: {err}") from None
+    table = load_table(CONFIG_FILE if path is None else Path(path))
     if overrides:
         table = merge_tables(table, overrides)
     return build(StreamConfig, table, "")
