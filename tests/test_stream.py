@@ -248,3 +248,34 @@ def test_the_stream_campaign_is_deterministic_and_named(tmp_path) -> None:
         resume_records(crossing)
     assert_input_error(invoke("stream", "eval", "--egos", "ch", "--humans", "1,idm", "--episodes", 1,
                               "--out", tmp_path / "b"), "humans")
+
+
+def test_the_gif_frames_end_each_step_where_the_game_puts_every_car(two, tmp_path) -> None:
+    from PIL import Image
+
+    from chmpc.viz.stream import interpolated_rows, save_stream_gif
+
+    config, game, _, models = two
+    run = run_mix(config, (2, 1), seed=0, models=models)
+    states = np.asarray(run.states)
+    rows = interpolated_rows(states, game.pair.dt, 4, game.pair.lane_change_at)
+    assert len(rows) == 4 * (len(states) - 1) + 1
+    assert np.array_equal(rows[::4], states)  # every step's end is the game's state
+    k = run.outcome.merge_step
+    assert np.all(rows[4 * (k - 1) + 1: 4 * k, 1] == states[k - 1, 1])  # the lane changes at the step's end (1.0)
+    path = save_stream_gif(run, game.pair.road, game.pair.dt, game.pair.lane_change_at, tmp_path / "m.gif")
+    with Image.open(path) as gif:
+        assert gif.n_frames == len(rows)
+
+
+def test_the_stream_grid_holds_the_file_start_and_judges_each_mix(two) -> None:
+    from chmpc.studies.crossing_robustness import StreamGrid, grid_markdown, run_crossing_grid
+
+    config, game, x0, models = two
+    starts = StreamGrid().starts(game)
+    assert len(starts) == StreamGrid().n_starts == 9 and any(np.array_equal(s, x0) for s in starts)
+    runs = run_crossing_grid(config, StreamGrid(offsets=(0.0,), speeds=(8,)), models=models, applies=True)
+    assert len(runs) == 4 and all(r.holds and r.done for r in runs)  # the file's start: 4 of 4, as reproduce says
+    assert "| 2-1 | 1 | 1/1 | 1/1 | 1/1 | 0 |" in grid_markdown(runs)
+    with pytest.raises(ConfigError, match="start"):
+        StreamGrid(offsets=(-50.0,)).starts(game)  # the second human behind the road's x_min

@@ -1,6 +1,6 @@
 """``chmpc stream``: the merge into a stream of human cars: ``eval`` (a seeded campaign of egos
-against mixes of human levels, the crossing's campaign on the stream) and ``reproduce`` (the
-file's level mixes and their predicted gap)."""
+against mixes of human levels, the crossing's campaign on the stream), ``robustness`` (the mixes
+over a grid of starts) and ``reproduce`` (the file's level mixes and their predicted gap)."""
 
 from __future__ import annotations
 
@@ -40,6 +40,36 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
     run_campaign_command(spec, workers, backend, batch_size, tables, tables_dir, table_depth)
 
 
+@stream_group.command("robustness")
+@click.option("--cars", type=int, default=None, help="Human cars M (default: the file's).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the humans' random actions.")
+@click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
+              help="Also write the table (markdown) to this file.")
+@click.option("--applies/--no-applies", default=True, show_default=True,
+              help="Also run the oracle ego on every mix: where each human's claim applies.")
+def robustness_command(cars: int | None, seed: int, out_file: Path | None, applies: bool) -> None:
+    """Every mix of levels 1 and 2 from a grid of starts around the file's (the first human 4 m
+    behind, alongside or 4 m ahead of the ego, the others 12 m apart, every car at 6, 8 or
+    10 m/s): how often each predicted gap holds, the ego safe, merged inside the section."""
+    from tqdm import tqdm
+
+    from chmpc.scenarios.stream import config_with_cars
+    from chmpc.studies.crossing_robustness import StreamGrid, grid_markdown, run_crossing_grid
+
+    with user_errors("cars"):
+        config = config_with_cars(load_stream(), cars)
+    grid = StreamGrid()
+    total = grid.n_starts * 2 ** config.n_humans
+    with tqdm(total=total, desc=f"stream robustness M={config.n_humans}", unit="run") as bar, user_errors("start"):
+        runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1), applies=applies)
+    table = grid_markdown(runs)
+    click.echo(table)
+    if out_file is not None:
+        out_file.parent.mkdir(parents=True, exist_ok=True)
+        out_file.write_text(f"## stream, M = {config.n_humans}, seed {seed}\n\n{table}\n")
+
+
 @stream_group.command("reproduce")
 @click.option("--config", "config_file", type=click.Path(path_type=Path), default=None,
               help="A stream file (default: the packaged configs/stream.toml).")
@@ -49,7 +79,9 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
               help="Seed of the humans' random actions.")
 @click.option("--figures/--no-figures", default=True, show_default=True,
               help="A figure per mix: every car's x and one belief curve per human.")
-def reproduce_command(config_file: Path | None, out: Path, seed: int, figures: bool) -> None:
+@click.option("--gifs/--no-gifs", default=True, show_default=True,
+              help="A GIF per mix: every car on the road, one colour each.")
+def reproduce_command(config_file: Path | None, out: Path, seed: int, figures: bool, gifs: bool) -> None:
     """Run the file's level mixes (every assignment of levels 1 and 2 to the humans) from its
     start and say whether each predicted gap holds: merged inside the section, ahead of or
     behind each human as the paper's logic has it, the ego safe throughout."""
@@ -79,6 +111,11 @@ def reproduce_command(config_file: Path | None, out: Path, seed: int, figures: b
 
             section = (game.pair.road.section.x_start, game.pair.road.section.x_end)
             row["figure"] = str(save_stream_figure(run, section, game.pair.highway.lane_width, out / f"mix-{mix}.png"))
+        if gifs:
+            from chmpc.viz.stream import save_stream_gif
+
+            row["gif"] = str(save_stream_gif(run, game.pair.road, game.pair.dt, game.pair.lane_change_at,
+                                             out / f"mix-{mix}.gif"))
         rows.append(row)
     held = sum(r["holds"] for r in rows)
     head = f"stream, M = {config.n_humans} humans, the file's start, seed {seed}: {held} of {len(rows)} mixes hold"

@@ -1,4 +1,8 @@
-"""The crossing's level mixes over a grid of starts around the file's: does each predicted order hold?
+"""The level mixes over a grid of starts around the file's: does each predicted order hold?
+
+At the crossing (:class:`CrossingGrid`, below) and in the stream (:class:`StreamGrid`: the
+first human offset from the ego, the others spaced behind, all cars at one speed; a run holds
+there when the gap is the predicted one, the ego safe, the merge inside the section).
 
 The two-player robustness grid (:mod:`chmpc.studies.robustness`) for the crossing with M human
 cars. A :class:`CrossingGrid` places the ego ``ego_distances`` m before the conflict point, the
@@ -39,13 +43,12 @@ from chmpc.scenarios.crossing import (
     CrossingStart,
     CrossingStarts,
     HumanStart,
-    crossing_spec,
     lane_lead,
-    make,
-    predicted_ego_first,
 )
 from chmpc.scenarios.config import RoadStart
-from chmpc.studies.crossing import run_mix
+from chmpc.scenarios.stream import NAME as STREAM
+from chmpc.scenarios.stream import StreamConfig, StreamGame, StreamStarts
+from chmpc.studies.crossing import definition_of, run_mix
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,44 @@ class CrossingGrid:
 
 
 @dataclass(frozen=True)
+class StreamGrid:
+    """The stream's grid of starts: the ego at x = 0 in the right lane, the first human
+    ``offsets`` m ahead (+) or behind (-) it in the left lane, each further human ``spacing`` m
+    behind the one before, every car at each of ``speeds`` (all cars the same); the file's start
+    is one of the grid's points with the defaults."""
+
+    offsets: tuple[float, ...] = (-4.0, 0.0, 4.0)
+    speeds: tuple[int, ...] = (6, 8, 10)
+    spacing: float = 12.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.offsets, tuple) and self.offsets and all(np.isfinite(v) for v in self.offsets)):
+            raise ConfigError("offsets", f"must be a non-empty tuple of finite numbers, got {self.offsets!r}")
+        if not (isinstance(self.speeds, tuple) and self.speeds):
+            raise ConfigError("speeds", f"must be a non-empty tuple of speeds, got {self.speeds!r}")
+        if not (np.isfinite(self.spacing) and self.spacing > 0):
+            raise ConfigError("spacing", f"must be a finite number > 0, got {self.spacing!r}")
+
+    @property
+    def n_starts(self) -> int:
+        return len(self.offsets) * len(self.speeds)
+
+    def starts(self, game: StreamGame) -> list[FloatArray]:
+        """The joint start rows, each checked on the road and in the safe set
+        (:meth:`~chmpc.scenarios.stream.StreamStarts.check_on_road`; ConfigError naming ``start``)."""
+        rows = []
+        hw = game.pair.highway
+        for off, v in itertools.product(self.offsets, self.speeds):
+            row = [0.0, hw.right_lane_y, float(v)]
+            for j in range(game.n_agents):
+                row += [off - j * self.spacing, hw.left_lane_y, float(v)]
+            state = np.array(row)
+            StreamStarts().check_on_road(game, state)
+            rows.append(state)
+        return rows
+
+
+@dataclass(frozen=True)
 class GridRun:
     """One mix from one start: the levels, the start, the predicted order and what happened;
     ``applies[j]``: whether the claim about human j applies at this start (module docstring;
@@ -100,6 +141,7 @@ class GridRun:
     safe: bool
     human_collisions: int
     applies: tuple[bool, ...] = ()
+    done: bool = True
 
     @property
     def order_holds(self) -> bool:
@@ -107,27 +149,32 @@ class GridRun:
 
     @property
     def holds(self) -> bool:
-        return self.order_holds and self.safe
+        """The predicted order, the ego safe, and (the stream) the merge inside the section."""
+        return self.order_holds and self.safe and self.done
 
 
-def run_crossing_grid(config: CrossingConfig, grid: CrossingGrid = CrossingGrid(), seed: int = 0,
-                      models: PairwiseModels | None = None,
+def run_crossing_grid(config: CrossingConfig | StreamConfig, grid: CrossingGrid | StreamGrid | None = None,
+                      seed: int = 0, models: PairwiseModels | None = None,
                       progress: Callable[[GridRun], None] | None = None, applies: bool = False) -> list[GridRun]:
-    """Every mix of levels 1 and 2 from every start of ``grid`` (module docstring); with
-    ``applies``, also the oracle ego on every mix, for where each claim applies."""
-    game, _ = make(config)
-    models = models or PairwiseModels(game, crossing_spec(config))
+    """Every mix of levels 1 and 2 from every start of ``grid`` (module docstring; the
+    scenario's grid by default: :class:`CrossingGrid` or :class:`StreamGrid`); with ``applies``,
+    also the oracle ego on every mix, for where each claim applies."""
+    scenario = definition_of(config)
+    grid = grid or (StreamGrid() if scenario.name == STREAM else CrossingGrid())
+    game, _ = scenario.make(config)
+    models = models or PairwiseModels(game, scenario.spec(config))
     out = []
     for x0 in grid.starts(game):
-        positions = tuple(float(y) for y in x0[4::3])
         mixes = list(itertools.product((1, 2), repeat=game.n_agents))
-        oracle = {mix: run_mix(config, mix, seed, models, x0=x0, ego="oracle").outcome.ego_first
+        oracle = {mix: scenario.order(run_mix(config, mix, seed, models, x0=x0, ego="oracle").outcome)
                   for mix in mixes} if applies else {}
         for levels in mixes:
             run = run_mix(config, levels, seed, models, x0=x0)
             where = claim_applies(oracle, levels) if applies else ()
-            result = GridRun(levels, tuple(float(v) for v in x0), predicted_ego_first(levels, positions, game.roads),
-                             tuple(run.outcome.ego_first), bool(run.outcome.safe), run.outcome.n_human_collisions, where)
+            done = scenario.name != STREAM or run.outcome.merged_inside
+            result = GridRun(levels, tuple(float(v) for v in x0), scenario.predicted(game, levels, x0),
+                             scenario.order(run.outcome), bool(run.outcome.safe), run.outcome.n_human_collisions,
+                             where, bool(done))
             out.append(result)
             if progress is not None:
                 progress(result)
