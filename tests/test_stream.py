@@ -157,7 +157,9 @@ def test_the_closed_loop_runs_the_other_egos_and_refuses_non_levels(two) -> None
         run = run_mix(config, (2, 1), seed=1, models=models, ego=ego)
         assert run.ego == ego and len(run.states) == len(run.actions) + 1
     with pytest.raises(ConfigError, match="levels"):
-        run_mix(config, (1, "idm"), models=models)
+        run_mix(config, (1, "bold"), models=models)
+    with pytest.raises(ConfigError, match="egos"):
+        run_mix(config, (1, "idm"), models=models, ego="oracle")  # no level to know
 
 
 def test_config_errors_name_the_field() -> None:
@@ -235,8 +237,8 @@ def test_the_stream_campaign_is_deterministic_and_named(tmp_path) -> None:
         assert r.success == (r.ego_cross_step is not None and not r.ego_collision)
         assert r.order_held == (r.ego_first == r.predicted)
     assert campaign_head(spec)["scenario"] == "stream" and "roads" not in campaign_head(spec)
-    with pytest.raises(ConfigError, match="humans"):
-        CrossingCampaignSpec(egos=("ch",), humans="1,idm", episodes=1, scenario="stream", out=tmp_path)
+    with pytest.raises(ConfigError, match="egos"):
+        CrossingCampaignSpec(egos=("oracle",), humans="1,idm", episodes=1, scenario="stream", out=tmp_path)
     with pytest.raises(ConfigError, match="roads"):
         CrossingCampaignSpec(egos=("ch",), humans="1", episodes=1, scenario="stream", roads=("south",), out=tmp_path)
     with pytest.raises(ConfigError, match="scenario"):
@@ -246,8 +248,8 @@ def test_the_stream_campaign_is_deterministic_and_named(tmp_path) -> None:
     crossing = CrossingCampaignSpec(egos=("ch",), humans="1,2", episodes=2, out=out)
     with pytest.raises(ConfigError, match="another campaign"):
         resume_records(crossing)
-    assert_input_error(invoke("stream", "eval", "--egos", "ch", "--humans", "1,idm", "--episodes", 1,
-                              "--out", tmp_path / "b"), "humans")
+    assert_input_error(invoke("stream", "eval", "--egos", "oracle", "--humans", "1,idm", "--episodes", 1,
+                              "--out", tmp_path / "b"), "egos")
 
 
 def test_the_gif_frames_end_each_step_where_the_game_puts_every_car(two, tmp_path) -> None:
@@ -279,3 +281,25 @@ def test_the_stream_grid_holds_the_file_start_and_judges_each_mix(two) -> None:
     assert "| 2-1 | 1 | 1/1 | 1/1 | 1/1 | 0 |" in grid_markdown(runs)
     with pytest.raises(ConfigError, match="start"):
         StreamGrid(offsets=(-50.0,)).starts(game)  # the second human behind the road's x_min
+
+
+def test_an_idm_car_is_the_merges_idm_human_on_its_pair_state(two) -> None:
+    """idm_action is the two-player merge's IDM human (chmpc.eval.idm.IDMHuman, the merging
+    scenario's leader rule) on human j's pair state, then the following rule applies; CH keeps
+    its belief over K for the IDM car and the paper's logic predicts nothing for the episode."""
+    from chmpc.eval.idm import IDMHuman
+    from chmpc.scenarios.stream import DEFINITION, idm_action
+
+    config, game, x0, models = two
+    merging = load_scenario("merging")
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = x0.copy()
+        x[0], x[1], x[2] = rng.integers(0, 200) / 4, rng.choice([1.8, 5.4]), float(rng.choice([6, 8, 10]))
+        x[3], x[5] = rng.integers(0, 200) / 4, float(rng.choice([6, 8, 10]))
+        for j in (1, 2):
+            assert idm_action(game, x, j) == IDMHuman(merging).act(game.pair_state(x, j), rng)
+    run = run_mix(config, ("idm", 2), seed=0, models=models)
+    assert run.beliefs[-1] and len(run.beliefs[-1]) == 2
+    assert DEFINITION.predicted(game, ("idm", 2), x0) is None
+

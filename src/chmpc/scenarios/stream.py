@@ -12,7 +12,8 @@ so the decomposition is exact (:mod:`chmpc.scenarios.paired`), and the joint saf
 the road bracket into every pair's, exactly (a 0/1 factor of the ego's sequence).
 
 **The humans.** Each is a level-k pairwise human of its own pair game (the other humans
-absent); in the simulated world they keep apart from each other by the stated rule of
+absent), or the two-player merge's IDM human on its pair state (:func:`idm_action`, outside the
+model set); in the simulated world they keep apart from each other by the stated rule of
 :func:`chmpc.scenarios.paired.follow_action` behind the car directly ahead in the lane
 (:func:`leader`), checked by the pairwise gap of Eq. safety_overtake along the step; a
 human-human violation that happens anyway is counted, never hidden.
@@ -54,8 +55,9 @@ from chmpc.scenarios.config import (
     check_speed,
     check_time_step,
 )
-from chmpc.scenarios.crossing import predicted_ego_first
-from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart
+from chmpc.scenarios.crossing import IDM, HumanKind, check_kinds, predicted_ego_first
+from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart, idm_leader
+from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, human_idm_action
 from chmpc.scenarios.merging import MergeSectionConfig, MergingConfig, MergingGame
 from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
 from chmpc.scenarios.paired import follow_action as paired_follow_action
@@ -169,24 +171,28 @@ def follow_action(game: StreamGame, state: FloatArray, j: int, drawn: int) -> in
     return paired_follow_action(game, state, j, drawn, leader(game, state, j))
 
 
-def check_levels(levels: tuple[int, ...], m: int) -> tuple[int, ...]:
-    """One level >= 0 per human, as ints; ConfigError naming ``levels`` otherwise (the stream
-    has no human outside the level-k models yet)."""
-    if len(levels) != m or not all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) and k >= 0
-                                   for k in levels):
-        raise ConfigError("levels", f"must hold one level >= 0 per human ({m}), got {levels!r}")
-    return tuple(int(k) for k in levels)
+def idm_action(game: StreamGame, state: FloatArray, j: int, params: IDMParams = IDM_DEFAULT) -> int:
+    """Human j's action as the two-player merge's IDM human (:class:`chmpc.eval.idm.IDMHuman`
+    with the highway's leader rule :func:`~chmpc.scenarios.highway.idm_leader`: the ego is its
+    leader once in its lane and ahead, the ``idm`` preset) on its pair state with the ego, snapped
+    to the nearest admissible action. Deterministic; the other humans are not read
+    (:func:`follow_action` keeps it apart from them, as it does a level-k human)."""
+    return human_idm_action(game.pair, game.pair_state(state, j), params, idm_leader)[1]
 
 
-def human_actions(game: StreamGame, levels: tuple[int, ...], state: FloatArray,
+def human_actions(game: StreamGame, kinds: tuple[HumanKind, ...], state: FloatArray,
                   policy: Callable[[int, int, FloatArray], FloatArray], rng: np.random.Generator
                   ) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """Every human's action at ``state``, j = 1..M in order: drawn from its level-k policy
-    ``policy(j, k, state)`` with ``rng``, then limited by :func:`follow_action`; (drawn, applied)."""
+    ``policy(j, k, state)`` with ``rng`` (a level), or :func:`idm_action` (:data:`IDM`, no draw),
+    then limited by :func:`follow_action`; (drawn, applied)."""
     drawn, applied = [], []
-    for j, k in enumerate(levels, start=1):
-        p = policy(j, int(k), state)
-        u = int(rng.choice(len(p), p=p / p.sum()))
+    for j, kind in enumerate(kinds, start=1):
+        if kind == IDM:
+            u = idm_action(game, state, j)
+        else:
+            p = policy(j, int(kind), state)
+            u = int(rng.choice(len(p), p=p / p.sum()))
         drawn.append(u)
         applied.append(follow_action(game, state, j, u))
     return tuple(drawn), tuple(applied)
@@ -439,16 +445,19 @@ def config_with_cars(config: StreamConfig, cars: int | None) -> StreamConfig:
         raise ConfigError("cars", f"{cars} cars: {err.field}: {err.problem}") from None
 
 
-def predicted_at_start(game: StreamGame, levels: tuple[int, ...], x0: FloatArray) -> tuple[bool, ...]:
-    """:func:`predicted_ahead` of a joint start row."""
+def predicted_at_start(game: StreamGame, levels: tuple[HumanKind, ...], x0: FloatArray) -> tuple[bool, ...] | None:
+    """:func:`predicted_ahead` of a joint start row; None when a car is :data:`IDM` (the paper's
+    logic predicts nothing for a car outside the model set)."""
+    if IDM in levels:
+        return None
     s = np.asarray(x0, dtype=np.float64).reshape(-1)
     return predicted_ahead(tuple(levels), tuple(float(x) for x in s[3::3]), float(s[0]), game.separation)
 
 
 DEFINITION = MultiScenarioDef(
     name=NAME, config_class=StreamConfig, config_file=CONFIG_FILE, make=make, spec=stream_spec,
-    mixes=mix_claims, check_kinds=check_levels, done=stream_done, human_actions=human_actions,
+    mixes=mix_claims, check_kinds=check_kinds, done=stream_done, human_actions=human_actions,
     outcome=stream_outcome, starts=StreamStarts(), predicted=predicted_at_start,
     order=lambda o: tuple(o.ahead), completed=lambda o: o.merge_step if o.merged_inside else None,
-    with_cars=lambda cars: config_with_cars(load_stream(), cars), allows_idm=False)
+    with_cars=lambda cars: config_with_cars(load_stream(), cars), allows_idm=True)
 

@@ -431,8 +431,8 @@ def summary_markdown(spec: CrossingCampaignSpec, cells: Sequence[CrossingCell],
         task = ("success: it merged inside the section with none; predicted order: it merged ahead of or "
                 "behind every human as predicted_ahead gives at the start (among the humans alongside it, behind "
                 "the level-2 cars at the front up to the first level-1 car, ahead of that car and every car "
-                "behind it; the others keep their places)")
-        humans = ""
+                "behind it; the others keep their places), over the episodes without an IDM car")
+        humans = "; idm a car driven by the merge's IDM human (outside the model set)"
     lines += ["", f"Rates with Wilson {LEVEL:.0%} intervals. Humans: a set like 1,2 draws each car's level "
                   f"uniformly from it per episode; 1-2 is car 1 level 1, car 2 level 2{humans}. Ego collision: the "
                   f"ego left the safe set with some human during a step; {task}. Every cell starts from the same "
