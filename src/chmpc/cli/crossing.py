@@ -8,6 +8,7 @@ import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import click
 from tqdm import tqdm
@@ -189,17 +190,25 @@ def robustness_command(cars: int | None, seed: int, out_file: Path | None, appli
     """Every mix of levels 1 and 2 from a grid of starts around the file's (the ego 20/25/30 m
     before the crossing, the first human 2 m nearer, level or farther, the others 12 m apart,
     every car at 6 or 8 m/s): how often each predicted order holds, the ego safe."""
-    from chmpc.studies.crossing_robustness import CrossingGrid, grid_markdown, run_crossing_grid
+    from chmpc.studies.crossing_robustness import CrossingGrid
 
     with user_errors("cars"):
         config = crossing_config(cars, parse_roads(roads))
-    grid = CrossingGrid()
+    run_grid_command(config, CrossingGrid(), seed, out_file, applies,
+                     f"crossing, M = {config.n_humans}{describe_roads(config.initial.roads)}, seed {seed}")
+
+
+def run_grid_command(config: Any, grid: Any, seed: int, out_file: Path | None, applies: bool, heading: str) -> None:
+    """A robustness command's body: every mix from every start of ``grid``, with a progress bar;
+    prints the table and writes it under ``heading`` to ``out_file`` when given."""
+    from chmpc.studies.crossing_robustness import grid_markdown, run_crossing_grid
+
     total = grid.n_starts * 2 ** config.n_humans
-    with tqdm(total=total, desc=f"crossing robustness M={config.n_humans}", unit="run") as bar:
+    with tqdm(total=total, desc=f"{heading.split(',')[0]} robustness M={config.n_humans}", unit="run") as bar, \
+            user_errors("start"):
         runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1), applies=applies)
     table = grid_markdown(runs)
     click.echo(table)
     if out_file is not None:
         out_file.parent.mkdir(parents=True, exist_ok=True)
-        out_file.write_text(f"## crossing, M = {config.n_humans}{describe_roads(config.initial.roads)}, seed {seed}"
-                            f"\n\n{table}\n")
+        out_file.write_text(f"## {heading}\n\n{table}\n")

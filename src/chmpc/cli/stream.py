@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from chmpc.cli.common import main, prepare_out_dir, user_errors
-from chmpc.cli.crossing import campaign_options, run_campaign_command
+from chmpc.cli.crossing import campaign_options, run_campaign_command, run_grid_command
 from chmpc.engine.multi import PairwiseModels
 from chmpc.scenarios.stream import load_stream, make, mix_claims, stream_spec
 from chmpc.studies.crossing import check_mix
@@ -52,22 +52,12 @@ def robustness_command(cars: int | None, seed: int, out_file: Path | None, appli
     """Every mix of levels 1 and 2 from a grid of starts around the file's (the first human 4 m
     behind, alongside or 4 m ahead of the ego, the others 12 m apart, every car at 6, 8 or
     10 m/s): how often each predicted gap holds, the ego safe, merged inside the section."""
-    from tqdm import tqdm
-
     from chmpc.scenarios.stream import config_with_cars
-    from chmpc.studies.crossing_robustness import StreamGrid, grid_markdown, run_crossing_grid
+    from chmpc.studies.crossing_robustness import StreamGrid
 
     with user_errors("cars"):
         config = config_with_cars(load_stream(), cars)
-    grid = StreamGrid()
-    total = grid.n_starts * 2 ** config.n_humans
-    with tqdm(total=total, desc=f"stream robustness M={config.n_humans}", unit="run") as bar, user_errors("start"):
-        runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1), applies=applies)
-    table = grid_markdown(runs)
-    click.echo(table)
-    if out_file is not None:
-        out_file.parent.mkdir(parents=True, exist_ok=True)
-        out_file.write_text(f"## stream, M = {config.n_humans}, seed {seed}\n\n{table}\n")
+    run_grid_command(config, StreamGrid(), seed, out_file, applies, f"stream, M = {config.n_humans}, seed {seed}")
 
 
 @stream_group.command("reproduce")

@@ -70,7 +70,7 @@ from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MAX_AGENTS, MultiSpec
 from chmpc.core.validation import is_int, require
-from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
+from chmpc.scenarios.paired import MultiScenarioDef, PairedGame, shared_prior_spec
 from chmpc.scenarios.paired import follow_action as paired_follow_action
 from chmpc.scenarios.config import (
     POSITION_LATTICE,
@@ -547,9 +547,7 @@ def mix_claims(config: CrossingConfig) -> tuple[MixClaim, ...]:
 
 def crossing_spec(config: CrossingConfig) -> MultiSpec:
     """The solver's settings with the file's prior for every human (levels independent a priori)."""
-    s = config.solver
-    return MultiSpec(horizon=s.horizon, discount=s.discount, epsilon=s.epsilon, levels=tuple(s.levels),
-                     priors=(tuple(s.prior),) * config.n_humans, temperature=s.temperature)
+    return shared_prior_spec(config.solver, config.n_humans)
 
 
 def make(config: CrossingConfig) -> tuple[CrossingGame, FloatArray]:

@@ -34,7 +34,7 @@ import numpy as np
 
 from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray, IntArray
-from chmpc.core.multigame import MultiGame
+from chmpc.core.multigame import MultiGame, MultiSpec
 from chmpc.scenarios.base import DrivingGame, Motion, car_step
 from chmpc.scenarios.exact import StepPath
 from chmpc.scenarios.vehicle import action_sequences
@@ -181,6 +181,14 @@ def follow_action(game: PairedGame, state: FloatArray, j: int, drawn: int, ahead
         if apart and nxt[along] + stop.get(float(nxt[2]), np.inf) <= lead_stop - game.separation:
             return u
     return min(available, key=lambda u: acc[u])
+
+
+def shared_prior_spec(solver: Any, n_humans: int) -> MultiSpec:
+    """The solver's settings (a :class:`~chmpc.scenarios.config.SolverConfig`) with its prior for
+    every one of ``n_humans`` humans (the levels independent a priori)."""
+    return MultiSpec(horizon=solver.horizon, discount=solver.discount, epsilon=solver.epsilon,
+                     levels=tuple(solver.levels), priors=(tuple(solver.prior),) * n_humans,
+                     temperature=solver.temperature)
 
 
 @dataclass(frozen=True, eq=False)

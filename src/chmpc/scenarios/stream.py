@@ -59,7 +59,7 @@ from chmpc.scenarios.crossing import IDM, HumanKind, check_kinds, predicted_ego_
 from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart, idm_leader
 from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, human_idm_action
 from chmpc.scenarios.merging import MergeSectionConfig, MergingConfig, MergingGame
-from chmpc.scenarios.paired import MultiScenarioDef, PairedGame
+from chmpc.scenarios.paired import MultiScenarioDef, PairedGame, shared_prior_spec
 from chmpc.scenarios.paired import follow_action as paired_follow_action
 from chmpc.scenarios.registry import load_table, merge_tables
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
@@ -406,9 +406,7 @@ class StreamStarts(StartDistribution):
 
 def stream_spec(config: StreamConfig) -> MultiSpec:
     """The solver's settings with the file's prior for every human (levels independent a priori)."""
-    s = config.solver
-    return MultiSpec(horizon=s.horizon, discount=s.discount, epsilon=s.epsilon, levels=tuple(s.levels),
-                     priors=(tuple(s.prior),) * config.n_humans, temperature=s.temperature)
+    return shared_prior_spec(config.solver, config.n_humans)
 
 
 def make(config: StreamConfig) -> tuple[StreamGame, FloatArray]:
