@@ -1,7 +1,8 @@
 """How often do the pairwise and the joint behaviour models lead to different ego decisions?
 
-At the crossing with M = 2 humans, N = 2 (the joint model enumerates every joint state: at N = 3
-its tables pass the memory cap), the safe set checked at the sample instants (the tabular
+At the crossing with M = 2 humans, N = 2 (the joint model enumerates every joint state: a joint
+decision takes about 1 s there, and 40 s at N = 3 on lattices of depth 4), the safe set checked
+at the sample instants (the tabular
 chance constraint reads states): from each of the campaign's first S starts (``CrossingStarts``,
 episode seeds of root ``--seed``), the driving game tabulated over each car's lattice to
 ``--depth`` steps (:func:`chmpc.scenarios.paired_tabular.tabulate`), and at the start, for the
