@@ -28,8 +28,9 @@ def stream_group() -> None:
               help="Directory for episodes.json, summary.md and summary.json.")
 @click.option("--tables/--no-tables", default=False, show_default=True,
               help="Read the pair games' models from the stream's pair region tables (built on first use, "
-                   "cached on disk, shared by the workers; the merging pairs' lattice is large); the records "
-                   "are the same either way.")
+                   "cached on disk, shared by the workers; the merging pairs' lattice is large: with "
+                   "--table-depth 6 about 70 s and 2.9 GB to build, 392 MB on disk); the records are the "
+                   "same either way.")
 def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: int, out: Path, workers: int,
                  backend: str, batch_size: int, tables: bool, tables_dir: Path | None, table_depth: int) -> None:
     """Run every ego against every human mix (levels only), EPISODES times each, from seeded
