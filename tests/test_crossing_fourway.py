@@ -27,7 +27,6 @@ from chmpc.scenarios.crossing import (
     follow_action,
     idm_action,
     lane_lead,
-    leader,
     load_crossing,
     make,
     mix_claims,
@@ -35,6 +34,7 @@ from chmpc.scenarios.crossing import (
     predicted_ego_first,
     world_poses,
 )
+from chmpc.scenarios.paired import leader
 from chmpc.studies.crossing import check_mix, crossing_spec
 from chmpc.studies.crossing_campaign import CrossingCampaignSpec, campaign_head
 

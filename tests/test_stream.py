@@ -24,11 +24,11 @@ from chmpc.engine.levelk import LevelKModels
 from chmpc.engine.multi import PairwiseModels, decide_pairwise, pairwise_tables
 from chmpc.engine.solver.multilinear import multilinear
 from chmpc.scenarios import load_scenario
+from chmpc.scenarios.paired import leader
 from chmpc.scenarios.starts import sample_start
 from chmpc.scenarios.terminal import stopping_distances
 from chmpc.scenarios.stream import (
     follow_action,
-    leader,
     load_stream,
     make,
     mix_claims,

@@ -70,8 +70,7 @@ from chmpc.core.errors import ConfigError
 from chmpc.core.game import FloatArray
 from chmpc.core.multigame import MAX_AGENTS, MultiSpec
 from chmpc.core.validation import is_int, require
-from chmpc.scenarios.paired import MultiScenarioDef, PairedGame, shared_prior_spec
-from chmpc.scenarios.paired import follow_action as paired_follow_action
+from chmpc.scenarios.paired import MultiScenarioDef, PairedGame, follow_action, shared_prior_spec
 from chmpc.scenarios.config import (
     POSITION_LATTICE,
     CarConfig,
@@ -226,12 +225,10 @@ class CrossingGame(PairedGame):
         """Whether humans i and j come from the same approach (one lane, one behind the other)."""
         return self.roads[i - 1] == self.roads[j - 1]
 
-    def human_step_apart(self, state: FloatArray, actions: tuple[int, ...], i: int, j: int) -> bool:
-        """Whether humans i and j stay ``separation`` apart at every instant of the step (closed
-        form); humans of different approaches keep to their lanes (module docstring): True."""
-        if not self.same_road(i, j):
-            return True
-        return self.humans_apart(self.car_path(state, i, int(actions[i])), self.car_path(state, j, int(actions[j])))
+    def same_queue(self, i: int, j: int) -> bool:
+        """One queue per approach: humans of different approaches keep to their lanes (module
+        docstring) and are neither followed nor checked against each other."""
+        return self.same_road(i, j)
 
 
 def lane_x(road: Intersection, approach: str) -> float:
@@ -262,21 +259,8 @@ def world_poses(game: CrossingGame, state: FloatArray) -> FloatArray:
     return np.array(out, dtype=np.float64)
 
 
-# -- how the humans keep apart ----------------------------------------------------------------
-def leader(game: CrossingGame, state: FloatArray, j: int) -> int | None:
-    """The human directly ahead of human j on its approach (the least y above its own), or None."""
-    s = game._row(state)
-    ys = s[4::3]
-    ahead = [i for i in range(1, game.m + 1) if i != j and game.same_road(i, j) and ys[i - 1] > ys[j - 1]]
-    return min(ahead, key=lambda i: ys[i - 1]) if ahead else None
-
-
-def follow_action(game: CrossingGame, state: FloatArray, j: int, drawn: int) -> int:
-    """The stated rule the simulated humans keep to each other
-    (:func:`chmpc.scenarios.paired.follow_action`) behind the car ahead on human j's approach
-    (:func:`leader`). The ego's predictions do not know this rule (the pairwise model), and a
-    human-human violation it does not prevent is counted (:class:`CrossingOutcome`)."""
-    return paired_follow_action(game, state, j, drawn, leader(game, state, j))
+# -- how the humans keep apart: one queue per approach (:func:`chmpc.scenarios.paired.follow_action`,
+# :func:`~chmpc.scenarios.paired.leader` with CrossingGame.same_queue)
 
 
 #: The crossing's human outside the model set, by name, beside the levels of K in a mix.

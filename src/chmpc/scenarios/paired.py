@@ -37,7 +37,8 @@ from chmpc.core.game import FloatArray, IntArray
 from chmpc.core.multigame import MultiGame, MultiSpec
 from chmpc.scenarios.base import DrivingGame, Motion, car_step
 from chmpc.scenarios.exact import StepPath
-from chmpc.scenarios.vehicle import action_sequences
+from chmpc.scenarios.terminal import stopping_distances
+from chmpc.scenarios.vehicle import action_sequences, effective_acceleration
 
 
 class PairedGame(MultiGame):
@@ -118,6 +119,18 @@ class PairedGame(MultiGame):
         """Whether the ego is in Omega with respect to each human at a sampling instant."""
         return tuple(bool(self.pair.is_safe(self.pair_state(state, j)[None, :], 0)[0]) for j in range(1, self.m + 1))
 
+    def same_queue(self, i: int, j: int) -> bool:
+        """Whether humans i and j drive in one lane, one behind the other (every human, unless a
+        scenario has several lanes of humans: the crossing's approaches)."""
+        return True
+
+    def human_step_apart(self, state: FloatArray, actions: tuple[int, ...], i: int, j: int) -> bool:
+        """Whether humans i and j keep the separation at every instant of the step (closed form);
+        humans of different queues keep to their lanes and are not checked: True."""
+        if not self.same_queue(i, j):
+            return True
+        return self.humans_apart(self.car_path(state, i, int(actions[i])), self.car_path(state, j, int(actions[j])))
+
     def humans_apart(self, a: StepPath, b: StepPath) -> bool:
         """Whether two humans on these paths keep the separation at every instant of the step
         (closed form): the pair game's own pairwise check, car against car."""
@@ -147,24 +160,39 @@ class PairedGame(MultiGame):
 
 
 # -- how the humans keep apart ----------------------------------------------------------------
-def follow_action(game: PairedGame, state: FloatArray, j: int, drawn: int, ahead: int | None) -> int:
+def along_column(game: PairedGame) -> int:
+    """The state column (within a car's (x, y, v)) the humans drive along: x on the highway, y on
+    the crossing road."""
+    return 1 if game.pair.cars[1].heading[1] else 0
+
+
+def leader(game: PairedGame, state: FloatArray, j: int) -> int | None:
+    """The human directly ahead of human j in its queue (the least position along the road above
+    its own, :meth:`PairedGame.same_queue`), or None."""
+    s = game._row(state)
+    along = s[3 + along_column(game)::3]
+    ahead = [i for i in range(1, game.m + 1) if i != j and game.same_queue(i, j) and along[i - 1] > along[j - 1]]
+    return min(ahead, key=lambda i: along[i - 1]) if ahead else None
+
+
+def follow_action(game: PairedGame, state: FloatArray, j: int, drawn: int) -> int:
     """The stated rule the simulated humans keep to each other: human j applies the largest
     acceleration no larger than the one its level-k policy drew (``drawn``) and available at
-    its speed such that, against the car ``ahead`` of it braking as hard as it can from now,
+    its speed such that, against the car ahead of it in its queue (:func:`leader`) braking as
+    hard as it can from now,
     (i) the two stay ``separation`` apart at every instant of the step (closed form,
     :meth:`PairedGame.humans_apart`) and (ii) after the step j can still stop ``separation``
     behind where the car ahead would stop (least stopping distances along the road,
     :func:`chmpc.scenarios.terminal.stopping_distances`). With no car ahead (None) it applies
     ``drawn``; when no action passes, its hardest available braking. The ego's predictions do
-    not know this rule (the pairwise model)."""
-    from chmpc.scenarios.terminal import stopping_distances
-    from chmpc.scenarios.vehicle import effective_acceleration
-
+    not know this rule (the pairwise model), and a human-human violation it does not prevent is
+    counted in the scenario's outcome."""
+    ahead = leader(game, state, j)
     if ahead is None:
         return int(drawn)
     s = game._row(state)
     car = game.pair.cars[1]
-    along = 1 if car.heading[1] else 0  # the humans drive along x (highway) or y (crossing road)
+    along = along_column(game)
     acc = car.actions.accel_array
     stop = stopping_distances(car)
     xl, yl, vl = s[3 * ahead: 3 * ahead + 3]

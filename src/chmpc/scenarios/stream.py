@@ -15,8 +15,8 @@ the road bracket into every pair's, exactly (a 0/1 factor of the ego's sequence)
 absent), or the two-player merge's IDM human on its pair state (:func:`idm_action`, outside the
 model set); in the simulated world they keep apart from each other by the stated rule of
 :func:`chmpc.scenarios.paired.follow_action` behind the car directly ahead in the lane
-(:func:`leader`), checked by the pairwise gap of Eq. safety_overtake along the step; a
-human-human violation that happens anyway is counted, never hidden.
+(:func:`chmpc.scenarios.paired.leader`), checked by the pairwise gap of Eq. safety_overtake
+along the step; a human-human violation that happens anyway is counted, never hidden.
 
 **The outcome and the paper's logic per human.** The ego merges at the first step it is in
 the left lane; it is then ahead of human j or behind it (x^0 > x^j). The paper's two-player
@@ -59,8 +59,7 @@ from chmpc.scenarios.crossing import IDM, HumanKind, check_kinds, predicted_ego_
 from chmpc.scenarios.highway import HighwayRoadConfig, HighwayStart, idm_leader
 from chmpc.scenarios.idm import IDM_DEFAULT, IDMParams, human_idm_action
 from chmpc.scenarios.merging import MergeSectionConfig, MergingConfig, MergingGame
-from chmpc.scenarios.paired import MultiScenarioDef, PairedGame, shared_prior_spec
-from chmpc.scenarios.paired import follow_action as paired_follow_action
+from chmpc.scenarios.paired import MultiScenarioDef, PairedGame, follow_action, shared_prior_spec
 from chmpc.scenarios.registry import load_table, merge_tables
 from chmpc.scenarios.starts import StartDistribution, draw_position, draw_speed, position_values, speed_values
 from chmpc.scenarios.terminal import stopping_distances
@@ -152,23 +151,6 @@ class StreamGame(PairedGame):
         for h in start.humans:
             rows += [h.x, hw.left_lane_y, float(h.speed)]
         return np.array(rows)
-
-    def human_step_apart(self, state: FloatArray, actions: tuple[int, ...], i: int, j: int) -> bool:
-        """Whether humans i and j keep the in-lane gap at every instant of the step (closed form)."""
-        return self.humans_apart(self.car_path(state, i, int(actions[i])), self.car_path(state, j, int(actions[j])))
-
-
-def leader(game: StreamGame, state: FloatArray, j: int) -> int | None:
-    """The human directly ahead of human j in the lane (the least x above its own), or None."""
-    s = game._row(state)
-    xs = s[3::3]
-    ahead = [i for i in range(1, game.m + 1) if i != j and xs[i - 1] > xs[j - 1]]
-    return min(ahead, key=lambda i: xs[i - 1]) if ahead else None
-
-
-def follow_action(game: StreamGame, state: FloatArray, j: int, drawn: int) -> int:
-    """:func:`chmpc.scenarios.paired.follow_action` behind the car ahead in the lane."""
-    return paired_follow_action(game, state, j, drawn, leader(game, state, j))
 
 
 def idm_action(game: StreamGame, state: FloatArray, j: int, params: IDMParams = IDM_DEFAULT) -> int:
