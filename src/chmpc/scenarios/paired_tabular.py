@@ -48,7 +48,7 @@ class DrivingTabularGame(MultiTabularGame):
 
     @cached_property
     def _pairs(self) -> tuple[TabularGame, ...]:
-        s0, a0 = self.ego_next.shape
+        a0 = self.ego_next.shape[1]
         out = []
         for j, plain in enumerate(super()._pairs):
             out.append(TabularGame(next_state=plain.next_state, reward1=plain.reward1, reward2=plain.reward2,
@@ -80,10 +80,10 @@ def car_lattice(car: object, start: FloatArray, depth: int) -> tuple[FloatArray,
     at depth ``depth`` map to themselves (absorbing)."""
     n_actions = car.actions.n  # type: ignore[attr-defined]
     rows = [tuple((np.asarray(start, dtype=np.float64) + 0.0).tolist())]
-    index, first_depth = {rows[0]: 0}, [0]
+    index = {rows[0]: 0}
     succ_of: dict[int, list[tuple]] = {}
     frontier = [0]
-    for d in range(depth):
+    for _ in range(depth):
         grown = []
         for i in frontier:
             succ = car_step(car, np.repeat(np.array([rows[i]]), n_actions, axis=0), np.arange(n_actions)) + 0.0
@@ -92,7 +92,6 @@ def car_lattice(car: object, start: FloatArray, depth: int) -> tuple[FloatArray,
                 if row not in index:
                     index[row] = len(rows)
                     rows.append(row)
-                    first_depth.append(d + 1)
                     grown.append(index[row])
         frontier = grown
     table = np.empty((len(rows), n_actions), dtype=np.int64)
@@ -104,7 +103,7 @@ def car_lattice(car: object, start: FloatArray, depth: int) -> tuple[FloatArray,
 def tabulate(game: PairedGame, start: FloatArray, depth: int) -> DrivingTabularGame:
     """The tabular game of ``game`` from the joint row ``start`` (module docstring)."""
     pair = game.pair
-    if pair.exact or getattr(pair.safety, "check", "") != "sample_instants":
+    if pair.safety.check != "sample_instants":
         raise ConfigError("safety.check", "tabulating needs the safe set checked at the sample instants "
                                           "(\"sample_instants\"): the tabular chance constraint reads states")
     s = np.asarray(start, dtype=np.float64).reshape(-1)
