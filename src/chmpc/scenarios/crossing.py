@@ -637,5 +637,6 @@ DEFINITION = MultiScenarioDef(
     mixes=mix_claims, check_kinds=check_kinds, done=crossing_done, human_actions=human_actions,
     outcome=crossing_outcome, starts=CrossingStarts(), predicted=predicted_at_start,
     order=lambda o: tuple(o.ego_first), completed=lambda o: o.ego_cross_step,
+    claim_done=lambda o: True,  # the order with every human already says who crossed
     with_cars=lambda cars: config_with_cars(load_crossing(), cars), allows_idm=True)
 

@@ -230,7 +230,8 @@ class MultiScenarioDef:
     campaigns, the start distribution ``starts``, the order the paper's logic predicts from a
     start ``predicted(game, levels, x0)`` (None: no prediction), an outcome's order with every
     human ``order(outcome)`` and its completion step ``completed(outcome)`` (None: the task was
-    not done), the config with ``cars`` humans ``with_cars(cars)``, and whether a car may be
+    not done), what a claim needs of a run beyond its order and the ego's safety
+    ``claim_done(outcome)``, the config with ``cars`` humans ``with_cars(cars)``, and whether a car may be
     the IDM human (``allows_idm``)."""
 
     name: str
@@ -247,6 +248,7 @@ class MultiScenarioDef:
     predicted: Callable[[Any, tuple, FloatArray], tuple[bool, ...] | None]
     order: Callable[[Any], tuple[bool | None, ...]]
     completed: Callable[[Any], int | None]
+    claim_done: Callable[[Any], bool]
     with_cars: Callable[[int | None], Any]
     allows_idm: bool
 

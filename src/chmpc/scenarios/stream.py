@@ -439,5 +439,6 @@ DEFINITION = MultiScenarioDef(
     mixes=mix_claims, check_kinds=check_kinds, done=stream_done, human_actions=human_actions,
     outcome=stream_outcome, starts=StreamStarts(), predicted=predicted_at_start,
     order=lambda o: tuple(o.ahead), completed=lambda o: o.merge_step if o.merged_inside else None,
+    claim_done=lambda o: o.merged_inside,  # the paper's merging claims: inside the section
     with_cars=lambda cars: config_with_cars(load_stream(), cars), allows_idm=True)
 

@@ -171,10 +171,9 @@ def run_crossing_grid(config: CrossingConfig | StreamConfig, grid: CrossingGrid 
         for levels in mixes:
             run = run_mix(config, levels, seed, models, x0=x0)
             where = claim_applies(oracle, levels) if applies else ()
-            done = scenario.name != STREAM or run.outcome.merged_inside
             result = GridRun(levels, tuple(float(v) for v in x0), scenario.predicted(game, levels, x0),
                              scenario.order(run.outcome), bool(run.outcome.safe), run.outcome.n_human_collisions,
-                             where, bool(done))
+                             where, bool(scenario.claim_done(run.outcome)))
             out.append(result)
             if progress is not None:
                 progress(result)
