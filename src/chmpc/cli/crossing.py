@@ -177,14 +177,25 @@ def reproduce_command(out: Path, cars: int | None, seed: int, figures: bool, gif
     click.echo(head)
 
 
+def grid_options(command):  # noqa: ANN001, ANN201
+    """The options every robustness command with several humans takes (``crossing robustness``,
+    ``stream robustness``)."""
+    options = [
+        click.option("--cars", type=int, default=None, help="Human cars M (default: the file's)."),
+        click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+                     help="Seed of the humans' random actions."),
+        click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
+                     help="Also write the table (markdown) to this file."),
+        click.option("--applies/--no-applies", default=True, show_default=True,
+                     help="Also run the oracle ego on every mix: where each human's claim applies."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
 @crossing_group.command("robustness")
-@click.option("--cars", type=int, default=None, help="Human cars M (default: the file's).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seed of the humans' random actions.")
-@click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
-              help="Also write the table (markdown) to this file.")
-@click.option("--applies/--no-applies", default=True, show_default=True,
-              help="Also run the oracle ego on every mix: where each human's claim applies.")
+@grid_options
 @roads_option
 def robustness_command(cars: int | None, seed: int, out_file: Path | None, applies: bool, roads: str | None) -> None:
     """Every mix of levels 1 and 2 from a grid of starts around the file's (the ego 20/25/30 m
@@ -204,7 +215,7 @@ def run_grid_command(config: Any, grid: Any, seed: int, out_file: Path | None, a
     from chmpc.studies.crossing_robustness import grid_markdown, run_crossing_grid
 
     total = grid.n_starts * 2 ** config.n_humans
-    with tqdm(total=total, desc=f"{heading.split(',')[0]} robustness M={config.n_humans}", unit="run") as bar, \
+    with tqdm(total=total, desc=f"{config.NAME} robustness M={config.n_humans}", unit="run") as bar, \
             user_errors("start"):
         runs = run_crossing_grid(config, grid, seed, progress=lambda _: bar.update(1), applies=applies)
     table = grid_markdown(runs)

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from chmpc.cli.common import main, prepare_out_dir, user_errors
-from chmpc.cli.crossing import campaign_options, run_campaign_command, run_grid_command
+from chmpc.cli.crossing import campaign_options, grid_options, run_campaign_command, run_grid_command
 from chmpc.engine.multi import PairwiseModels
 from chmpc.scenarios.stream import load_stream, make, mix_claims, stream_spec
 from chmpc.studies.crossing import check_mix
@@ -42,13 +42,7 @@ def eval_command(egos: str, humans: str, episodes: int, cars: int | None, seed: 
 
 
 @stream_group.command("robustness")
-@click.option("--cars", type=int, default=None, help="Human cars M (default: the file's).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seed of the humans' random actions.")
-@click.option("--out", "out_file", type=click.Path(path_type=Path), default=None,
-              help="Also write the table (markdown) to this file.")
-@click.option("--applies/--no-applies", default=True, show_default=True,
-              help="Also run the oracle ego on every mix: where each human's claim applies.")
+@grid_options
 def robustness_command(cars: int | None, seed: int, out_file: Path | None, applies: bool) -> None:
     """Every mix of levels 1 and 2 from a grid of starts around the file's (the first human 4 m
     behind, alongside or 4 m ahead of the ego, the others 12 m apart, every car at 6, 8 or
