@@ -10,7 +10,8 @@ two-player ones (:func:`chmpc.eval.region.build_store`), built from the starts o
   intersection game and one prior) share one store;
 - **which starts**: every (ego, human) row the start distribution can draw for a human j-th in
   its queue (``pair_support(game, j)`` for j = 1..``max_humans(game)``, the most one queue
-  holds; ``check_room(game)`` refuses a game with more), so one region serves every M. A factored game's lattice is a product of per-player lattices (each player's
+  holds; ``check_room(game)`` refuses a game with more), so one region serves every M. A
+  factored game's lattice is a product of per-player lattices (each player's
   block moves by its own action), so the region of a set of starts is the region of the
   product of its per-player blocks: the starts are replaced by that product
   (:func:`block_product`) and two start sets with the same blocks share one key and one store.
