@@ -6,7 +6,8 @@ contents come from a numpy Generator seeded by a drawn integer (fast to generate
 reproducible from the failing example hypothesis prints).
 
 Flags exercise the corners: integer rewards (ties in the max of Q), sparse level-0 policies
-(zero-probability branches), priors with zeros, all-safe / nothing-safe sets, levels in any
+(zero-probability branches), states where a player's reward and the next state ignore the
+other's action (the expectation of a constant, which needs no policy of the other), priors with zeros, all-safe / nothing-safe sets, levels in any
 order (the belief is indexed like ``spec.levels``).
 """
 
@@ -76,7 +77,7 @@ def random_policy_table(rng: np.random.Generator, s: int, a: int, sparse: bool) 
 
 
 def make_tables(rng: np.random.Generator, s: int, a1: int, a2: int, *, integer_rewards: bool,
-                sparse: bool, safe_kind: str) -> dict[str, np.ndarray]:
+                sparse: bool, safe_kind: str, apart: bool = False) -> dict[str, np.ndarray]:
     next_state = rng.integers(0, s, size=(s, a1, a2)).astype(np.int64)
     if integer_rewards:
         r1 = rng.integers(-2, 3, size=(s, a1, a2)).astype(np.float64)
@@ -84,6 +85,15 @@ def make_tables(rng: np.random.Generator, s: int, a1: int, a2: int, *, integer_r
     else:
         r1 = rng.uniform(-3.0, 3.0, size=(s, a1, a2))
         r2 = rng.uniform(-3.0, 3.0, size=(s, a1, a2))
+    if apart:  # at some states a player's reward, and where it goes, ignore the other's action
+        for x in np.flatnonzero(rng.random(s) < 0.5):
+            r1[x] = r1[x, :, :1]
+            if rng.random() < 0.5:
+                next_state[x] = next_state[x, :, :1]
+        for x in np.flatnonzero(rng.random(s) < 0.5):
+            r2[x] = r2[x, :1, :]
+            if rng.random() < 0.5:
+                next_state[x] = next_state[x, :1, :]
     if safe_kind == "all":
         safe = np.ones(s, dtype=bool)
     elif safe_kind == "none":
@@ -132,7 +142,8 @@ def cases(draw, max_states: int = 6, max_a1: int = 3, max_a2: int = 3, max_horiz
     seed = draw(st.integers(0, 2**32 - 1))
     tables = make_tables(np.random.default_rng(seed), s, a1, a2,
                          integer_rewards=draw(st.booleans()), sparse=draw(st.booleans()),
-                         safe_kind=draw(st.sampled_from(["random", "random", "random", "all", "none"])))
+                         safe_kind=draw(st.sampled_from(["random", "random", "random", "all", "none"])),
+                         apart=draw(st.booleans()))
     return Case(game=TabularGame(**tables), spec=draw(specs(max_horizon=max_horizon, levels=levels)))
 
 

@@ -13,6 +13,7 @@ from strategies import fast
 from chmpc.core.check import GameCheckError, check_player_steps
 from chmpc.core.errors import ConfigError
 from chmpc.core.factored import factored_step_problem, require_factored
+from chmpc.engine.graph import GameGraph
 from chmpc.scenarios import PAPER_SCENARIOS, IntersectionGame, load_scenario
 
 SCENARIOS = {name: load_scenario(name) for name in PAPER_SCENARIOS}
@@ -73,6 +74,35 @@ def test_check_catches_a_player_step_that_is_not_step():
     with pytest.raises(GameCheckError, match="player_step"):
         check_player_steps(game, rows, u, u)
 
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_the_graph_steps_blocks_as_step_does(name):
+    """The graph steps a factored game's rows whole by each player's block once per own action:
+    the successors it interns are ``step``'s rows (the same ids as stepping every pair)."""
+    sc = SCENARIOS[name]
+    rows = starts_of(name, np.random.default_rng(1), 6)
+    graph = GameGraph(sc.game)
+    ids = graph.intern(rows)
+    nxt = graph.successors(ids)
+    a1, a2 = sc.game.n_actions
+    stepped = sc.game.step(np.repeat(rows, a1 * a2, axis=0), np.tile(np.repeat(np.arange(a1), a2), 6),
+                           np.tile(np.arange(a2), 6 * a1)) + 0.0
+    np.testing.assert_array_equal(graph.rows(nxt.reshape(-1)), stepped)
+
+
+def test_the_graph_steps_whole_rows_when_player_step_is_not_step():
+    """A factored game whose player_step disagrees with step: the graph checks the first rows it
+    steps, finds it out and steps every row with ``step`` (the reference) from then on."""
+    sc = SCENARIOS["intersection"]
+    game = _WrongHuman(sc.config)
+    rows = starts_of("intersection", np.random.default_rng(0), 4)
+    graph = GameGraph(game)
+    a1, a2 = game.n_actions
+    for part in (rows[:2], rows[2:]):
+        nxt = graph.successors(graph.intern(part))
+        stepped = game.step(np.repeat(part, a1 * a2, axis=0), np.tile(np.repeat(np.arange(a1), a2), 2),
+                            np.tile(np.arange(a2), 2 * a1)) + 0.0
+        np.testing.assert_array_equal(graph.rows(nxt.reshape(-1)), stepped)
 
 
 def test_blocks_must_partition_the_row():

@@ -5,7 +5,9 @@
 - the graph's entries filled in part (only the pairs a policy weighs) equal the game's own
   step and reward, and completing a row later gives the whole row;
 - the compiled steps of the W recursion (:mod:`chmpc.engine.levelk_kernels`) equal the numpy
-  ones, and models built on either (backend "numba" / "numpy") have the same graph, the same
+  ones bit for bit, and both the entry-by-entry rule (a bracket constant over the other's
+  actions taken is returned as it is); models skip the other's policy where nothing depends
+  on it; models built on either (backend "numba" / "numpy") have the same graph, the same
   Q and policies (to 1e-12) and the same decisions, on random tabular games and on states of
   every driving scenario.
 """
@@ -18,6 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from oracles import LevelKOracle
 from strategies import cases, fast
 
 from chmpc import LevelKModels, decide
@@ -105,12 +108,86 @@ def test_compiled_w_steps_equal_the_numpy_steps(seed, n, a_own, a_oth, width):
     nxt = rng.integers(0, n + 7, (n, a_own, a_oth))
     nxt[np.broadcast_to(pi[:, None, :] == 0.0, nxt.shape)] = -1  # never read where not taken
     lam = float(rng.uniform(0.1, 1.0))
+    if rng.random() < 0.5:  # some brackets constant over the o taken (the rule's case)
+        flat = rng.random(n) < 0.5
+        rew[flat] = rew[flat][:, :, :1]
+        rows[nxt[flat][nxt[flat] >= 0]] = rows[0]
     for got, expect in ((kernels.last_step_compiled(pi, rew), kernels.last_step_numpy(pi, rew)),
                         (kernels.step_compiled(pi, rew, nxt, rows, lam), kernels.step_numpy(pi, rew, nxt, rows, lam))):
-        np.testing.assert_allclose(got, expect, rtol=TOL, atol=TOL)
+        np.testing.assert_array_equal(got, expect)  # the same additions in the same order
     swapped = rew.transpose(0, 2, 1).copy().transpose(0, 2, 1)  # the strided view player 2 passes
-    np.testing.assert_allclose(kernels.last_step_compiled(pi, swapped), kernels.last_step_numpy(pi, rew),
-                               rtol=TOL, atol=TOL)
+    np.testing.assert_array_equal(kernels.last_step_compiled(pi, swapped), kernels.last_step_numpy(pi, rew))
+
+
+def literal_step(pi: np.ndarray, bracket: np.ndarray) -> np.ndarray:
+    """W per (state, own action, continuation), entry by entry: the bracket itself where it has
+    one value over the o taken, else sum_o pi(x, o) bracket(o) added from 0.0 for o = 0, 1, ..."""
+    n, a_own, a_oth, width = bracket.shape
+    out = np.zeros((n, a_own, width))
+    for i, a, c in itertools.product(range(n), range(a_own), range(width)):
+        taken = [o for o in range(a_oth) if pi[i, o] > 0.0]
+        values = {float(bracket[i, a, o, c]) for o in taken}
+        if len(values) == 1:
+            out[i, a, c] = values.pop()
+        else:
+            for o in taken:
+                out[i, a, c] += pi[i, o] * bracket[i, a, o, c]
+    return out
+
+
+@fast(60)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 3), st.integers(1, 4), st.integers(1, 3))
+def test_the_expectation_of_a_constant_is_the_constant(seed, n, a_own, a_oth, width):
+    """W_m(x, a r) is the bracket R + lambda W_{m-1} itself where it takes one value over every
+    o the other takes (values that differ at untaken o are not read), and the ordered sum
+    elsewhere: both kernels (numpy and compiled) equal the entry-by-entry rule bit for bit,
+    and a constant bracket is returned exactly even where pi's sum rounds away from 1."""
+    rng = np.random.default_rng(seed)
+    pi = rng.random((n, a_oth)) * (rng.random((n, a_oth)) < 0.7)
+    pi[np.arange(n), rng.integers(0, a_oth, n)] += 0.1  # every row takes some o
+    pi /= pi.sum(axis=1, keepdims=True)
+    rew = np.round(rng.normal(size=(n, a_own, a_oth)) * 3, 1)
+    rows = np.round(rng.normal(size=(n + 5, width)) * 3, 1)
+    nxt = rng.integers(0, n + 5, (n, a_own, a_oth))
+    for i in np.flatnonzero(rng.random(n) < 0.6):  # constant over the taken o only
+        taken = pi[i] > 0.0
+        rew[i][:, taken] = rew[i][:, taken][:, :1]
+        nxt[i][:, taken] = nxt[i][:, taken][:, :1]
+    lam = float(rng.choice([1.0, 0.9]))
+    last = literal_step(pi, rew[..., None])[:, :, 0]
+    w_next = rows[nxt]  # (n, a_own, a_oth, width)
+    step = literal_step(pi, rew[..., None] + lam * w_next).reshape(n, -1)
+    backends = [(kernels.last_step_numpy, kernels.step_numpy)]
+    if AVAILABLE:
+        backends.append((kernels.last_step_compiled, kernels.step_compiled))
+    for last_fn, step_fn in backends:
+        np.testing.assert_array_equal(last_fn(pi, rew), last)
+        np.testing.assert_array_equal(step_fn(pi, rew, nxt, rows, lam), step)
+    const = rng.uniform(-50, 50)
+    third = np.full((1, 1, 3), const)
+    p3 = np.array([[0.1, 0.2, 0.7]])  # 0.1 + 0.2 + 0.7 != 1.0 in floats
+    assert kernels.last_step_numpy(p3, third)[0, 0] == const
+
+
+@needs_numba
+@fast(30)
+@given(cases(levels=[1, 2, 3]))
+def test_models_weigh_by_the_other_only_where_it_matters(case):
+    """A level-k model computes the other's policy at a state only where some bracket of its
+    W recursion there depends on the other's action: on a game where nothing depends on
+    player 1's action for player 2, pi^{2,2} and pi^{2,3} are computed without any pi^{1,k}."""
+    game = case.game
+    r2 = np.broadcast_to(np.asarray(game.reward2)[:, :1, :], np.shape(game.reward2)).copy()
+    nxt = np.broadcast_to(np.asarray(game.next_state)[:, :1, :], np.shape(game.next_state)).copy()
+    apart = type(game)(next_state=nxt, reward1=game.reward1, reward2=r2, safe=game.safe,
+                       pi1_level0=game.pi1_level0, pi2_level0=game.pi2_level0)
+    oracle = LevelKOracle.from_game(apart, case.spec)
+    for backend in ("numba", "numpy"):
+        models = LevelKModels(apart, case.spec, backend=backend)
+        states = apart.all_states()
+        for k in (2, 3):
+            np.testing.assert_allclose(models.q_values(2, k, states), oracle.q_table(2, k), rtol=1e-10, atol=1e-10)
+        assert all(not memo.known.view.any() for (p, _), memo in models._policy.items() if p == 1)
 
 
 def assert_same_models(fast_m: LevelKModels, ref: LevelKModels) -> None:

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import itertools
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from chmpc.core.factored import FactoredGame, factored_step_problem
 from chmpc.core.game import BoolArray, FloatArray, Game, IntArray, level0_columns_problem
 from chmpc.engine.intern import StateIndex
 
@@ -47,27 +49,42 @@ _GROWTH_PHASES = itertools.count()
 _GOLDEN = (5 ** 0.5 - 1) / 2
 
 
+def _filled(shape: tuple[int, ...], fill: float | int | bool, dtype: type) -> np.ndarray:
+    """np.full, by np.zeros when the fill is 0 (its pages are mapped lazily, on first write)."""
+    return np.zeros(shape, dtype=dtype) if fill == 0 else np.full(shape, fill, dtype=dtype)
+
+
 class GrowingRows:
     """An (n, *shape) array that grows by doubling; rows are filled in id order (the storage
-    behind every per-id cache of the engine: this graph's and the level-k memo's)."""
+    behind every per-id cache of the engine: this graph's and the level-k memo's). Storage
+    past row n always holds ``fill``, so :meth:`grow` appends rows of it without writing."""
 
-    def __init__(self, shape: tuple[int, ...], dtype: type) -> None:
+    def __init__(self, shape: tuple[int, ...], dtype: type, fill: float | int | bool = 0) -> None:
         phase = (next(_GROWTH_PHASES) * _GOLDEN) % 1.0
-        self._data = np.zeros((int(64 * 2 ** phase), *shape), dtype=dtype)
+        self._fill = fill
+        self._data = _filled((int(64 * 2 ** phase), *shape), fill, dtype)
         self.n = 0
 
-    def extend(self, rows: np.ndarray) -> None:
-        """Append ``rows`` (ids n..n+len(rows)-1), doubling the storage as often as it needs."""
-        need = self.n + len(rows)
+    def _reserve(self, need: int) -> None:
         if need > len(self._data):
             size = 2 * len(self._data)
             while size < need:  # by powers of two, keeping the phase
                 size *= 2
-            bigger = np.zeros((size, *self._data.shape[1:]), dtype=self._data.dtype)
+            bigger = _filled((size, *self._data.shape[1:]), self._fill, self._data.dtype)
             bigger[: self.n] = self._data[: self.n]
             self._data = bigger
+
+    def extend(self, rows: np.ndarray) -> None:
+        """Append ``rows`` (ids n..n+len(rows)-1), doubling the storage as often as it needs."""
+        need = self.n + len(rows)
+        self._reserve(need)
         self._data[self.n: need] = rows
         self.n = need
+
+    def grow(self, count: int) -> None:
+        """Append ``count`` rows holding the fill value."""
+        self._reserve(self.n + count)
+        self.n += count
 
     @property
     def view(self) -> np.ndarray:
@@ -115,7 +132,7 @@ class GameGraph:
         self._has_r1 = GrowingRows((), np.bool_)
         self._has_r2 = GrowingRows((), np.bool_)
         self._has_pi0 = {1: GrowingRows((), np.bool_), 2: GrowingRows((), np.bool_)}
-        self._next = GrowingRows((a1, a2), np.int64)
+        self._next = GrowingRows((a1, a2), np.int64, fill=-1)
         self._r1 = GrowingRows((a1, a2), np.float64)
         self._r2 = GrowingRows((a1, a2), np.float64)
         self._known_r1 = GrowingRows((a1, a2), np.bool_)  # entries of rows filled in part
@@ -128,6 +145,10 @@ class GameGraph:
         self._safe: dict[int, GrowingRows] = {}  # by time t (or -1 when time-invariant)
         # a game that computes R^1 and R^2 together (Game.rewards overridden) fills both at once
         self._joint_rewards = type(game).rewards is not Game.rewards
+        # a factored game's blocks are stepped once per own action (checked against step on the
+        # first rows stepped: None when it is not factored or its player_step disagrees)
+        self._factored: FactoredGame | None = game if isinstance(game, FactoredGame) else None
+        self._factored_checked = False
 
     # -- persistence -------------------------------------------------------------------
     def state_arrays(self, ego_only: bool = False) -> dict[str, np.ndarray]:
@@ -173,7 +194,7 @@ class GameGraph:
                 store.view[:] = arrays[name]
         for name, value in arrays.items():
             if name.startswith("safe_"):
-                store = self._safe[int(name[5:])] = GrowingRows(self.n_actions, np.int8)
+                store = self._safe[int(name[5:])] = GrowingRows(self.n_actions, np.int8, fill=-1)
                 store.extend(value)
 
     # -- interning ---------------------------------------------------------------------
@@ -200,17 +221,10 @@ class GameGraph:
     def _append_rows(self, rows: FloatArray) -> None:
         """Store new state rows (ids in order) with empty per-id data, filled when asked for."""
         n = len(rows)
-        a1, a2 = self.n_actions
         self._rows.extend(rows)
-        for flags in (self._has_next, self._has_r1, self._has_r2, *self._has_pi0.values()):
-            flags.extend(np.zeros(n, dtype=np.bool_))
-        self._next.extend(np.full((n, a1, a2), -1, dtype=np.int64))
-        self._r1.extend(np.zeros((n, a1, a2)))
-        self._r2.extend(np.zeros((n, a1, a2)))
-        self._known_r1.extend(np.zeros((n, a1, a2), dtype=np.bool_))
-        self._known_r2.extend(np.zeros((n, a1, a2), dtype=np.bool_))
-        self._pi0[1].extend(np.zeros((n, a1)))
-        self._pi0[2].extend(np.zeros((n, a2)))
+        for store in (self._has_next, self._has_r1, self._has_r2, *self._has_pi0.values(), self._next,
+                      self._r1, self._r2, self._known_r1, self._known_r2, *self._pi0.values()):
+            store.grow(n)
         if self._store is not None:
             self._fill_from_store(self.n_states - n, rows)
 
@@ -246,6 +260,25 @@ class GameGraph:
         codes = ids[:, None] * (a1 * a2) + np.arange(a1 * a2)[None, :]
         return distinct_ids(codes[need.reshape(len(ids), -1)], self.n_states * a1 * a2)
 
+    def _split_blank(self, ids: IntArray, known: Callable[[IntArray], np.ndarray],
+                     pairs: BoolArray | None) -> tuple[IntArray, IntArray]:
+        """(ids to fill whole, ids to fill in part): with every pair wanted (``pairs`` None) the
+        distinct ids none of whose entries is known yet (``known(ids)``: which are, (n, |U^1|,
+        |U^2|)) are filled whole, each state row gathered once; the rest by :meth:`_pending`."""
+        if pairs is not None:
+            return ids[:0], ids
+        uniq = distinct_ids(ids, self.n_states)
+        blank = ~known(uniq).any(axis=(1, 2))
+        return uniq[blank], uniq[~blank]
+
+    def _all_pairs(self, ids: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
+        """Every pair (u1, u2) of each of ``ids`` as entry rows (u1-major), each state row gathered once."""
+        a1, a2 = self.n_actions
+        rows = np.repeat(self._rows.view[ids], a1 * a2, axis=0)
+        u1 = np.tile(np.repeat(np.arange(a1), a2), len(ids))
+        u2 = np.tile(np.arange(a2), len(ids) * a1)
+        return rows, u1, u2
+
     def _pair_rows(self, codes: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
         """The state rows and actions (u1, u2) of flat pair codes (see :meth:`_pending`)."""
         a1, a2 = self.n_actions
@@ -258,15 +291,47 @@ class GameGraph:
         ids = np.asarray(ids, dtype=np.int64)
         if pairs is None and (len(ids) == 0 or self._has_next.view[ids].all()):
             return self._next.view[ids]
-        codes = self._pending(ids, self._next.view[ids] >= 0, pairs)
+        whole, part = self._split_blank(ids, lambda at: self._next.view[at] >= 0, pairs)
+        if len(whole):
+            got = self.intern(self._successor_rows(whole))  # may grow the arrays: index the stores after it
+            self._next.view[whole] = got.reshape(len(whole), *self.n_actions)
+            self._has_next.view[whole] = True
+        codes = self._pending(part, self._next.view[part] >= 0, pairs)
         if len(codes):
             rows, u1, u2 = self._pair_rows(codes)
-            nxt_rows = np.asarray(self.game.step(rows, u1, u2), dtype=np.float64)
-            got = self.intern(nxt_rows)  # may grow the arrays: index the stores after it
+            got = self.intern(np.asarray(self.game.step(rows, u1, u2), dtype=np.float64))
             self._next.view.reshape(-1)[codes] = got
             touched = distinct_ids(codes // (self.n_actions[0] * self.n_actions[1]), self.n_states)
             self._has_next.view[touched] = (self._next.view[touched] >= 0).all(axis=(1, 2))
         return self._next.view[ids]
+
+    def _successor_rows(self, ids: IntArray) -> FloatArray:
+        """T(x, u1, u2) as rows for every pair of each of ``ids`` (u1-major); for a factored game
+        from each player's block stepped once per own action (:meth:`FactoredGame.player_step`,
+        held to ``step`` bit for bit on the first rows a graph steps; ``step`` from then on if
+        they differ)."""
+        if self._factored is None:
+            return np.asarray(self.game.step(*self._all_pairs(ids)), dtype=np.float64)
+        rows = self._block_steps(ids)
+        if not self._factored_checked:
+            self._factored_checked = False
+            if factored_step_problem(self._factored, *self._all_pairs(ids)) is not None:
+                self._factored = None
+                return np.asarray(self.game.step(*self._all_pairs(ids)), dtype=np.float64)
+        return rows
+
+    def _block_steps(self, ids: IntArray) -> FloatArray:
+        """:meth:`_successor_rows` of a factored game, by ``player_step``."""
+        game, (a1, a2) = self._factored, self.n_actions
+        base = self._rows.view[ids]
+        out = np.empty((len(ids), a1, a2, self._dim))
+        for player, a in ((1, a1), (2, a2)):
+            cols = list(game.player_columns(player))
+            block = np.repeat(base[:, cols], a, axis=0)
+            nxt = np.asarray(game.player_step(player, block, np.tile(np.arange(a), len(ids))), dtype=np.float64)
+            nxt = nxt.reshape(len(ids), a, len(cols))
+            out[..., cols] = nxt[:, :, None, :] if player == 1 else nxt[:, None, :, :]
+        return out.reshape(-1, self._dim)
 
     def rewards(self, player: int, ids: IntArray, pairs: BoolArray | None = None) -> FloatArray:
         """R^player(x, u1, u2), shape (M, |U^1|, |U^2|): every entry, or (with ``pairs``) at
@@ -275,21 +340,29 @@ class GameGraph:
         store, done, known = self._reward_stores(player)
         if pairs is None and (len(ids) == 0 or done.view[ids].all()):
             return store.view[ids]
-        codes = self._pending(ids, known.view[ids], pairs)
-        if len(codes):
-            rows, u1, u2 = self._pair_rows(codes)
-            if self._joint_rewards:  # both players' from the one call: the other's comes free
-                both = self.game.rewards(rows, u1, u2)
-                filled = {p: both[p - 1] for p in (1, 2)}
-            else:
-                filled = {player: self.game.reward(player, rows, u1, u2)}
-            touched = distinct_ids(codes // (self.n_actions[0] * self.n_actions[1]), self.n_states)
-            for p, values in filled.items():
+        whole, part = self._split_blank(ids, lambda at: known.view[at], pairs)
+        if len(whole):
+            for p, values in self._game_rewards(player, *self._all_pairs(whole)).items():
                 p_store, p_done, p_known = self._reward_stores(p)
-                p_store.view.reshape(-1)[codes] = np.asarray(values, dtype=np.float64)
+                p_store.view[whole] = values.reshape(len(whole), *self.n_actions)
+                p_known.view[whole] = True
+                p_done.view[whole] = True
+        codes = self._pending(part, known.view[part], pairs)
+        if len(codes):
+            touched = distinct_ids(codes // (self.n_actions[0] * self.n_actions[1]), self.n_states)
+            for p, values in self._game_rewards(player, *self._pair_rows(codes)).items():
+                p_store, p_done, p_known = self._reward_stores(p)
+                p_store.view.reshape(-1)[codes] = values
                 p_known.view.reshape(-1)[codes] = True
                 p_done.view[touched] = p_known.view[touched].all(axis=(1, 2))
         return store.view[ids]
+
+    def _game_rewards(self, player: int, rows: FloatArray, u1: IntArray, u2: IntArray) -> dict[int, FloatArray]:
+        """R^player at the entries, and R^other too from a game that computes both in one pass."""
+        if self._joint_rewards:  # both players' from the one call: the other's comes free
+            both = self.game.rewards(rows, u1, u2)
+            return {p: np.asarray(both[p - 1], dtype=np.float64) for p in (1, 2)}
+        return {player: np.asarray(self.game.reward(player, rows, u1, u2), dtype=np.float64)}
 
     def _reward_stores(self, player: int) -> tuple[GrowingRows, GrowingRows, GrowingRows]:
         """R^player's values, whether each id's row is complete, and which entries are known."""
@@ -364,7 +437,8 @@ class GameGraph:
         a1, a2 = self.n_actions
         store = self._safe.get(key)
         if store is None:
-            store = self._safe[key] = GrowingRows((a1, a2), np.int8)
+            store = self._safe[key] = GrowingRows((a1, a2), np.int8, fill=-1)
         if store.n < self.n_states:
-            store.extend(np.full((self.n_states - store.n, a1, a2), -1, dtype=np.int8))
+            store.grow(self.n_states - store.n)
         return store
+

@@ -68,6 +68,18 @@ def _last_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndar
         if p > 0.0:
             for a in range(a_own):
                 buf[a] += p * _reward(player, rew_values, rew_codes, e, h, a, o)
+    f = levelk_kernels.first_taken(pi[e, h])
+    if f < 0:
+        return
+    for a in range(a_own):  # the expectation of a constant (levelk_kernels' rule)
+        v = _reward(player, rew_values, rew_codes, e, h, a, f)
+        same = True
+        for o in range(f + 1, pi.shape[2]):
+            if pi[e, h, o] > 0.0 and _reward(player, rew_values, rew_codes, e, h, a, o) != v:
+                same = False
+                break
+        if same:
+            buf[a] = v
 
 
 @jit
@@ -90,6 +102,23 @@ def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndar
                 base = a * width
                 for c in range(width):
                     buf[base + c] += p * (r + lam * prev[e2, h2, c])
+    f = levelk_kernels.first_taken(pi[e, h])
+    if f < 0:
+        return True
+    for a in range(a_own):  # the expectation of a constant (levelk_kernels' rule)
+        r = _reward(player, rew_values, rew_codes, e, h, a, f)
+        e2, h2 = _succ(player, e, h, a, f, t1, t2)
+        for c in range(width):
+            v = r + lam * prev[e2, h2, c]
+            same = True
+            for o in range(f + 1, pi.shape[2]):
+                if pi[e, h, o] > 0.0:
+                    eo, ho = _succ(player, e, h, a, o, t1, t2)
+                    if _reward(player, rew_values, rew_codes, e, h, a, o) + lam * prev[eo, ho, c] != v:
+                        same = False
+                        break
+            if same:
+                buf[a * width + c] = v
     return True
 
 
@@ -161,13 +190,17 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                  rew_values: np.ndarray, rew_codes: np.ndarray,
                  t1: np.ndarray,
                  t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, mid_ne: int, mid_nh: int,
-                 mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray) -> bool:
+                 mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray, first: np.ndarray,
+                 same: np.ndarray) -> bool:
     """W_m at (e, h) into buf with each W_{m-1} row it reads computed on the spot into inner
     (by :func:`_last_state` when m = 2, ``mid_last``, else by :func:`_step_state` from W_{m-2} = ``prev``):
     the numbers of :func:`_step_state` on a stored W_{m-1} of rectangle [0, mid_ne) x [0, mid_nh)."""
     width = inner.shape[0]
     a_own = buf.shape[0] // width
     buf[:] = 0.0
+    first[:] = 0.0
+    same[:] = True
+    seen = False
     for o in range(pi.shape[2]):
         p = pi[e, h, o]
         if p > 0.0:
@@ -182,7 +215,16 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                     return False
                 base = a * width
                 for c in range(width):
-                    buf[base + c] += p * (r + lam * inner[c])
+                    v = r + lam * inner[c]
+                    buf[base + c] += p * v
+                    if not seen:
+                        first[base + c] = v
+                    elif v != first[base + c]:
+                        same[base + c] = False
+            seen = True
+    for j in range(buf.shape[0]):  # the expectation of a constant (levelk_kernels' rule)
+        if seen and same[j]:
+            buf[j] = first[j]
     return True
 
 
@@ -199,10 +241,12 @@ def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray,
     a_own = q.shape[2]
     inner = np.empty(mid_width)
     buf = np.empty(a_own * mid_width)
+    first = np.empty(a_own * mid_width)
+    same = np.empty(a_own * mid_width, dtype=np.bool_)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
             good = pi_ok[e, h] and _fused_state(player, e, h, pi, pi_ok, rew_values, rew_codes, t1, t2, prev, prev_ok,
-                                                mid_ne, mid_nh, mid_last, lam, inner, buf)
+                                                mid_ne, mid_nh, mid_last, lam, inner, buf, first, same)
             ok[e, h] = good
             _store_q_row(good, buf, mid_width, q, e, h)
 

@@ -56,8 +56,8 @@ class _MemoRows:
     def grow_to(self, n: int) -> None:
         if self.rows.n < n:
             extra = n - self.rows.n
-            self.rows.extend(np.zeros((extra, self.rows.view.shape[1])))
-            self.known.extend(np.zeros(extra, dtype=np.bool_))
+            self.rows.grow(extra)
+            self.known.grow(extra)
 
     def has_all(self, ids: IntArray) -> bool:
         """Whether every id is memoized already."""
@@ -255,9 +255,12 @@ class LevelKModels:
         return out
 
     def _w_block(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        if m == 1:
+            return self._w_last(player, k, ids)
+        if k > 1 and not self._policy_known(3 - player, k - 1, ids):
+            return self._w_step_unweighed(player, k, m, ids)
         graph = self.graph
-        other = 3 - player
-        pi_o = self.policy_ids(other, k - 1, ids)  # (n, A_oth)
+        pi_o = self.policy_ids(3 - player, k - 1, ids)  # (n, A_oth)
         n, a_oth = pi_o.shape
         a_own = graph.n_actions[player - 1]
         # only the pairs the other player takes with positive probability are weighed: the
@@ -267,13 +270,49 @@ class LevelKModels:
         rew = graph.rewards(player, ids, pairs)
         if player == 2:  # index as [state, own action, other's action]
             rew = rew.transpose(0, 2, 1)
-        if m == 1:  # the last step reads rewards only: no successors at the leaves
-            return self._last_step(pi_o, rew)
         nxt = graph.successors(ids, pairs)
         if player == 2:
             nxt = nxt.transpose(0, 2, 1)
         w_rows = self._w_memo_rows(player, k, m - 1, nxt[taken])
         return self._step(pi_o, rew, nxt, w_rows, self.spec.discount)
+
+    def _policy_known(self, player: int, k: int, ids: IntArray) -> bool:
+        memo = self._policy.get((player, k))
+        return memo is not None and memo.has_all(ids)
+
+    def _w_step_unweighed(self, player: int, k: int, m: int, ids: IntArray) -> FloatArray:
+        """W_m against a policy not computed yet at ``ids``: every pair stepped and rewarded
+        first; where the bracket R + lambda W_{m-1} is the same for all the other's actions,
+        W_m is that bracket and the other's policy is never computed (the kernels' rule for
+        the expectation of a constant, :mod:`chmpc.engine.levelk_kernels`); elsewhere the
+        weighed step."""
+        rew, nxt = self._own_first(self.graph.rewards(player, ids), player), self._own_first(self.graph.successors(ids), player)
+        w_rows = self._w_memo_rows(player, k, m - 1, nxt.reshape(-1))
+        bracket = rew[..., None] + self.spec.discount * w_rows[nxt]  # (n, A_own, A_oth, R)
+        out = bracket[:, :, 0, :].reshape(len(ids), -1)
+        weigh = ~kernels.constant_over_all(bracket)
+        if weigh.any():
+            pi_o = self.policy_ids(3 - player, k - 1, ids[weigh])
+            out[weigh] = self._step(pi_o, np.ascontiguousarray(rew[weigh]), np.ascontiguousarray(nxt[weigh]),
+                                    w_rows, self.spec.discount)
+        return out
+
+    def _w_last(self, player: int, k: int, ids: IntArray) -> FloatArray:
+        """W_1 = sum_o pi(x, o) R(x, a, o): every reward of ``ids`` first; the other's policy is
+        computed only where R(x, a, .) is not one value for all its actions (see
+        :meth:`_w_step_unweighed`), and the last step computes no successors at all."""
+        rew = self._own_first(self.graph.rewards(player, ids), player)
+        out = rew[:, :, 0].copy()
+        weigh = ~kernels.constant_over_all(rew)
+        if weigh.any():
+            pi_o = self.policy_ids(3 - player, k - 1, ids[weigh])
+            out[weigh] = self._last_step(pi_o, np.ascontiguousarray(rew[weigh]))
+        return out
+
+    @staticmethod
+    def _own_first(per_pair: np.ndarray, player: int) -> np.ndarray:
+        """(n, |U^1|, |U^2|) data indexed as [state, own action, other's action]."""
+        return per_pair if player == 1 else per_pair.transpose(0, 2, 1)
 
 
 def _check_player_level(player: int, k: int) -> None:

@@ -4,9 +4,16 @@
 
 with a the own first action, r the own continuation (|U^i|^(m-1) of them) and W_0 = 0. Terms
 with pi(x, o) = 0 are skipped: their successors and rewards are never computed (exact, the
-terms are 0 x finite). Each step has a numpy form (the reference: a gather and an einsum) and a
-compiled loop (numba) that sums the same terms in the same order (o = 0, 1, ...); the tests
-hold the two to each other.
+terms are 0 x finite). Each step has a numpy form (the reference: a gather and a sum over o)
+and a compiled loop (numba) that adds the same terms in the same order (o = 0, 1, ...); the
+tests hold the two to each other bit for bit.
+
+The expectation of a constant is the constant: where the bracket B(o) = R^i(x, a, o) + lambda
+W_{m-1}(T(x, a, o), r) takes one value c for every o the other takes (pi(x, o) > 0), W_m(x, a r)
+is c itself, not the rounded sum_o pi(x, o) c (which differs from c by the rounding of pi's sum).
+The value is the formula's exactly, and it does not depend on pi, so a caller that sees B
+constant over *every* o need not compute pi(x, .) at all (:class:`chmpc.engine.levelk.LevelKModels`
+skips the other's model there: most leaves of a driving tree are too far apart to interact).
 """
 
 from __future__ import annotations
@@ -17,19 +24,60 @@ from chmpc.core.game import FloatArray, IntArray
 from chmpc.engine.backend import jit
 
 
+def constant_over_taken(pi_o: FloatArray, bracket: FloatArray) -> tuple[np.ndarray, FloatArray]:
+    """Where the bracket (n, A_own, A_oth, R) is the same for every o with pi_o(x, o) > 0:
+    that mask (n, A_own, R) and the value there (the bracket at the first such o)."""
+    taken = pi_o > 0.0
+    first = np.argmax(taken, axis=1)  # rows with no taken o are never constant (below)
+    value = np.take_along_axis(bracket, first[:, None, None, None], axis=2)[:, :, 0, :]
+    same = ((bracket == value[:, :, None, :]) | ~taken[:, None, :, None]).all(axis=2)
+    return same & taken.any(axis=1)[:, None, None], value
+
+
+def constant_over_all(bracket: FloatArray) -> np.ndarray:
+    """Whether each state's bracket (n, A_own, A_oth, ...) is the same for every o, every own
+    action and continuation: then W there needs no policy of the other (see the module)."""
+    flat = bracket.reshape(bracket.shape[0], bracket.shape[1], bracket.shape[2], -1)
+    return (flat == flat[:, :, :1, :]).all(axis=(1, 2, 3))
+
+
 def last_step_numpy(pi_o: FloatArray, rew: FloatArray) -> FloatArray:
-    """W_1(x, a) = sum_o pi(x, o) R(x, a, o): pi_o (n, A_oth), rew (n, A_own, A_oth) -> (n, A_own)."""
-    return np.einsum("no,nao->na", pi_o, rew)
+    """W_1(x, a) = sum_o pi(x, o) R(x, a, o) (R itself where it is one value over the o taken):
+    pi_o (n, A_oth), rew (n, A_own, A_oth) -> (n, A_own)."""
+    same, value = constant_over_taken(pi_o, rew[..., None])
+    return np.where(same[:, :, 0], value[:, :, 0], _expectation(pi_o, rew[..., None])[:, :, 0])
 
 
 def step_numpy(pi_o: FloatArray, rew: FloatArray, nxt: IntArray, w_rows: FloatArray, lam: float) -> FloatArray:
     """W_m from W_{m-1}: nxt (n, A_own, A_oth) successor ids (read where pi_o > 0), w_rows the
-    W_{m-1} memo's rows (by id, width R) -> (n, A_own R)."""
+    W_{m-1} memo's rows (by id, width R) -> (n, A_own R); the bracket itself where it is one
+    value over the o taken."""
     n, a_own, a_oth = nxt.shape
     taken = np.broadcast_to(pi_o[:, None, :] > 0.0, nxt.shape)
     w_next = np.zeros((n, a_own, a_oth, w_rows.shape[1]))
     w_next[taken] = w_rows[nxt[taken]]
-    return np.einsum("no,naor->nar", pi_o, rew[..., None] + lam * w_next).reshape(n, -1)
+    bracket = rew[..., None] + lam * w_next
+    same, value = constant_over_taken(pi_o, bracket)
+    return np.where(same, value, _expectation(pi_o, bracket)).reshape(n, -1)
+
+
+def _expectation(pi_o: FloatArray, bracket: FloatArray) -> FloatArray:
+    """sum_o pi(x, o) bracket[x, :, o, :] over the o taken, added in the order o = 0, 1, ...
+    from 0.0 as the compiled loops add them (so the two agree bit for bit)."""
+    out = np.zeros((bracket.shape[0], bracket.shape[1], bracket.shape[3]))
+    for o in range(bracket.shape[2]):
+        rows = np.flatnonzero(pi_o[:, o] > 0.0)
+        out[rows] += pi_o[rows, o, None, None] * bracket[rows, :, o, :]
+    return out
+
+
+@jit
+def first_taken(pi_row: np.ndarray) -> int:
+    """The first o with pi(x, o) > 0, or -1."""
+    for o in range(pi_row.shape[0]):
+        if pi_row[o] > 0.0:
+            return o
+    return -1
 
 
 @jit
@@ -43,6 +91,18 @@ def last_step_compiled(pi_o: np.ndarray, rew: np.ndarray) -> np.ndarray:
             if p > 0.0:
                 for a in range(a_own):
                     out[i, a] += p * rew[i, a, o]
+        f = first_taken(pi_o[i])
+        if f < 0:
+            continue
+        for a in range(a_own):
+            v = rew[i, a, f]
+            same = True
+            for o in range(f + 1, a_oth):
+                if pi_o[i, o] > 0.0 and rew[i, a, o] != v:
+                    same = False
+                    break
+            if same:
+                out[i, a] = v
     return out
 
 
@@ -62,4 +122,17 @@ def step_compiled(pi_o: np.ndarray, rew: np.ndarray, nxt: np.ndarray, w_rows: np
                     base = a * width
                     for c in range(width):
                         out[i, base + c] += p * (r + lam * row[c])
+        f = first_taken(pi_o[i])
+        if f < 0:
+            continue
+        for a in range(a_own):
+            for c in range(width):
+                v = rew[i, a, f] + lam * w_rows[nxt[i, a, f], c]
+                same = True
+                for o in range(f + 1, a_oth):
+                    if pi_o[i, o] > 0.0 and rew[i, a, o] + lam * w_rows[nxt[i, a, o], c] != v:
+                        same = False
+                        break
+                if same:
+                    out[i, a * width + c] = v
     return out
