@@ -15,6 +15,8 @@ every version has), so two versions compare on the same machine, back to back::
 
 ``--check exact`` (the default) sets ``safety.check = "exact"`` for versions whose packaged
 configs did not use it yet; ``--check packaged`` keeps each version's own configs.
+``--variant N4`` (``solver.horizon = 4``) or ``A7`` (seven accelerations for both cars, as in
+``bench_realtime.py``) measures the larger games.
 """
 
 from __future__ import annotations
@@ -23,6 +25,14 @@ import argparse
 import sys
 import time
 from pathlib import Path
+
+#: The larger games of bench_realtime.py's --variants.
+VARIANTS = {
+    "paper": lambda name: {},
+    "N4": lambda name: {"solver": {"horizon": 4}},
+    "A7": lambda name: {car: {"accelerations": [-6, -4, -2, 0, 2, 4, 6] if name == "intersection"
+                              else [-3, -2, -1, 0, 1, 2, 3]} for car in ("ego", "human")},
+}
 
 
 def main() -> None:
@@ -33,6 +43,7 @@ def main() -> None:
     ap.add_argument("--src", type=Path, default=Path(__file__).resolve().parents[1] / "src",
                     help="the src directory of the version to run (default: this checkout's)")
     ap.add_argument("--check", choices=("exact", "packaged"), default="exact")
+    ap.add_argument("--variant", choices=tuple(VARIANTS), default="paper")
     args = ap.parse_args()
     sys.path.insert(0, str(args.src.resolve()))
     import numpy as np
@@ -42,13 +53,13 @@ def main() -> None:
     from chmpc.scenarios.starts import sample_start
 
     print(f"{args.src.resolve()}: {args.decisions} cold first decisions per scenario, starts of "
-          f"default_rng({args.seed}), safety check {args.check}, CPU ms")
+          f"default_rng({args.seed}), safety check {args.check}, variant {args.variant}, CPU ms")
     print()
     print("| scenario | median | min | max | first actions |")
     print("|---|---:|---:|---:|---|")
-    overrides = {"safety": {"check": "exact"}} if args.check == "exact" else None
     for name in args.scenarios.split(","):
-        sc = load_scenario(name, overrides)
+        overrides = VARIANTS[args.variant](name) | ({"safety": {"check": "exact"}} if args.check == "exact" else {})
+        sc = load_scenario(name, overrides or None)
         rng = np.random.default_rng(args.seed)
         starts = [sample_start(sc, rng) for _ in range(args.decisions)]
         belief = np.asarray(sc.spec.prior)
