@@ -5,8 +5,8 @@
 - the graph's entries filled in part (only the pairs a policy weighs) equal the game's own
   step and reward, and completing a row later gives the whole row;
 - the compiled steps of the W recursion (:mod:`chmpc.engine.levelk_kernels`) equal the numpy
-  ones bit for bit, and both the entry-by-entry rule (a bracket constant over the other's
-  actions taken is returned as it is); models skip the other's policy where nothing depends
+  ones bit for bit, and both the state-by-state rule (a state's bracket constant over the
+  other's actions taken is returned as it is); models skip the other's policy where nothing depends
   on it; models built on either (backend "numba" / "numpy") have the same graph, the same
   Q and policies (to 1e-12) and the same decisions, on random tabular games and on states of
   every driving scenario.
@@ -120,27 +120,30 @@ def test_compiled_w_steps_equal_the_numpy_steps(seed, n, a_own, a_oth, width):
 
 
 def literal_step(pi: np.ndarray, bracket: np.ndarray) -> np.ndarray:
-    """W per (state, own action, continuation), entry by entry: the bracket itself where it has
-    one value over the o taken, else sum_o pi(x, o) bracket(o) added from 0.0 for o = 0, 1, ..."""
+    """W per (state, own action, continuation), state by state: the bracket at the first o taken
+    where the state's bracket has one value over the o taken for every (a, c), else
+    sum_o pi(x, o) bracket(o) added from 0.0 for o = 0, 1, ... at every entry."""
     n, a_own, a_oth, width = bracket.shape
     out = np.zeros((n, a_own, width))
-    for i, a, c in itertools.product(range(n), range(a_own), range(width)):
+    for i in range(n):
         taken = [o for o in range(a_oth) if pi[i, o] > 0.0]
-        values = {float(bracket[i, a, o, c]) for o in taken}
-        if len(values) == 1:
-            out[i, a, c] = values.pop()
-        else:
-            for o in taken:
-                out[i, a, c] += pi[i, o] * bracket[i, a, o, c]
+        flat = all(bracket[i, a, o, c] == bracket[i, a, taken[0], c]
+                   for a, o, c in itertools.product(range(a_own), taken, range(width)))
+        for a, c in itertools.product(range(a_own), range(width)):
+            if flat:
+                out[i, a, c] = bracket[i, a, taken[0], c]
+            else:
+                for o in taken:
+                    out[i, a, c] += pi[i, o] * bracket[i, a, o, c]
     return out
 
 
 @fast(60)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 3), st.integers(1, 4), st.integers(1, 3))
 def test_the_expectation_of_a_constant_is_the_constant(seed, n, a_own, a_oth, width):
-    """W_m(x, a r) is the bracket R + lambda W_{m-1} itself where it takes one value over every
-    o the other takes (values that differ at untaken o are not read), and the ordered sum
-    elsewhere: both kernels (numpy and compiled) equal the entry-by-entry rule bit for bit,
+    """W_m(x, .) is the bracket R + lambda W_{m-1} itself where the state's takes one value over
+    every o the other takes (values that differ at untaken o are not read), and the ordered sum
+    elsewhere: both kernels (numpy and compiled) equal the state-by-state rule bit for bit,
     and a constant bracket is returned exactly even where pi's sum rounds away from 1."""
     rng = np.random.default_rng(seed)
     pi = rng.random((n, a_oth)) * (rng.random((n, a_oth)) < 0.7)

@@ -10,6 +10,8 @@ W_0 = 0, over every (e, h) of the rectangle [0, n_e) x [0, n_h) at once. The ter
 exactly as :mod:`chmpc.engine.levelk_kernels` sums them for the memo of
 :class:`chmpc.engine.levelk.LevelKModels`: terms with pi = 0 skipped (their successors never
 read), o = 0, 1, ... outermost, each as ``p * (r + lambda * w)`` (``p * r`` in the last step),
+and the bracket ``r + lambda * w`` itself where a state's is one value over the o taken (the
+expectation of a constant, :mod:`~chmpc.engine.levelk_kernels`),
 so the compiled loops here give the compiled memo's numbers bit for bit, and the numpy forms
 (which gather a block and call :func:`~chmpc.engine.levelk_kernels.step_numpy` /
 :func:`~chmpc.engine.levelk_kernels.last_step_numpy` on it, with the memo's array layout) the
@@ -58,40 +60,75 @@ def _reward(player: int, rew_values: np.ndarray, rew_codes: np.ndarray, e: int, 
 
 
 @jit
+def _rewards_flat(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                  a_own: int, f: int) -> bool:
+    """Whether R^i((e, h), a, o) equals its value at o = f for every a and taken o > f: a
+    bracket one value over the o taken needs it (the cheap test first)."""
+    for o in range(f + 1, pi.shape[2]):
+        if pi[e, h, o] > 0.0:
+            for a in range(a_own):
+                if _reward(player, rew_values, rew_codes, e, h, a, o) != _reward(player, rew_values, rew_codes, e, h, a, f):
+                    return False
+    return True
+
+
+@jit
 def _last_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
                 buf: np.ndarray) -> None:
     """W_1 at (e, h) into buf (|U^i|): :func:`levelk_kernels.last_step_compiled`'s loop."""
     a_own = buf.shape[0]
     buf[:] = 0.0
+    f = levelk_kernels.first_taken(pi[e, h])
+    if f < 0:
+        return
+    if _rewards_flat(player, e, h, pi, rew_values, rew_codes, a_own, f):  # levelk_kernels' rule
+        for a in range(a_own):
+            buf[a] = _reward(player, rew_values, rew_codes, e, h, a, f)
+        return
     for o in range(pi.shape[2]):
         p = pi[e, h, o]
         if p > 0.0:
             for a in range(a_own):
                 buf[a] += p * _reward(player, rew_values, rew_codes, e, h, a, o)
-    f = levelk_kernels.first_taken(pi[e, h])
-    if f < 0:
-        return
-    for a in range(a_own):  # the expectation of a constant (levelk_kernels' rule)
-        v = _reward(player, rew_values, rew_codes, e, h, a, f)
-        same = True
-        for o in range(f + 1, pi.shape[2]):
-            if pi[e, h, o] > 0.0 and _reward(player, rew_values, rew_codes, e, h, a, o) != v:
-                same = False
-                break
-        if same:
-            buf[a] = v
 
 
 @jit
 def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
                 t1: np.ndarray, t2: np.ndarray,
-                prev: np.ndarray, prev_ok: np.ndarray, lam: float, buf: np.ndarray) -> bool:
+                prev: np.ndarray, prev_ok: np.ndarray, lam: float, buf: np.ndarray, first: np.ndarray) -> bool:
     """W_m at (e, h) from W_{m-1} into buf (|U^i| width): :func:`levelk_kernels.step_compiled`'s
-    loop; False (buf unfinished) as soon as a taken term's successor is missing or invalid."""
+    numbers; False (buf unfinished) as soon as a taken term's successor is missing or invalid.
+    Where the rewards are one value over the o taken, one pass checks the successors and
+    whether the whole bracket is (``first``, as wide as buf, holds it: the rule on the
+    expectation of a constant); the weighted sum otherwise."""
     width = prev.shape[2]
     a_own = buf.shape[0] // width
+    f = levelk_kernels.first_taken(pi[e, h])
+    if f < 0:
+        buf[:] = 0.0
+        return True
+    if _rewards_flat(player, e, h, pi, rew_values, rew_codes, a_own, f):
+        flat = True
+        for o in range(f, pi.shape[2]):
+            if pi[e, h, o] > 0.0:
+                for a in range(a_own):
+                    e2, h2 = _succ(player, e, h, a, o, t1, t2)
+                    if e2 < 0 or h2 < 0 or e2 >= prev.shape[0] or h2 >= prev.shape[1] or not prev_ok[e2, h2]:
+                        return False
+                    r = _reward(player, rew_values, rew_codes, e, h, a, o)
+                    if o == f:
+                        for c in range(width):
+                            first[a * width + c] = r + lam * prev[e2, h2, c]
+                    elif flat:
+                        bad = 0
+                        for c in range(width):  # branch-free: it vectorizes
+                            bad += r + lam * prev[e2, h2, c] != first[a * width + c]
+                        flat = bad == 0
+        if flat:
+            buf[:] = first
+            return True
     buf[:] = 0.0
-    for o in range(pi.shape[2]):
+    for o in range(f, pi.shape[2]):
         p = pi[e, h, o]
         if p > 0.0:
             for a in range(a_own):
@@ -102,23 +139,6 @@ def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndar
                 base = a * width
                 for c in range(width):
                     buf[base + c] += p * (r + lam * prev[e2, h2, c])
-    f = levelk_kernels.first_taken(pi[e, h])
-    if f < 0:
-        return True
-    for a in range(a_own):  # the expectation of a constant (levelk_kernels' rule)
-        r = _reward(player, rew_values, rew_codes, e, h, a, f)
-        e2, h2 = _succ(player, e, h, a, f, t1, t2)
-        for c in range(width):
-            v = r + lam * prev[e2, h2, c]
-            same = True
-            for o in range(f + 1, pi.shape[2]):
-                if pi[e, h, o] > 0.0:
-                    eo, ho = _succ(player, e, h, a, o, t1, t2)
-                    if _reward(player, rew_values, rew_codes, e, h, a, o) + lam * prev[eo, ho, c] != v:
-                        same = False
-                        break
-            if same:
-                buf[a * width + c] = v
     return True
 
 
@@ -144,9 +164,10 @@ def step_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_valu
                         out: np.ndarray, ok: np.ndarray) -> None:
     """W_m from W_{m-1} on the rectangle of ``out``."""
     buf = np.empty(out.shape[2])
+    first = np.empty(out.shape[2])
     for e in range(out.shape[0]):
         for h in range(out.shape[1]):
-            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf)
+            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf, first)
             ok[e, h] = good
             if good:
                 out[e, h, :] = buf
@@ -178,9 +199,10 @@ def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_va
     a_own = q.shape[2]
     width = prev.shape[2]
     buf = np.empty(a_own * width)
+    first = np.empty(a_own * width)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
-            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf)
+            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf, first)
             ok[e, h] = good
             _store_q_row(good, buf, width, q, e, h)
 
@@ -190,41 +212,56 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                  rew_values: np.ndarray, rew_codes: np.ndarray,
                  t1: np.ndarray,
                  t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, mid_ne: int, mid_nh: int,
-                 mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray, first: np.ndarray,
-                 same: np.ndarray) -> bool:
-    """W_m at (e, h) into buf with each W_{m-1} row it reads computed on the spot into inner
-    (by :func:`_last_state` when m = 2, ``mid_last``, else by :func:`_step_state` from W_{m-2} = ``prev``):
+                 mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray, first: np.ndarray) -> bool:
+    """W_m at (e, h) into buf with each W_{m-1} row it reads computed on the spot into
+    ``inner`` (|U^-i| |U^i|, width: row o |U^i| + a; by :func:`_last_state` when m = 2,
+    ``mid_last``, else by :func:`_step_state` from W_{m-2} = ``prev``, ``first`` its scratch):
     the numbers of :func:`_step_state` on a stored W_{m-1} of rectangle [0, mid_ne) x [0, mid_nh)."""
-    width = inner.shape[0]
+    width = inner.shape[1]
     a_own = buf.shape[0] // width
+    f = levelk_kernels.first_taken(pi[e, h])
+    if f < 0:
+        buf[:] = 0.0
+        return True
+    for o in range(f, pi.shape[2]):
+        if pi[e, h, o] > 0.0:
+            for a in range(a_own):
+                e2, h2 = _succ(player, e, h, a, o, t1, t2)
+                if e2 < 0 or h2 < 0 or e2 >= mid_ne or h2 >= mid_nh or not pi_ok[e2, h2]:
+                    return False
+                row = inner[o * a_own + a]
+                if mid_last:
+                    _last_state(player, e2, h2, pi, rew_values, rew_codes, row)
+                elif not _step_state(player, e2, h2, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, row,
+                                     first):
+                    return False
     buf[:] = 0.0
-    first[:] = 0.0
-    same[:] = True
-    seen = False
-    for o in range(pi.shape[2]):
+    for o in range(f, pi.shape[2]):
         p = pi[e, h, o]
         if p > 0.0:
             for a in range(a_own):
                 r = _reward(player, rew_values, rew_codes, e, h, a, o)
-                e2, h2 = _succ(player, e, h, a, o, t1, t2)
-                if e2 < 0 or h2 < 0 or e2 >= mid_ne or h2 >= mid_nh or not pi_ok[e2, h2]:
-                    return False
-                if mid_last:
-                    _last_state(player, e2, h2, pi, rew_values, rew_codes, inner)
-                elif not _step_state(player, e2, h2, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, inner):
-                    return False
+                row = inner[o * a_own + a]
                 base = a * width
                 for c in range(width):
-                    v = r + lam * inner[c]
-                    buf[base + c] += p * v
-                    if not seen:
-                        first[base + c] = v
-                    elif v != first[base + c]:
-                        same[base + c] = False
-            seen = True
-    for j in range(buf.shape[0]):  # the expectation of a constant (levelk_kernels' rule)
-        if seen and same[j]:
-            buf[j] = first[j]
+                    buf[base + c] += p * (r + lam * row[c])
+    if not _rewards_flat(player, e, h, pi, rew_values, rew_codes, a_own, f):
+        return True
+    for o in range(f + 1, pi.shape[2]):  # the expectation of a constant (levelk_kernels' rule)
+        if pi[e, h, o] > 0.0:
+            for a in range(a_own):
+                r, r_f = _reward(player, rew_values, rew_codes, e, h, a, o), _reward(player, rew_values, rew_codes, e, h, a, f)
+                row, row_f = inner[o * a_own + a], inner[f * a_own + a]
+                bad = 0
+                for c in range(width):  # branch-free: it vectorizes
+                    bad += r + lam * row[c] != r_f + lam * row_f[c]
+                if bad:
+                    return True
+    for a in range(a_own):
+        r = _reward(player, rew_values, rew_codes, e, h, a, f)
+        row = inner[f * a_own + a]
+        for c in range(width):
+            buf[a * width + c] = r + lam * row[c]
     return True
 
 
@@ -239,14 +276,13 @@ def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray,
     W_{N-2} = ``prev`` (or, for N = 2, ``mid_last``, from the rewards), so the widest table is
     never held."""
     a_own = q.shape[2]
-    inner = np.empty(mid_width)
+    inner = np.empty((pi.shape[2] * a_own, mid_width))
     buf = np.empty(a_own * mid_width)
-    first = np.empty(a_own * mid_width)
-    same = np.empty(a_own * mid_width, dtype=np.bool_)
+    first = np.empty(mid_width)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
             good = pi_ok[e, h] and _fused_state(player, e, h, pi, pi_ok, rew_values, rew_codes, t1, t2, prev, prev_ok,
-                                                mid_ne, mid_nh, mid_last, lam, inner, buf, first, same)
+                                                mid_ne, mid_nh, mid_last, lam, inner, buf, first)
             ok[e, h] = good
             _store_q_row(good, buf, mid_width, q, e, h)
 

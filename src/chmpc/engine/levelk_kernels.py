@@ -8,12 +8,14 @@ terms are 0 x finite). Each step has a numpy form (the reference: a gather and a
 and a compiled loop (numba) that adds the same terms in the same order (o = 0, 1, ...); the
 tests hold the two to each other bit for bit.
 
-The expectation of a constant is the constant: where the bracket B(o) = R^i(x, a, o) + lambda
-W_{m-1}(T(x, a, o), r) takes one value c for every o the other takes (pi(x, o) > 0), W_m(x, a r)
-is c itself, not the rounded sum_o pi(x, o) c (which differs from c by the rounding of pi's sum).
-The value is the formula's exactly, and it does not depend on pi, so a caller that sees B
-constant over *every* o need not compute pi(x, .) at all (:class:`chmpc.engine.levelk.LevelKModels`
-skips the other's model there: most leaves of a driving tree are too far apart to interact).
+The expectation of a constant is the constant: where the bracket B(a, o, r) = R^i(x, a, o) +
+lambda W_{m-1}(T(x, a, o), r) does not depend on o, over the o the other takes (pi(x, o) > 0), for
+every own (a, r) of the state x, W_m(x, a r) is B itself, not the rounded sum_o pi(x, o) B (which
+differs from B by the rounding of pi's sum). The value is the formula's exactly and does not
+depend on pi, so a caller that sees B constant over *every* o need not compute pi(x, .) at all
+(:class:`chmpc.engine.levelk.LevelKModels` skips the other's model there: most leaves of a
+driving tree are too far apart to interact). The rule is per state (all of x's entries, or
+none), so the compiled loops test it with an early exit and then either copy B or sum.
 """
 
 from __future__ import annotations
@@ -25,13 +27,13 @@ from chmpc.engine.backend import jit
 
 
 def constant_over_taken(pi_o: FloatArray, bracket: FloatArray) -> tuple[np.ndarray, FloatArray]:
-    """Where the bracket (n, A_own, A_oth, R) is the same for every o with pi_o(x, o) > 0:
-    that mask (n, A_own, R) and the value there (the bracket at the first such o)."""
+    """Whether each state's bracket (n, A_own, A_oth, R) is the same for every o with
+    pi_o(x, o) > 0, for all its (a, r) (n,), and the bracket at the first such o (n, A_own, R)."""
     taken = pi_o > 0.0
     first = np.argmax(taken, axis=1)  # rows with no taken o are never constant (below)
     value = np.take_along_axis(bracket, first[:, None, None, None], axis=2)[:, :, 0, :]
-    same = ((bracket == value[:, :, None, :]) | ~taken[:, None, :, None]).all(axis=2)
-    return same & taken.any(axis=1)[:, None, None], value
+    same = ((bracket == value[:, :, None, :]) | ~taken[:, None, :, None]).all(axis=(1, 2, 3))
+    return same & taken.any(axis=1), value
 
 
 def constant_over_all(bracket: FloatArray) -> np.ndarray:
@@ -42,23 +44,23 @@ def constant_over_all(bracket: FloatArray) -> np.ndarray:
 
 
 def last_step_numpy(pi_o: FloatArray, rew: FloatArray) -> FloatArray:
-    """W_1(x, a) = sum_o pi(x, o) R(x, a, o) (R itself where it is one value over the o taken):
-    pi_o (n, A_oth), rew (n, A_own, A_oth) -> (n, A_own)."""
+    """W_1(x, a) = sum_o pi(x, o) R(x, a, o) (R itself where the state's R is one value over
+    the o taken): pi_o (n, A_oth), rew (n, A_own, A_oth) -> (n, A_own)."""
     same, value = constant_over_taken(pi_o, rew[..., None])
-    return np.where(same[:, :, 0], value[:, :, 0], _expectation(pi_o, rew[..., None])[:, :, 0])
+    return np.where(same[:, None], value[:, :, 0], _expectation(pi_o, rew[..., None])[:, :, 0])
 
 
 def step_numpy(pi_o: FloatArray, rew: FloatArray, nxt: IntArray, w_rows: FloatArray, lam: float) -> FloatArray:
     """W_m from W_{m-1}: nxt (n, A_own, A_oth) successor ids (read where pi_o > 0), w_rows the
-    W_{m-1} memo's rows (by id, width R) -> (n, A_own R); the bracket itself where it is one
-    value over the o taken."""
+    W_{m-1} memo's rows (by id, width R) -> (n, A_own R); the bracket itself where the state's
+    is one value over the o taken."""
     n, a_own, a_oth = nxt.shape
     taken = np.broadcast_to(pi_o[:, None, :] > 0.0, nxt.shape)
     w_next = np.zeros((n, a_own, a_oth, w_rows.shape[1]))
     w_next[taken] = w_rows[nxt[taken]]
     bracket = rew[..., None] + lam * w_next
     same, value = constant_over_taken(pi_o, bracket)
-    return np.where(same, value, _expectation(pi_o, bracket)).reshape(n, -1)
+    return np.where(same[:, None, None], value, _expectation(pi_o, bracket)).reshape(n, -1)
 
 
 def _expectation(pi_o: FloatArray, bracket: FloatArray) -> FloatArray:
@@ -81,29 +83,51 @@ def first_taken(pi_row: np.ndarray) -> int:
 
 
 @jit
+def rewards_flat(pi_row: np.ndarray, rew: np.ndarray, f: int) -> bool:
+    """Whether R(x, a, o) (rew (A_own, A_oth)) equals R(x, a, f) for every a and taken o > f."""
+    for o in range(f + 1, rew.shape[1]):
+        if pi_row[o] > 0.0:
+            for a in range(rew.shape[0]):
+                if rew[a, o] != rew[a, f]:
+                    return False
+    return True
+
+
+@jit
 def last_step_compiled(pi_o: np.ndarray, rew: np.ndarray) -> np.ndarray:
     """:func:`last_step_numpy` as a loop."""
     n, a_own, a_oth = rew.shape
     out = np.zeros((n, a_own))
     for i in range(n):
+        f = first_taken(pi_o[i])
+        if f < 0:
+            continue
+        if rewards_flat(pi_o[i], rew[i], f):
+            for a in range(a_own):
+                out[i, a] = rew[i, a, f]
+            continue
         for o in range(a_oth):
             p = pi_o[i, o]
             if p > 0.0:
                 for a in range(a_own):
                     out[i, a] += p * rew[i, a, o]
-        f = first_taken(pi_o[i])
-        if f < 0:
-            continue
-        for a in range(a_own):
-            v = rew[i, a, f]
-            same = True
-            for o in range(f + 1, a_oth):
-                if pi_o[i, o] > 0.0 and rew[i, a, o] != v:
-                    same = False
-                    break
-            if same:
-                out[i, a] = v
     return out
+
+
+@jit
+def _bracket_flat(pi_row: np.ndarray, rew: np.ndarray, nxt: np.ndarray, w_rows: np.ndarray, lam: float,
+                  f: int) -> bool:
+    """Whether R(x, a, o) + lam W(T(x, a, o), r) equals its value at o = f for every (a, r) and
+    taken o > f (rew, nxt (A_own, A_oth) of one state)."""
+    for o in range(f + 1, rew.shape[1]):
+        if pi_row[o] > 0.0:
+            for a in range(rew.shape[0]):
+                row, row_f = w_rows[nxt[a, o]], w_rows[nxt[a, f]]
+                r, r_f = rew[a, o], rew[a, f]
+                for c in range(w_rows.shape[1]):
+                    if r + lam * row[c] != r_f + lam * row_f[c]:
+                        return False
+    return True
 
 
 @jit
@@ -113,6 +137,16 @@ def step_compiled(pi_o: np.ndarray, rew: np.ndarray, nxt: np.ndarray, w_rows: np
     width = w_rows.shape[1]
     out = np.zeros((n, a_own * width))
     for i in range(n):
+        f = first_taken(pi_o[i])
+        if f < 0:
+            continue
+        if rewards_flat(pi_o[i], rew[i], f) and _bracket_flat(pi_o[i], rew[i], nxt[i], w_rows, lam, f):
+            for a in range(a_own):
+                r = rew[i, a, f]
+                row = w_rows[nxt[i, a, f]]
+                for c in range(width):
+                    out[i, a * width + c] = r + lam * row[c]
+            continue
         for o in range(a_oth):
             p = pi_o[i, o]
             if p > 0.0:
@@ -122,17 +156,4 @@ def step_compiled(pi_o: np.ndarray, rew: np.ndarray, nxt: np.ndarray, w_rows: np
                     base = a * width
                     for c in range(width):
                         out[i, base + c] += p * (r + lam * row[c])
-        f = first_taken(pi_o[i])
-        if f < 0:
-            continue
-        for a in range(a_own):
-            for c in range(width):
-                v = rew[i, a, f] + lam * w_rows[nxt[i, a, f], c]
-                same = True
-                for o in range(f + 1, a_oth):
-                    if pi_o[i, o] > 0.0 and rew[i, a, o] + lam * w_rows[nxt[i, a, o], c] != v:
-                        same = False
-                        break
-                if same:
-                    out[i, a * width + c] = v
     return out
