@@ -18,7 +18,11 @@ passes through x. Q^{i,k}(x, u) = max over the continuation of W_N(x, u ...). Bo
 and the policies are memoized per state id, across decisions and time steps, and computed in
 batches (one step of the recursion for a block of states: :mod:`chmpc.engine.levelk_kernels`);
 branches the other player takes with probability exactly zero are skipped, their successors
-and rewards never computed (exact), and the last step computes no successors at all.
+and rewards never computed (exact), and the last step computes no successors at all. Where a
+state's bracket R^i + lambda W_{m-1} does not depend on the other's action, W_m is the bracket
+itself (the expectation of a constant, :mod:`chmpc.engine.levelk_kernels`) and the other's
+policy is not computed there: against a level-k-1 model that is not known yet, every pair is
+stepped and rewarded first to find those states.
 """
 
 from __future__ import annotations
