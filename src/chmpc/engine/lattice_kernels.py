@@ -64,11 +64,11 @@ def _rewards_flat(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.nd
                   a_own: int, f: int) -> bool:
     """Whether R^i((e, h), a, o) equals its value at o = f for every a and taken o > f: a
     bracket one value over the o taken needs it (the cheap test first)."""
-    for o in range(f + 1, pi.shape[2]):
-        if pi[e, h, o] > 0.0:
-            for a in range(a_own):
-                if _reward(player, rew_values, rew_codes, e, h, a, o) != _reward(player, rew_values, rew_codes, e, h, a, f):
-                    return False
+    for a in range(a_own):
+        r_f = _reward(player, rew_values, rew_codes, e, h, a, f)
+        for o in range(f + 1, pi.shape[2]):
+            if pi[e, h, o] > 0.0 and _reward(player, rew_values, rew_codes, e, h, a, o) != r_f:
+                return False
     return True
 
 
@@ -95,12 +95,12 @@ def _last_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndar
 @jit
 def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
                 t1: np.ndarray, t2: np.ndarray,
-                prev: np.ndarray, prev_ok: np.ndarray, lam: float, buf: np.ndarray, first: np.ndarray) -> bool:
+                prev: np.ndarray, prev_ok: np.ndarray, lam: float, buf: np.ndarray) -> bool:
     """W_m at (e, h) from W_{m-1} into buf (|U^i| width): :func:`levelk_kernels.step_compiled`'s
     numbers; False (buf unfinished) as soon as a taken term's successor is missing or invalid.
     Where the rewards are one value over the o taken, one pass checks the successors and
-    whether the whole bracket is (``first``, as wide as buf, holds it: the rule on the
-    expectation of a constant); the weighted sum otherwise."""
+    whether the whole bracket is (buf holds it: the rule on the expectation of a constant); the
+    weighted sum otherwise."""
     width = prev.shape[2]
     a_own = buf.shape[0] // width
     f = levelk_kernels.first_taken(pi[e, h])
@@ -116,16 +116,16 @@ def _step_state(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndar
                     if e2 < 0 or h2 < 0 or e2 >= prev.shape[0] or h2 >= prev.shape[1] or not prev_ok[e2, h2]:
                         return False
                     r = _reward(player, rew_values, rew_codes, e, h, a, o)
+                    base = a * width
                     if o == f:
                         for c in range(width):
-                            first[a * width + c] = r + lam * prev[e2, h2, c]
+                            buf[base + c] = r + lam * prev[e2, h2, c]
                     elif flat:
                         bad = 0
                         for c in range(width):  # branch-free: it vectorizes
-                            bad += r + lam * prev[e2, h2, c] != first[a * width + c]
+                            bad += r + lam * prev[e2, h2, c] != buf[base + c]
                         flat = bad == 0
         if flat:
-            buf[:] = first
             return True
     buf[:] = 0.0
     for o in range(f, pi.shape[2]):
@@ -164,10 +164,9 @@ def step_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_valu
                         out: np.ndarray, ok: np.ndarray) -> None:
     """W_m from W_{m-1} on the rectangle of ``out``."""
     buf = np.empty(out.shape[2])
-    first = np.empty(out.shape[2])
     for e in range(out.shape[0]):
         for h in range(out.shape[1]):
-            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf, first)
+            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf)
             ok[e, h] = good
             if good:
                 out[e, h, :] = buf
@@ -199,10 +198,9 @@ def step_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray, rew_va
     a_own = q.shape[2]
     width = prev.shape[2]
     buf = np.empty(a_own * width)
-    first = np.empty(a_own * width)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
-            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf, first)
+            good = pi_ok[e, h] and _step_state(player, e, h, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, buf)
             ok[e, h] = good
             _store_q_row(good, buf, width, q, e, h)
 
@@ -212,10 +210,10 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                  rew_values: np.ndarray, rew_codes: np.ndarray,
                  t1: np.ndarray,
                  t2: np.ndarray, prev: np.ndarray, prev_ok: np.ndarray, mid_ne: int, mid_nh: int,
-                 mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray, first: np.ndarray) -> bool:
+                 mid_last: bool, lam: float, inner: np.ndarray, buf: np.ndarray) -> bool:
     """W_m at (e, h) into buf with each W_{m-1} row it reads computed on the spot into
     ``inner`` (|U^-i| |U^i|, width: row o |U^i| + a; by :func:`_last_state` when m = 2,
-    ``mid_last``, else by :func:`_step_state` from W_{m-2} = ``prev``, ``first`` its scratch):
+    ``mid_last``, else by :func:`_step_state` from W_{m-2} = ``prev``):
     the numbers of :func:`_step_state` on a stored W_{m-1} of rectangle [0, mid_ne) x [0, mid_nh)."""
     width = inner.shape[1]
     a_own = buf.shape[0] // width
@@ -232,8 +230,7 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                 row = inner[o * a_own + a]
                 if mid_last:
                     _last_state(player, e2, h2, pi, rew_values, rew_codes, row)
-                elif not _step_state(player, e2, h2, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, row,
-                                     first):
+                elif not _step_state(player, e2, h2, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, row):
                     return False
     buf[:] = 0.0
     for o in range(f, pi.shape[2]):
@@ -278,11 +275,10 @@ def fused_q_table_compiled(player: int, pi: np.ndarray, pi_ok: np.ndarray,
     a_own = q.shape[2]
     inner = np.empty((pi.shape[2] * a_own, mid_width))
     buf = np.empty(a_own * mid_width)
-    first = np.empty(mid_width)
     for e in range(q.shape[0]):
         for h in range(q.shape[1]):
             good = pi_ok[e, h] and _fused_state(player, e, h, pi, pi_ok, rew_values, rew_codes, t1, t2, prev, prev_ok,
-                                                mid_ne, mid_nh, mid_last, lam, inner, buf, first)
+                                                mid_ne, mid_nh, mid_last, lam, inner, buf)
             ok[e, h] = good
             _store_q_row(good, buf, mid_width, q, e, h)
 
