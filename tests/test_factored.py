@@ -90,6 +90,25 @@ def test_the_graph_steps_blocks_as_step_does(name):
     np.testing.assert_array_equal(graph.rows(nxt.reshape(-1)), stepped)
 
 
+def test_the_graph_checks_player_step_once():
+    """The check against ``step`` runs on the first rows a graph steps whole, not on every batch."""
+    sc = SCENARIOS["merging"]
+    calls = []
+
+    class Counting(type(sc.game)):
+        def step(self, states, u1, u2):  # noqa: ANN001
+            calls.append(len(states))
+            return super().step(states, u1, u2)
+
+    game = Counting(sc.config)
+    graph = GameGraph(game)
+    rows = starts_of("merging", np.random.default_rng(2), 6)
+    graph.successors(graph.intern(rows[:3]))
+    assert len(calls) == 1  # the check's own step
+    graph.successors(graph.intern(rows[3:]))
+    assert len(calls) == 1
+
+
 def test_the_graph_steps_whole_rows_when_player_step_is_not_step():
     """A factored game whose player_step disagrees with step: the graph checks the first rows it
     steps, finds it out and steps every row with ``step`` (the reference) from then on."""

@@ -314,7 +314,7 @@ class GameGraph:
             return np.asarray(self.game.step(*self._all_pairs(ids)), dtype=np.float64)
         rows = self._block_steps(ids)
         if not self._factored_checked:
-            self._factored_checked = False
+            self._factored_checked = True
             if factored_step_problem(self._factored, *self._all_pairs(ids)) is not None:
                 self._factored = None
                 return np.asarray(self.game.step(*self._all_pairs(ids)), dtype=np.float64)
