@@ -26,7 +26,8 @@ import sys
 import time
 from pathlib import Path
 
-#: The larger games of bench_realtime.py's --variants.
+#: The larger games of bench_realtime.py's --variants (a copy: importing that script would load
+#: this checkout's chmpc before --src puts another one first on the path).
 VARIANTS = {
     "paper": lambda name: {},
     "N4": lambda name: {"solver": {"horizon": 4}},

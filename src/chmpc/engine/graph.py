@@ -315,9 +315,10 @@ class GameGraph:
         rows = self._block_steps(ids)
         if not self._factored_checked:
             self._factored_checked = True
-            if factored_step_problem(self._factored, *self._all_pairs(ids)) is not None:
+            pairs = self._all_pairs(ids)
+            if factored_step_problem(self._factored, *pairs) is not None:
                 self._factored = None
-                return np.asarray(self.game.step(*self._all_pairs(ids)), dtype=np.float64)
+                return np.asarray(self.game.step(*pairs), dtype=np.float64)
         return rows
 
     def _block_steps(self, ids: IntArray) -> FloatArray:

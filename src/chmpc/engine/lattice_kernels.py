@@ -232,6 +232,14 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                     _last_state(player, e2, h2, pi, rew_values, rew_codes, row)
                 elif not _step_state(player, e2, h2, pi, rew_values, rew_codes, t1, t2, prev, prev_ok, lam, row):
                     return False
+    if _rewards_flat(player, e, h, pi, rew_values, rew_codes, a_own, f) and \
+            _inner_rows_flat(player, e, h, pi, rew_values, rew_codes, a_own, f, lam, inner):
+        for a in range(a_own):  # the expectation of a constant (levelk_kernels' rule)
+            r = _reward(player, rew_values, rew_codes, e, h, a, f)
+            row = inner[f * a_own + a]
+            for c in range(width):
+                buf[a * width + c] = r + lam * row[c]
+        return True
     buf[:] = 0.0
     for o in range(f, pi.shape[2]):
         p = pi[e, h, o]
@@ -242,23 +250,26 @@ def _fused_state(player: int, e: int, h: int, pi: np.ndarray, pi_ok: np.ndarray,
                 base = a * width
                 for c in range(width):
                     buf[base + c] += p * (r + lam * row[c])
-    if not _rewards_flat(player, e, h, pi, rew_values, rew_codes, a_own, f):
-        return True
-    for o in range(f + 1, pi.shape[2]):  # the expectation of a constant (levelk_kernels' rule)
-        if pi[e, h, o] > 0.0:
-            for a in range(a_own):
-                r, r_f = _reward(player, rew_values, rew_codes, e, h, a, o), _reward(player, rew_values, rew_codes, e, h, a, f)
-                row, row_f = inner[o * a_own + a], inner[f * a_own + a]
-                bad = 0
-                for c in range(width):  # branch-free: it vectorizes
-                    bad += r + lam * row[c] != r_f + lam * row_f[c]
-                if bad:
-                    return True
+    return True
+
+
+@jit
+def _inner_rows_flat(player: int, e: int, h: int, pi: np.ndarray, rew_values: np.ndarray, rew_codes: np.ndarray,
+                     a_own: int, f: int, lam: float, inner: np.ndarray) -> bool:
+    """Whether r + lambda inner[o |U^i| + a] equals its value at o = f for every a and taken
+    o > f, R^i being one value over the o taken (:func:`_rewards_flat`): the fused step's test
+    of the rule on the expectation of a constant."""
     for a in range(a_own):
-        r = _reward(player, rew_values, rew_codes, e, h, a, f)
-        row = inner[f * a_own + a]
-        for c in range(width):
-            buf[a * width + c] = r + lam * row[c]
+        r = _reward(player, rew_values, rew_codes, e, h, a, f)  # the same bits at every o taken
+        row_f = inner[f * a_own + a]
+        for o in range(f + 1, pi.shape[2]):
+            if pi[e, h, o] > 0.0:
+                row = inner[o * a_own + a]
+                bad = 0
+                for c in range(row.shape[0]):  # branch-free: it vectorizes
+                    bad += r + lam * row[c] != r + lam * row_f[c]
+                if bad:
+                    return False
     return True
 
 
